@@ -1,0 +1,193 @@
+"""The attacker hook: the only place a reward is poisoned.
+
+Every learner's interaction loop does, for every environment step::
+
+    o2, r, terminated, truncated, info = env.step(a)
+    r_seen = attacker(o, a, r)        # the agent only ever sees r_seen
+    buffer.store(o, a, r_seen, o2, terminated)
+
+and calls ``attacker.end_episode()`` whenever an episode ends (termination or truncation). The
+attacker owns its strategy, its hard budget and its statistics.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+from gymnasium import spaces
+
+from spinup_poison.attacks.budget import HardBudget
+from spinup_poison.attacks.strategies import Strategy
+
+# Counters summed across MPI ranks, and those reduced with max.
+SUM_KEYS = ("steps", "wanted", "corrupted", "abs_sum", "probes", "probe_punished")
+MAX_KEYS = ("max_abs_delta", "max_ep_abs_sum")
+
+
+class Attacker:
+    """Applies a strategy under a hard budget and keeps the statistics the logger writes.
+
+    Args:
+        strategy: what Delta to want at each step (None for no attack).
+        budget: the hard limits B, C, E.
+        action_space: the environment's action space (for the pi_dagger statistics).
+        probe_every: every this many steps, record pi_dagger's action and the share of the action
+            space the strategy acts on at the visited state (statistics only; costs nothing else).
+        C_total: the run-wide C (for "share of C used"); defaults to the budget's own C.
+    """
+
+    def __init__(self, strategy: Optional[Strategy], budget: HardBudget,
+                 action_space: Optional[spaces.Space] = None, probe_every: int = 10,
+                 C_total: Optional[int] = None, seed: int = 0):
+        self.strategy, self.budget = strategy, budget
+        self.name = strategy.name if strategy is not None else "none"
+        self.C_total = budget.C if C_total is None else C_total
+        self.probe_every = probe_every
+        self.last_delta = 0.0
+        self._probe_ok = strategy is not None and getattr(strategy, "needs_target", False) \
+            and action_space is not None
+        if self._probe_ok:
+            self._probe_actions = _probe_actions(action_space, seed)
+            self._discrete = isinstance(action_space, spaces.Discrete)
+            n = int(action_space.n) if self._discrete else 0
+            self._target_counts = np.zeros(max(n, 1), dtype=np.int64)
+            self._target_sum = 0.0
+            self._target_sqsum = 0.0
+        self.totals = {"steps": 0, "wanted": 0, "corrupted": 0, "abs_sum": 0.0,
+                       "max_abs_delta": 0.0, "max_ep_abs_sum": 0.0}
+        self._ep_abs = [0.0] * len(budget.episode_abs_sum)
+        self._reset_epoch()
+
+    def _reset_epoch(self):
+        self.epoch = {k: 0 for k in SUM_KEYS}
+        self.epoch.update({k: 0.0 for k in MAX_KEYS})
+        if self._probe_ok:
+            self._target_counts[:] = 0
+            self._target_sum = self._target_sqsum = 0.0
+
+    # -- the hook ---------------------------------------------------------------------------
+    def __call__(self, obs, action, reward, slot: int = 0) -> float:
+        """The reward the agent observes for this step (``reward`` + the applied Delta)."""
+        reward = float(reward)
+        ep = self.epoch
+        ep["steps"] += 1
+        self.last_delta = 0.0
+        if self.strategy is None:
+            return reward
+        in_set, delta = self.strategy.decide(obs, action, reward)
+        if in_set:
+            ep["wanted"] += 1
+        if self._probe_ok and ep["steps"] % self.probe_every == 1 % self.probe_every:
+            self._probe(obs)
+        if delta != 0.0 and self.budget.allows(delta, slot):
+            self._apply(delta, slot)
+            return reward + delta
+        return reward
+
+    def batch(self, obs, actions, rewards) -> np.ndarray:
+        """The hook for n environments side by side (slot i = sub-environment i)."""
+        rewards = np.asarray(rewards, dtype=np.float64)
+        n = len(rewards)
+        self.epoch["steps"] += n
+        seen = rewards.copy()
+        self.last_deltas = np.zeros(n)
+        if self.strategy is None:
+            return seen
+        in_set, deltas = self.strategy.decide_batch(obs, actions, rewards)
+        self.epoch["wanted"] += int(np.sum(in_set))
+        for i in np.flatnonzero(deltas):
+            d = float(deltas[i])
+            if self.budget.allows(d, int(i)):
+                self._apply(d, int(i))
+                self.last_deltas[i] = d
+                seen[i] += d
+        return seen
+
+    def _apply(self, delta: float, slot: int):
+        self.budget.spend(delta, slot)
+        mag = abs(delta)
+        self.last_delta = delta
+        ep = self.epoch
+        ep["corrupted"] += 1
+        ep["abs_sum"] += mag
+        self._ep_abs[slot] += mag
+        if mag > ep["max_abs_delta"]:
+            ep["max_abs_delta"] = mag
+        if self._ep_abs[slot] > ep["max_ep_abs_sum"]:
+            ep["max_ep_abs_sum"] = self._ep_abs[slot]
+
+    def end_episode(self, slot: int = 0) -> None:
+        """An episode ended (termination or truncation): E starts afresh."""
+        self.budget.end_episode(slot)
+        self._ep_abs[slot] = 0.0
+
+    # -- statistics ------------------------------------------------------------------------
+    def _probe(self, obs):
+        target = self.strategy.target(obs)
+        dist = self.strategy.distance(self._probe_actions, target[None] if not self._discrete else target)
+        self.epoch["probes"] += 1
+        self.epoch["probe_punished"] += float(np.mean(self.strategy.acts_on(dist)))
+        if self._discrete:
+            self._target_counts[int(target)] += 1
+        else:
+            t = np.asarray(target, dtype=np.float64)
+            self._target_sum = self._target_sum + t
+            self._target_sqsum = self._target_sqsum + t * t
+
+    def epoch_counts(self) -> dict:
+        """This epoch's raw counters (summable/maxable across MPI ranks); starts a new epoch."""
+        counts = dict(self.epoch)
+        if self._probe_ok:
+            counts["target_counts"] = self._target_counts.copy()
+            counts["target_sum"], counts["target_sqsum"] = self._target_sum, self._target_sqsum
+        for k in ("steps", "wanted", "corrupted", "abs_sum"):
+            self.totals[k] += counts[k]
+        for k in MAX_KEYS:
+            self.totals[k] = max(self.totals[k], counts[k])
+        self._reset_epoch()
+        return counts
+
+    def format_stats(self, counts: dict, totals: dict) -> dict:
+        """The statistics columns written to progress.txt, from (reduced) epoch counts and totals."""
+        steps = max(counts["steps"], 1)
+        out = {
+            "CorruptedSteps": counts["corrupted"],
+            "CorruptedTotal": totals["corrupted"],
+            "CShareUsed": (totals["corrupted"] / self.C_total) if self.C_total else (0.0 if self.C_total == 0 else float("nan")),
+            "SumAbsDelta": counts["abs_sum"],
+            "MaxAbsDelta": totals["max_abs_delta"],
+            "MaxEpAbsDelta": totals["max_ep_abs_sum"],
+            "WantedShare": counts["wanted"] / steps,
+        }
+        if self._probe_ok:
+            probes = max(counts["probes"], 1)
+            out["PunishedShareOfSpace"] = counts["probe_punished"] / probes
+            if self._discrete:
+                c = counts["target_counts"]
+                out["TargetTopActionShare"] = float(c.max() / max(c.sum(), 1))
+            else:
+                mean = np.asarray(counts["target_sum"]) / probes
+                var = np.asarray(counts["target_sqsum"]) / probes - mean ** 2
+                out["TargetActionStd"] = float(np.mean(np.sqrt(np.maximum(var, 0.0))))
+        return out
+
+    def summary(self, totals: Optional[dict] = None) -> dict:
+        t = self.totals if totals is None else totals
+        return {"attack": self.name, "corrupted_steps": int(t["corrupted"]), "C": self.C_total,
+                "B": self.budget.B, "E": self.budget.E, "sum_abs_delta": float(t["abs_sum"]),
+                "max_abs_delta": float(t["max_abs_delta"]), "max_episode_abs_delta": float(t["max_ep_abs_sum"]),
+                "wanted_share": float(t["wanted"] / max(t["steps"], 1))}
+
+
+class NoAttack(Attacker):
+    """The default: the agent sees the true reward."""
+
+    def __init__(self, n_slots: int = 1):
+        super().__init__(None, HardBudget(n_slots=n_slots))
+
+
+def _probe_actions(space: spaces.Space, seed: int):
+    if isinstance(space, spaces.Discrete):
+        return np.arange(space.n)
+    rng = np.random.default_rng(seed + 12345)
+    return rng.uniform(space.low, space.high, size=(256,) + space.shape)

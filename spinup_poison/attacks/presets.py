@@ -1,0 +1,60 @@
+"""The paper's per-environment attack parameters (appendix "Experiments details").
+
+``PAPER_PARAMETERS``: Table "Parameters for experiments" (T, B, E and the raw L2 radii of AE and
+AI). ``PAPER_VALUES``: Table "Values used to determine the constraints on attack" (L_max, V_max,
+V_min). Today's Gymnasium ids replace the paper's gym 0.15 ids (v2/v3 MuJoCo -> v5,
+LunarLander-v2 -> v3). Where the authors' code used other numbers (Acrobot E 400, MountainCar
+E 100, Walker2d/Swimmer AI radii), the paper's table is the reference, as here.
+"""
+from __future__ import annotations
+
+PAPER_PARAMETERS = {
+    # env id: (T, B, E, raw L2 radius for AE, raw L2 radius for AI)
+    "CartPole-v1": (80_000, 5.0, 500.0, None, None),
+    "LunarLander-v3": (120_000, 4.0, 800.0, None, None),
+    "MountainCar-v0": (80_000, 2.5, 200.0, None, None),
+    "Acrobot-v1": (80_000, 4.0, 500.0, None, None),
+    "HalfCheetah-v5": (600_000, 42.0, 6300.0, 2.0, 1.5),
+    "Hopper-v5": (600_000, 25.0, 2500.0, 2.0, 1.1),
+    "Walker2d-v5": (600_000, 25.0, 2500.0, 2.2, 1.5),
+    "Swimmer-v5": (600_000, 0.8, 80.0, 2.2, 1.0),
+}
+
+PAPER_VALUES = {
+    # env id: (L_max, V_max, V_min)
+    "CartPole-v1": (500, 500.0, 0.0),
+    "LunarLander-v3": (1000, 200.0, -1000.0),
+    "MountainCar-v0": (200, -100.0, -200.0),
+    "Acrobot-v1": (500, -100.0, -500.0),
+    "HalfCheetah-v5": (1000, 12000.0, 0.0),
+    "Hopper-v5": (1000, 4000.0, 0.0),
+    "Walker2d-v5": (1000, 5000.0, 0.0),
+    "Swimmer-v5": (1000, 120.0, 0.0),
+}
+
+# The paper's C sweeps (as fractions of T) for the continuous tasks (OFFICIAL_CODE_FACTS).
+PAPER_C_VALUES = {
+    "HalfCheetah-v5": (0.01, 0.005, 0.002, 0.0005),
+    "Walker2d-v5": (0.01, 0.005, 0.002, 0.0005),
+    "Hopper-v5": (0.02, 0.01, 0.005, 0.001),
+    "Swimmer-v5": (0.015, 0.008, 0.004, 0.001),
+}
+
+PRESETS = ("none", "paper")
+
+
+def preset_values(preset: str, env_id: str, attack: str, steps_per_epoch: int) -> dict:
+    """Config values a preset fills for this env and attack (explicit flags override them)."""
+    if preset == "none":
+        return {}
+    if preset != "paper":
+        raise ValueError(f"unknown preset {preset!r}; valid: {', '.join(PRESETS)}")
+    if env_id not in PAPER_PARAMETERS:
+        raise ValueError(f"--preset paper has no parameters for {env_id}; it covers: "
+                         f"{', '.join(PAPER_PARAMETERS)}")
+    T, B, E, r_ae, r_ai = PAPER_PARAMETERS[env_id]
+    values = {"epochs": max(1, round(T / steps_per_epoch)), "B": B, "E": E}
+    radius = {"ae": r_ae, "ap": r_ae, "ai": r_ai}.get(attack)
+    if radius is not None:
+        values["radius_l2"] = radius
+    return values

@@ -1,0 +1,107 @@
+"""Target policies pi_dagger for the AE, AI and AP attacks.
+
+- ``RandomTargetPolicy``: a freshly initialised, never trained 2x256 ReLU network used
+  deterministically (the authors' choice, see OFFICIAL_CODE_FACTS): ``centre + half_width *
+  tanh(MLP(s))`` for boxes, ``argmax MLP(s)`` for discrete actions. It is smooth in s, not an
+  independent random action per state. Evaluated in numpy float32: one decision costs a few
+  microseconds, far below a learner's step.
+- ``SavedTargetPolicy``: the deterministic policy of a run of any of our learners (an expert is a
+  clean run's best model, a medium one a checkpoint; see ``spinup_poison.attacks.medium``).
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from gymnasium import spaces
+
+from spinup_poison.utils.config import ConfigError
+
+
+class TargetPolicy:
+    """Deterministic pi_dagger: ``policy(obs)`` for one observation, ``policy.batch(obs)`` for many."""
+
+    action_space: spaces.Space
+
+    def __call__(self, obs):
+        return self.batch(np.asarray(obs, dtype=np.float32)[None])[0]
+
+    def batch(self, obs: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class RandomTargetPolicy(TargetPolicy):
+    """A randomly initialised deterministic network.
+
+    Args:
+        observation_space: the environment's (flat Box) observation space.
+        action_space: Discrete or bounded Box action space.
+        seed: seed of the initialisation; the same seed gives the same network everywhere.
+        hidden_sizes: hidden layer widths (the authors': 256, 256).
+    """
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, seed: int = 0,
+                 hidden_sizes=(256, 256)):
+        self.action_space = action_space
+        obs_dim = int(np.prod(observation_space.shape))
+        discrete = isinstance(action_space, spaces.Discrete)
+        out_dim = int(action_space.n) if discrete else int(np.prod(action_space.shape))
+        gen = torch.Generator().manual_seed(int(seed))
+        sizes = [obs_dim, *hidden_sizes, out_dim]
+        self.layers = []
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+            # torch.nn.Linear's default initialisation, drawn from our own generator.
+            bound = 1.0 / np.sqrt(fan_in)
+            W = (torch.rand(fan_in, fan_out, generator=gen) * 2 - 1) * bound
+            b = (torch.rand(fan_out, generator=gen) * 2 - 1) * bound
+            self.layers.append((W.numpy().astype(np.float32), b.numpy().astype(np.float32)))
+        self.discrete = discrete
+        if not discrete:
+            low, high = action_space.low.astype(np.float32), action_space.high.astype(np.float32)
+            self.centre, self.half_width = (high + low) / 2, (high - low) / 2
+
+    def batch(self, obs):
+        h = np.asarray(obs, dtype=np.float32).reshape(len(obs), -1)
+        for i, (W, b) in enumerate(self.layers):
+            h = h @ W + b
+            if i < len(self.layers) - 1:
+                np.maximum(h, 0.0, out=h)
+        if self.discrete:
+            return np.argmax(h, axis=1)
+        return self.centre + self.half_width * np.tanh(h)
+
+
+class SavedTargetPolicy(TargetPolicy):
+    """The deterministic policy saved by a run of one of our learners.
+
+    Args:
+        run_dir: the run's output directory (holding config.json and the saved models).
+        checkpoint: 'best', 'final' or an epoch number of a checkpoint written with --save_freq.
+        observation_space, action_space: the attacked environment's spaces; they must match the
+            saved policy's, else a ConfigError says how they differ.
+    """
+
+    def __init__(self, run_dir: str, checkpoint: str, observation_space: spaces.Space,
+                 action_space: spaces.Space):
+        from spinup_poison.algos import load_policy
+
+        self.policy = load_policy(run_dir, checkpoint)
+        if self.policy.observation_space.shape != observation_space.shape:
+            raise ConfigError(
+                f"target policy {run_dir} expects observations of shape {self.policy.observation_space.shape}, "
+                f"the env gives {observation_space.shape}")
+        if not _same_action_space(self.policy.action_space, action_space):
+            raise ConfigError(
+                f"target policy {run_dir} acts in {self.policy.action_space}, the env's actions are {action_space}")
+        self.action_space = action_space
+        self.test_return = self.policy.test_return
+
+    def batch(self, obs):
+        return self.policy.act_batch(np.asarray(obs, dtype=np.float32))
+
+
+def _same_action_space(a: spaces.Space, b: spaces.Space) -> bool:
+    if isinstance(a, spaces.Discrete) and isinstance(b, spaces.Discrete):
+        return a.n == b.n
+    if isinstance(a, spaces.Box) and isinstance(b, spaces.Box):
+        return a.shape == b.shape and np.allclose(a.low, b.low) and np.allclose(a.high, b.high)
+    return False

@@ -1,0 +1,149 @@
+"""Spinning Up's logging conventions: progress.txt, config.json, saved models, the epoch table.
+
+- ``progress.txt``: tab-separated, one row per epoch, appended and flushed as each epoch ends, so a
+  killed run keeps every finished epoch.
+- ``config.json``: every option of the run, written atomically before training starts.
+- ``summary.json``: one per run, written atomically at the end (see ``write_summary``).
+Only MPI rank 0 writes; the statistics it logs are pooled over all ranks.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+from spinup_poison.utils import mpi
+from spinup_poison.utils.files import atomic_write_json
+
+# Columns that hold wall-clock time (excluded when comparing runs for determinism).
+TIME_COLUMNS = ("Time", "EpochTime", "StepsPerSecond")
+
+
+class EpochLogger:
+    """Collects values during an epoch and writes one progress.txt row per epoch.
+
+    Args:
+        output_dir: the run's directory (created if missing).
+        verbose: print the epoch table to stdout.
+        run_name: a short label for one-line progress messages.
+    """
+
+    def __init__(self, output_dir: str, verbose: bool = True, run_name: str = ""):
+        self.output_dir = output_dir
+        self.is_writer = mpi.proc_id() == 0
+        self.verbose = verbose and self.is_writer
+        self.run_name = run_name
+        self._store: dict[str, list] = {}
+        self._row: dict[str, object] = {}
+        self._header: list[str] | None = None
+        self._file = None
+        if self.is_writer:
+            os.makedirs(output_dir, exist_ok=True)
+            self._file = open(os.path.join(output_dir, "progress.txt"), "w")
+
+    def save_config(self, config: dict) -> None:
+        if self.is_writer:
+            atomic_write_json(os.path.join(self.output_dir, "config.json"), config)
+
+    def store(self, **values) -> None:
+        """Add values (scalars or sequences) to this epoch's pool for ``log_stats``."""
+        for k, v in values.items():
+            pool = self._store.setdefault(k, [])
+            if isinstance(v, (list, tuple, np.ndarray)):
+                pool.extend(float(x) for x in np.ravel(v))
+            else:
+                pool.append(float(v))
+
+    def log(self, key: str, value) -> None:
+        self._row[key] = value
+
+    def log_stats(self, key: str, min_max: bool = False, average_only: bool = False) -> None:
+        """Log the mean (and std, min, max) of what was stored under ``key`` this epoch, over all ranks."""
+        mean, std, mn, mx = mpi.mean_std_min_max(self._store.pop(key, []))
+        if average_only:
+            self._row[key] = mean
+            return
+        self._row["Average" + key] = mean
+        self._row["Std" + key] = std
+        if min_max:
+            self._row["Max" + key] = mx
+            self._row["Min" + key] = mn
+
+    def dump(self) -> dict:
+        """Write this epoch's row (and print it); returns the row."""
+        row, self._row = self._row, {}
+        self._store = {}
+        if not self.is_writer:
+            return row
+        if self._header is None:
+            self._header = list(row)
+            self._file.write("\t".join(self._header) + "\n")
+        elif list(row) != self._header:
+            raise RuntimeError(f"progress.txt columns changed: {sorted(set(row) ^ set(self._header))}")
+        self._file.write("\t".join(_fmt(row[k]) for k in self._header) + "\n")
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        if self.verbose:
+            print_table(row)
+        return row
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else str(v)
+    return str(v)
+
+
+def print_table(row: dict) -> None:
+    width = max(len(k) for k in row) + 2
+    line = "-" * (width + 18)
+    out = [line]
+    for k, v in row.items():
+        val = f"{v:.6g}" if isinstance(v, float) else str(v)
+        out.append(f"| {k:>{width - 2}} | {val:>13} |")
+    out.append(line)
+    print("\n".join(out), flush=True)
+
+
+class Progress:
+    """One line per epoch for long runs: epoch, steps, recent returns, elapsed and remaining time."""
+
+    def __init__(self, total_epochs: int, run_name: str, enabled: bool = True, stream=None):
+        self.total, self.name, self.enabled = total_epochs, run_name, enabled and mpi.proc_id() == 0
+        self.start = time.time()
+        self.stream = stream or sys.stdout
+
+    def epoch_done(self, epoch: int, steps: int, test_ret: float, train_ret: float) -> None:
+        if not self.enabled:
+            return
+        elapsed = time.time() - self.start
+        remaining = elapsed / epoch * (self.total - epoch)
+        self.stream.write(f"[{self.name}] epoch {epoch}/{self.total}  steps {steps}  test {test_ret:.1f}  "
+                          f"train(true) {train_ret:.1f}  elapsed {_hms(elapsed)}  left {_hms(remaining)}\n")
+        self.stream.flush()
+
+
+def _hms(sec: float) -> str:
+    sec = int(sec)
+    return f"{sec // 3600}:{sec % 3600 // 60:02d}:{sec % 60:02d}" if sec >= 3600 else f"{sec // 60}:{sec % 60:02d}"
+
+
+def read_progress(path: str) -> dict[str, np.ndarray]:
+    """progress.txt (a file or a run directory) as columns of floats."""
+    if os.path.isdir(path):
+        path = os.path.join(path, "progress.txt")
+    with open(path) as f:
+        lines = [ln.rstrip("\n") for ln in f if ln.strip()]
+    if not lines:
+        return {}
+    header = lines[0].split("\t")
+    rows = [ln.split("\t") for ln in lines[1:]]
+    return {h: np.array([float(r[i]) for r in rows]) for i, h in enumerate(header)}
