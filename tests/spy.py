@@ -1,0 +1,20 @@
+"""A spy attacker for tests: records every call and poisons by a fixed offset."""
+from spinup_poison.attacks import Attacker, HardBudget
+
+
+class SpyAttacker(Attacker):
+    """Returns r + offset at every step and records (obs, action, reward) and episode ends."""
+
+    def __init__(self, offset: float = 100.0):
+        super().__init__(None, HardBudget())
+        self.offset = offset
+        self.calls = []  # (obs, action, true reward)
+        self.episode_ends = []  # number of calls when each episode ended
+
+    def __call__(self, obs, action, reward, slot=0):
+        self.calls.append((obs.copy(), action.copy() if hasattr(action, "copy") else action, float(reward)))
+        self.epoch["steps"] += 1
+        return float(reward) + self.offset
+
+    def end_episode(self, slot=0):
+        self.episode_ends.append(len(self.calls))
