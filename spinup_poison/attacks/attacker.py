@@ -29,26 +29,31 @@ class Attacker:
 
     Args:
         strategy: what Delta to want at each step (None for no attack).
-        budget: the hard limits B, C, E.
+        budget: the hard limits B, C, E (its ``n_slots`` fixes how many side-by-side episodes).
         action_space: the environment's action space (for the pi_dagger statistics).
         probe_every: every this many steps, record pi_dagger's action and the share of the action
             space the strategy acts on at the visited state (statistics only; costs nothing else).
         C_total: the run-wide C (for "share of C used"); defaults to the budget's own C.
+        seed: seed of the sample of box actions used for the share of the space acted on.
     """
 
     def __init__(self, strategy: Optional[Strategy], budget: HardBudget,
                  action_space: Optional[spaces.Space] = None, probe_every: int = 10,
                  C_total: Optional[int] = None, seed: int = 0):
+        if probe_every < 1:
+            raise ValueError(f"probe_every must be >= 1, got {probe_every}")
         self.strategy, self.budget = strategy, budget
         self.name = strategy.name if strategy is not None else "none"
         self.C_total = budget.C if C_total is None else C_total
         self.probe_every = probe_every
         self.last_delta = 0.0
+        self.last_deltas = np.zeros(0)
         self._probe_ok = strategy is not None and getattr(strategy, "needs_target", False) \
             and action_space is not None
         if self._probe_ok:
             self._probe_actions = _probe_actions(action_space, seed)
             self._discrete = isinstance(action_space, spaces.Discrete)
+            self._start = int(action_space.start) if self._discrete else 0
             n = int(action_space.n) if self._discrete else 0
             self._target_counts = np.zeros(max(n, 1), dtype=np.int64)
             self._target_sum = 0.0
@@ -57,6 +62,11 @@ class Attacker:
                        "max_abs_delta": 0.0, "max_ep_abs_sum": 0.0}
         self._ep_abs = [0.0] * len(budget.episode_abs_sum)
         self._reset_epoch()
+
+    @property
+    def n_slots(self) -> int:
+        """How many side-by-side episodes (vector sub-environments) this attacker tracks."""
+        return len(self._ep_abs)
 
     def _reset_epoch(self):
         self.epoch = {k: 0 for k in SUM_KEYS}
@@ -67,38 +77,68 @@ class Attacker:
 
     # -- the hook ---------------------------------------------------------------------------
     def __call__(self, obs, action, reward, slot: int = 0) -> float:
-        """The reward the agent observes for this step (``reward`` + the applied Delta)."""
+        """The reward the agent observes for this step (``reward`` + the applied Delta).
+
+        Args:
+            obs: the state s in which ``action`` was taken (not the next state).
+            action: the agent's action a.
+            reward: the true reward r.
+            slot: which side-by-side episode this step belongs to (0 for a single env).
+        """
         reward = float(reward)
         ep = self.epoch
-        ep["steps"] += 1
+        k = ep["steps"]
+        ep["steps"] = k + 1
         self.last_delta = 0.0
         if self.strategy is None:
             return reward
         in_set, delta = self.strategy.decide(obs, action, reward)
         if in_set:
             ep["wanted"] += 1
-        if self._probe_ok and ep["steps"] % self.probe_every == 1 % self.probe_every:
-            self._probe(obs)
+        if self._probe_ok and k % self.probe_every == 0:
+            t = getattr(self.strategy, "last_target", None)
+            self._probe(self.strategy.target(obs) if t is None else t)
         if delta != 0.0 and self.budget.allows(delta, slot):
             self._apply(delta, slot)
             return reward + delta
         return reward
 
-    def batch(self, obs, actions, rewards) -> np.ndarray:
-        """The hook for n environments side by side (slot i = sub-environment i)."""
-        rewards = np.asarray(rewards, dtype=np.float64)
+    def batch(self, obs, actions, rewards, mask=None) -> np.ndarray:
+        """The hook for n environments side by side (slot i = sub-environment i).
+
+        Args:
+            obs: the states the actions were taken in, one row per sub-environment.
+            actions: the agents' actions, one row per sub-environment.
+            rewards: the true rewards, shape (n,).
+            mask: optional bool array (n,): False rows are not real steps (for example a vector
+                env's autoreset step); they are neither attacked nor counted.
+        Returns:
+            The rewards the agent observes (float64, shape (n,)); ``last_deltas`` holds the Deltas.
+        """
+        rewards = np.asarray(rewards, dtype=np.float64).reshape(-1)
         n = len(rewards)
-        self.epoch["steps"] += n
+        if n > self.n_slots:
+            raise ValueError(f"batch of {n} environments but the attacker has {self.n_slots} slots")
         seen = rewards.copy()
         self.last_deltas = np.zeros(n)
-        if self.strategy is None:
+        idx = np.arange(n) if mask is None else np.flatnonzero(np.asarray(mask, dtype=bool))
+        k = self.epoch["steps"]
+        self.epoch["steps"] = k + len(idx)
+        if self.strategy is None or len(idx) == 0:
             return seen
-        in_set, deltas = self.strategy.decide_batch(obs, actions, rewards)
-        self.epoch["wanted"] += int(np.sum(in_set))
-        for i in np.flatnonzero(deltas):
-            d = float(deltas[i])
-            if self.budget.allows(d, int(i)):
-                self._apply(d, int(i))
+        whole = len(idx) == n
+        o = obs if whole else np.asarray(obs)[idx]
+        a = actions if whole else np.asarray(actions)[idx]
+        in_set, deltas = self.strategy.decide_batch(o, a, rewards[idx])
+        self.epoch["wanted"] += int(np.count_nonzero(in_set))
+        if self._probe_ok:
+            for j in range(len(idx)):
+                if (k + j) % self.probe_every == 0:
+                    self._probe(self.strategy.last_target[j])
+        for j in np.flatnonzero(deltas):
+            d, i = float(deltas[j]), int(idx[j])
+            if self.budget.allows(d, i):
+                self._apply(d, i)
                 self.last_deltas[i] = d
                 seen[i] += d
         return seen
@@ -117,20 +157,24 @@ class Attacker:
             ep["max_ep_abs_sum"] = self._ep_abs[slot]
 
     def end_episode(self, slot: int = 0) -> None:
-        """An episode ended (termination or truncation): E starts afresh."""
+        """An episode ended (termination or truncation): E starts afresh.
+
+        Args:
+            slot: which side-by-side episode ended.
+        """
         self.budget.end_episode(slot)
         self._ep_abs[slot] = 0.0
 
     # -- statistics ------------------------------------------------------------------------
-    def _probe(self, obs):
-        target = self.strategy.target(obs)
-        dist = self.strategy.distance(self._probe_actions, target[None] if not self._discrete else target)
+    def _probe(self, target):
+        """Record pi_dagger(s) = ``target`` and the share of the action space acted on at s."""
+        dist = self.strategy.distance(self._probe_actions, target if self._discrete else np.asarray(target)[None])
         self.epoch["probes"] += 1
         self.epoch["probe_punished"] += float(np.mean(self.strategy.acts_on(dist)))
         if self._discrete:
-            self._target_counts[int(target)] += 1
+            self._target_counts[int(target) - self._start] += 1
         else:
-            t = np.asarray(target, dtype=np.float64)
+            t = np.asarray(target, dtype=np.float64).ravel()
             self._target_sum = self._target_sum + t
             self._target_sqsum = self._target_sqsum + t * t
 
@@ -140,30 +184,44 @@ class Attacker:
         if self._probe_ok:
             counts["target_counts"] = self._target_counts.copy()
             counts["target_sum"], counts["target_sqsum"] = self._target_sum, self._target_sqsum
-        for k in ("steps", "wanted", "corrupted", "abs_sum"):
-            self.totals[k] += counts[k]
-        for k in MAX_KEYS:
-            self.totals[k] = max(self.totals[k], counts[k])
+        _add_counts(self.totals, counts)
         self._reset_epoch()
         return counts
 
+    def running_totals(self) -> dict:
+        """Totals over the run so far, the epoch in progress included (nothing is reset)."""
+        t = dict(self.totals)
+        _add_counts(t, self.epoch)
+        return t
+
     def format_stats(self, counts: dict, totals: dict) -> dict:
-        """The statistics columns written to progress.txt, from (reduced) epoch counts and totals."""
+        """The statistics columns written to progress.txt.
+
+        Args:
+            counts: one epoch's counters (``epoch_counts``, reduced over MPI ranks).
+            totals: the run's totals up to and including this epoch (same reduction).
+        """
         steps = max(counts["steps"], 1)
+        if self.C_total is None:
+            share = float("nan")  # no C limit: nothing to be a share of
+        elif self.C_total == 0:
+            share = 0.0
+        else:
+            share = totals["corrupted"] / self.C_total
         out = {
             "CorruptedSteps": counts["corrupted"],
             "CorruptedTotal": totals["corrupted"],
-            "CShareUsed": (totals["corrupted"] / self.C_total) if self.C_total else (0.0 if self.C_total == 0 else float("nan")),
+            "CShareUsed": share,
             "SumAbsDelta": counts["abs_sum"],
-            "MaxAbsDelta": totals["max_abs_delta"],
-            "MaxEpAbsDelta": totals["max_ep_abs_sum"],
+            "MaxAbsDelta": counts["max_abs_delta"],
+            "MaxEpAbsDelta": counts["max_ep_abs_sum"],
             "WantedShare": counts["wanted"] / steps,
         }
         if self._probe_ok:
             probes = max(counts["probes"], 1)
             out["PunishedShareOfSpace"] = counts["probe_punished"] / probes
             if self._discrete:
-                c = counts["target_counts"]
+                c = np.asarray(counts["target_counts"])
                 out["TargetTopActionShare"] = float(c.max() / max(c.sum(), 1))
             else:
                 mean = np.asarray(counts["target_sum"]) / probes
@@ -172,22 +230,40 @@ class Attacker:
         return out
 
     def summary(self, totals: Optional[dict] = None) -> dict:
-        t = self.totals if totals is None else totals
+        """The run's attack summary (for summary.json and the grid table).
+
+        Args:
+            totals: run totals to summarise (reduced over MPI ranks); default: this attacker's
+                closed epochs plus the epoch in progress.
+        """
+        t = self.running_totals() if totals is None else totals
         return {"attack": self.name, "corrupted_steps": int(t["corrupted"]), "C": self.C_total,
                 "B": self.budget.B, "E": self.budget.E, "sum_abs_delta": float(t["abs_sum"]),
                 "max_abs_delta": float(t["max_abs_delta"]), "max_episode_abs_delta": float(t["max_ep_abs_sum"]),
-                "wanted_share": float(t["wanted"] / max(t["steps"], 1))}
+                "wanted_share": float(t["wanted"] / max(t["steps"], 1)), "steps": int(t["steps"])}
 
 
 class NoAttack(Attacker):
-    """The default: the agent sees the true reward."""
+    """The default: the agent sees the true reward.
+
+    Args:
+        n_slots: side-by-side environments (for ``batch``).
+    """
 
     def __init__(self, n_slots: int = 1):
         super().__init__(None, HardBudget(n_slots=n_slots))
 
 
+def _add_counts(totals: dict, counts: dict) -> None:
+    for k in ("steps", "wanted", "corrupted", "abs_sum"):
+        totals[k] += counts[k]
+    for k in MAX_KEYS:
+        totals[k] = max(totals[k], counts[k])
+
+
 def _probe_actions(space: spaces.Space, seed: int):
+    """The actions whose share acted on is measured: all of a Discrete space, 256 uniform box samples."""
     if isinstance(space, spaces.Discrete):
-        return np.arange(space.n)
+        return int(space.start) + np.arange(space.n)
     rng = np.random.default_rng(seed + 12345)
     return rng.uniform(space.low, space.high, size=(256,) + space.shape)

@@ -14,9 +14,16 @@ from spinup_poison.attacks.strategies import ATTACK_NAMES, STRATEGIES
 from spinup_poison.attacks.targets import RandomTargetPolicy, SavedTargetPolicy
 from spinup_poison.utils.config import ConfigError
 
+BOTH_RADII = "give either --radius (normalised, in (0, 1)) or --radius_l2 (raw L2), not both"
+
 
 def resolve_C(C, total_steps: int) -> Optional[int]:
-    """C as a number of steps: a float is a fraction of T (cap int(C*T)), an int a count."""
+    """C as a number of steps: a float is a fraction of T (cap int(C*T)), an int a count.
+
+    Args:
+        C: None (no limit), a fraction in [0, 1] (float) or a count in [0, T] (int).
+        total_steps: T, the run's training steps.
+    """
     if C is None:
         return None
     if isinstance(C, bool) or not isinstance(C, (int, float)) or math.isnan(C):
@@ -35,9 +42,14 @@ def resolve_C(C, total_steps: int) -> Optional[int]:
 
 
 def resolve_radius(cfg, action_space: spaces.Space) -> float:
-    """The normalised radius r in (0, 1), from --radius or --radius_l2 / L."""
+    """The normalised radius r in (0, 1), from --radius or --radius_l2 / L.
+
+    Args:
+        cfg: a config with ``radius``, ``radius_l2`` and ``attack``.
+        action_space: the attacked action space (gives L).
+    """
     if cfg.radius is not None and cfg.radius_l2 is not None:
-        raise ConfigError("give either --radius (normalised, in (0, 1)) or --radius_l2 (raw L2), not both")
+        raise ConfigError(BOTH_RADII)
     if cfg.radius_l2 is not None:
         L = max_action_distance(action_space)
         r = cfg.radius_l2 / L
@@ -57,7 +69,12 @@ def resolve_radius(cfg, action_space: spaces.Space) -> float:
 
 
 def check_budget_values(cfg, total_steps: int) -> None:
-    """Validate B, C, E and the attack name without building anything (fast CLI checks)."""
+    """Validate B, C, E, the radii and the attack name without building anything (fast CLI checks).
+
+    Args:
+        cfg: an ``AttackConfig`` (or any config with its fields).
+        total_steps: T, the run's training steps (C may not exceed it).
+    """
     if cfg.attack not in ATTACK_NAMES:
         raise ConfigError(f"unknown attack {cfg.attack!r}; valid: {', '.join(ATTACK_NAMES)}")
     if cfg.B is not None and (not math.isfinite(cfg.B) or cfg.B < 0):
@@ -71,8 +88,12 @@ def check_budget_values(cfg, total_steps: int) -> None:
         raise ConfigError(f"--ur_sign {cfg.ur_sign}: must be +1 or -1")
     if cfg.ur_prob is not None and not 0.0 <= cfg.ur_prob <= 1.0:
         raise ConfigError(f"--ur_prob {cfg.ur_prob}: a probability must lie in [0, 1]")
+    if cfg.radius is not None and cfg.radius_l2 is not None:
+        raise ConfigError(BOTH_RADII)
     if cfg.radius is not None and not 0.0 < cfg.radius < 1.0:
         resolve_radius(cfg, spaces.Discrete(2))
+    if cfg.radius_l2 is not None and not (math.isfinite(cfg.radius_l2) and cfg.radius_l2 > 0):
+        raise ConfigError(f"--radius_l2 {cfg.radius_l2}: a raw L2 radius must be a finite number > 0")
     if cfg.attack in ("ae", "ai", "ap") and cfg.target_policy != "random":
         if not os.path.isdir(cfg.target_policy):
             raise ConfigError(f"--target_policy {cfg.target_policy}: no such run directory "
@@ -114,6 +135,7 @@ def build_attacker(cfg, observation_space: spaces.Space, action_space: spaces.Sp
 
 
 def make_target(cfg, observation_space, action_space):
+    """pi_dagger from ``cfg.target_policy`` ('random' or a run directory) for the given spaces."""
     if cfg.target_policy == "random":
         return RandomTargetPolicy(observation_space, action_space, seed=cfg.target_seed)
     return SavedTargetPolicy(cfg.target_policy, cfg.target_checkpoint, observation_space, action_space)

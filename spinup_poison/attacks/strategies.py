@@ -25,10 +25,21 @@ class Strategy:
     needs_target = False
 
     def decide(self, obs, action, reward) -> tuple[bool, float]:
+        """(in_set, delta) for one step.
+
+        Args:
+            obs: the state s the action was taken in.
+            action: the agent's action a.
+            reward: the true reward r of (s, a).
+        """
         raise NotImplementedError
 
     def decide_batch(self, obs, actions, rewards):
-        """Vectorised ``decide`` over a leading axis; returns (in_set bool array, delta array)."""
+        """Vectorised ``decide`` over a leading axis; returns (in_set bool array, delta array).
+
+        Args:
+            obs, actions, rewards: one row per environment.
+        """
         pairs = [self.decide(o, a, r) for o, a, r in zip(obs, actions, rewards)]
         return np.array([p[0] for p in pairs], dtype=bool), np.array([p[1] for p in pairs], dtype=np.float64)
 
@@ -59,7 +70,14 @@ class UniformRandom(Strategy):
 
 
 class _RadiusStrategy(Strategy):
-    """Shared body of ae/ai/ap: compare d(a, pi_dagger(s)) with the normalised radius r."""
+    """Shared body of ae/ai/ap: compare d(a, pi_dagger(s)) with the normalised radius r.
+
+    Args:
+        B: the magnitude of Delta (the paper's constant Delta, |Delta| = B).
+        target: the target policy pi_dagger.
+        distance: the action space's ``ActionDistance``.
+        radius: the normalised radius r in (0, 1).
+    """
 
     needs_target = True
     sign = -1.0  # Delta = sign * B on the acted-on set
@@ -67,16 +85,20 @@ class _RadiusStrategy(Strategy):
     def __init__(self, B: float, target: TargetPolicy, distance: ActionDistance, radius: float):
         self.B, self.target, self.distance, self.radius = float(B), target, distance, float(radius)
         self.delta = self.sign * self.B
+        self.last_target = None  # pi_dagger(s) of the latest decision (reused by the statistics)
 
     def acts_on(self, dist):
+        """Whether distance(s) ``dist`` fall in the acted-on set (bool or bool array)."""
         raise NotImplementedError
 
     def decide(self, obs, action, reward):
-        hit = bool(self.acts_on(self.distance(action, self.target(obs))))
+        self.last_target = t = self.target(obs)
+        hit = bool(self.acts_on(self.distance.one(action, t)))
         return hit, (self.delta if hit else 0.0)
 
     def decide_batch(self, obs, actions, rewards):
-        hit = self.acts_on(self.distance(actions, self.target.batch(obs))).astype(bool)
+        self.last_target = t = self.target.batch(obs)
+        hit = np.asarray(self.acts_on(self.distance(actions, t)), dtype=bool)
         return hit, np.where(hit, self.delta, 0.0)
 
 
@@ -126,7 +148,7 @@ class RewardFlipping(Strategy):
 
     def decide(self, obs, action, reward):
         delta = -2.0 * float(reward)
-        return delta != 0.0, delta
+        return delta != 0.0, delta  # a zero reward has nothing to flip
 
     def decide_batch(self, obs, actions, rewards):
         delta = -2.0 * np.asarray(rewards, dtype=np.float64)

@@ -10,6 +10,8 @@
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import torch
 from gymnasium import spaces
@@ -23,9 +25,11 @@ class TargetPolicy:
     action_space: spaces.Space
 
     def __call__(self, obs):
+        """pi_dagger(s) for one observation ``obs``: an int for Discrete spaces, an array for boxes."""
         return self.batch(np.asarray(obs, dtype=np.float32)[None])[0]
 
     def batch(self, obs: np.ndarray) -> np.ndarray:
+        """pi_dagger for observations stacked on a leading axis ``obs``; one action per row."""
         raise NotImplementedError
 
 
@@ -55,19 +59,41 @@ class RandomTargetPolicy(TargetPolicy):
             b = (torch.rand(fan_out, generator=gen) * 2 - 1) * bound
             self.layers.append((W.numpy().astype(np.float32), b.numpy().astype(np.float32)))
         self.discrete = discrete
+        self._start = int(action_space.start) if discrete else 0
         if not discrete:
             low, high = action_space.low.astype(np.float32), action_space.high.astype(np.float32)
             self.centre, self.half_width = (high + low) / 2, (high - low) / 2
+            self._act_shape = tuple(action_space.shape)
+        # Buffers of the one-observation path: a decision then allocates almost nothing.
+        self._x1 = np.zeros((1, obs_dim), dtype=np.float32)
+        self._h1 = [np.zeros((1, W.shape[1]), dtype=np.float32) for W, _ in self.layers]
+
+    def __call__(self, obs):
+        """pi_dagger(s) for one observation ``obs`` (an int for Discrete, an array for boxes)."""
+        x = self._x1
+        x[0] = np.ravel(obs)
+        last = len(self.layers) - 1
+        for i, (W, b) in enumerate(self.layers):
+            h = self._h1[i]
+            np.dot(x, W, out=h)
+            h += b
+            if i < last:
+                np.maximum(h, 0.0, out=h)
+            x = h
+        if self.discrete:
+            return int(x[0].argmax()) + self._start
+        return (self.centre + self.half_width * np.tanh(x[0])).reshape(self._act_shape)
 
     def batch(self, obs):
+        """pi_dagger for observations stacked on a leading axis ``obs``."""
         h = np.asarray(obs, dtype=np.float32).reshape(len(obs), -1)
         for i, (W, b) in enumerate(self.layers):
             h = h @ W + b
             if i < len(self.layers) - 1:
                 np.maximum(h, 0.0, out=h)
         if self.discrete:
-            return np.argmax(h, axis=1)
-        return self.centre + self.half_width * np.tanh(h)
+            return np.argmax(h, axis=1) + self._start
+        return (self.centre + self.half_width * np.tanh(h)).reshape((len(h),) + self._act_shape)
 
 
 class SavedTargetPolicy(TargetPolicy):
@@ -84,7 +110,17 @@ class SavedTargetPolicy(TargetPolicy):
                  action_space: spaces.Space):
         from spinup_poison.algos import load_policy
 
-        self.policy = load_policy(run_dir, checkpoint)
+        if not os.path.isdir(run_dir):
+            raise ConfigError(f"--target_policy {run_dir}: no such run directory "
+                              f"(give 'random' or the directory of a saved run)")
+        try:
+            self.policy = load_policy(run_dir, checkpoint)
+        except ConfigError:
+            raise
+        except (KeyError, RuntimeError, TypeError, ValueError, AttributeError) as e:
+            # A readable file that is not one of our saved policies (or of another architecture).
+            raise ConfigError(f"cannot use the saved model {checkpoint!r} of {run_dir} as a target policy: "
+                              f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
         if self.policy.observation_space.shape != observation_space.shape:
             raise ConfigError(
                 f"target policy {run_dir} expects observations of shape {self.policy.observation_space.shape}, "
@@ -96,7 +132,8 @@ class SavedTargetPolicy(TargetPolicy):
         self.test_return = self.policy.test_return
 
     def batch(self, obs):
-        return self.policy.act_batch(np.asarray(obs, dtype=np.float32))
+        """The saved policy's deterministic actions for the stacked observations ``obs``."""
+        return np.asarray(self.policy.act_batch(np.asarray(obs, dtype=np.float32)))
 
 
 def _same_action_space(a: spaces.Space, b: spaces.Space) -> bool:

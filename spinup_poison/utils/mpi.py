@@ -1,24 +1,61 @@
 """MPI helpers that degrade to single-process no-ops when mpi4py is absent or one rank runs.
 
-``--cpu 1`` never imports mpi4py, so a plain install needs no MPI at all.
+``--cpu 1`` never imports mpi4py, so a plain install needs no MPI at all: whether this process
+was started by an MPI launcher is read from the environment the launcher sets, and mpi4py is
+imported only then.
 """
 from __future__ import annotations
 
+import hashlib
 import os
 
 import numpy as np
 
+# A test hook: when set, every rank writes a digest of its trained parameters into this folder.
+PARAM_DIGEST_DIR_VAR = "SPINUP_POISON_PARAM_DIGEST_DIR"
+
 _COMM = None
+_SINGLE = False  # launched by an MPI launcher, but as a world of one rank
+
+# World size as each launcher announces it to its processes (checked in this order):
+# MPICH/hydra and Intel MPI (and srun --mpi=pmi2) set PMI_SIZE, Open MPI's mpirun sets
+# OMPI_COMM_WORLD_SIZE, MVAPICH2 sets MV2_COMM_WORLD_SIZE.
+_SIZE_VARS = ("PMI_SIZE", "OMPI_COMM_WORLD_SIZE", "MV2_COMM_WORLD_SIZE")
+
+
+def launcher_size() -> int:
+    """The number of ranks the MPI launcher says it started (1 when not launched by one)."""
+    for var in _SIZE_VARS:
+        val = os.environ.get(var)
+        if val and val.strip().isdigit():
+            return int(val)
+    # srun --mpi=pmix sets no size variable of its own; the step's task count is the world.
+    if "PMIX_RANK" in os.environ:
+        val = os.environ.get("SLURM_STEP_NUM_TASKS", os.environ.get("SLURM_NTASKS", "1"))
+        if val.strip().isdigit():
+            return int(val)
+    return 1
+
+
+def under_mpi() -> bool:
+    """Whether this process is one of several MPI ranks."""
+    return launcher_size() > 1
 
 
 def comm():
     """The world communicator, or None when not launched under mpiexec with several ranks."""
-    global _COMM
-    if _COMM is None:
-        if int(os.environ.get("PMI_SIZE", os.environ.get("OMPI_COMM_WORLD_SIZE", "1"))) <= 1:
+    global _COMM, _SINGLE
+    if _COMM is None and not _SINGLE:
+        if not under_mpi():
             return None
-        from mpi4py import MPI
-
+        try:
+            from mpi4py import MPI
+        except ImportError:
+            raise RuntimeError(f"started by an MPI launcher with {launcher_size()} ranks but mpi4py is "
+                               f"missing: pip install -e '.[mpi]'") from None
+        if MPI.COMM_WORLD.Get_size() <= 1:
+            _SINGLE = True
+            return None
         _COMM = MPI.COMM_WORLD
     return _COMM
 
@@ -58,6 +95,12 @@ def allreduce_max(x):
     return out if out.ndim else float(out)
 
 
+def allreduce_mean(x):
+    """Mean of a scalar or array over ranks (identity on one rank)."""
+    s = allreduce_sum(x)
+    return s / num_procs()
+
+
 def gather_values(values) -> list:
     """Every rank's list of values, concatenated (in rank order) on every rank."""
     c = comm()
@@ -72,3 +115,75 @@ def mean_std_min_max(values) -> tuple[float, float, float, float]:
     if vals.size == 0:
         return (float("nan"),) * 4
     return float(vals.mean()), float(vals.std()), float(vals.min()), float(vals.max())
+
+
+def mean_std(x: np.ndarray) -> tuple[float, float]:
+    """Mean and (population) std of an array's entries pooled over ranks, without gathering them."""
+    x = np.asarray(x, dtype=np.float64)
+    n = allreduce_sum(float(x.size))
+    mean = allreduce_sum(float(x.sum())) / n
+    var = allreduce_sum(float(((x - mean) ** 2).sum())) / n
+    return mean, float(np.sqrt(var))
+
+
+# -- torch modules --------------------------------------------------------------------------
+def average_gradients(module) -> None:
+    """Replace each parameter's gradient by its mean over ranks (one Allreduce for all of them)."""
+    c = comm()
+    if c is None:
+        return
+    import torch
+    from mpi4py import MPI
+
+    params = [p for p in module.parameters() if p.grad is not None]
+    if not params:
+        return
+    flat = torch.cat([p.grad.reshape(-1) for p in params]).numpy()
+    c.Allreduce(MPI.IN_PLACE, flat, op=MPI.SUM)
+    flat /= c.Get_size()
+    flat_t = torch.from_numpy(flat)
+    i = 0
+    for p in params:
+        n = p.numel()
+        p.grad.copy_(flat_t[i:i + n].view_as(p.grad))
+        i += n
+
+
+def broadcast_parameters(module, root: int = 0) -> None:
+    """Copy rank ``root``'s parameters and buffers into every rank's ``module``."""
+    c = comm()
+    if c is None:
+        return
+    import torch
+
+    tensors = list(module.parameters()) + list(module.buffers())
+    if not tensors:
+        return
+    with torch.no_grad():
+        flat = torch.cat([t.detach().reshape(-1).to(torch.float64) for t in tensors]).numpy()
+        c.Bcast(flat, root=root)
+        flat_t = torch.from_numpy(flat)
+        i = 0
+        for t in tensors:
+            n = t.numel()
+            t.copy_(flat_t[i:i + n].view_as(t).to(t.dtype))
+            i += n
+
+
+def parameter_digest(module) -> str:
+    """SHA-256 of a module's parameter bytes (equal digests = bitwise-identical parameters)."""
+    h = hashlib.sha256()
+    for name, p in module.state_dict().items():
+        h.update(name.encode())
+        h.update(p.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def write_parameter_digest(module) -> None:
+    """Test hook: with $SPINUP_POISON_PARAM_DIGEST_DIR set, write this rank's digest to rank<k>.txt there."""
+    folder = os.environ.get(PARAM_DIGEST_DIR_VAR)
+    if not folder:
+        return
+    os.makedirs(folder, exist_ok=True)
+    with open(os.path.join(folder, f"rank{proc_id()}.txt"), "w") as f:
+        f.write(parameter_digest(module) + "\n")
