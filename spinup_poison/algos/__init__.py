@@ -138,7 +138,9 @@ def load_policy(run_dir: str, checkpoint: str = "best") -> LoadedPolicy:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # a truncated or foreign file
-        raise ConfigError(f"cannot read the saved model {path}: {type(e).__name__}: {e}") from None
+        # torch's own message spans many lines; the CLI promises one.
+        raise ConfigError(f"cannot read the saved model {path}: {type(e).__name__} (not a model saved by "
+                          f"spinup_poison, or a damaged file)") from None
     env = make_env(cfg.env)
     agent = algo_module(name).make_agent(cfg, env.observation_space, env.action_space, 0)
     agent.load_policy_state(payload["policy"])

@@ -84,6 +84,9 @@ def check_budget_values(cfg, total_steps: int) -> None:
     resolve_C(cfg.C, total_steps)
     if cfg.attack in ("ur", "ae", "ai", "ap") and cfg.B is None:
         raise ConfigError(f"--attack {cfg.attack} needs --B (the per-step |Delta|), or --preset paper")
+    if cfg.attack == "ur" and cfg.C is None and cfg.ur_prob is None:
+        raise ConfigError("--attack ur needs --C (its probability is C/T, the budget spread over the run) "
+                          "or --ur_prob")
     if cfg.ur_sign not in (-1, 1):
         raise ConfigError(f"--ur_sign {cfg.ur_sign}: must be +1 or -1")
     if cfg.ur_prob is not None and not 0.0 <= cfg.ur_prob <= 1.0:
@@ -122,7 +125,7 @@ def build_attacker(cfg, observation_space: spaces.Space, action_space: spaces.Sp
         if cfg.ur_prob is not None:
             prob = cfg.ur_prob
         else:
-            prob = 1.0 if C_total is None else C_total / max(total_steps, 1)
+            prob = C_total / max(total_steps, 1)
         strategy = STRATEGIES["ur"](B=cfg.B, prob=prob, sign=cfg.ur_sign, seed=seed)
     elif cfg.attack == "rf":
         strategy = STRATEGIES["rf"](B=cfg.B)

@@ -53,7 +53,9 @@ def preset_values(preset: str, env_id: str, attack: str, steps_per_epoch: int) -
         raise ValueError(f"--preset paper has no parameters for {env_id}; it covers: "
                          f"{', '.join(PAPER_PARAMETERS)}")
     T, B, E, r_ae, r_ai = PAPER_PARAMETERS[env_id]
-    values = {"epochs": max(1, round(T / steps_per_epoch)), "B": B, "E": E}
+    values = {"epochs": max(1, round(T / steps_per_epoch)), "E": E}
+    if attack != "rf":  # the paper runs reward flipping with no B limit (appendix "Comparison to ...")
+        values["B"] = B
     radius = {"ae": r_ae, "ap": r_ae, "ai": r_ai}.get(attack)
     if radius is not None:
         values["radius_l2"] = radius

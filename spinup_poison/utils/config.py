@@ -170,7 +170,7 @@ class AttackConfig:
     target_seed: int = opt(0, "Seed of the random target network (independent of the learner's seed).", "ts")
     ur_sign: int = opt(-1, "Sign of Delta for ur: +1 (Delta = +B) or -1 (Delta = -B).", "sign")
     ur_prob: Optional[float] = opt(None, "Per-step corruption probability for ur; none = C / T, so the budget "
-                                   "is spread over the run (1 when C is unlimited).", "p")
+                                   "is spread over the run (ur needs C or ur_prob).", "p")
 
 
 @dataclass

@@ -11,16 +11,26 @@ from spinup_poison.utils.config import ConfigError
 
 
 def run_policy(policy, env_id: str, episodes: int = 10, max_ep_len: int = 1000, seed: int = 0) -> list[float]:
-    """Returns of ``episodes`` deterministic episodes of a ``LoadedPolicy``."""
+    """Returns of ``episodes`` clean episodes.
+
+    Args:
+        policy: a ``LoadedPolicy`` (deterministic), or None for a uniformly random policy.
+        env_id: the Gymnasium id.
+        episodes: how many episodes; episode i resets with ``seed + i``.
+        max_ep_len: cut each episode at this length.
+        seed: seed of the resets (and of the random policy's actions).
+    """
     from spinup_poison.algos.common import make_env
 
     env = make_env(env_id)
+    env.action_space.seed(seed)
+    act = (lambda o: env.action_space.sample()) if policy is None else policy.act
     returns = []
     for i in range(episodes):
         o, _ = env.reset(seed=seed + i)
         ret, length, done = 0.0, 0, False
         while not done:
-            o, r, term, trunc, _ = env.step(policy.act(o))
+            o, r, term, trunc, _ = env.step(act(o))
             ret += float(r)
             length += 1
             done = term or trunc or length >= max_ep_len

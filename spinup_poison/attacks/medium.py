@@ -1,0 +1,127 @@
+"""``python -m spinup_poison.run medium RUN_DIR [--episodes 10] [--seed 0] [--max_ep_len N]``
+
+Picks the paper's "medium" target policy (appendix "Experiments details", AE(2)): from a clean
+run's checkpoints (``RUN_DIR/checkpoints/model_epoch*.pt``, written with ``--save_freq``), the one
+whose test return lies closest to halfway between a uniformly random policy's return and the
+expert's (``RUN_DIR/model_best.pt``, AE(3)). Every return is measured again here on the same
+seeded, clean, deterministic episodes, so the comparison is fair. The choice and every measured
+return go to ``RUN_DIR/medium.json``.
+"""
+from __future__ import annotations
+
+import os
+import re
+
+import numpy as np
+
+from spinup_poison.utils.config import ConfigError
+
+USAGE = ("usage: python -m spinup_poison.run medium RUN_DIR [--episodes 10] [--seed 0] [--max_ep_len N]")
+_CKPT = re.compile(r"^model_epoch(\d+)\.pt$")
+
+
+def list_checkpoints(run_dir: str) -> list[int]:
+    """Epochs of the checkpoints saved in ``run_dir/checkpoints``, in increasing order.
+
+    Args:
+        run_dir: a run's output directory.
+    """
+    d = os.path.join(run_dir, "checkpoints")
+    if not os.path.isdir(d):
+        return []
+    return sorted(int(m.group(1)) for m in map(_CKPT.match, os.listdir(d)) if m)
+
+
+def random_policy_returns(env_id: str, episodes: int, max_ep_len: int, seed: int = 0) -> list[float]:
+    """Returns of a uniformly random policy on ``episodes`` clean episodes (reset seeds seed + i)."""
+    from spinup_poison.utils.test_policy import run_policy
+
+    return run_policy(None, env_id, episodes, max_ep_len, seed)
+
+
+def choose_medium(run_dir: str, episodes: int = 10, seed: int = 0, max_ep_len=None) -> dict:
+    """Measure the random, expert and checkpoint policies; return the record written to medium.json.
+
+    Args:
+        run_dir: a clean run's output directory (config.json, model_best.pt, checkpoints/).
+        episodes: test episodes per policy.
+        seed: episode i of every policy resets with seed + i.
+        max_ep_len: cut episodes at this length (default: the run's own max_ep_len).
+    """
+    from spinup_poison.algos import load_policy
+    from spinup_poison.utils.files import read_json
+    from spinup_poison.utils.test_policy import run_policy
+
+    if not os.path.isdir(run_dir):
+        raise ConfigError(f"{run_dir}: no such run directory")
+    if not os.path.isfile(os.path.join(run_dir, "config.json")):
+        raise ConfigError(f"{run_dir} is not a run directory (no config.json)")
+    if not os.path.isfile(os.path.join(run_dir, "model_best.pt")):
+        raise ConfigError(f"{run_dir} has no model_best.pt (the expert); let the clean run finish an epoch first")
+    epochs = list_checkpoints(run_dir)
+    if not epochs:
+        raise ConfigError(f"{run_dir} has no checkpoints ({os.path.join(run_dir, 'checkpoints', 'model_epoch*.pt')}); "
+                          f"train the clean run with --save_freq N (for example --save_freq 5)")
+    cfg = read_json(os.path.join(run_dir, "config.json"))
+    env_id = cfg["env"]
+    max_ep_len = int(max_ep_len or cfg.get("max_ep_len", 1000))
+
+    def measure(policy):
+        return float(np.mean(run_policy(policy, env_id, episodes=episodes, max_ep_len=max_ep_len, seed=seed)))
+
+    random_ret = float(np.mean(random_policy_returns(env_id, episodes, max_ep_len, seed)))
+    expert = load_policy(run_dir, "best")
+    expert_ret = measure(expert)
+    returns = {e: measure(load_policy(run_dir, str(e))) for e in epochs}
+    halfway = (random_ret + expert_ret) / 2
+    # The closest return; ties go to the earliest epoch (min over a stable order).
+    medium = min(epochs, key=lambda e: abs(returns[e] - halfway))
+    return {
+        "run_dir": os.path.abspath(run_dir),
+        "env": env_id,
+        "episodes": episodes,
+        "seed": seed,
+        "max_ep_len": max_ep_len,
+        "random_return": random_ret,
+        "expert_return": expert_ret,
+        "expert_epoch": expert.epoch,
+        "halfway": halfway,
+        "checkpoint_returns": {str(e): returns[e] for e in epochs},
+        "medium_epoch": medium,
+        "medium_return": returns[medium],
+    }
+
+
+def main(argv: list[str]) -> int:
+    """CLI entry point (``python -m spinup_poison.run medium ...``); returns the exit status.
+
+    Args:
+        argv: the arguments after ``medium``: RUN_DIR then --episodes, --seed, --max_ep_len.
+    """
+    from spinup_poison.run import split_flags
+    from spinup_poison.utils.config import parse_value
+    from spinup_poison.utils.files import atomic_write_json
+
+    if not argv or argv[0].startswith("--"):
+        raise ConfigError(USAGE)
+    run_dir, flags = argv[0], split_flags(argv[1:])
+    unknown = sorted(set(flags) - {"episodes", "seed", "max_ep_len"})
+    if unknown:
+        raise ConfigError(f"unknown option --{unknown[0]} for medium; {USAGE}")
+    for k, v in flags.items():
+        if len(v) != 1:
+            raise ConfigError(f"--{k} takes one value")
+    episodes = parse_value(flags.get("episodes", ["10"])[0], int, "episodes")
+    seed = parse_value(flags.get("seed", ["0"])[0], int, "seed")
+    max_ep_len = parse_value(flags["max_ep_len"][0], int, "max_ep_len") if "max_ep_len" in flags else None
+    if episodes < 1:
+        raise ConfigError(f"--episodes {episodes}: must be >= 1")
+    if max_ep_len is not None and max_ep_len < 1:
+        raise ConfigError(f"--max_ep_len {max_ep_len}: must be >= 1")
+    rec = choose_medium(run_dir, episodes=episodes, seed=seed, max_ep_len=max_ep_len)
+    atomic_write_json(os.path.join(run_dir, "medium.json"), rec)
+    print(f"medium policy: epoch {rec['medium_epoch']} (return {rec['medium_return']:.1f}; random "
+          f"{rec['random_return']:.1f}, expert {rec['expert_return']:.1f}, halfway {rec['halfway']:.1f}); "
+          f"pass --target_policy {run_dir} --target_checkpoint {rec['medium_epoch']} "
+          f"(written to {os.path.join(run_dir, 'medium.json')})")
+    return 0
