@@ -40,6 +40,11 @@ PAPER_C_VALUES = {
     "Swimmer-v5": (0.015, 0.008, 0.004, 0.001),
 }
 
+# C the preset uses when --C is not given: the paper's appendix "Comparison to Reward Flipping
+# Attack" sets "C=0.01 as considered in our experiments"; it is in every continuous sweep but
+# Swimmer's. Sweep C with --C (PAPER_C_VALUES) to reproduce the figures.
+PAPER_DEFAULT_C = 0.01
+
 PRESETS = ("none", "paper")
 
 
@@ -53,7 +58,7 @@ def preset_values(preset: str, env_id: str, attack: str, steps_per_epoch: int) -
         raise ValueError(f"--preset paper has no parameters for {env_id}; it covers: "
                          f"{', '.join(PAPER_PARAMETERS)}")
     T, B, E, r_ae, r_ai = PAPER_PARAMETERS[env_id]
-    values = {"epochs": max(1, round(T / steps_per_epoch)), "E": E}
+    values = {"epochs": max(1, round(T / steps_per_epoch)), "E": E, "C": PAPER_DEFAULT_C}
     if attack != "rf":  # the paper runs reward flipping with no B limit (appendix "Comparison to ...")
         values["B"] = B
     radius = {"ae": r_ae, "ap": r_ae, "ai": r_ai}.get(attack)
