@@ -74,11 +74,16 @@ def algo_help(algo: str) -> str:
     from spinup_poison.algos import config_class
     from spinup_poison.utils.config import AttackConfig, RunConfig
 
+    from spinup_poison.algos import ALGOS
+
     cls = config_class(algo)
+    fixed = ALGOS[algo][2]
     attack_names = {f.name for f in dataclasses.fields(AttackConfig)}
     run_names = {f.name for f in dataclasses.fields(RunConfig)} - attack_names
     groups = {"learner": [], "run": [], "attack": []}
     for name, typ, default, help_text in field_docs(cls):
+        if name in fixed:
+            continue  # set by the learner's name (e.g. double = duel with the double target)
         group = "attack" if name in attack_names else "run" if name in run_names else "learner"
         groups[group].append(f"  --{name} ({typ}, default {default!r})\n      {help_text}")
     lines = [f"usage: python -m spinup_poison.run {algo} [--option value [value ...]] ...",

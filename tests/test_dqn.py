@@ -87,27 +87,25 @@ def test_termination_not_truncation_stops_bootstrap(tmp_path):
 
 
 def test_double_target_differs_from_max_target():
-    cfg = make_config("double", env="CartPole-v1")
     from gymnasium import spaces
 
-    obs_space = spaces.Box(-1, 1, (4,))
-    agent = DQNAgent(cfg, obs_space, spaces.Discrete(2), seed=0)
+    from spinup_poison.algos.dqn import DuelingQNetwork
+
+    agent = DQNAgent(make_config("double", env="CartPole-v1"), spaces.Box(-1, 1, (4,)), spaces.Discrete(2), seed=0)
     torch.manual_seed(1)
-    for p in agent.q_target.parameters():
-        p.data.normal_()
-    batch = {"obs": torch.randn(64, 4), "obs2": torch.randn(64, 4), "act": torch.randint(0, 2, (64,)),
-             "rew": torch.randn(64), "done": torch.zeros(64)}
+    online, target = DuelingQNetwork(4, 2), DuelingQNetwork(4, 2)
+    agent.q.load_state_dict(online.state_dict())
+    agent.q_target.load_state_dict(target.state_dict())
+    batch = {"obs2": torch.randn(64, 4), "rew": torch.randn(64), "done": (torch.rand(64) < 0.3).float()}
     with torch.no_grad():
-        q_next_t = agent.q_target(batch["obs2"])
-        a_online = agent.q(batch["obs2"]).argmax(1)
-        expect_double = batch["rew"] + 0.99 * q_next_t.gather(1, a_online[:, None]).squeeze(1)
-        expect_max = batch["rew"] + 0.99 * q_next_t.max(1).values
-        q = agent.q(batch["obs"]).gather(1, batch["act"][:, None]).squeeze(1)
-    loss, _ = agent.loss(batch)
-    assert loss.item() == pytest.approx(((q - expect_double) ** 2).mean().item(), rel=1e-6)
+        q_next_t = target(batch["obs2"])
+        a_online = online(batch["obs2"]).argmax(1)
+        not_done = 0.99 * (1 - batch["done"])
+        expect_double = batch["rew"] + not_done * q_next_t.gather(1, a_online[:, None]).squeeze(1)
+        expect_max = batch["rew"] + not_done * q_next_t.max(1).values
+    torch.testing.assert_close(agent.td_target(batch), expect_double)
     agent.cfg = make_config("duel", env="CartPole-v1")
-    loss_max, _ = agent.loss(batch)
-    assert loss_max.item() == pytest.approx(((q - expect_max) ** 2).mean().item(), rel=1e-6)
+    torch.testing.assert_close(agent.td_target(batch), expect_max)
     assert not torch.allclose(expect_double, expect_max)
 
 

@@ -66,6 +66,104 @@ class DQNConfig(OffPolicyConfig):
     epochs: int = opt(100, "Number of epochs; T = epochs x steps_per_epoch.", "ep")
 
 
+class FlatDuelingQ:
+    """The dueling Q network with all parameters in one flat tensor and a hand-written backward.
+
+    Same function as ``DuelingQNetwork`` (and initialised from one), reparametrised for speed:
+    the value and advantage heads are one (hidden x 1+n) matrix, layers compute ``x @ W + b``,
+    and the gradient of the TD loss is written out (a few matrix products) instead of taped by
+    autograd. One flat tensor means one fused Adam step and one copy to sync the target network;
+    numpy views of it give allocation-free acting. ``tests/test_speed_equivalence.py`` checks
+    losses and gradients against the autograd reference.
+
+    Args:
+        reference: a ``DuelingQNetwork`` whose weights (and sizes) to take.
+    """
+
+    def __init__(self, reference: DuelingQNetwork):
+        linears = [m for m in reference.features if isinstance(m, nn.Linear)]
+        self.sizes = [linears[0].in_features] + [m.out_features for m in linears]
+        self.n_actions = reference.advantage.out_features
+        shapes = [(i, o) for i, o in zip(self.sizes[:-1], self.sizes[1:])] + [(self.sizes[-1], 1 + self.n_actions)]
+        numel = sum(i * o + o for i, o in shapes)
+        self.theta = torch.zeros(numel)
+        self.layers = []  # (W (in, out), b (out,)) views of theta; the last one is the joint head
+        k = 0
+        for i, o in shapes:
+            W = self.theta[k:k + i * o].view(i, o)
+            b = self.theta[k + i * o:k + i * o + o]
+            self.layers.append((W, b))
+            k += i * o + o
+        self.np_layers = [(W.numpy(), b.numpy()) for W, b in self.layers]  # live views, no copies
+        self.load_state_dict(reference.state_dict())
+
+    def load_state_dict(self, sd: dict) -> None:
+        """Copy weights saved in ``DuelingQNetwork``'s format."""
+        with torch.no_grad():
+            for j, (W, b) in enumerate(self.layers[:-1]):
+                W.copy_(sd[f"features.{2 * j}.weight"].t())
+                b.copy_(sd[f"features.{2 * j}.bias"])
+            W, b = self.layers[-1]
+            W[:, :1].copy_(sd["value.weight"].t())
+            W[:, 1:].copy_(sd["advantage.weight"].t())
+            b[:1].copy_(sd["value.bias"])
+            b[1:].copy_(sd["advantage.bias"])
+
+    def state_dict(self) -> dict:
+        """The weights in ``DuelingQNetwork``'s format (what model files hold)."""
+        sd = {}
+        for j, (W, b) in enumerate(self.layers[:-1]):
+            sd[f"features.{2 * j}.weight"] = W.t().clone()
+            sd[f"features.{2 * j}.bias"] = b.clone()
+        W, b = self.layers[-1]
+        sd.update({"value.weight": W[:, :1].t().clone(), "value.bias": b[:1].clone(),
+                   "advantage.weight": W[:, 1:].t().clone(), "advantage.bias": b[1:].clone()})
+        return sd
+
+    def forward(self, x: torch.Tensor, keep: bool = False):
+        """Q(x, .); with ``keep`` also the activations the backward pass needs."""
+        hs = [x]
+        h = x
+        for W, b in self.layers[:-1]:
+            h = torch.addmm(b, h, W).clamp_(min=0.0)
+            hs.append(h)
+        W, b = self.layers[-1]
+        out = torch.addmm(b, h, W)
+        adv = out[:, 1:]
+        q = adv - adv.mean(dim=1, keepdim=True) + out[:, :1]
+        return (q, hs) if keep else q
+
+    def backward(self, hs: list, dq: torch.Tensor, grad: torch.Tensor) -> None:
+        """Write d loss / d theta into the flat ``grad`` given d loss / d Q (B x n) and the activations."""
+        # Q = V + A - mean(A): dV = sum_a dQ, dA = dQ - mean_a dQ.
+        dv = dq.sum(dim=1, keepdim=True)
+        dout = torch.cat([dv, dq - dv / self.n_actions], dim=1)
+        k = len(self.theta)
+        gviews = []
+        kk = 0
+        for W, b in self.layers:
+            i, o = W.shape
+            gviews.append((grad[kk:kk + i * o].view(i, o), grad[kk + i * o:kk + i * o + o]))
+            kk += i * o + o
+        d = dout
+        for j in range(len(self.layers) - 1, -1, -1):
+            W, _ = self.layers[j]
+            gW, gb = gviews[j]
+            torch.mm(hs[j].t(), d, out=gW)
+            torch.sum(d, dim=0, out=gb)
+            if j > 0:
+                d = torch.mm(d, W.t()).mul_(hs[j] > 0)
+
+    def act(self, obs: np.ndarray) -> int:
+        """Greedy action for one observation, in numpy (argmax Q = argmax A)."""
+        h = np.asarray(obs, dtype=np.float32)
+        for W, b in self.np_layers[:-1]:
+            h = h @ W + b
+            np.maximum(h, 0.0, out=h)
+        W, b = self.np_layers[-1]
+        return int(np.argmax(h @ W[:, 1:] + b[1:]))
+
+
 class DQNAgent:
     """Epsilon-greedy dueling (double) DQN over a discrete action space."""
 
@@ -76,11 +174,12 @@ class DQNAgent:
             raise ConfigError(f"{cfg.algo} needs a discrete action space; {cfg.env} has {action_space}")
         self.cfg = cfg
         obs_dim, self.n_actions = int(np.prod(observation_space.shape)), int(action_space.n)
-        self.q = DuelingQNetwork(obs_dim, self.n_actions, cfg.hidden_sizes)
-        self.q_target = DuelingQNetwork(obs_dim, self.n_actions, cfg.hidden_sizes)
-        self.q_target.load_state_dict(self.q.state_dict())
-        self.q_target.requires_grad_(False)
-        self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr, foreach=True)
+        self.q = FlatDuelingQ(DuelingQNetwork(obs_dim, self.n_actions, cfg.hidden_sizes))
+        self.q_target = FlatDuelingQ(DuelingQNetwork(obs_dim, self.n_actions, cfg.hidden_sizes))
+        self.q_target.theta.copy_(self.q.theta)
+        self.param = nn.Parameter(self.q.theta, requires_grad=False)  # shares theta's storage
+        self.param.grad = torch.zeros_like(self.q.theta)
+        self.opt = make_adam([self.param], cfg.lr)
         self.rng = np.random.default_rng(seed)
         self.n_updates = 0
         self.stats = {"LossQ": [], "QVals": []}
@@ -88,42 +187,50 @@ class DQNAgent:
     def epsilon(self, t: int) -> float:
         return max(self.cfg.eps_min, self.cfg.eps_start - self.cfg.eps_decay * t)
 
-    @torch.no_grad()
     def act(self, obs) -> int:
-        q = self.q(torch.as_tensor(obs, dtype=torch.float32))
-        return int(q.argmax())
+        return self.q.act(obs)
 
     def explore(self, obs, t: int) -> int:
         if t < self.cfg.start_steps or self.rng.random() < self.epsilon(t):
             return int(self.rng.integers(self.n_actions))
-        return self.act(obs)
+        return self.q.act(obs)
 
-    def loss(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
-        """TD loss of a batch and the Q values of the taken actions."""
-        q_all = self.q(batch["obs"])
-        q = q_all.gather(1, batch["act"].unsqueeze(1)).squeeze(1)
-        with torch.no_grad():
-            q_next_target = self.q_target(batch["obs2"])
-            if self.cfg.double:
-                a_next = self.q(batch["obs2"]).argmax(dim=1, keepdim=True)
-                q_next = q_next_target.gather(1, a_next).squeeze(1)
-            else:
-                q_next = q_next_target.max(dim=1).values
-            target = batch["rew"] + self.cfg.gamma * (1.0 - batch["done"]) * q_next
-        if self.cfg.huber:
-            loss = nn.functional.smooth_l1_loss(q, target)
+    @torch.no_grad()
+    def td_target(self, batch) -> torch.Tensor:
+        q_next_target = self.q_target.forward(batch["obs2"])
+        if self.cfg.double:
+            a_next = self.q.forward(batch["obs2"]).argmax(dim=1, keepdim=True)
+            q_next = q_next_target.gather(1, a_next).squeeze(1)
         else:
-            loss = ((q - target) ** 2).mean()
+            q_next = q_next_target.amax(dim=1)
+        return batch["rew"] + self.cfg.gamma * (1.0 - batch["done"]) * q_next
+
+    @torch.no_grad()
+    def loss_and_grad(self, batch):
+        """(TD loss, Q of the taken actions); the loss's gradient is left in ``self.param.grad``."""
+        target = self.td_target(batch)
+        q_all, hs = self.q.forward(batch["obs"], keep=True)
+        idx = batch["act"].unsqueeze(1)
+        q = q_all.gather(1, idx).squeeze(1)
+        err = q - target
+        n = len(err)
+        if self.cfg.huber:
+            a = err.abs()
+            loss = torch.where(a < 1.0, 0.5 * err * err, a - 0.5).mean()
+            g = err.clamp(-1.0, 1.0) / n
+        else:
+            loss = (err * err).mean()
+            g = err * (2.0 / n)
+        dq = torch.zeros_like(q_all).scatter_(1, idx, g.unsqueeze(1))
+        self.q.backward(hs, dq, self.param.grad)
         return loss, q
 
     def update(self, batch, step: int) -> None:
-        loss, q = self.loss(batch)
-        self.opt.zero_grad(set_to_none=True)
-        loss.backward()
+        loss, q = self.loss_and_grad(batch)
         self.opt.step()
         self.n_updates += 1
         if self.n_updates % self.cfg.target_update == 0:
-            self.q_target.load_state_dict(self.q.state_dict())
+            self.q_target.theta.copy_(self.q.theta)
         self.stats["LossQ"].append(loss.item())
         self.stats["QVals"].append(q.mean().item())
 
@@ -135,7 +242,15 @@ class DQNAgent:
 
     @torch.no_grad()
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        return self.q(torch.as_tensor(obs, dtype=torch.float32)).argmax(dim=1).numpy()
+        return self.q.forward(torch.as_tensor(obs, dtype=torch.float32)).argmax(dim=1).numpy()
+
+
+def make_adam(params, lr: float) -> torch.optim.Adam:
+    """Adam with torch's fused CPU kernel where this torch has it (same math as the plain one)."""
+    try:
+        return torch.optim.Adam(params, lr=lr, fused=True)
+    except (RuntimeError, TypeError):
+        return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
 def make_agent(cfg, observation_space, action_space, seed):
