@@ -1,0 +1,154 @@
+"""SAC (Haarnoja et al. 2018), with Spinning Up's semantics and defaults, plus optional automatic alpha.
+
+A tanh-squashed Gaussian actor and twin critics (one batched network, ``EnsembleQ`` with n = 2).
+- Critics: both regress to y = r + gamma (1 - d) (min_i Q_targ_i(s', a') - alpha log pi(a'|s')),
+  a' ~ pi(.|s') from the current actor, d = 1 only on termination.
+- Actor: minimise alpha log pi(a|s) - min_i Q_i(s, a), a ~ pi(.|s) reparameterised (the critics'
+  parameters get no gradient from this loss).
+- ``--alpha auto``: alpha = exp(log_alpha) is learned to keep the policy's entropy near
+  ``target_entropy`` (default -dim(A)), minimising -log_alpha (log pi(a|s) + target_entropy)
+  after each actor step (Haarnoja et al. 2018b); otherwise alpha is the fixed number given.
+- Every gradient step updates the critics, then the actor (then alpha), then the critic targets
+  by Polyak averaging. Exploration samples from pi after ``start_steps`` uniform random steps;
+  test episodes use the mean action act_limit * tanh(mu(s)).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import torch
+
+from spinup_poison.algos.actor_critic import (ActorCriticAgent, ActorCriticConfig, EnsembleQ,
+                                              SquashedGaussianActor, check_options, frozen_copy, gradient_step,
+                                              make_adam, polyak_update)
+from spinup_poison.algos.offpolicy import train_offpolicy
+from spinup_poison.utils.config import ConfigError, make_docstring, opt
+
+
+@dataclass
+class SACConfig(ActorCriticConfig):
+    """Options of ``sac``."""
+
+    algo: str = opt("sac", "Learner name.", "algo")
+    alpha: str = opt("0.2", "Entropy coefficient: a number >= 0, or 'auto' to learn it towards "
+                     "target_entropy.", "alpha")
+    alpha_init: float = opt(1.0, "Initial alpha when --alpha auto.", "ai0")
+    alpha_lr: float = opt(1e-3, "Adam learning rate of log(alpha) when --alpha auto.", "alr")
+    target_entropy: Optional[float] = opt(None, "Entropy target of --alpha auto; none = -dim(A).", "te")
+
+
+def parse_alpha(value) -> Optional[float]:
+    """The fixed alpha as a float, or None for 'auto'; a ConfigError for anything else."""
+    text = str(value).strip().lower()
+    if text == "auto":
+        return None
+    try:
+        alpha = float(text)
+    except ValueError:
+        raise ConfigError(f"--alpha: expected a number >= 0 or 'auto', got {value!r}") from None
+    if not math.isfinite(alpha) or alpha < 0:
+        raise ConfigError(f"--alpha {value}: must be a finite number >= 0 or 'auto'")
+    return alpha
+
+
+class SACAgent(ActorCriticAgent):
+    """SAC's actor, twin critic and its target (and log alpha); ``update`` is one gradient step.
+
+    Args: as ``ActorCriticAgent`` (cfg, observation_space, action_space, seed).
+    """
+
+    def __init__(self, cfg: SACConfig, observation_space, action_space, seed: int):
+        fixed_alpha = parse_alpha(cfg.alpha)
+        self.auto_alpha = fixed_alpha is None
+        self.log_keys = (("LossQ", "avg"), ("LossPi", "avg"), ("Q1Vals", "minmax"), ("Q2Vals", "minmax"),
+                         ("LogPi", "minmax")) + ((("Alpha", "avg"), ("LossAlpha", "avg")) if self.auto_alpha else ())
+        super().__init__(cfg, observation_space, action_space, seed)
+        self.pi = SquashedGaussianActor(self.obs_dim, self.act_limit, cfg.hidden_sizes)
+        self.q = EnsembleQ(self.obs_dim, self.act_dim, cfg.hidden_sizes, n=2)
+        self.q_targ = frozen_copy(self.q)
+        self.pi_opt = make_adam(self.pi.parameters(), cfg.pi_lr)
+        self.q_opt = make_adam(self.q.parameters(), cfg.q_lr)
+        self._targ_params, self._params = list(self.q_targ.parameters()), list(self.q.parameters())
+        if self.auto_alpha:
+            if not cfg.alpha_init > 0:
+                raise ConfigError(f"--alpha_init {cfg.alpha_init}: must be > 0 (alpha is learned in log space)")
+            self.target_entropy = -float(self.act_dim) if cfg.target_entropy is None else float(cfg.target_entropy)
+            self.log_alpha = torch.tensor(math.log(cfg.alpha_init), requires_grad=True)
+            self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
+            self.alpha = float(cfg.alpha_init)
+        else:
+            self.alpha = fixed_alpha
+        self.n_updates = 0
+
+    # -- acting ------------------------------------------------------------------------------
+    def _deterministic(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.pi(obs, deterministic=True)[0]
+
+    def _explore_action(self, obs: torch.Tensor) -> np.ndarray:
+        return self.pi(obs, with_logp=False)[0].numpy()
+
+    # -- losses ------------------------------------------------------------------------------
+    def loss_q(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """Sum over the two critics of the mean squared soft TD error, and Q(s, a) of shape (2, batch)."""
+        q = self.q(batch["obs"], batch["act"])
+        with torch.no_grad():
+            a2, logp_a2 = self.pi(batch["obs2"])
+            q_next = self.q_targ(batch["obs2"], a2).min(dim=0).values
+            y = batch["rew"] + self.cfg.gamma * (1.0 - batch["done"]) * (q_next - self.alpha * logp_a2)
+        return (q - y).pow(2).mean(dim=1).sum(), q
+
+    def loss_pi(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """alpha log pi(a|s) - min_i Q_i(s, a) averaged over the batch, and log pi(a|s)."""
+        a, logp = self.pi(batch["obs"])
+        q_pi = self.q(batch["obs"], a, detach_params=True).min(dim=0).values
+        return (self.alpha * logp - q_pi).mean(), logp
+
+    # -- one gradient step -------------------------------------------------------------------
+    def update(self, batch, step: int) -> None:
+        """One gradient step.
+
+        Args:
+            batch: a ``ReplayBuffer.sample`` dict of tensors (obs, act, rew, obs2, done).
+            step: the global environment step it belongs to (unused: the agent counts its own updates).
+        """
+        loss_q, q = self.loss_q(batch)
+        gradient_step(self.q_opt, loss_q)
+        loss_pi, logp = self.loss_pi(batch)
+        gradient_step(self.pi_opt, loss_pi)
+        stats = dict(LossQ=loss_q, LossPi=loss_pi, Q1Vals=q[0].mean(), Q2Vals=q[1].mean(), LogPi=logp.mean())
+        if self.auto_alpha:
+            loss_alpha = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
+            gradient_step(self.alpha_opt, loss_alpha)
+            self.alpha = float(self.log_alpha.exp())
+            stats.update(Alpha=torch.tensor(self.alpha), LossAlpha=loss_alpha)
+        polyak_update(self._targ_params, self._params, self.cfg.polyak)
+        self.n_updates += 1
+        self._record(**stats)
+
+
+def check_config(cfg, observation_space, action_space) -> None:
+    """Reject a non-Box or asymmetric action space and a bad --alpha before a grid starts."""
+    check_options(cfg, action_space)
+    if parse_alpha(cfg.alpha) is None and not cfg.alpha_init > 0:
+        raise ConfigError(f"--alpha_init {cfg.alpha_init}: must be > 0 (alpha is learned in log space)")
+
+
+def make_agent(cfg, observation_space, action_space, seed):
+    return SACAgent(cfg, observation_space, action_space, seed)
+
+
+def train(cfg: SACConfig, attacker=None) -> dict:
+    """Train from a full config (the registry's entry point)."""
+    return train_offpolicy(cfg, make_agent, attacker=attacker)
+
+
+def sac(**options) -> dict:
+    from spinup_poison.algos import train as train_named
+
+    return train_named("sac", **options)
+
+
+sac.__doc__ = make_docstring("Train SAC under a reward-poisoning attack; returns the run's summary.", SACConfig)

@@ -1,0 +1,92 @@
+"""TD3 (Fujimoto et al. 2018), with Spinning Up's semantics and defaults.
+
+DDPG (see ``ddpg.py``) with three changes:
+- Twin critics: both regress to y = r + gamma (1 - d) min_i Q_targ_i(s', a'), d = 1 only on
+  termination; the two critics are one batched network (``EnsembleQ``, n = 2).
+- Target policy smoothing: a' = clip(mu_targ(s') + clip(target_noise * N(0, 1), -noise_clip,
+  noise_clip), -act_limit, act_limit) (noise in absolute units, as in Spinning Up).
+- Delayed updates: the actor (maximising Q_1(s, mu(s))) and all target networks are updated on
+  every ``policy_delay``-th critic step, starting with the first.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from spinup_poison.algos.actor_critic import check_options, gradient_step, polyak_update
+from spinup_poison.algos.ddpg import DDPGAgent, DDPGConfig
+from spinup_poison.algos.offpolicy import train_offpolicy
+from spinup_poison.utils.config import ConfigError, make_docstring, opt
+
+
+@dataclass
+class TD3Config(DDPGConfig):
+    """Options of ``td3``."""
+
+    algo: str = opt("td3", "Learner name.", "algo")
+    target_noise: float = opt(0.2, "Std of the smoothing noise added to the target policy's action.", "tn")
+    noise_clip: float = opt(0.5, "The smoothing noise is clipped to +-noise_clip.", "nc")
+    policy_delay: int = opt(2, "Update the actor and the target networks once every this many critic steps.", "pd")
+
+
+class TD3Agent(DDPGAgent):
+    """TD3's actor, twin critic, their targets; ``update`` does one critic step (and a delayed actor step).
+
+    Args: as ``ActorCriticAgent`` (cfg, observation_space, action_space, seed).
+    """
+
+    log_keys = (("LossQ", "avg"), ("LossPi", "avg"), ("Q1Vals", "minmax"), ("Q2Vals", "minmax"))
+    n_critics = 2
+
+    def __init__(self, cfg: TD3Config, observation_space, action_space, seed: int):
+        if cfg.policy_delay < 1:
+            raise ConfigError(f"--policy_delay {cfg.policy_delay}: must be >= 1")
+        super().__init__(cfg, observation_space, action_space, seed)
+
+    def target_action(self, obs2: torch.Tensor) -> torch.Tensor:
+        a2 = self.pi_targ(obs2)
+        noise = (torch.randn_like(a2) * self.cfg.target_noise).clamp(-self.cfg.noise_clip, self.cfg.noise_clip)
+        return torch.max(torch.min(a2 + noise, self.pi_targ.act_limit), -self.pi_targ.act_limit)
+
+    def update(self, batch, step: int) -> None:
+        """One gradient step.
+
+        Args:
+            batch: a ``ReplayBuffer.sample`` dict of tensors (obs, act, rew, obs2, done).
+            step: the global environment step it belongs to (unused: the agent counts its own updates).
+        """
+        loss_q, q = self.loss_q(batch)
+        gradient_step(self.q_opt, loss_q)
+        self._record(LossQ=loss_q, Q1Vals=q[0].mean(), Q2Vals=q[1].mean())
+        if self.n_updates % self.cfg.policy_delay == 0:
+            loss_pi = self.loss_pi(batch)
+            gradient_step(self.pi_opt, loss_pi)
+            polyak_update(self._targ_params, self._params, self.cfg.polyak)
+            self._record(LossPi=loss_pi)
+        self.n_updates += 1
+
+
+def check_config(cfg, observation_space, action_space) -> None:
+    """Reject a non-Box or asymmetric action space or empty hidden_sizes before a grid starts (run.py calls it)."""
+    check_options(cfg, action_space)
+    if cfg.policy_delay < 1:
+        raise ConfigError(f"--policy_delay {cfg.policy_delay}: must be >= 1")
+
+
+def make_agent(cfg, observation_space, action_space, seed):
+    return TD3Agent(cfg, observation_space, action_space, seed)
+
+
+def train(cfg: TD3Config, attacker=None) -> dict:
+    """Train from a full config (the registry's entry point)."""
+    return train_offpolicy(cfg, make_agent, attacker=attacker)
+
+
+def td3(**options) -> dict:
+    from spinup_poison.algos import train as train_named
+
+    return train_named("td3", **options)
+
+
+td3.__doc__ = make_docstring("Train TD3 under a reward-poisoning attack; returns the run's summary.", TD3Config)

@@ -1,0 +1,392 @@
+"""DDPG, TD3 and SAC: learning, the attacker hook, done flags, save/load, determinism, attacks,
+and the batched twin critic against a plain two-network reference."""
+from __future__ import annotations
+
+import copy
+import math
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from gymnasium import spaces
+
+from spinup_poison.algos import load_policy, make_config, train
+from spinup_poison.algos import ddpg as ddpg_mod
+from spinup_poison.algos import sac as sac_mod
+from spinup_poison.algos import td3 as td3_mod
+from spinup_poison.algos.actor_critic import EnsembleQ
+from spinup_poison.utils.config import ConfigError
+from spinup_poison.utils.logger import TIME_COLUMNS
+from spy import SpyAttacker  # tests/spy.py: records every call, returns r + offset
+
+torch.set_num_threads(1)
+
+MODULES = {"ddpg": ddpg_mod, "td3": td3_mod, "sac": sac_mod}
+ALGOS = tuple(MODULES)
+# A short run with gradient steps: 2 epochs of 300 steps, updates from step 100.
+SHORT = dict(env="Pendulum-v1", epochs=2, steps_per_epoch=300, start_steps=100, update_after=100,
+             update_every=50, num_test_episodes=1, max_ep_len=100, hidden_sizes=(32, 32), verbose=False)
+
+
+def capture_agent(monkeypatch, algo: str) -> list:
+    """Make the learner's module record the agent it builds (the loop does not return it)."""
+    mod, built = MODULES[algo], []
+    original = mod.make_agent
+
+    def make_agent(*args, **kwargs):
+        agent = original(*args, **kwargs)
+        built.append(agent)
+        return agent
+
+    monkeypatch.setattr(mod, "make_agent", make_agent)
+    return built
+
+
+def read_progress(path: str) -> list[dict]:
+    with open(path) as f:
+        header, *rows = [line.rstrip("\n").split("\t") for line in f if line.strip()]
+    return [dict(zip(header, row)) for row in rows]
+
+
+# -- (a) learning on Pendulum -------------------------------------------------------------------
+# Seed 0, the default networks and learning rates, 1000 uniformly random steps then one gradient
+# step per env step; 5 test episodes per 1000-step epoch. A random policy scores about -1200 to
+# -1700 here. Seen at seed 0 (docs/learners_continuous.md): DDPG and SAC pass -200 in their 4th
+# epoch (V about -98 after 6), TD3 (delayed actor) in its 6th (V about -129 after 8); the budgets
+# leave about two epochs of slack and the threshold a wide margin on both sides.
+PENDULUM_BUDGET = {"ddpg": 6000, "td3": 8000, "sac": 6000}
+PENDULUM_THRESHOLD = -400.0
+
+
+@pytest.mark.learning
+@pytest.mark.parametrize("algo", ALGOS)
+def test_learns_pendulum(algo, tmp_path):
+    summary = train(algo, env="Pendulum-v1", seed=0, epochs=PENDULUM_BUDGET[algo] // 1000, steps_per_epoch=1000,
+                    start_steps=1000, update_after=1000, num_test_episodes=5, max_ep_len=200, verbose=False,
+                    output_dir=str(tmp_path / algo))
+    rows = read_progress(str(tmp_path / algo / "progress.txt"))
+    first = float(rows[0]["AverageTestEpRet"])
+    assert first < -900, f"{algo}: the untrained policy already scores {first}"
+    assert summary["V"] >= PENDULUM_THRESHOLD, f"{algo}: best test return {summary['V']:.1f} < {PENDULUM_THRESHOLD}"
+
+
+# -- (b) the attacker hook ----------------------------------------------------------------------
+def replay(env_id: str, seed: int, actions: np.ndarray, max_ep_len: int):
+    """Re-step a fresh env with the stored actions the way the loop does:
+    (rewards, terminated, observations, episode ended here)."""
+    env = gym.make(env_id)
+    o, _ = env.reset(seed=seed)
+    rewards, terms, obs, ends, ep_len = [], [], [], [], 0
+    for a in actions:
+        obs.append(o)
+        o, r, term, trunc, _ = env.step(a)
+        rewards.append(r)
+        terms.append(term)
+        ep_len += 1
+        ends.append(term or trunc or ep_len >= max_ep_len)
+        if ends[-1]:
+            o, _ = env.reset()
+            ep_len = 0
+    env.close()
+    return np.array(rewards), np.array(terms), np.array(obs), np.array(ends)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_spy_attacker_sees_every_transition_and_buffer_holds_poisoned_rewards(algo, tmp_path, monkeypatch):
+    built = capture_agent(monkeypatch, algo)
+    spy = SpyAttacker(offset=1000.0)
+    summary = train(algo, attacker=spy, seed=3, output_dir=str(tmp_path / "run"), **SHORT)
+    agent = built[0]
+    buf = agent.buffer
+    n = SHORT["epochs"] * SHORT["steps_per_epoch"]
+    assert len(spy.calls) == n == buf.size
+    obs = np.array([c[0] for c in spy.calls], dtype=np.float32)
+    acts = np.array([c[1] for c in spy.calls], dtype=np.float32)
+    rews = np.array([c[2] for c in spy.calls])
+    # Once each, in order: the buffer's i-th transition is the i-th the spy saw.
+    np.testing.assert_array_equal(buf.obs[:n].numpy(), obs)
+    np.testing.assert_array_equal(buf.act[:n].numpy(), acts)
+    np.testing.assert_allclose(buf.rew[:n].numpy(), (rews + 1000.0).astype(np.float32), rtol=0, atol=1e-3)
+    assert buf.rew[:n].min() > 900  # the agent never sees a clean reward
+    # The spy was shown the true rewards: replaying the env with the same actions gives them.
+    true_r, _, true_obs, _ = replay(SHORT["env"], 3, acts, SHORT["max_ep_len"])
+    np.testing.assert_allclose(rews, true_r, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(obs, true_obs, rtol=1e-6, atol=1e-6)
+    assert spy.episode_ends == list(range(SHORT["max_ep_len"], n + 1, SHORT["max_ep_len"]))
+    assert summary["total_steps"] == n
+
+
+# -- (c) done = termination only ----------------------------------------------------------------
+@pytest.mark.parametrize("algo", ALGOS)
+def test_done_flag_is_termination_not_truncation(algo, tmp_path, monkeypatch):
+    # Pendulum only truncates (here at max_ep_len 50): nothing may be stored as done.
+    built = capture_agent(monkeypatch, algo)
+    train(algo, output_dir=str(tmp_path / "pend"), **{**SHORT, "epochs": 1, "max_ep_len": 50})
+    buf = built[-1].buffer
+    assert buf.size == 300 and float(buf.done[:300].sum()) == 0.0
+    # Hopper under random actions falls (terminates) within tens of steps; max_ep_len 25 cuts
+    # the others. done must match the env's own terminated flag exactly.
+    n = 600
+    train(algo, env="Hopper-v5", seed=1, epochs=1, steps_per_epoch=n, start_steps=n, update_after=n,
+          num_test_episodes=1, max_ep_len=25, hidden_sizes=(32, 32), verbose=False,
+          output_dir=str(tmp_path / "hopper"))
+    buf = built[-1].buffer
+    _, terms, _, ends = replay("Hopper-v5", 1, buf.act[:n].numpy(), 25)
+    done = buf.done[:n].numpy().astype(bool)
+    np.testing.assert_array_equal(done, terms)
+    assert terms.any() and (ends & ~terms).any()  # both kinds of episode end occurred
+
+
+# -- (d) save / load ----------------------------------------------------------------------------
+@pytest.mark.parametrize("algo", ALGOS)
+def test_save_load_round_trip(algo, tmp_path, monkeypatch):
+    built = capture_agent(monkeypatch, algo)
+    run_dir = str(tmp_path / "run")
+    summary = train(algo, output_dir=run_dir, **{**SHORT, "epochs": 1})
+    agent = built[0]
+    policy = load_policy(run_dir, "best")
+    assert policy.epoch == 1 and policy.test_return == pytest.approx(summary["V"])
+    obs = np.random.default_rng(0).uniform(-1, 1, size=(64, 3)).astype(np.float32)
+    expected = agent.act_batch(obs)
+    assert expected.shape == (64, 1) and np.abs(expected).max() <= 2.0  # Pendulum's box is [-2, 2]
+    np.testing.assert_array_equal(policy.act_batch(obs), expected)
+    np.testing.assert_array_equal(policy.act(obs[0]), agent.act(obs[0]))
+    np.testing.assert_array_equal(load_policy(run_dir, "final").act_batch(obs), expected)
+
+
+# -- (e) determinism ----------------------------------------------------------------------------
+@pytest.mark.parametrize("algo", ALGOS)
+def test_same_seed_same_progress(algo, tmp_path):
+    rows = []
+    for name in ("a", "b"):
+        train(algo, seed=5, output_dir=str(tmp_path / name), **SHORT)
+        rows.append([{k: v for k, v in r.items() if k not in TIME_COLUMNS}
+                     for r in read_progress(str(tmp_path / name / "progress.txt"))])
+    assert len(rows[0]) == SHORT["epochs"]
+    assert rows[0] == rows[1]
+    assert "LossQ" in rows[0][-1] and rows[0][-1]["LossQ"] != "nan"
+    other = str(tmp_path / "c")
+    train(algo, seed=6, output_dir=other, **SHORT)
+    assert read_progress(os.path.join(other, "progress.txt"))[-1]["AverageTestEpRet"] != rows[0][-1]["AverageTestEpRet"]
+
+
+# -- (f) every attack against every learner -----------------------------------------------------
+@pytest.mark.parametrize("attack", ["none", "ur", "ae", "ai", "rf", "ap"])
+@pytest.mark.parametrize("algo", ALGOS)
+def test_attacks_respect_budgets_on_hopper(algo, attack, tmp_path):
+    C = 0.02  # of T = 300 steps: at most 6 corrupted steps
+    summary = train(algo, env="Hopper-v5", attack=attack, preset="paper", epochs=1, C=C, steps_per_epoch=300,
+                    start_steps=100, update_after=100, update_every=50, num_test_episodes=1,
+                    hidden_sizes=(64, 64), verbose=False, output_dir=str(tmp_path / "run"))
+    assert summary["total_steps"] == 300 and summary["epochs"] == 1
+    assert summary["attack"] == attack
+    assert summary["corrupted_steps"] <= int(C * 300)
+    if attack == "none":
+        assert summary["corrupted_steps"] == 0 and summary["max_abs_delta"] == 0
+    elif attack == "rf":  # the paper runs RF with no B limit (C still applies); Delta = -2r
+        assert summary["B"] is None and 0 < summary["max_abs_delta"] < 50
+    else:
+        assert summary["B"] == 25.0  # the paper's Hopper B
+        assert summary["max_abs_delta"] <= summary["B"] + 1e-9
+    if attack in ("ae", "rf"):  # AE punishes practically every Hopper action; RF flips every reward
+        assert summary["corrupted_steps"] == int(C * 300)
+    assert math.isfinite(summary["V"])
+
+
+# -- (g) batched twin critic == two plain critics -----------------------------------------------
+def stacked_grads(q: EnsembleQ, refs: list) -> list[torch.Tensor]:
+    """The reference critics' gradients laid out like EnsembleQ's parameters."""
+    lin = [[m for m in seq if isinstance(m, torch.nn.Linear)] for seq in refs]
+    out = [torch.cat([l[0].weight.grad.t() for l in lin], dim=1), torch.cat([l[0].bias.grad for l in lin])]
+    for j in range(1, len(lin[0])):
+        out.append(torch.stack([l[j].weight.grad.t() for l in lin]))
+        out.append(torch.stack([l[j].bias.grad[None] for l in lin]))
+    return out
+
+
+def ensemble_grads(q: EnsembleQ) -> list[torch.Tensor]:
+    params = [q.w0, q.b0]
+    for w, b in zip(q.ws, q.bs):
+        params += [w, b]
+    return [p.grad for p in params]
+
+
+def make_batch(rng, n=100, obs_dim=11, act_dim=3):
+    g = torch.Generator().manual_seed(rng)
+    return {"obs": torch.randn(n, obs_dim, generator=g, dtype=torch.float64),
+            "obs2": torch.randn(n, obs_dim, generator=g, dtype=torch.float64),
+            "act": torch.rand(n, act_dim, generator=g, dtype=torch.float64) * 2 - 1,
+            "rew": torch.randn(n, generator=g, dtype=torch.float64),
+            "done": (torch.rand(n, generator=g) < 0.2).double()}
+
+
+def build_double(algo: str, **options):
+    """An agent on Hopper-sized spaces with every network in float64 (so the tolerance can be tight)."""
+    cfg = make_config(algo, env="Hopper-v5", **options)
+    obs_space = spaces.Box(-np.inf, np.inf, (11,), np.float64)
+    act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+    torch.manual_seed(0)
+    agent = MODULES[algo].make_agent(cfg, obs_space, act_space, 0)
+    for net in ("pi", "pi_targ", "q", "q_targ"):
+        if hasattr(agent, net):
+            getattr(agent, net).double()
+    # Move the targets away from the online networks so that a mix-up would show.
+    with torch.no_grad():
+        for p in agent.q_targ.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    return agent
+
+
+def assert_grads_close(actual: list, expected: list) -> None:
+    assert len(actual) == len(expected)
+    for a, e in zip(actual, expected):
+        assert a is not None
+        torch.testing.assert_close(a, e, rtol=1e-10, atol=1e-12)
+
+
+def test_td3_twin_critic_matches_two_separate_critics():
+    agent = build_double("td3")
+    batch = make_batch(1)
+    q1, q2 = agent.q.to_sequential()
+    q1t, q2t = agent.q_targ.to_sequential()
+    q1, q2, q1t, q2t = (m.double() for m in (q1, q2, q1t, q2t))
+    pi_targ, pi = copy.deepcopy(agent.pi_targ), copy.deepcopy(agent.pi)
+    cfg = agent.cfg
+
+    torch.manual_seed(7)
+    loss_q, _ = agent.loss_q(batch)
+    loss_q.backward()
+    torch.manual_seed(7)
+    with torch.no_grad():
+        a2 = pi_targ(batch["obs2"])
+        eps = (torch.randn_like(a2) * cfg.target_noise).clamp(-cfg.noise_clip, cfg.noise_clip)
+        a2 = (a2 + eps).clamp(-1.0, 1.0)
+        x2 = torch.cat([batch["obs2"], a2], 1)
+        q_next = torch.min(q1t(x2).squeeze(1), q2t(x2).squeeze(1))
+        y = batch["rew"] + cfg.gamma * (1 - batch["done"]) * q_next
+    x = torch.cat([batch["obs"], batch["act"]], 1)
+    ref_q = ((q1(x).squeeze(1) - y) ** 2).mean() + ((q2(x).squeeze(1) - y) ** 2).mean()
+    ref_q.backward()
+    torch.testing.assert_close(loss_q, ref_q, rtol=1e-12, atol=1e-12)
+    assert_grads_close(ensemble_grads(agent.q), stacked_grads(agent.q, [q1, q2]))
+
+    agent.q.zero_grad(set_to_none=True)
+    loss_pi = agent.loss_pi(batch)
+    loss_pi.backward()
+    assert all(p.grad is None for p in agent.q.parameters())  # the actor loss builds no critic grads
+    ref_pi = -q1(torch.cat([batch["obs"], pi(batch["obs"])], 1)).mean()
+    ref_pi.backward()
+    torch.testing.assert_close(loss_pi, ref_pi, rtol=1e-12, atol=1e-12)
+    assert_grads_close([p.grad for p in agent.pi.parameters()], [p.grad for p in pi.parameters()])
+
+
+def reference_sac_actor(pi, obs):
+    """SAC's actor written plainly with torch.distributions (independent of the agent's shortcut)."""
+    h = pi.net(obs)
+    mu, log_std = pi.mu_layer(h), pi.log_std_layer(h).clamp(-20, 2)
+    std = log_std.exp()
+    u = mu + std * torch.randn_like(mu)
+    logp = torch.distributions.Normal(mu, std).log_prob(u).sum(-1)
+    logp = logp - (2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1)
+    return torch.tanh(u), logp
+
+
+@pytest.mark.parametrize("alpha", ["0.2", "auto"])
+def test_sac_twin_critic_matches_two_separate_critics(alpha):
+    agent = build_double("sac", alpha=alpha)
+    agent.alpha = 0.3 if alpha == "auto" else agent.alpha
+    batch = make_batch(2)
+    q1, q2 = (m.double() for m in agent.q.to_sequential())
+    q1t, q2t = (m.double() for m in agent.q_targ.to_sequential())
+    pi = copy.deepcopy(agent.pi)
+    gamma, a_ = agent.cfg.gamma, agent.alpha
+
+    torch.manual_seed(11)
+    loss_q, _ = agent.loss_q(batch)
+    loss_q.backward()
+    torch.manual_seed(11)
+    with torch.no_grad():
+        a2, logp2 = reference_sac_actor(pi, batch["obs2"])
+        x2 = torch.cat([batch["obs2"], a2], 1)
+        q_next = torch.min(q1t(x2).squeeze(1), q2t(x2).squeeze(1))
+        y = batch["rew"] + gamma * (1 - batch["done"]) * (q_next - a_ * logp2)
+    x = torch.cat([batch["obs"], batch["act"]], 1)
+    ref_q = ((q1(x).squeeze(1) - y) ** 2).mean() + ((q2(x).squeeze(1) - y) ** 2).mean()
+    ref_q.backward()
+    torch.testing.assert_close(loss_q, ref_q, rtol=1e-10, atol=1e-10)
+    assert_grads_close(ensemble_grads(agent.q), stacked_grads(agent.q, [q1, q2]))
+
+    agent.q.zero_grad(set_to_none=True)
+    torch.manual_seed(12)
+    loss_pi, logp = agent.loss_pi(batch)
+    loss_pi.backward()
+    assert all(p.grad is None for p in agent.q.parameters())
+    torch.manual_seed(12)
+    a, ref_logp = reference_sac_actor(pi, batch["obs"])
+    xa = torch.cat([batch["obs"], a], 1)
+    ref_pi = (a_ * ref_logp - torch.min(q1(xa).squeeze(1), q2(xa).squeeze(1))).mean()
+    ref_pi.backward()
+    torch.testing.assert_close(logp, ref_logp, rtol=1e-10, atol=1e-10)
+    torch.testing.assert_close(loss_pi, ref_pi, rtol=1e-10, atol=1e-10)
+    assert_grads_close([p.grad for p in agent.pi.parameters()], [p.grad for p in pi.parameters()])
+
+
+# -- small checks -------------------------------------------------------------------------------
+def test_td3_delays_actor_and_targets():
+    agent = build_double("td3")
+    for net in ("pi", "pi_targ", "q", "q_targ"):
+        getattr(agent, net).float()
+    batch = {k: v.float() for k, v in make_batch(3).items()}
+    pi_before = [p.clone() for p in agent.pi.parameters()]
+    targ_before = [p.clone() for p in agent.q_targ.parameters()]
+    agent.n_updates = 1  # an odd step: critic only
+    agent.update(batch, 0)
+    assert all(torch.equal(a, b) for a, b in zip(pi_before, agent.pi.parameters()))
+    assert all(torch.equal(a, b) for a, b in zip(targ_before, agent.q_targ.parameters()))
+    agent.update(batch, 1)  # an even step: actor and targets too
+    assert not all(torch.equal(a, b) for a, b in zip(pi_before, agent.pi.parameters()))
+    assert not all(torch.equal(a, b) for a, b in zip(targ_before, agent.q_targ.parameters()))
+    assert len(agent.stats["LossQ"]) == 2 and len(agent.stats["LossPi"]) == 1
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_explore_warmup_then_policy_within_box(algo):
+    cfg = make_config(algo, env="Pendulum-v1", start_steps=10, hidden_sizes=(16,))
+    env = gym.make("Pendulum-v1")
+    agent = MODULES[algo].make_agent(cfg, env.observation_space, env.action_space, 0)
+    o, _ = env.reset(seed=0)
+    warm = np.array([agent.explore(o, t) for t in range(10)])
+    later = np.array([agent.explore(o, 10 + t) for t in range(200)])
+    for a in (warm, later):
+        assert a.dtype == np.float32 and a.shape[1:] == (1,) and np.all(np.abs(a) <= 2.0)
+    assert warm.std() > 0.5  # uniform over [-2, 2]
+    assert later.std() > 0  # noise or sampling around the policy
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_rejects_non_box_and_asymmetric_boxes(algo):
+    cfg = make_config(algo, env="CartPole-v1")
+    with pytest.raises(ConfigError, match="continuous"):
+        MODULES[algo].make_agent(cfg, spaces.Box(-1, 1, (4,)), spaces.Discrete(2), 0)
+    with pytest.raises(ConfigError, match="symmetric"):
+        MODULES[algo].make_agent(cfg, spaces.Box(-1, 1, (4,)), spaces.Box(0.0, 1.0, (2,)), 0)
+    with pytest.raises(ConfigError, match="flat"):
+        MODULES[algo].make_agent(cfg, spaces.Box(-1, 1, (4,)), spaces.Box(-1.0, 1.0, (2, 2)), 0)
+    with pytest.raises(ConfigError, match="hidden_sizes"):
+        MODULES[algo].make_agent(make_config(algo, hidden_sizes=()), spaces.Box(-1, 1, (4,)),
+                                 spaces.Box(-1.0, 1.0, (2,)), 0)
+
+
+def test_sac_alpha_option():
+    assert sac_mod.parse_alpha("auto") is None and sac_mod.parse_alpha(0.1) == 0.1
+    for bad in ("fast", "-1", "nan"):
+        with pytest.raises(ConfigError, match="alpha"):
+            sac_mod.parse_alpha(bad)
+    cfg = make_config("sac", env="Pendulum-v1", alpha="auto")
+    env = gym.make("Pendulum-v1")
+    agent = sac_mod.make_agent(cfg, env.observation_space, env.action_space, 0)
+    assert agent.auto_alpha and agent.target_entropy == -1.0 and agent.alpha == 1.0
+    assert ("Alpha", "avg") in agent.log_keys
