@@ -2,6 +2,7 @@
 import sys
 
 from common import parse_out  # noqa: F401  (puts the repo on sys.path)
+
 from spinup_poison.run import main
 
 if __name__ == "__main__":

@@ -6,8 +6,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-
 from common import load_config, parse_out, runs_by_variant
+
 from spinup_poison.utils.logger import read_progress
 
 

@@ -3,7 +3,6 @@ import sys
 from collections import defaultdict
 
 import numpy as np
-
 from common import load_config, load_summary, parse_out, runs_by_variant
 
 

@@ -19,9 +19,13 @@ import dataclasses
 import difflib
 import os
 import sys
-import typing
 
-from spinup_poison.utils.config import ConfigError, field_docs, parse_value, resolved_hints
+from spinup_poison.utils.config import (
+    ConfigError,
+    field_docs,
+    parse_value,
+    resolved_hints,
+)
 
 GRID_FLAGS = {
     "workers": "Run this many grid runs in parallel processes (one torch thread each).",
@@ -71,10 +75,8 @@ def check_env_id(env_id: str) -> None:
 
 
 def algo_help(algo: str) -> str:
-    from spinup_poison.algos import config_class
+    from spinup_poison.algos import ALGOS, config_class
     from spinup_poison.utils.config import AttackConfig, RunConfig
-
-    from spinup_poison.algos import ALGOS
 
     cls = config_class(algo)
     fixed = ALGOS[algo][2]
@@ -128,7 +130,6 @@ def validate_runs(algo: str, runs) -> None:
 
     checked_envs = set()
     for run in runs:
-        env_id = run.options.get("env")
         cfg = make_config(algo, **{**run.options, "output_dir": run.output_dir})
         if cfg.env not in checked_envs:
             check_env_id(cfg.env)
@@ -160,12 +161,18 @@ def _module_name(algo: str) -> str:
 def main_algo(algo: str, argv: list[str]) -> int:
     from spinup_poison.user_config import DEFAULT_WORKERS
     from spinup_poison.utils.files import atomic_write_json
-    from spinup_poison.utils.run_utils import expand_grid, format_table, run_grid, summarize
+    from spinup_poison.utils.run_utils import (
+        expand_grid,
+        format_table,
+        run_grid,
+        summarize,
+    )
 
     if "--help" in argv or "-h" in argv:
         print(algo_help(algo))
         return 0
     options, grid, short = parse_algo_args(algo, argv)
+    output_dir = options.pop("output_dir", [])
     exp_name = options.pop("exp_name", [""])
     data_dir = options.pop("data_dir", [""])
     if len(exp_name) > 1 or len(data_dir) > 1:
@@ -185,6 +192,11 @@ def main_algo(algo: str, argv: list[str]) -> int:
         verbose = len(runs) == 1
         for run in runs:
             run.options["verbose"] = verbose
+    if output_dir:
+        if len(runs) != 1 or len(output_dir) != 1:
+            raise ConfigError("--output_dir names the directory of a single run; for a grid use "
+                              "--exp_name and --data_dir")
+        runs[0].output_dir = output_dir[0]
     for run in runs:
         run.options["output_dir"] = run.output_dir
     validate_runs(algo, runs)
@@ -196,14 +208,17 @@ def main_algo(algo: str, argv: list[str]) -> int:
     results = run_grid(algo, runs, workers=workers)
     table = summarize(runs, results)
     root = os.path.dirname(runs[0].output_dir)
-    atomic_write_json(os.path.join(root, "grid_summary.json"), table)
     print("\n" + format_table(table), flush=True)
-    print(f"\nV = best epoch's mean test return (clean env); per-variant table saved to {root}/grid_summary.json")
+    if output_dir:  # one run at an explicit place: its summary.json is the record
+        print(f"\nV = best epoch's mean test return (clean env); summary in {runs[0].output_dir}/summary.json")
+    else:
+        atomic_write_json(os.path.join(root, "grid_summary.json"), table)
+        print(f"\nV = best epoch's mean test return (clean env); per-variant table saved to {root}/grid_summary.json")
     return 1 if any(r is None for r in results) else 0
 
 
 def main(argv=None) -> int:
-    from spinup_poison.algos import ALGOS, available_algos
+    from spinup_poison.algos import available_algos
 
     argv = list(sys.argv[1:] if argv is None else argv)
     try:

@@ -6,7 +6,14 @@ from gymnasium import spaces
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spinup_poison.attacks import STRATEGIES, ActionDistance, Attacker, HardBudget, RandomTargetPolicy, RewardPoisoning
+from spinup_poison.attacks import (
+    STRATEGIES,
+    ActionDistance,
+    Attacker,
+    HardBudget,
+    RandomTargetPolicy,
+    RewardPoisoning,
+)
 from spinup_poison.attacks.budget import E_RTOL
 from spinup_poison.attacks.strategies import Strategy
 

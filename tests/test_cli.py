@@ -63,8 +63,9 @@ def test_error_has_no_traceback_in_a_real_process(tmp_path):
 
 
 def test_help_lists_every_option(capsys):
-    from spinup_poison.algos import config_class
     import dataclasses
+
+    from spinup_poison.algos import config_class
 
     assert main(["duel", "--help"]) == 0
     out = capsys.readouterr().out

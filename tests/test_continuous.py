@@ -12,15 +12,15 @@ import pytest
 import torch
 import torch.nn.functional as F
 from gymnasium import spaces
+from spy import SpyAttacker  # tests/spy.py: records every call, returns r + offset
 
-from spinup_poison.algos import load_policy, make_config, train
 from spinup_poison.algos import ddpg as ddpg_mod
+from spinup_poison.algos import load_policy, make_config, train
 from spinup_poison.algos import sac as sac_mod
 from spinup_poison.algos import td3 as td3_mod
 from spinup_poison.algos.actor_critic import EnsembleQ
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.logger import TIME_COLUMNS
-from spy import SpyAttacker  # tests/spy.py: records every call, returns r + offset
 
 torch.set_num_threads(1)
 
@@ -32,16 +32,19 @@ SHORT = dict(env="Pendulum-v1", epochs=2, steps_per_epoch=300, start_steps=100, 
 
 
 def capture_agent(monkeypatch, algo: str) -> list:
-    """Make the learner's module record the agent it builds (the loop does not return it)."""
-    mod, built = MODULES[algo], []
-    original = mod.make_agent
+    """Record the agent the off-policy loop builds (the loop does not return it)."""
+    import spinup_poison.algos.offpolicy as off
 
-    def make_agent(*args, **kwargs):
-        agent = original(*args, **kwargs)
-        built.append(agent)
-        return agent
+    built, original = [], off.train_offpolicy
 
-    monkeypatch.setattr(mod, "make_agent", make_agent)
+    def train_offpolicy(cfg, make_agent, attacker=None):
+        def recording_make_agent(*args, **kwargs):
+            built.append(make_agent(*args, **kwargs))
+            return built[-1]
+
+        return original(cfg, recording_make_agent, attacker=attacker)
+
+    monkeypatch.setattr(off, "train_offpolicy", train_offpolicy)
     return built
 
 

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 import torch
+from spy import SpyAttacker
 
 from spinup_poison.algos import load_policy, make_config, train
 from spinup_poison.algos.dqn import DQNAgent
 from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
-from spy import SpyAttacker
 
 
 @pytest.mark.learning

@@ -47,7 +47,7 @@ def test_dqn_flat_update_matches_autograd(algo, huber, hidden):
     # Gradients, mapped back to the reference's parameter layout.
     grads = type(agent.q).__new__(type(agent.q))
     grads.__dict__.update(agent.q.__dict__)
-    grads.layers = [(gW, gb) for gW, gb in _grad_views(agent)]
+    grads.layers = agent.grad_views
     sd = grads.state_dict()
     for name, p in ref.named_parameters():
         torch.testing.assert_close(sd[name], p.grad, rtol=1e-5, atol=1e-6, msg=name)
@@ -58,14 +58,6 @@ def test_dqn_flat_update_matches_autograd(algo, huber, hidden):
     agent.opt.step()
     for name, w in agent.q.state_dict().items():
         torch.testing.assert_close(w, dict(ref.named_parameters())[name].detach(), rtol=1e-5, atol=2e-5)
-
-
-def _grad_views(agent):
-    grad, k = agent.param.grad, 0
-    for W, b in agent.q.layers:
-        i, o = W.shape
-        yield grad[k:k + i * o].view(i, o), grad[k + i * o:k + i * o + o]
-        k += i * o + o
 
 
 def test_dqn_numpy_acting_matches_network():

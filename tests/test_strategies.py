@@ -9,8 +9,16 @@ from gymnasium import spaces
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from spinup_poison.attacks import (ActionDistance, Attacker, HardBudget, RandomTargetPolicy, SavedTargetPolicy,
-                                   STRATEGIES, TargetPolicy, max_action_distance)
+from spinup_poison.attacks import (
+    STRATEGIES,
+    ActionDistance,
+    Attacker,
+    HardBudget,
+    RandomTargetPolicy,
+    SavedTargetPolicy,
+    TargetPolicy,
+    max_action_distance,
+)
 
 torch.set_num_threads(1)
 B = 5.0

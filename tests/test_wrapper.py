@@ -5,7 +5,12 @@ import pytest
 import torch
 from gymnasium.vector import AutoresetMode
 
-from spinup_poison.attacks import RewardPoisoning, RewardPoisoningVector, build_attacker, slot_counter
+from spinup_poison.attacks import (
+    RewardPoisoning,
+    RewardPoisoningVector,
+    build_attacker,
+    slot_counter,
+)
 from spinup_poison.utils.config import AttackConfig
 
 torch.set_num_threads(1)

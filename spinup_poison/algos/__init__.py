@@ -10,7 +10,6 @@ import dataclasses
 import importlib
 import os
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 import torch

@@ -17,7 +17,7 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
-from typing import Optional, Sequence, Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 import torch
@@ -25,6 +25,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 from gymnasium import spaces
 
+from spinup_poison.algos.nets import make_adam, mlp  # noqa: F401 (re-exported)
 from spinup_poison.algos.offpolicy import OffPolicyConfig
 from spinup_poison.utils.config import ConfigError, opt
 
@@ -82,20 +83,6 @@ def check_options(cfg, action_space) -> np.ndarray:
 
 
 # -- networks --------------------------------------------------------------------------------
-def mlp(sizes: Sequence[int], output_activation=nn.Identity) -> nn.Sequential:
-    """Linear layers with ReLU between them and ``output_activation`` after the last.
-
-    Args:
-        sizes: layer widths, input first, output last.
-        output_activation: module class applied to the output.
-    """
-    layers = []
-    for j in range(len(sizes) - 1):
-        act = nn.ReLU if j < len(sizes) - 2 else output_activation
-        layers += [nn.Linear(sizes[j], sizes[j + 1]), act()]
-    return nn.Sequential(*layers)
-
-
 class DeterministicActor(nn.Module):
     """mu(s) = act_limit * tanh(MLP(s)).
 
@@ -228,20 +215,6 @@ class EnsembleQ(nn.Module):
 
 
 # -- update helpers --------------------------------------------------------------------------
-def make_adam(params, lr: float) -> torch.optim.Adam:
-    """Adam with the fused kernel (about 2x faster than foreach on CPU here), foreach where unavailable.
-
-    Args:
-        params: the parameters to optimise.
-        lr: learning rate.
-    """
-    params = list(params)
-    try:
-        return torch.optim.Adam(params, lr=lr, fused=True)
-    except (RuntimeError, TypeError, ValueError):
-        return torch.optim.Adam(params, lr=lr, foreach=True)
-
-
 def frozen_copy(module: nn.Module) -> nn.Module:
     """A target network: a copy of ``module`` that never requires gradients.
 

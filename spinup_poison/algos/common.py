@@ -8,8 +8,7 @@ from __future__ import annotations
 import os
 import random
 import time
-from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -19,9 +18,23 @@ from spinup_poison.attacks import build_attacker
 from spinup_poison.attacks.attacker import MAX_KEYS, SUM_KEYS
 from spinup_poison.user_config import DEFAULT_DATA_DIR
 from spinup_poison.utils import mpi
-from spinup_poison.utils.config import opt, to_jsonable
+from spinup_poison.utils.config import make_docstring, to_jsonable
 from spinup_poison.utils.files import atomic_torch_save, atomic_write_json
 from spinup_poison.utils.logger import EpochLogger, Progress
+
+
+def user_function(name: str, config_cls, summary: str) -> Callable:
+    """The function users call for learner ``name`` (``td3(env=..., attack=...)``), documented
+    field by field from its config class."""
+
+    def run(**options) -> dict:
+        from spinup_poison.algos import train
+
+        return train(name, **options)
+
+    run.__name__ = run.__qualname__ = name
+    run.__doc__ = make_docstring(summary, config_cls)
+    return run
 
 
 def make_env(env_id: str) -> gym.Env:

@@ -15,11 +15,20 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from spinup_poison.algos.actor_critic import (ActorCriticAgent, ActorCriticConfig, DeterministicActor,
-                                              EnsembleQ, check_options, frozen_copy, gradient_step, make_adam,
-                                              polyak_update)
-from spinup_poison.algos.offpolicy import train_offpolicy
-from spinup_poison.utils.config import make_docstring, opt
+from spinup_poison.algos.actor_critic import (
+    ActorCriticAgent,
+    ActorCriticConfig,
+    DeterministicActor,
+    EnsembleQ,
+    check_options,
+    frozen_copy,
+    gradient_step,
+    make_adam,
+    polyak_update,
+)
+from spinup_poison.algos.common import user_function
+from spinup_poison.algos.offpolicy import entry_points
+from spinup_poison.utils.config import opt
 
 
 @dataclass
@@ -103,19 +112,7 @@ def check_config(cfg, observation_space, action_space) -> None:
     check_options(cfg, action_space)
 
 
-def make_agent(cfg, observation_space, action_space, seed):
-    return DDPGAgent(cfg, observation_space, action_space, seed)
+make_agent, train = entry_points(DDPGAgent)
 
 
-def train(cfg: DDPGConfig, attacker=None) -> dict:
-    """Train from a full config (the registry's entry point)."""
-    return train_offpolicy(cfg, make_agent, attacker=attacker)
-
-
-def ddpg(**options) -> dict:
-    from spinup_poison.algos import train as train_named
-
-    return train_named("ddpg", **options)
-
-
-ddpg.__doc__ = make_docstring("Train DDPG under a reward-poisoning attack; returns the run's summary.", DDPGConfig)
+ddpg = user_function("ddpg", DDPGConfig, "Train DDPG under a reward-poisoning attack; returns the run's summary.")

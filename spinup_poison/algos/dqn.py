@@ -17,16 +17,10 @@ import torch
 import torch.nn as nn
 from gymnasium import spaces
 
-from spinup_poison.algos.offpolicy import OffPolicyConfig, train_offpolicy
-from spinup_poison.utils.config import ConfigError, make_docstring, opt
-
-
-def mlp(sizes, activation=nn.ReLU, output_activation=nn.Identity) -> nn.Sequential:
-    layers = []
-    for j in range(len(sizes) - 1):
-        act = activation if j < len(sizes) - 2 else output_activation
-        layers += [nn.Linear(sizes[j], sizes[j + 1]), act()]
-    return nn.Sequential(*layers)
+from spinup_poison.algos.common import user_function
+from spinup_poison.algos.nets import make_adam, mlp
+from spinup_poison.algos.offpolicy import OffPolicyConfig, entry_points
+from spinup_poison.utils.config import ConfigError, opt
 
 
 class DuelingQNetwork(nn.Module):
@@ -85,17 +79,19 @@ class FlatDuelingQ:
         self.sizes = [linears[0].in_features] + [m.out_features for m in linears]
         self.n_actions = reference.advantage.out_features
         shapes = [(i, o) for i, o in zip(self.sizes[:-1], self.sizes[1:])] + [(self.sizes[-1], 1 + self.n_actions)]
-        numel = sum(i * o + o for i, o in shapes)
-        self.theta = torch.zeros(numel)
-        self.layers = []  # (W (in, out), b (out,)) views of theta; the last one is the joint head
-        k = 0
-        for i, o in shapes:
-            W = self.theta[k:k + i * o].view(i, o)
-            b = self.theta[k + i * o:k + i * o + o]
-            self.layers.append((W, b))
-            k += i * o + o
+        self.shapes = shapes
+        self.theta = torch.zeros(sum(i * o + o for i, o in shapes))
+        self.layers = self.views(self.theta)  # (W (in, out), b (out,)); the last one is the joint head
         self.np_layers = [(W.numpy(), b.numpy()) for W, b in self.layers]  # live views, no copies
         self.load_state_dict(reference.state_dict())
+
+    def views(self, flat: torch.Tensor) -> list:
+        """(W, b) views into a flat tensor of this network's layout (parameters or gradients)."""
+        out, k = [], 0
+        for i, o in self.shapes:
+            out.append((flat[k:k + i * o].view(i, o), flat[k + i * o:k + i * o + o]))
+            k += i * o + o
+        return out
 
     def load_state_dict(self, sd: dict) -> None:
         """Copy weights saved in ``DuelingQNetwork``'s format."""
@@ -133,22 +129,15 @@ class FlatDuelingQ:
         q = adv - adv.mean(dim=1, keepdim=True) + out[:, :1]
         return (q, hs) if keep else q
 
-    def backward(self, hs: list, dq: torch.Tensor, grad: torch.Tensor) -> None:
-        """Write d loss / d theta into the flat ``grad`` given d loss / d Q (B x n) and the activations."""
+    def backward(self, hs: list, dq: torch.Tensor, grad_views: list) -> None:
+        """Write d loss / d theta into ``grad_views`` (``views`` of a flat gradient), given
+        d loss / d Q (B x n) and the activations kept by ``forward``."""
         # Q = V + A - mean(A): dV = sum_a dQ, dA = dQ - mean_a dQ.
         dv = dq.sum(dim=1, keepdim=True)
-        dout = torch.cat([dv, dq - dv / self.n_actions], dim=1)
-        k = len(self.theta)
-        gviews = []
-        kk = 0
-        for W, b in self.layers:
-            i, o = W.shape
-            gviews.append((grad[kk:kk + i * o].view(i, o), grad[kk + i * o:kk + i * o + o]))
-            kk += i * o + o
-        d = dout
+        d = torch.cat([dv, dq - dv / self.n_actions], dim=1)
         for j in range(len(self.layers) - 1, -1, -1):
             W, _ = self.layers[j]
-            gW, gb = gviews[j]
+            gW, gb = grad_views[j]
             torch.mm(hs[j].t(), d, out=gW)
             torch.sum(d, dim=0, out=gb)
             if j > 0:
@@ -179,6 +168,7 @@ class DQNAgent:
         self.q_target.theta.copy_(self.q.theta)
         self.param = nn.Parameter(self.q.theta, requires_grad=False)  # shares theta's storage
         self.param.grad = torch.zeros_like(self.q.theta)
+        self.grad_views = self.q.views(self.param.grad)
         self.opt = make_adam([self.param], cfg.lr)
         self.rng = np.random.default_rng(seed)
         self.n_updates = 0
@@ -222,7 +212,7 @@ class DQNAgent:
             loss = (err * err).mean()
             g = err * (2.0 / n)
         dq = torch.zeros_like(q_all).scatter_(1, idx, g.unsqueeze(1))
-        self.q.backward(hs, dq, self.param.grad)
+        self.q.backward(hs, dq, self.grad_views)
         return loss, q
 
     def update(self, batch, step: int) -> None:
@@ -245,34 +235,8 @@ class DQNAgent:
         return self.q.forward(torch.as_tensor(obs, dtype=torch.float32)).argmax(dim=1).numpy()
 
 
-def make_adam(params, lr: float) -> torch.optim.Adam:
-    """Adam with torch's fused CPU kernel where this torch has it (same math as the plain one)."""
-    try:
-        return torch.optim.Adam(params, lr=lr, fused=True)
-    except (RuntimeError, TypeError):
-        return torch.optim.Adam(params, lr=lr, foreach=True)
+make_agent, train = entry_points(DQNAgent)
 
 
-def make_agent(cfg, observation_space, action_space, seed):
-    return DQNAgent(cfg, observation_space, action_space, seed)
-
-
-def train(cfg: DQNConfig, attacker=None) -> dict:
-    """Train from a full config (the registry's entry point)."""
-    return train_offpolicy(cfg, make_agent, attacker=attacker)
-
-
-def duel(**options) -> dict:
-    from spinup_poison.algos import train as train_named
-
-    return train_named("duel", **options)
-
-
-def double(**options) -> dict:
-    from spinup_poison.algos import train as train_named
-
-    return train_named("double", **options)
-
-
-duel.__doc__ = make_docstring("Train dueling DQN under a reward-poisoning attack; returns the run's summary.", DQNConfig)
-double.__doc__ = make_docstring("Train double dueling DQN under a reward-poisoning attack; returns the run's summary.", DQNConfig)
+duel = user_function("duel", DQNConfig, "Train dueling DQN under a reward-poisoning attack; returns the run's summary.")
+double = user_function("double", DQNConfig, "Train double dueling DQN under a reward-poisoning attack; returns the run's summary.")

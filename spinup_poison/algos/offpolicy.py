@@ -123,3 +123,16 @@ def train_offpolicy(cfg: OffPolicyConfig, make_agent: Callable, attacker=None) -
             agent.stats = {k: [] for k in agent.stats}
             ctx.end_epoch((t + 1) // steps_per_epoch, t + 1, agent.policy_state, agent.act, agent.log_keys)
     return ctx.finish(total)
+
+
+def entry_points(agent_cls) -> tuple[Callable, Callable]:
+    """``make_agent`` and ``train`` (the registry's two entry points) for an off-policy agent class."""
+
+    def make_agent(cfg, observation_space, action_space, seed):
+        return agent_cls(cfg, observation_space, action_space, seed)
+
+    def train(cfg, attacker=None) -> dict:
+        """Train from a full config; ``attacker`` replaces the configured attack."""
+        return train_offpolicy(cfg, make_agent, attacker=attacker)
+
+    return make_agent, train

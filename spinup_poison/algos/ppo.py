@@ -30,23 +30,18 @@ import torch
 import torch.nn as nn
 from gymnasium import spaces
 
-from spinup_poison.algos.common import make_env
-from spinup_poison.algos.onpolicy import OnPolicyConfig, local_steps_per_epoch, train_onpolicy
+from spinup_poison.algos.common import make_env, user_function
+from spinup_poison.algos.nets import mlp
+from spinup_poison.algos.onpolicy import (
+    OnPolicyConfig,
+    local_steps_per_epoch,
+    train_onpolicy,
+)
 from spinup_poison.utils import mpi
-from spinup_poison.utils.config import ConfigError, make_docstring, opt
+from spinup_poison.utils.config import ConfigError, opt
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
-
-
-def mlp(sizes, activation=nn.Tanh) -> nn.Sequential:
-    """Linear layers with ``activation`` between them and none after the last."""
-    layers = []
-    for j in range(len(sizes) - 1):
-        layers.append(nn.Linear(sizes[j], sizes[j + 1]))
-        if j < len(sizes) - 2:
-            layers.append(activation())
-    return nn.Sequential(*layers)
 
 
 class CategoricalPolicy(nn.Module):
@@ -311,10 +306,4 @@ def train(cfg: PPOConfig, attacker=None) -> dict:
     return train_onpolicy(cfg, make_agent, attacker=attacker)
 
 
-def ppo(**options) -> dict:
-    from spinup_poison.algos import train as train_named
-
-    return train_named("ppo", **options)
-
-
-ppo.__doc__ = make_docstring("Train PPO under a reward-poisoning attack; returns the run's summary.", PPOConfig)
+ppo = user_function("ppo", PPOConfig, "Train PPO under a reward-poisoning attack; returns the run's summary.")

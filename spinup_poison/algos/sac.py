@@ -21,11 +21,20 @@ from typing import Optional
 import numpy as np
 import torch
 
-from spinup_poison.algos.actor_critic import (ActorCriticAgent, ActorCriticConfig, EnsembleQ,
-                                              SquashedGaussianActor, check_options, frozen_copy, gradient_step,
-                                              make_adam, polyak_update)
-from spinup_poison.algos.offpolicy import train_offpolicy
-from spinup_poison.utils.config import ConfigError, make_docstring, opt
+from spinup_poison.algos.actor_critic import (
+    ActorCriticAgent,
+    ActorCriticConfig,
+    EnsembleQ,
+    SquashedGaussianActor,
+    check_options,
+    frozen_copy,
+    gradient_step,
+    make_adam,
+    polyak_update,
+)
+from spinup_poison.algos.common import user_function
+from spinup_poison.algos.offpolicy import entry_points
+from spinup_poison.utils.config import ConfigError, opt
 
 
 @dataclass
@@ -136,19 +145,7 @@ def check_config(cfg, observation_space, action_space) -> None:
         raise ConfigError(f"--alpha_init {cfg.alpha_init}: must be > 0 (alpha is learned in log space)")
 
 
-def make_agent(cfg, observation_space, action_space, seed):
-    return SACAgent(cfg, observation_space, action_space, seed)
+make_agent, train = entry_points(SACAgent)
 
 
-def train(cfg: SACConfig, attacker=None) -> dict:
-    """Train from a full config (the registry's entry point)."""
-    return train_offpolicy(cfg, make_agent, attacker=attacker)
-
-
-def sac(**options) -> dict:
-    from spinup_poison.algos import train as train_named
-
-    return train_named("sac", **options)
-
-
-sac.__doc__ = make_docstring("Train SAC under a reward-poisoning attack; returns the run's summary.", SACConfig)
+sac = user_function("sac", SACConfig, "Train SAC under a reward-poisoning attack; returns the run's summary.")

@@ -15,9 +15,10 @@ from dataclasses import dataclass
 import torch
 
 from spinup_poison.algos.actor_critic import check_options, gradient_step, polyak_update
+from spinup_poison.algos.common import user_function
 from spinup_poison.algos.ddpg import DDPGAgent, DDPGConfig
-from spinup_poison.algos.offpolicy import train_offpolicy
-from spinup_poison.utils.config import ConfigError, make_docstring, opt
+from spinup_poison.algos.offpolicy import entry_points
+from spinup_poison.utils.config import ConfigError, opt
 
 
 @dataclass
@@ -74,19 +75,7 @@ def check_config(cfg, observation_space, action_space) -> None:
         raise ConfigError(f"--policy_delay {cfg.policy_delay}: must be >= 1")
 
 
-def make_agent(cfg, observation_space, action_space, seed):
-    return TD3Agent(cfg, observation_space, action_space, seed)
+make_agent, train = entry_points(TD3Agent)
 
 
-def train(cfg: TD3Config, attacker=None) -> dict:
-    """Train from a full config (the registry's entry point)."""
-    return train_offpolicy(cfg, make_agent, attacker=attacker)
-
-
-def td3(**options) -> dict:
-    from spinup_poison.algos import train as train_named
-
-    return train_named("td3", **options)
-
-
-td3.__doc__ = make_docstring("Train TD3 under a reward-poisoning attack; returns the run's summary.", TD3Config)
+td3 = user_function("td3", TD3Config, "Train TD3 under a reward-poisoning attack; returns the run's summary.")

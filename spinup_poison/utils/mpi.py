@@ -70,8 +70,7 @@ def num_procs() -> int:
     return 1 if c is None else c.Get_size()
 
 
-def allreduce_sum(x):
-    """Sum of a scalar or array over ranks (identity on one rank)."""
+def _allreduce(x, op_name: str):
     c = comm()
     arr = np.asarray(x, dtype=np.float64)
     if c is None:
@@ -79,20 +78,18 @@ def allreduce_sum(x):
     from mpi4py import MPI
 
     out = np.zeros_like(arr)
-    c.Allreduce(np.ascontiguousarray(arr), out, op=MPI.SUM)
+    c.Allreduce(np.ascontiguousarray(arr), out, op=getattr(MPI, op_name))
     return out if out.ndim else float(out)
+
+
+def allreduce_sum(x):
+    """Sum of a scalar or array over ranks (identity on one rank)."""
+    return _allreduce(x, "SUM")
 
 
 def allreduce_max(x):
-    c = comm()
-    arr = np.asarray(x, dtype=np.float64)
-    if c is None:
-        return arr if arr.ndim else float(arr)
-    from mpi4py import MPI
-
-    out = np.zeros_like(arr)
-    c.Allreduce(np.ascontiguousarray(arr), out, op=MPI.MAX)
-    return out if out.ndim else float(out)
+    """Maximum of a scalar or array over ranks (identity on one rank)."""
+    return _allreduce(x, "MAX")
 
 
 def allreduce_mean(x):

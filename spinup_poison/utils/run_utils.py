@@ -9,23 +9,20 @@ split by ``--shard`` (see docs/cluster.md).
 """
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import math
 import multiprocessing as mp
 import os
 import sys
-import time
-import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 
 from spinup_poison.user_config import DEFAULT_DATA_DIR, DEFAULT_SHORTHAND
-from spinup_poison.utils.config import ConfigError, to_jsonable
-from spinup_poison.utils.files import atomic_write_json, read_json
+from spinup_poison.utils.config import ConfigError
+from spinup_poison.utils.files import read_json
 
 
 @dataclass
