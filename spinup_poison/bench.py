@@ -126,11 +126,90 @@ def ours_grad_step_us(algo: str, scale: Scale) -> float:
     return best * 1e6
 
 
+def dqn_reference_grad_step_us(algo: str, scale: Scale) -> float:
+    """The same DQN update written plainly (nn.Module + autograd + per-tensor Adam), for the ratio
+    that the flat fast path buys (the formulations are checked equal in test_speed_equivalence)."""
+    from spinup_poison.algos import make_config
+    from spinup_poison.algos.dqn import DuelingQNetwork
+
+    cfg = make_config(algo, env=ENVS[algo])
+    q, q_t = DuelingQNetwork(4, 2, cfg.hidden_sizes), DuelingQNetwork(4, 2, cfg.hidden_sizes)
+    opt = torch.optim.Adam(q.parameters(), lr=cfg.lr, foreach=True)
+    g = torch.Generator().manual_seed(0)
+    batch = {"obs": torch.randn(cfg.batch_size, 4, generator=g), "obs2": torch.randn(cfg.batch_size, 4, generator=g),
+             "act": torch.randint(0, 2, (cfg.batch_size,), generator=g), "rew": torch.randn(cfg.batch_size, generator=g),
+             "done": torch.zeros(cfg.batch_size)}
+
+    def step(i):
+        qs = q(batch["obs"]).gather(1, batch["act"][:, None]).squeeze(1)
+        with torch.no_grad():
+            qt = q_t(batch["obs2"])
+            nxt = qt.gather(1, q(batch["obs2"]).argmax(1, keepdim=True)).squeeze(1) if cfg.double else qt.max(1).values
+            y = batch["rew"] + cfg.gamma * (1 - batch["done"]) * nxt
+        loss = ((qs - y) ** 2).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if i % cfg.target_update == 0:
+            q_t.load_state_dict(q.state_dict())
+        return loss.item(), qs.mean().item()
+
+    for i in range(10):
+        step(i)
+    best = np.inf
+    for _ in range(scale.repeats):
+        t0 = time.perf_counter()
+        for i in range(scale.grad_steps):
+            step(i)
+        best = min(best, (time.perf_counter() - t0) / scale.grad_steps)
+    return best * 1e6
+
+
 def _ppo_grad_step_us(agent, env, cfg, scale) -> float:
-    update = getattr(agent, "bench_update_us", None)
-    if update is None:
-        return float("nan")
-    return float(update(scale.ppo_epoch, scale.grad_steps))
+    """One policy step plus one value step on a full epoch's batch (PPO's unit of gradient work)."""
+    from spinup_poison.algos.onpolicy import GAEBuffer
+
+    n = scale.ppo_epoch
+    buf = GAEBuffer(int(np.prod(env.observation_space.shape)), env.action_space, n, cfg.gamma, cfg.lam)
+    o, _ = env.reset(seed=0)
+    for t in range(n):
+        a_env, a, v, logp = agent.step(o)
+        o2, r, term, trunc, _ = env.step(a_env)
+        buf.store(o, a, float(r), v, logp)
+        o = o2
+        if term or trunc or t == n - 1:
+            buf.finish_path(0.0 if term else agent.value(o2))
+            o, _ = env.reset()
+    data = buf.get()
+
+    def step():
+        loss, _ = agent._loss_pi(data)
+        agent.pi_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        agent.pi_opt.step()
+        loss_v = agent._loss_v(data)
+        agent.v_opt.zero_grad(set_to_none=True)
+        loss_v.backward()
+        agent.v_opt.step()
+
+    step()
+    best = np.inf
+    for _ in range(scale.repeats):
+        t0 = time.perf_counter()
+        for _ in range(max(scale.grad_steps // 10, 3)):
+            step()
+        best = min(best, (time.perf_counter() - t0) / max(scale.grad_steps // 10, 3))
+    env.close()
+    return best * 1e6
+
+
+def sb3_ppo_grad_step_us(model, scale) -> float:
+    """SB3's PPO: one pass of its joint policy/value loss over the same batch size."""
+    t0 = time.perf_counter()
+    model.n_epochs = 3
+    model.target_kl = None  # time three full passes, not an early stop
+    model.train()
+    return (time.perf_counter() - t0) / 3 * 1e6
 
 
 # -- arithmetic floor ---------------------------------------------------------------------
@@ -265,7 +344,7 @@ def sb3_measure(algo: str, scale: Scale) -> tuple[float, float]:
         t0 = time.perf_counter()
         model.learn(scale.ppo_epoch, reset_num_timesteps=False)
         sps = scale.ppo_epoch / (time.perf_counter() - t0)
-        return sps, float("nan")
+        return sps, sb3_ppo_grad_step_us(model, scale)
     model.learning_starts = scale.warmup
     model.learn(scale.warmup)
     t0 = time.perf_counter()
@@ -289,7 +368,7 @@ def attacker_us(env_id: str, attack: str, n: int = 2000) -> float:
 
     env = make_env(env_id)
     vals = preset_values("paper", env_id, attack, 4000)
-    cfg = AttackConfig(attack=attack, B=vals["B"], E=vals["E"], C=0.01, radius_l2=vals.get("radius_l2"))
+    cfg = AttackConfig(attack=attack, B=vals.get("B"), E=vals["E"], C=0.01, radius_l2=vals.get("radius_l2"))
     cfg.seed = 0
     att = build_attacker(cfg, env.observation_space, env.action_space, 600_000)
     o, _ = env.reset(seed=0)
@@ -342,7 +421,9 @@ def run_benchmark(only=None, scale: Scale = FULL, sb3: bool = True, log=print) -
         g_ours = ours_grad_step_us(algo, scale)
         floor = floor_us(algo)
         s_sps, s_us = sb3_measure(algo, scale) if have_sb3 else (float("nan"), float("nan"))
+        ref_us = dqn_reference_grad_step_us(algo, scale) if algo in DQN else float("nan")
         rows.append({"algo": algo, "env": ENVS[algo], "steps_per_s": ours, "sb3_steps_per_s": s_sps,
+                     "reference_grad_step_us": ref_us,
                      "ratio_vs_sb3": ours / s_sps, "target_ratio": TARGETS[algo], "grad_step_us": g_ours,
                      "sb3_grad_step_us": s_us, "floor_us": floor, "ratio_vs_floor": g_ours / floor})
     attack_rows = []
@@ -376,11 +457,12 @@ def machine() -> dict:
 def format_report(rep: dict) -> str:
     f = lambda x, p=1: "-" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{x:.{p}f}"
     lines = ["| learner | env | ours steps/s | SB3 steps/s | ratio (target) | ours µs/grad step | SB3 µs/grad step "
-             "| floor µs | step/floor |", "|---|---|---|---|---|---|---|---|---|"]
+             "| plain-autograd µs | floor µs | step/floor |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rep["learners"]:
         lines.append(f"| {r['algo']} | {r['env']} | {f(r['steps_per_s'], 0)} | {f(r['sb3_steps_per_s'], 0)} | "
                      f"{f(r['ratio_vs_sb3'], 2)}x (>= {r['target_ratio']}x) | {f(r['grad_step_us'], 0)} | "
-                     f"{f(r['sb3_grad_step_us'], 0)} | {f(r['floor_us'], 0)} | {f(r['ratio_vs_floor'], 2)}x |")
+                     f"{f(r['sb3_grad_step_us'], 0)} | {f(r['reference_grad_step_us'], 0)} | {f(r['floor_us'], 0)} | "
+                     f"{f(r['ratio_vs_floor'], 2)}x |")
     lines += ["", "| learner | attack | attacker µs/step | training step µs | share (target) |", "|---|---|---|---|---|"]
     for r in rep["attacker"]:
         lines.append(f"| {r['algo']} | {r['attack']} | {f(r['attacker_us'])} | {f(r['step_us'], 0)} | "
