@@ -71,3 +71,66 @@ def test_dqn_numpy_acting_matches_network():
         expect = ref(torch.from_numpy(obs)).argmax(1).numpy()
     assert [agent.act(o) for o in obs] == list(expect)
     np.testing.assert_array_equal(agent.act_batch(obs), expect)
+
+
+def test_ddpg_batched_critic_matches_a_plain_critic():
+    from test_continuous import assert_grads_close, build_double, ensemble_grads, make_batch, stacked_grads
+
+    agent = build_double("ddpg")
+    batch = make_batch(2)
+    (q,), (q_t,) = agent.q.to_sequential(), agent.q_targ.to_sequential()
+    q, q_t = q.double(), q_t.double()
+    import copy
+
+    pi, pi_t = copy.deepcopy(agent.pi), copy.deepcopy(agent.pi_targ)
+    loss_q, _ = agent.loss_q(batch)
+    loss_q.backward()
+    with torch.no_grad():
+        y = batch["rew"] + agent.cfg.gamma * (1 - batch["done"]) * q_t(
+            torch.cat([batch["obs2"], pi_t(batch["obs2"])], 1)).squeeze(1)
+    ref = ((q(torch.cat([batch["obs"], batch["act"]], 1)).squeeze(1) - y) ** 2).mean()
+    ref.backward()
+    torch.testing.assert_close(loss_q, ref, rtol=1e-12, atol=1e-12)
+    assert_grads_close(ensemble_grads(agent.q), stacked_grads(agent.q, [q]))
+    loss_pi = agent.loss_pi(batch)
+    loss_pi.backward()
+    ref_pi = -q(torch.cat([batch["obs"], pi(batch["obs"])], 1)).mean()
+    ref_pi.backward()
+    torch.testing.assert_close(loss_pi, ref_pi, rtol=1e-12, atol=1e-12)
+    assert_grads_close([p.grad for p in agent.pi.parameters()], [p.grad for p in pi.parameters()])
+
+
+@pytest.mark.parametrize("space", [spaces.Box(-1, 1, (3,)), spaces.Discrete(4)])
+def test_ppo_closed_form_log_probs_match_torch_distributions(space):
+    """PPO's hand-written Gaussian log-density and entropy (and its clipped loss) equal the
+    torch.distributions reference, values and gradients."""
+    import copy
+
+    from spinup_poison.algos.ppo import PPOAgent
+
+    torch.manual_seed(0)
+    cfg = make_config("ppo", env="Hopper-v5" if isinstance(space, spaces.Box) else "CartPole-v1")
+    agent = PPOAgent(cfg, spaces.Box(-np.inf, np.inf, (5,)), space, seed=0)
+    ref_pi = copy.deepcopy(agent.network.pi)
+    g = torch.Generator().manual_seed(3)
+    n = 256
+    obs = torch.randn(n, 5, generator=g)
+    act = torch.randn(n, 3, generator=g) if isinstance(space, spaces.Box) else torch.randint(0, 4, (n,), generator=g)
+    data = {"obs": obs, "act": act, "adv": torch.randn(n, generator=g), "logp": torch.randn(n, generator=g) - 3.0}
+    loss, _ = agent._loss_pi(data)
+    loss.backward()
+    if isinstance(space, spaces.Box):
+        dist = torch.distributions.Normal(ref_pi.mu_net(obs), torch.exp(ref_pi.log_std))
+        logp, ent = dist.log_prob(act).sum(-1), dist.entropy().sum(-1)
+    else:
+        dist = torch.distributions.Categorical(logits=ref_pi.logits_net(obs))
+        logp, ent = dist.log_prob(act), dist.entropy()
+    got_logp, got_ent = agent.network.pi.log_prob_entropy(obs, act)
+    torch.testing.assert_close(got_logp, logp, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(got_ent, ent, rtol=1e-5, atol=1e-5)
+    ratio = torch.exp(logp - data["logp"])
+    ref_loss = -torch.min(ratio * data["adv"], torch.clamp(ratio, 0.8, 1.2) * data["adv"]).mean()
+    ref_loss.backward()
+    torch.testing.assert_close(loss, ref_loss, rtol=1e-5, atol=1e-6)
+    for a, b in zip(agent.network.pi.parameters(), ref_pi.parameters()):
+        torch.testing.assert_close(a.grad, b.grad, rtol=1e-4, atol=1e-6)
