@@ -394,7 +394,7 @@ def worker_scaling(scale: Scale) -> tuple[float, float]:
     """Wall seconds of a two-variant grid on one worker and on two."""
     from spinup_poison.utils.run_utils import expand_grid, run_grid
 
-    steps = 4 * scale.warmup
+    steps = 20 * scale.warmup  # long enough that process start-up (~2 s) is small
     opts = {"env": ["CartPole-v1"], "lr": [1e-3, 3e-3], "epochs": [2], "steps_per_epoch": [steps // 2],
             "num_test_episodes": [1], "verbose": [False]}
     times = []
