@@ -14,7 +14,8 @@ SAC, DDPG and PPO on Hopper-v5; duel and double on CartPole-v1) it reports:
 
 Options: ``--only NAME ...`` (learners), ``--steps N`` (measured env steps per learner),
 ``--repeats K`` (best of K), ``--no_sb3``, ``--tiny`` (a seconds-long configuration for the test
-suite), ``--out FILE.json`` (also write the rows as JSON).
+suite), ``--skip_workers`` / ``--workers_only`` (leave out, or measure only, the two-worker grid),
+``--out FILE.json`` (also write the rows as JSON).
 Stable-Baselines3 is a benchmark-only extra (``pip install -e '.[bench]'``); without it the SB3
 columns are left empty.
 """
@@ -410,10 +411,11 @@ def worker_scaling(scale: Scale) -> tuple[float, float]:
 
 
 # -- the report ------------------------------------------------------------------------------
-def run_benchmark(only=None, scale: Scale = FULL, sb3: bool = True, log=print) -> dict:
+def run_benchmark(only=None, scale: Scale = FULL, sb3: bool = True, log=print, workers: bool = True,
+                  learners: bool = True) -> dict:
     torch.set_num_threads(1)
     have_sb3 = sb3 and _have_sb3()
-    algos = [a for a in ("td3", "sac", "ddpg", "ppo", "duel", "double") if not only or a in only]
+    algos = [a for a in ("td3", "sac", "ddpg", "ppo", "duel", "double") if (not only or a in only) and learners]
     rows = []
     for algo in algos:
         log(f"measuring {algo} on {ENVS[algo]} ...")
@@ -434,10 +436,12 @@ def run_benchmark(only=None, scale: Scale = FULL, sb3: bool = True, log=print) -
             us = attacker_us(ENVS[algo], attack, n=2000 if scale is FULL else 200)
             attack_rows.append({"algo": algo, "attack": attack, "attacker_us": us, "step_us": step_us,
                                 "share": us / step_us, "target_share": 0.05 if algo in DQN else 0.02})
-    log("measuring --workers 2 against --workers 1 ...")
-    t1, t2 = worker_scaling(scale)
-    return {"machine": machine(), "learners": rows, "attacker": attack_rows,
-            "workers": {"one_worker_s": t1, "two_workers_s": t2, "speedup": t1 / t2, "target": 1.8}}
+    w = None
+    if workers:
+        log("measuring --workers 2 against --workers 1 ...")
+        t1, t2 = worker_scaling(scale)
+        w = {"one_worker_s": t1, "two_workers_s": t2, "speedup": t1 / t2, "target": 1.8}
+    return {"machine": machine(), "learners": rows, "attacker": attack_rows, "workers": w}
 
 
 def _have_sb3() -> bool:
@@ -468,9 +472,10 @@ def format_report(rep: dict) -> str:
         lines.append(f"| {r['algo']} | {r['attack']} | {f(r['attacker_us'])} | {f(r['step_us'], 0)} | "
                      f"{100 * r['share']:.2f}% (<= {100 * r['target_share']:.0f}%) |")
     w = rep["workers"]
-    lines += ["", f"two-variant grid: --workers 1 {w['one_worker_s']:.1f} s, --workers 2 {w['two_workers_s']:.1f} s, "
-                  f"speedup {w['speedup']:.2f}x (target >= {w['target']}x)",
-              "", f"machine: {json.dumps(rep['machine'])}"]
+    if w is not None:
+        lines += ["", f"two-variant grid: --workers 1 {w['one_worker_s']:.1f} s, --workers 2 {w['two_workers_s']:.1f} s, "
+                  f"speedup {w['speedup']:.2f}x (target >= {w['target']}x)"]
+    lines += ["", f"machine: {json.dumps(rep['machine'])}"]
     return "\n".join(lines)
 
 
@@ -483,10 +488,10 @@ def main(argv=None) -> int:
             print(__doc__)
             return 0
         flags = split_flags(argv)
-        unknown = set(flags) - {"only", "steps", "repeats", "no_sb3", "tiny", "out"}
+        valid = {"only", "steps", "repeats", "no_sb3", "tiny", "out", "skip_workers", "workers_only"}
+        unknown = set(flags) - valid
         if unknown:
-            raise ConfigError(f"unknown option(s) {sorted(unknown)}; valid: --only, --steps, --repeats, --no_sb3, "
-                              f"--tiny, --out")
+            raise ConfigError(f"unknown option(s) {sorted(unknown)}; valid: {', '.join('--' + v for v in sorted(valid))}")
         scale = TINY if "tiny" in flags else FULL
         if "steps" in flags:
             scale = Scale(int(flags["steps"][0]), scale.warmup, scale.ppo_epoch, scale.grad_steps, scale.repeats)
@@ -497,7 +502,8 @@ def main(argv=None) -> int:
             bad = [a for a in only if a not in ENVS]
             if bad:
                 raise ConfigError(f"--only {' '.join(bad)}: valid learners are {', '.join(ENVS)}")
-        rep = run_benchmark(only=only, scale=scale, sb3="no_sb3" not in flags, log=lambda m: print(m, flush=True))
+        rep = run_benchmark(only=only, scale=scale, sb3="no_sb3" not in flags, log=lambda m: print(m, flush=True),
+                            workers="skip_workers" not in flags, learners="workers_only" not in flags)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
