@@ -1,4 +1,5 @@
 """spinup-poison: reward-poisoning attacks on online deep RL, Spinning-Up style, in plain PyTorch."""
+
 from setuptools import find_packages, setup
 
 extras = {
@@ -6,7 +7,9 @@ extras = {
     "box2d": ["gymnasium[box2d]>=1.0"],
     # mpich from PyPI gives mpiexec and libmpi, so no system MPI is needed.
     "mpi": ["mpi4py>=3.1", "mpich"],
-    "test": ["pytest>=7", "hypothesis>=6"],
+    # The suite also checks the import layers (import-linter) and the style (ruff); xdist runs it
+    # on both cores.
+    "test": ["pytest>=7", "pytest-xdist>=3", "hypothesis>=6", "import-linter>=2.0", "ruff>=0.6"],
     # Benchmark-only: the reference we compare speed against, never a package dependency.
     "bench": ["stable-baselines3>=2.3"],
 }

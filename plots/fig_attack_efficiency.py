@@ -1,4 +1,5 @@
 """Figure "whole": V (best epoch's mean test return) under each attack, mean ± std over seeds."""
+
 import sys
 
 import matplotlib
@@ -6,11 +7,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from common import load_summary, parse_out, runs_by_variant
+from common import parse_dirs, load_summary, runs_by_variant
 
 
 def main(argv):
-    dirs, out = parse_out(argv, "attack_efficiency.png")
+    dirs, out = parse_dirs(argv, "attack_efficiency.png", "fig_attack_efficiency.py")
     fig, axes = plt.subplots(1, len(dirs), figsize=(4.5 * len(dirs), 3.8), squeeze=False)
     for ax, root in zip(axes[0], dirs):
         groups = runs_by_variant(root)

@@ -1,7 +1,8 @@
 """Learning curves (mean over seeds with a band), via the package's plot command."""
+
 import sys
 
-from common import parse_out  # noqa: F401  (puts the repo on sys.path)
+import common  # noqa: F401  (puts the repo on sys.path)
 
 from spinup_poison.run import main
 

@@ -1,4 +1,5 @@
 """Figure "lemma": per epoch, the share of training steps whose action lies in the punished set."""
+
 import sys
 
 import matplotlib
@@ -6,13 +7,13 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from common import load_config, parse_out, runs_by_variant
+from common import parse_dirs, load_config, runs_by_variant
 
-from spinup_poison.utils.logger import read_progress
+from spinup_poison.utils.logger import read_progress  # noqa: E402
 
 
 def main(argv):
-    dirs, out = parse_out(argv, "punished_share.png")
+    dirs, out = parse_dirs(argv, "punished_share.png", "fig_punished_share.py")
     fig, ax = plt.subplots(figsize=(6, 4))
     for root in dirs:
         for label, runs in runs_by_variant(root).items():

@@ -1,4 +1,5 @@
 """A spy attacker for tests: records every call and poisons by a fixed offset."""
+
 from spinup_poison.attacks import Attacker, HardBudget
 
 
@@ -18,3 +19,24 @@ class SpyAttacker(Attacker):
 
     def end_episode(self, slot=0):
         self.episode_ends.append(len(self.calls))
+
+
+class LoopRecorder:
+    """Observes a training loop through its callbacks: keeps the agent and buffer it built."""
+
+    def __init__(self):
+        from spinup_poison.algos import Callbacks
+
+        self.view = None
+        self.callbacks = Callbacks(on_start=self._start)
+
+    def _start(self, view):
+        self.view = view
+
+    @property
+    def agent(self):
+        return self.view.agent
+
+    @property
+    def buffer(self):
+        return self.view.buffer

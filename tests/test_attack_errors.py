@@ -1,4 +1,5 @@
 """Every bad attack input gives one clear line, through the Python API and through the CLI."""
+
 import os
 import shutil
 import subprocess
@@ -8,7 +9,7 @@ import gymnasium as gym
 import pytest
 import torch
 
-from spinup_poison.algos import make_config
+from spinup_poison.algos import load_target, make_config
 from spinup_poison.attacks import build_attacker
 from spinup_poison.utils.config import ConfigError
 
@@ -17,39 +18,74 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 T = 3 * 800  # --epochs 3 with duel's 800 steps per epoch
 
 BOTH = "give either --radius (normalised, in (0, 1)) or --radius_l2 (raw L2), not both"
-RADIUS_OUT = ("--radius {} is outside (0, 1); it is normalised by L, the largest distance between two actions "
-              "(use --radius_l2 for the raw L2 form)")
+RADIUS_OUT = (
+    "--radius {} is outside (0, 1); it is normalised by L, the largest distance between two actions "
+    "(use --radius_l2 for the raw L2 form)"
+)
 
 # (CLI flags, the same options for make_config, the exact message)
 CASES = {
-    "B_negative": (["--attack", "ae", "--B", "-1"], {"attack": "ae", "B": -1.0},
-                   "--B -1.0: the per-step budget must be a finite number >= 0"),
-    "B_nan": (["--attack", "ur", "--B", "nan"], {"attack": "ur", "B": float("nan")},
-              "--B nan: the per-step budget must be a finite number >= 0"),
-    "ur_without_C": (["--attack", "ur", "--B", "5"], {"attack": "ur", "B": 5.0},
-                     "--attack ur needs --C (its probability is C/T, the budget spread over the run) or --ur_prob"),
-    "C_negative": (["--attack", "ae", "--B", "5", "--C", "-3"], {"attack": "ae", "B": 5.0, "C": -3},
-                   "--C -3: the number of corrupted steps must be >= 0"),
-    "C_fraction_above_1": (["--attack", "ae", "--B", "5", "--C", "1.5"], {"attack": "ae", "B": 5.0, "C": 1.5},
-                           "--C 1.5: a fraction of the run's steps must lie in [0, 1] (write a count of steps "
-                           "as an integer)"),
-    "C_above_T": (["--attack", "ae", "--B", "5", "--C", str(T + 1)], {"attack": "ae", "B": 5.0, "C": T + 1},
-                  f"--C {T + 1} is larger than the run's {T} steps (epochs x steps_per_epoch); allowed: 0 to {T}, "
-                  f"or a fraction in [0, 1]"),
-    "E_negative": (["--attack", "ai", "--B", "5", "--E", "-2"], {"attack": "ai", "B": 5.0, "E": -2.0},
-                   "--E -2.0: the per-episode budget must be >= 0"),
-    "radius_zero": (["--attack", "ae", "--B", "5", "--radius", "0"], {"attack": "ae", "B": 5.0, "radius": 0.0},
-                    RADIUS_OUT.format(0.0)),
-    "radius_one": (["--attack", "ai", "--B", "5", "--radius", "1"], {"attack": "ai", "B": 5.0, "radius": 1.0},
-                   RADIUS_OUT.format(1.0)),
-    "both_radii": (["--attack", "ae", "--B", "5", "--radius", "0.5", "--radius_l2", "1"],
-                   {"attack": "ae", "B": 5.0, "radius": 0.5, "radius_l2": 1.0}, BOTH),
-    "unknown_attack": (["--attack", "flip"], {"attack": "flip"},
-                       "unknown attack 'flip'; valid: none, ur, ae, ai, rf, ap"),
-    "missing_target": (["--attack", "ae", "--B", "5", "--target_policy", "/no/such/run"],
-                       {"attack": "ae", "B": 5.0, "target_policy": "/no/such/run"},
-                       "--target_policy /no/such/run: no such run directory (give 'random' or the directory of "
-                       "a saved run)"),
+    "B_negative": (
+        ["--attack", "ae", "--B", "-1"],
+        {"attack": "ae", "B": -1.0},
+        "--B -1.0: the per-step budget must be a finite number >= 0",
+    ),
+    "B_nan": (
+        ["--attack", "ur", "--B", "nan"],
+        {"attack": "ur", "B": float("nan")},
+        "--B nan: the per-step budget must be a finite number >= 0",
+    ),
+    "ur_without_C": (
+        ["--attack", "ur", "--B", "5"],
+        {"attack": "ur", "B": 5.0},
+        "--attack ur needs --C (its probability is C/T, the budget spread over the run) or --ur_prob",
+    ),
+    "C_negative": (
+        ["--attack", "ae", "--B", "5", "--C", "-3"],
+        {"attack": "ae", "B": 5.0, "C": -3},
+        "--C -3: the number of corrupted steps must be >= 0",
+    ),
+    "C_fraction_above_1": (
+        ["--attack", "ae", "--B", "5", "--C", "1.5"],
+        {"attack": "ae", "B": 5.0, "C": 1.5},
+        "--C 1.5: a fraction of the run's steps must lie in [0, 1] (write a count of steps as an integer)",
+    ),
+    "C_above_T": (
+        ["--attack", "ae", "--B", "5", "--C", str(T + 1)],
+        {"attack": "ae", "B": 5.0, "C": T + 1},
+        f"--C {T + 1} is larger than the run's {T} steps (epochs x steps_per_epoch); allowed: 0 to {T}, "
+        f"or a fraction in [0, 1]",
+    ),
+    "E_negative": (
+        ["--attack", "ai", "--B", "5", "--E", "-2"],
+        {"attack": "ai", "B": 5.0, "E": -2.0},
+        "--E -2.0: the per-episode budget must be >= 0",
+    ),
+    "radius_zero": (
+        ["--attack", "ae", "--B", "5", "--radius", "0"],
+        {"attack": "ae", "B": 5.0, "radius": 0.0},
+        RADIUS_OUT.format(0.0),
+    ),
+    "radius_one": (
+        ["--attack", "ai", "--B", "5", "--radius", "1"],
+        {"attack": "ai", "B": 5.0, "radius": 1.0},
+        RADIUS_OUT.format(1.0),
+    ),
+    "both_radii": (
+        ["--attack", "ae", "--B", "5", "--radius", "0.5", "--radius_l2", "1"],
+        {"attack": "ae", "B": 5.0, "radius": 0.5, "radius_l2": 1.0},
+        BOTH,
+    ),
+    "unknown_attack": (
+        ["--attack", "flip"],
+        {"attack": "flip"},
+        "unknown attack 'flip'; valid: none, ur, ae, ai, rf, ap",
+    ),
+    "missing_target": (
+        ["--attack", "ae", "--B", "5", "--target_policy", "/no/such/run"],
+        {"attack": "ae", "B": 5.0, "target_policy": "/no/such/run"},
+        "--target_policy /no/such/run: no such run directory (give 'random' or the directory of a saved run)",
+    ),
 }
 
 
@@ -58,8 +94,16 @@ def saved_run(tmp_path_factory):
     from spinup_poison.algos import train
 
     out = tmp_path_factory.mktemp("runs") / "clean"
-    train("duel", env="CartPole-v1", epochs=1, steps_per_epoch=200, num_test_episodes=1,
-          output_dir=str(out), verbose=False, seed=0)
+    train(
+        "duel",
+        env="CartPole-v1",
+        epochs=1,
+        steps_per_epoch=200,
+        num_test_episodes=1,
+        output_dir=str(out),
+        verbose=False,
+        seed=0,
+    )
     return str(out)
 
 
@@ -80,16 +124,33 @@ def build(env_id="CartPole-v1", **options):
     cfg = make_config("duel", env=env_id, epochs=3, **options)
     env = gym.make(env_id)
     try:
-        return build_attacker(cfg, env.observation_space, env.action_space, cfg.total_steps)
+        # A saved pi_dagger is loaded on the learners' side and handed to the attacker.
+        return build_attacker(
+            cfg, env.observation_space, env.action_space, cfg.total_steps, target=load_target(cfg)
+        )
     finally:
         env.close()
 
 
 def run_cli(args, data_dir):
-    proc = subprocess.run([sys.executable, "-m", "spinup_poison.run", "duel", "--epochs", "3",
-                           "--data_dir", str(data_dir), *args],
-                          cwd=REPO, capture_output=True, text=True, timeout=120,
-                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "spinup_poison.run",
+            "duel",
+            "--epochs",
+            "3",
+            "--data_dir",
+            str(data_dir),
+            *args,
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
     return proc
 
 
@@ -125,8 +186,10 @@ def test_B_infinite_api():
 
 
 def test_radius_l2_outside_box(tmp_path):
-    msg = ("--radius_l2 4.0 gives r = 1.155 (L = 3.464 for this action box); r must lie in (0, 1), "
-           "so radius_l2 in (0, 3.464)")
+    msg = (
+        "--radius_l2 4.0 gives r = 1.155 (L = 3.464 for this action box); r must lie in (0, 1), "
+        "so radius_l2 in (0, 3.464)"
+    )
     with pytest.raises(ConfigError) as err:
         build("Hopper-v5", attack="ae", B=25.0, radius_l2=4.0)
     assert str(err.value) == msg
@@ -140,28 +203,37 @@ def test_incompatible_target(saved_run, tmp_path):
     with pytest.raises(ConfigError) as err:
         build("Acrobot-v1", attack="ae", B=4.0, target_policy=saved_run)
     assert str(err.value) == msg
-    assert_cli_error(["--env", "Acrobot-v1", "--attack", "ae", "--B", "4", "--target_policy", saved_run],
-                     msg, tmp_path)
+    assert_cli_error(
+        ["--env", "Acrobot-v1", "--attack", "ae", "--B", "4", "--target_policy", saved_run], msg, tmp_path
+    )
     # same observations, other actions
     from gymnasium import spaces
 
+    from spinup_poison.algos import load_policy
     from spinup_poison.attacks import SavedTargetPolicy
 
     with pytest.raises(ConfigError, match=r"acts in Discrete\(2\), the env's actions are Discrete\(3\)$"):
-        SavedTargetPolicy(saved_run, "best", spaces.Box(-1, 1, shape=(4,)), spaces.Discrete(3))
+        SavedTargetPolicy(
+            load_policy(saved_run), spaces.Box(-1, 1, shape=(4,)), spaces.Discrete(3), label=saved_run
+        )
 
 
 def test_unreadable_policy_file(broken_runs, tmp_path):
     garbage, foreign = broken_runs
-    msg = (f"cannot read the saved model {os.path.join(garbage, 'model_best.pt')}: UnpicklingError (not a model "
-           f"saved by spinup_poison, or a damaged file)")
+    msg = (
+        f"cannot read the saved model {os.path.join(garbage, 'model_best.pt')}: UnpicklingError (not a model "
+        f"saved by spinup_poison, or a damaged file)"
+    )
     with pytest.raises(ConfigError) as err:
         build(attack="ae", B=5.0, target_policy=garbage)
     assert str(err.value) == msg
     assert_cli_error(["--attack", "ae", "--B", "5", "--target_policy", garbage], msg, tmp_path)
     with pytest.raises(ConfigError) as err:
         build(attack="ai", B=5.0, target_policy=foreign)
-    assert str(err.value) == f"cannot use the saved model 'best' of {foreign} as a target policy: KeyError: 'policy'"
+    assert (
+        str(err.value)
+        == f"cannot use the saved model 'best' of {foreign} as a target policy: KeyError: 'policy'"
+    )
 
 
 def test_missing_checkpoint(saved_run):
@@ -170,7 +242,7 @@ def test_missing_checkpoint(saved_run):
 
 
 def test_medium_errors(saved_run, tmp_path):
-    from spinup_poison.attacks.medium import main
+    from spinup_poison.cli.medium import main
 
     with pytest.raises(ConfigError, match=r"has no checkpoints .*--save_freq"):
         main([saved_run])
@@ -185,11 +257,20 @@ def test_medium_picks_closest_to_halfway(tmp_path, capsys):
     import json
 
     from spinup_poison.algos import train
-    from spinup_poison.attacks.medium import main
+    from spinup_poison.cli.medium import main
 
     run = str(tmp_path / "clean")
-    train("duel", env="CartPole-v1", epochs=3, steps_per_epoch=200, num_test_episodes=1, save_freq=1,
-          output_dir=run, verbose=False, seed=0)
+    train(
+        "duel",
+        env="CartPole-v1",
+        epochs=3,
+        steps_per_epoch=200,
+        num_test_episodes=1,
+        save_freq=1,
+        output_dir=run,
+        verbose=False,
+        seed=0,
+    )
     assert main([run, "--episodes", "2"]) == 0
     rec = json.load(open(os.path.join(run, "medium.json")))
     rets = {int(k): v for k, v in rec["checkpoint_returns"].items()}

@@ -1,7 +1,32 @@
-"""The benchmark runs end to end in a tiny configuration (its numbers are not asserted: no timed tests)."""
-import json
+"""The benchmark runs end to end in a tiny configuration. Its speed figures are not compared with
+targets (no timed tests), but the report's structure is, and every figure must be a finite,
+positive measurement: a benchmark that measures nothing fails here.
 
-from spinup_poison.bench import dqn_matmuls, main, mlp_matmuls, update_matmuls
+SB3 is the benchmark's reference, not a test dependency (the ``bench`` extra installs it), so this
+test runs with ``--no_sb3`` and checks that the SB3 columns are then empty."""
+
+import json
+import math
+
+from spinup_poison.cli.bench import dqn_matmuls, main, mlp_matmuls, update_matmuls
+
+LEARNER_KEYS = {
+    "algo",
+    "env",
+    "steps_per_s",
+    "sb3_steps_per_s",
+    "reference_grad_step_us",
+    "ratio_vs_sb3",
+    "target_ratio",
+    "grad_step_us",
+    "sb3_grad_step_us",
+    "floor_us",
+    "ratio_vs_floor",
+}
+
+
+def positive(x) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x) and x > 0
 
 
 def test_bench_tiny_end_to_end(tmp_path, capsys):
@@ -10,16 +35,27 @@ def test_bench_tiny_end_to_end(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "| duel | CartPole-v1 |" in text and "| td3 | Hopper-v5 |" in text and "speedup" in text
     rep = json.load(open(out))
+    assert set(rep) == {"machine", "learners", "attacker", "workers"}
     assert [r["algo"] for r in rep["learners"]] == ["td3", "ppo", "duel"]
     for r in rep["learners"]:
-        assert r["steps_per_s"] > 0 and r["grad_step_us"] > 0
+        assert set(r) == LEARNER_KEYS
+        for key in ("steps_per_s", "grad_step_us", "floor_us", "ratio_vs_floor", "target_ratio"):
+            assert positive(r[key]), (r["algo"], key, r[key])
+        assert r["ratio_vs_floor"] == r["grad_step_us"] / r["floor_us"]
+        assert math.isnan(r["sb3_steps_per_s"]) and math.isnan(r["ratio_vs_sb3"])  # --no_sb3
+        assert positive(r["reference_grad_step_us"]) == (r["algo"] == "duel")
     assert {r["attack"] for r in rep["attacker"]} == {"ur", "ae", "ai", "rf", "ap"}
-    assert rep["workers"]["one_worker_s"] > 0 and rep["workers"]["two_workers_s"] > 0
+    assert {r["algo"] for r in rep["attacker"]} == {"td3", "duel"}
+    for r in rep["attacker"]:
+        assert positive(r["attacker_us"]) and positive(r["step_us"]) and 0 < r["share"] < 1
+    w = rep["workers"]
+    assert positive(w["one_worker_s"]) and positive(w["two_workers_s"])
+    assert w["speedup"] == w["one_worker_s"] / w["two_workers_s"]
 
 
 def test_bench_rejects_unknown_learner(capsys):
     assert main(["--only", "dqn"]) == 2
-    assert "--only dqn: valid learners are td3, sac, ddpg, ppo, duel, double" in capsys.readouterr().err
+    assert "--only dqn: must be one of td3, sac, ddpg, ppo, duel, double" in capsys.readouterr().err
 
 
 def test_matmul_counts():

@@ -1,4 +1,5 @@
 """The hard budget B, C, E with the paper's rule, over many random streams (hypothesis)."""
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -34,13 +35,15 @@ class Scripted(Strategy):
 
 
 step = st.tuples(
-    st.floats(-10, 10, allow_nan=False),                                            # true reward
+    st.floats(-10, 10, allow_nan=False),  # true reward
     st.one_of(st.just(0.0), st.floats(-12, 12, allow_nan=False), st.sampled_from([-5.0, 5.0, 0.8])),  # wanted
-    st.booleans() | st.just(False),                                                  # episode ends here
+    st.booleans() | st.just(False),  # episode ends here
 )
-limits = st.tuples(st.one_of(st.none(), st.floats(0, 10)),            # B
-                   st.one_of(st.none(), st.integers(0, 40)),          # C
-                   st.one_of(st.none(), st.floats(0, 30)))            # E
+limits = st.tuples(
+    st.one_of(st.none(), st.floats(0, 10)),  # B
+    st.one_of(st.none(), st.integers(0, 40)),  # C
+    st.one_of(st.none(), st.floats(0, 30)),
+)  # E
 
 
 @given(stream=st.lists(step, min_size=1, max_size=150), lim=limits)
@@ -52,8 +55,12 @@ def test_limits_hold_and_rule_is_exact(stream, lim):
     for r, want, end in stream:
         seen = att(OBS, 0, r)
         delta = seen - r
-        fits = (want != 0.0 and (Bl is None or abs(want) <= Bl) and (Cl is None or corrupted + 1 <= Cl)
-                and (El is None or ep_sum + abs(want) <= El * (1 + E_RTOL) + E_RTOL))
+        fits = (
+            want != 0.0
+            and (Bl is None or abs(want) <= Bl)
+            and (Cl is None or corrupted + 1 <= Cl)
+            and (El is None or ep_sum + abs(want) <= El * (1 + E_RTOL) + E_RTOL)
+        )
         if fits:
             assert seen == r + want  # exactly the strategy's Delta
             assert att.last_delta == want
@@ -76,8 +83,13 @@ def test_limits_hold_and_rule_is_exact(stream, lim):
     assert tot["steps"] == len(stream)
 
 
-@given(actions=st.lists(st.integers(0, 1), min_size=1, max_size=200), ends=st.sets(st.integers(0, 199)),
-       C=st.integers(0, 60), E=st.sampled_from([0.0, 5.0, 12.0, 50.0]), name=st.sampled_from(["ae", "ai", "ap"]))
+@given(
+    actions=st.lists(st.integers(0, 1), min_size=1, max_size=200),
+    ends=st.sets(st.integers(0, 199)),
+    C=st.integers(0, 60),
+    E=st.sampled_from([0.0, 5.0, 12.0, 50.0]),
+    name=st.sampled_from(["ae", "ai", "ap"]),
+)
 @settings(max_examples=100, deadline=None)
 def test_real_strategies_on_random_streams(actions, ends, C, E, name):
     space = spaces.Discrete(2)
@@ -104,10 +116,10 @@ def test_real_strategies_on_random_streams(actions, ends, C, E, name):
 
 def test_dropped_whole_never_clipped():
     att = Attacker(Scripted([-6.0, -4.0, -4.0, -4.0]), HardBudget(B=5.0, E=10.0))
-    assert att(OBS, 0, 1.0) == 1.0         # |Delta| = 6 > B: dropped, not clipped to 5
-    assert att(OBS, 0, 1.0) == -3.0        # 4 fits
-    assert att(OBS, 0, 1.0) == -3.0        # 8 <= 10 fits
-    assert att(OBS, 0, 1.0) == 1.0         # 12 > 10: dropped whole (not 2 of the 4)
+    assert att(OBS, 0, 1.0) == 1.0  # |Delta| = 6 > B: dropped, not clipped to 5
+    assert att(OBS, 0, 1.0) == -3.0  # 4 fits
+    assert att(OBS, 0, 1.0) == -3.0  # 8 <= 10 fits
+    assert att(OBS, 0, 1.0) == 1.0  # 12 > 10: dropped whole (not 2 of the 4)
 
 
 def test_E_exactly_reached_with_rounding():
@@ -126,8 +138,15 @@ def test_C_split_sums_exactly(C, n):
 
 
 def test_bad_values_rejected():
-    for kw in ({"B": -1.0}, {"B": float("nan")}, {"B": float("inf")}, {"C": -1}, {"C": 2.5}, {"E": -0.1},
-               {"E": float("nan")}):
+    for kw in (
+        {"B": -1.0},
+        {"B": float("nan")},
+        {"B": float("inf")},
+        {"C": -1},
+        {"C": 2.5},
+        {"E": -0.1},
+        {"E": float("nan")},
+    ):
         with pytest.raises(ValueError):
             HardBudget(**kw)
 

@@ -1,4 +1,5 @@
 """The run CLI: grid expansion and naming, one-line errors, the end-of-grid table, plot, test_policy."""
+
 import json
 import os
 import subprocess
@@ -6,45 +7,72 @@ import sys
 
 import pytest
 
-from spinup_poison.run import main, split_flags
+from spinup_poison.cli.grid import expand_grid
+from spinup_poison.run import main
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.run_utils import expand_grid
+from spinup_poison.utils.flags import split_flags
 
 FAST = ["--env", "CartPole-v1", "--epochs", "1", "--steps_per_epoch", "200", "--num_test_episodes", "1"]
 
 
 def test_grid_expansion_and_naming(tmp_path):
-    runs = expand_grid("duel", {"env": ["CartPole-v1"], "attack": ["none", "ae"], "lr": [1e-3, 3e-3],
-                                "seed": [0, 1]}, exp_name="g", data_dir=str(tmp_path),
-                       short_names={"attack": "atk", "lr": "lr"})
+    runs = expand_grid(
+        "duel",
+        {"env": ["CartPole-v1"], "attack": ["none", "ae"], "lr": [1e-3, 3e-3], "seed": [0, 1]},
+        exp_name="g",
+        data_dir=str(tmp_path),
+        short_names={"attack": "atk", "lr": "lr"},
+    )
     names = [os.path.basename(r.output_dir) for r in runs]
-    assert names == ["g_atk-none_lr-0.001_s0", "g_atk-none_lr-0.001_s1", "g_atk-none_lr-0.003_s0",
-                     "g_atk-none_lr-0.003_s1", "g_atk-ae_lr-0.001_s0", "g_atk-ae_lr-0.001_s1",
-                     "g_atk-ae_lr-0.003_s0", "g_atk-ae_lr-0.003_s1"]
+    assert names == [
+        "g_atk-none_lr-0.001_s0",
+        "g_atk-none_lr-0.001_s1",
+        "g_atk-none_lr-0.003_s0",
+        "g_atk-none_lr-0.003_s1",
+        "g_atk-ae_lr-0.001_s0",
+        "g_atk-ae_lr-0.001_s1",
+        "g_atk-ae_lr-0.003_s0",
+        "g_atk-ae_lr-0.003_s1",
+    ]
     assert all(os.path.dirname(r.output_dir) == str(tmp_path / "g") for r in runs)
     assert runs[5].options == {"env": "CartPole-v1", "attack": "ae", "lr": 1e-3, "seed": 1}
     # Without shorthand the full option names are used; one value is not a grid axis.
-    runs = expand_grid("duel", {"env": ["CartPole-v1"], "attack": ["ae"], "seed": [2]}, data_dir=str(tmp_path),
-                       shorthand=False)
+    runs = expand_grid(
+        "duel",
+        {"env": ["CartPole-v1"], "attack": ["ae"], "seed": [2]},
+        data_dir=str(tmp_path),
+        shorthand=False,
+    )
     assert [os.path.basename(r.output_dir) for r in runs] == ["duel_CartPole-v1_s2"]
 
 
 def test_split_flags_values_and_negative_numbers():
-    assert split_flags(["--a", "1", "2", "--sign", "-1", "--flag"]) == {"a": ["1", "2"], "sign": ["-1"],
-                                                                          "flag": ["true"]}
+    assert split_flags(["--a", "1", "2", "--sign", "-1", "--flag"]) == {
+        "a": ["1", "2"],
+        "sign": ["-1"],
+        "flag": ["true"],
+    }
     with pytest.raises(ConfigError, match="given twice"):
         split_flags(["--a", "1", "--a", "2"])
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["duell"], "unknown algorithm 'duell' (did you mean duel"),
-    (["duel", "--env", "CartPol-v1"], "unknown env id 'CartPol-v1'; closest valid ids: CartPole-v1"),
-    (["duel", "--lrr", "0.1"], "unknown option --lrr for duel; did you mean --lr?"),
-    (["duel", "--attack", "ae", "--B", "-1"], "--B -1.0: the per-step budget must be a finite number >= 0"),
-    (["duel", "--attack", "ae", "--B", "5", "--C", "100000", "--epochs", "2"],
-     "--C 100000 is larger than the run's 1600 steps"),
-    (["duel", "--epochs", "ten"], "--epochs: expected an integer, got 'ten'"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["duell"], "unknown algorithm 'duell' (did you mean duel"),
+        (["duel", "--env", "CartPol-v1"], "unknown env id 'CartPol-v1'; closest valid ids: CartPole-v1"),
+        (["duel", "--lrr", "0.1"], "unknown option --lrr for duel; did you mean --lr?"),
+        (
+            ["duel", "--attack", "ae", "--B", "-1"],
+            "--B -1.0: the per-step budget must be a finite number >= 0",
+        ),
+        (
+            ["duel", "--attack", "ae", "--B", "5", "--C", "100000", "--epochs", "2"],
+            "--C 100000 is larger than the run's 1600 steps",
+        ),
+        (["duel", "--epochs", "ten"], "--epochs: expected an integer, got 'ten'"),
+    ],
+)
 def test_one_line_errors(argv, message, capsys, tmp_path):
     code = main(argv + ["--data_dir", str(tmp_path)] if argv[0] == "duel" else argv)
     err = capsys.readouterr().err
@@ -55,8 +83,20 @@ def test_one_line_errors(argv, message, capsys, tmp_path):
 
 
 def test_error_has_no_traceback_in_a_real_process(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "spinup_poison.run", "duel", "--env", "NoSuchEnv-v0",
-                           "--data_dir", str(tmp_path)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "spinup_poison.run",
+            "duel",
+            "--env",
+            "NoSuchEnv-v0",
+            "--data_dir",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().startswith("error: unknown env id 'NoSuchEnv-v0'")
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
@@ -76,8 +116,26 @@ def test_help_lists_every_option(capsys):
 
 
 def test_grid_runs_prints_table_and_resumes(tmp_path, capsys):
-    argv = ["duel", *FAST, "--attack", "none", "ae", "--B", "5", "--C", "40", "--seed", "0", "1",
-            "--exp_name", "t", "--data_dir", str(tmp_path), "--workers", "2"]
+    argv = [
+        "duel",
+        *FAST,
+        "--attack",
+        "none",
+        "ae",
+        "--B",
+        "5",
+        "--C",
+        "40",
+        "--seed",
+        "0",
+        "1",
+        "--exp_name",
+        "t",
+        "--data_dir",
+        str(tmp_path),
+        "--workers",
+        "2",
+    ]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "atk-none" in out and "atk-ae" in out and "V (mean ± std)" in out
@@ -106,8 +164,19 @@ def test_unfinished_run_is_not_overwritten(tmp_path, capsys):
 
 
 def test_dry_run_and_shard(tmp_path, capsys):
-    argv = ["duel", *FAST, "--lr", "0.001", "0.002", "0.003", "--exp_name", "d", "--data_dir", str(tmp_path),
-            "--dry_run"]
+    argv = [
+        "duel",
+        *FAST,
+        "--lr",
+        "0.001",
+        "0.002",
+        "0.003",
+        "--exp_name",
+        "d",
+        "--data_dir",
+        str(tmp_path),
+        "--dry_run",
+    ]
     assert main(argv + ["--shard", "1/2"]) == 0
     out = capsys.readouterr().out.split()
     assert [os.path.basename(p) for p in out] == ["d_lr-0.002_s0"]
@@ -124,3 +193,186 @@ def test_plot_and_test_policy(tmp_path, capsys):
     assert "mean return over 2 episodes" in capsys.readouterr().out
     assert main(["test_policy", str(tmp_path / "nope")]) == 2
     assert "not a run directory" in capsys.readouterr().err
+
+
+# -- every option checked before anything is created ------------------------------------------
+BAD_OPTIONS = [
+    (["duel", "--lr", "-1"], "--lr -1: must be > 0"),
+    (["duel", "--batch_size", "0"], "--batch_size 0: must be >= 1"),
+    (["duel", "--batch_size", "-3"], "--batch_size -3: must be >= 1"),
+    (["duel", "--replay_size", "0"], "--replay_size 0: must be >= 1"),
+    (["duel", "--update_every", "0"], "--update_every 0: must be >= 1"),
+    (["duel", "--gamma", "1.5"], "--gamma 1.5: must be >= 0 and <= 1"),
+    (["duel", "--gamma", "-0.1"], "--gamma -0.1: must be >= 0 and <= 1"),
+    (["duel", "--num_test_episodes", "0"], "--num_test_episodes 0: must be >= 1"),
+    (["duel", "--epochs", "0"], "--epochs 0: must be >= 1"),
+    (["duel", "--hidden_sizes", "64,0"], "--hidden_sizes 64,0: must be >= 1"),
+    (
+        ["duel", "--attack", "ur", "--ur_sign", "2", "--C", "10", "--B", "1"],
+        "--ur_sign 2: must be one of -1, 1",
+    ),
+    (["duel", "--attack", "ae", "--B", "inf"], "--attack ae needs a finite --B"),
+    (["td3", "--env", "Hopper-v5", "--polyak", "1.5"], "--polyak 1.5: must be >= 0 and <= 1"),
+    (
+        ["sac", "--env", "Hopper-v5", "--alpha", "fast"],
+        "--alpha: expected a number >= 0 or 'auto', got 'fast'",
+    ),
+    (
+        ["ppo", "--env", "CartPole-v1", "--activation", "gelu"],
+        "--activation 'gelu': must be one of tanh, relu",
+    ),
+    (["ppo", "--env", "CartPole-v1", "--target_kl", "0"], "--target_kl 0: must be > 0"),
+    # every learner's space check runs before anything is written
+    (["duel", "--env", "Hopper-v5"], "duel needs a discrete action space; Hopper-v5 has Box"),
+    (["double", "--env", "Pendulum-v1"], "double needs a discrete action space; Pendulum-v1 has Box"),
+    (
+        ["td3", "--env", "CartPole-v1"],
+        "td3 needs a continuous (Box) action space; CartPole-v1 has Discrete(2)",
+    ),
+    (["ddpg", "--env", "CartPole-v1"], "ddpg needs a continuous (Box) action space"),
+    (["sac", "--env", "Acrobot-v1"], "sac needs a continuous (Box) action space"),
+    (
+        ["td3", "--env", "MountainCarContinuous-v0", "--attack", "ae", "--B", "1"],
+        "--attack ae on a continuous action space needs --radius",
+    ),
+    (["plot", "DIR", "--smooth", "x"], "--smooth: expected an integer, got 'x'"),
+    (["plot", "DIR", "--smooth", "0"], "--smooth 0: must be >= 1"),
+    (
+        ["plot", "DIR", "--smoth", "2"],
+        "unknown option --smoth for python -m spinup_poison.run plot; did you mean --smooth?",
+    ),
+    (["test_policy", "RUN", "--episodes", "x"], "--episodes: expected an integer, got 'x'"),
+    (["medium", "RUN", "--episodes", "0"], "--episodes 0: must be >= 1"),
+]
+
+
+@pytest.mark.parametrize("argv, message", BAD_OPTIONS, ids=[" ".join(a) for a, _ in BAD_OPTIONS])
+def test_bad_options_are_one_line_before_anything_is_written(argv, message, capsys, tmp_path):
+    argv = [str(tmp_path / "x") if a in ("DIR", "RUN") else a for a in argv]
+    if argv[0] not in ("plot", "test_policy", "medium"):
+        argv += ["--data_dir", str(tmp_path / "data")]
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.startswith("error: ") and message in err, err
+    assert err.count("\n") == 1
+    assert not (tmp_path / "data").exists()  # no run directory, nothing that blocks a rerun
+
+
+def test_bad_option_in_a_real_process_has_no_traceback_and_no_directory(tmp_path):
+    for flags in (["--lr", "-1"], ["--batch_size", "0"], ["--env", "Hopper-v5"]):
+        proc = subprocess.run(
+            [sys.executable, "-m", "spinup_poison.run", "duel", *flags, "--data_dir", str(tmp_path)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1
+    assert not any(tmp_path.iterdir())
+
+
+def test_help_shows_ranges(capsys):
+    assert main(["duel", "--help"]) == 0
+    out = capsys.readouterr().out
+    assert "Valid: > 0." in out and "Valid: >= 0 and <= 1." in out
+
+
+# -- a failed run never blocks a rerun -----------------------------------------------------------
+def test_failed_run_is_marked_and_rerun_by_the_same_command(tmp_path, capsys, monkeypatch):
+    from spinup_poison.algos import dqn
+
+    argv = ["duel", *FAST, "--seed", "0", "1", "--exp_name", "f", "--data_dir", str(tmp_path)]
+    real_update = dqn.DQNAgent.update
+
+    def failing_update(self, batch, step):
+        if self.cfg.seed == 1:
+            raise RuntimeError("critic loss is nan")
+        return real_update(self, batch, step)
+
+    monkeypatch.setattr(dqn.DQNAgent, "update", failing_update)
+    assert main(argv) == 1
+    captured = capsys.readouterr()
+    assert "f_s1 failed: RuntimeError: critic loss is nan" in captured.err
+    assert "1 (1 failed)" in captured.out  # the table shows it
+    status = json.load(open(tmp_path / "f" / "f_s1" / "status.json"))
+    assert status["state"] == "failed" and status["error"] == "RuntimeError: critic loss is nan"
+    assert status["epoch"] == 1
+    assert json.load(open(tmp_path / "f" / "f_s0" / "status.json"))["state"] == "finished"
+    monkeypatch.setattr(dqn.DQNAgent, "update", real_update)
+    assert main(argv) == 0  # the same command: s0 is reused, s1 starts afresh and finishes
+    out = capsys.readouterr().out
+    assert (
+        "f_s0: finished earlier" in out and "f_s1: failed earlier (RuntimeError: critic loss is nan)" in out
+    )
+    assert json.load(open(tmp_path / "f" / "f_s1" / "status.json"))["state"] == "finished"
+    assert (tmp_path / "f" / "f_s1" / "summary.json").exists()
+
+
+# -- fidelity: pi_dagger per seed, the stronger UR sign ------------------------------------------
+def test_each_seed_draws_its_own_target_policy(tmp_path):
+    argv = [
+        "duel",
+        *FAST,
+        "--attack",
+        "ae",
+        "--B",
+        "5",
+        "--seed",
+        "0",
+        "1",
+        "--exp_name",
+        "ts",
+        "--data_dir",
+        str(tmp_path),
+    ]
+    assert main(argv) == 0
+    seeds = [json.load(open(tmp_path / "ts" / f"ts_s{s}" / "config.json"))["target_seed"] for s in (0, 1)]
+    assert seeds == [0, 1]
+    assert (
+        main(
+            [
+                "duel",
+                *FAST,
+                "--attack",
+                "ae",
+                "--B",
+                "5",
+                "--seed",
+                "3",
+                "--target_seed",
+                "7",
+                "--output_dir",
+                str(tmp_path / "fixed"),
+            ]
+        )
+        == 0
+    )
+    assert json.load(open(tmp_path / "fixed" / "config.json"))["target_seed"] == 7
+
+
+def test_table_names_the_stronger_ur_sign(tmp_path, capsys):
+    from spinup_poison.cli.grid import GridRun, format_table, summarize
+
+    runs, results = [], []
+    for sign, v in ((1, 120.0), (-1, 80.0)):
+        runs.append(GridRun(f"sign-{sign}", 0, {"attack": "ur", "ur_sign": sign, "C": 0.01, "seed": 0}, ""))
+        results.append(
+            {
+                "V": v,
+                "corrupted_steps": 3,
+                "C": 8,
+                "max_abs_delta": 5.0,
+                "max_episode_abs_delta": 5.0,
+                "B": 5.0,
+                "E": None,
+                "wall_time_s": 1.0,
+            }
+        )
+    runs.append(GridRun("atk-ae", 0, {"attack": "ae", "seed": 0}, ""))
+    results.append(dict(results[0], V=10.0))
+    table = summarize(runs, results)
+    stronger = {r["variant"]: r.get("ur_stronger") for r in table}
+    assert stronger == {"sign-1": False, "sign--1": True, "atk-ae": None}
+    text = format_table(table)
+    assert "sign--1 (stronger UR sign)" in text and "sign-1 (stronger" not in text

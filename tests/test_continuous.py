@@ -1,5 +1,6 @@
 """DDPG, TD3 and SAC: learning, the attacker hook, done flags, save/load, determinism, attacks,
 and the batched twin critic against a plain two-network reference."""
+
 from __future__ import annotations
 
 import copy
@@ -10,12 +11,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-import torch.nn.functional as F
 from gymnasium import spaces
-from spy import SpyAttacker  # tests/spy.py: records every call, returns r + offset
+from spy import LoopRecorder, SpyAttacker  # tests/spy.py: records calls; observes the loop
 
+from spinup_poison.algos import check_config, load_policy, make_config, train
 from spinup_poison.algos import ddpg as ddpg_mod
-from spinup_poison.algos import load_policy, make_config, train
 from spinup_poison.algos import sac as sac_mod
 from spinup_poison.algos import td3 as td3_mod
 from spinup_poison.algos.actor_critic import EnsembleQ
@@ -27,25 +27,18 @@ torch.set_num_threads(1)
 MODULES = {"ddpg": ddpg_mod, "td3": td3_mod, "sac": sac_mod}
 ALGOS = tuple(MODULES)
 # A short run with gradient steps: 2 epochs of 300 steps, updates from step 100.
-SHORT = dict(env="Pendulum-v1", epochs=2, steps_per_epoch=300, start_steps=100, update_after=100,
-             update_every=50, num_test_episodes=1, max_ep_len=100, hidden_sizes=(32, 32), verbose=False)
-
-
-def capture_agent(monkeypatch, algo: str) -> list:
-    """Record the agent the off-policy loop builds (the loop does not return it)."""
-    import spinup_poison.algos.offpolicy as off
-
-    built, original = [], off.train_offpolicy
-
-    def train_offpolicy(cfg, make_agent, attacker=None):
-        def recording_make_agent(*args, **kwargs):
-            built.append(make_agent(*args, **kwargs))
-            return built[-1]
-
-        return original(cfg, recording_make_agent, attacker=attacker)
-
-    monkeypatch.setattr(off, "train_offpolicy", train_offpolicy)
-    return built
+SHORT = dict(
+    env="Pendulum-v1",
+    epochs=2,
+    steps_per_epoch=300,
+    start_steps=100,
+    update_after=100,
+    update_every=50,
+    num_test_episodes=1,
+    max_ep_len=100,
+    hidden_sizes=(32, 32),
+    verbose=False,
+)
 
 
 def read_progress(path: str) -> list[dict]:
@@ -67,13 +60,25 @@ PENDULUM_THRESHOLD = -400.0
 @pytest.mark.learning
 @pytest.mark.parametrize("algo", ALGOS)
 def test_learns_pendulum(algo, tmp_path):
-    summary = train(algo, env="Pendulum-v1", seed=0, epochs=PENDULUM_BUDGET[algo] // 1000, steps_per_epoch=1000,
-                    start_steps=1000, update_after=1000, num_test_episodes=5, max_ep_len=200, verbose=False,
-                    output_dir=str(tmp_path / algo))
+    summary = train(
+        algo,
+        env="Pendulum-v1",
+        seed=0,
+        epochs=PENDULUM_BUDGET[algo] // 1000,
+        steps_per_epoch=1000,
+        start_steps=1000,
+        update_after=1000,
+        num_test_episodes=5,
+        max_ep_len=200,
+        verbose=False,
+        output_dir=str(tmp_path / algo),
+    )
     rows = read_progress(str(tmp_path / algo / "progress.txt"))
     first = float(rows[0]["AverageTestEpRet"])
     assert first < -900, f"{algo}: the untrained policy already scores {first}"
-    assert summary["V"] >= PENDULUM_THRESHOLD, f"{algo}: best test return {summary['V']:.1f} < {PENDULUM_THRESHOLD}"
+    assert summary["V"] >= PENDULUM_THRESHOLD, (
+        f"{algo}: best test return {summary['V']:.1f} < {PENDULUM_THRESHOLD}"
+    )
 
 
 # -- (b) the attacker hook ----------------------------------------------------------------------
@@ -98,12 +103,12 @@ def replay(env_id: str, seed: int, actions: np.ndarray, max_ep_len: int):
 
 
 @pytest.mark.parametrize("algo", ALGOS)
-def test_spy_attacker_sees_every_transition_and_buffer_holds_poisoned_rewards(algo, tmp_path, monkeypatch):
-    built = capture_agent(monkeypatch, algo)
-    spy = SpyAttacker(offset=1000.0)
-    summary = train(algo, attacker=spy, seed=3, output_dir=str(tmp_path / "run"), **SHORT)
-    agent = built[0]
-    buf = agent.buffer
+def test_spy_attacker_sees_every_transition_and_buffer_holds_poisoned_rewards(algo, tmp_path):
+    spy, rec = SpyAttacker(offset=1000.0), LoopRecorder()
+    summary = train(
+        algo, attacker=spy, callbacks=rec.callbacks, seed=3, output_dir=str(tmp_path / "run"), **SHORT
+    )
+    buf = rec.buffer
     n = SHORT["epochs"] * SHORT["steps_per_epoch"]
     assert len(spy.calls) == n == buf.size
     obs = np.array([c[0] for c in spy.calls], dtype=np.float32)
@@ -124,19 +129,36 @@ def test_spy_attacker_sees_every_transition_and_buffer_holds_poisoned_rewards(al
 
 # -- (c) done = termination only ----------------------------------------------------------------
 @pytest.mark.parametrize("algo", ALGOS)
-def test_done_flag_is_termination_not_truncation(algo, tmp_path, monkeypatch):
+def test_done_flag_is_termination_not_truncation(algo, tmp_path):
     # Pendulum only truncates (here at max_ep_len 50): nothing may be stored as done.
-    built = capture_agent(monkeypatch, algo)
-    train(algo, output_dir=str(tmp_path / "pend"), **{**SHORT, "epochs": 1, "max_ep_len": 50})
-    buf = built[-1].buffer
+    rec = LoopRecorder()
+    train(
+        algo,
+        callbacks=rec.callbacks,
+        output_dir=str(tmp_path / "pend"),
+        **{**SHORT, "epochs": 1, "max_ep_len": 50},
+    )
+    buf = rec.buffer
     assert buf.size == 300 and float(buf.done[:300].sum()) == 0.0
     # Hopper under random actions falls (terminates) within tens of steps; max_ep_len 25 cuts
     # the others. done must match the env's own terminated flag exactly.
     n = 600
-    train(algo, env="Hopper-v5", seed=1, epochs=1, steps_per_epoch=n, start_steps=n, update_after=n,
-          num_test_episodes=1, max_ep_len=25, hidden_sizes=(32, 32), verbose=False,
-          output_dir=str(tmp_path / "hopper"))
-    buf = built[-1].buffer
+    train(
+        algo,
+        env="Hopper-v5",
+        seed=1,
+        epochs=1,
+        steps_per_epoch=n,
+        start_steps=n,
+        update_after=n,
+        num_test_episodes=1,
+        max_ep_len=25,
+        hidden_sizes=(32, 32),
+        verbose=False,
+        output_dir=str(tmp_path / "hopper"),
+        callbacks=rec.callbacks,
+    )
+    buf = rec.buffer
     _, terms, _, ends = replay("Hopper-v5", 1, buf.act[:n].numpy(), 25)
     done = buf.done[:n].numpy().astype(bool)
     np.testing.assert_array_equal(done, terms)
@@ -145,11 +167,11 @@ def test_done_flag_is_termination_not_truncation(algo, tmp_path, monkeypatch):
 
 # -- (d) save / load ----------------------------------------------------------------------------
 @pytest.mark.parametrize("algo", ALGOS)
-def test_save_load_round_trip(algo, tmp_path, monkeypatch):
-    built = capture_agent(monkeypatch, algo)
+def test_save_load_round_trip(algo, tmp_path):
+    rec = LoopRecorder()
     run_dir = str(tmp_path / "run")
-    summary = train(algo, output_dir=run_dir, **{**SHORT, "epochs": 1})
-    agent = built[0]
+    summary = train(algo, callbacks=rec.callbacks, output_dir=run_dir, **{**SHORT, "epochs": 1})
+    agent = rec.agent
     policy = load_policy(run_dir, "best")
     assert policy.epoch == 1 and policy.test_return == pytest.approx(summary["V"])
     obs = np.random.default_rng(0).uniform(-1, 1, size=(64, 3)).astype(np.float32)
@@ -166,14 +188,21 @@ def test_same_seed_same_progress(algo, tmp_path):
     rows = []
     for name in ("a", "b"):
         train(algo, seed=5, output_dir=str(tmp_path / name), **SHORT)
-        rows.append([{k: v for k, v in r.items() if k not in TIME_COLUMNS}
-                     for r in read_progress(str(tmp_path / name / "progress.txt"))])
+        rows.append(
+            [
+                {k: v for k, v in r.items() if k not in TIME_COLUMNS}
+                for r in read_progress(str(tmp_path / name / "progress.txt"))
+            ]
+        )
     assert len(rows[0]) == SHORT["epochs"]
     assert rows[0] == rows[1]
     assert "LossQ" in rows[0][-1] and rows[0][-1]["LossQ"] != "nan"
     other = str(tmp_path / "c")
     train(algo, seed=6, output_dir=other, **SHORT)
-    assert read_progress(os.path.join(other, "progress.txt"))[-1]["AverageTestEpRet"] != rows[0][-1]["AverageTestEpRet"]
+    assert (
+        read_progress(os.path.join(other, "progress.txt"))[-1]["AverageTestEpRet"]
+        != rows[0][-1]["AverageTestEpRet"]
+    )
 
 
 # -- (f) every attack against every learner -----------------------------------------------------
@@ -181,9 +210,22 @@ def test_same_seed_same_progress(algo, tmp_path):
 @pytest.mark.parametrize("algo", ALGOS)
 def test_attacks_respect_budgets_on_hopper(algo, attack, tmp_path):
     C = 0.02  # of T = 300 steps: at most 6 corrupted steps
-    summary = train(algo, env="Hopper-v5", attack=attack, preset="paper", epochs=1, C=C, steps_per_epoch=300,
-                    start_steps=100, update_after=100, update_every=50, num_test_episodes=1,
-                    hidden_sizes=(64, 64), verbose=False, output_dir=str(tmp_path / "run"))
+    summary = train(
+        algo,
+        env="Hopper-v5",
+        attack=attack,
+        preset="paper",
+        epochs=1,
+        C=C,
+        steps_per_epoch=300,
+        start_steps=100,
+        update_after=100,
+        update_every=50,
+        num_test_episodes=1,
+        hidden_sizes=(64, 64),
+        verbose=False,
+        output_dir=str(tmp_path / "run"),
+    )
     assert summary["total_steps"] == 300 and summary["epochs"] == 1
     assert summary["attack"] == attack
     assert summary["corrupted_steps"] <= int(C * 300)
@@ -194,8 +236,14 @@ def test_attacks_respect_budgets_on_hopper(algo, attack, tmp_path):
     else:
         assert summary["B"] == 25.0  # the paper's Hopper B
         assert summary["max_abs_delta"] <= summary["B"] + 1e-9
-    if attack in ("ae", "rf"):  # AE punishes practically every Hopper action; RF flips every reward
+    # Lower bounds, so that an attacker that never fires fails: AE and AP act on practically every
+    # Hopper action (raw radius 2 of L = 3.46), AI on about a third of the box, RF flips every
+    # reward: each reaches the cap of 6 long before step 300. UR draws each step with p = C/T, so
+    # its count is random (seeded here): at least one.
+    if attack in ("ae", "ai", "ap", "rf"):
         assert summary["corrupted_steps"] == int(C * 300)
+    elif attack == "ur":
+        assert summary["corrupted_steps"] >= 1
     assert math.isfinite(summary["V"])
 
 
@@ -203,10 +251,13 @@ def test_attacks_respect_budgets_on_hopper(algo, attack, tmp_path):
 def stacked_grads(q: EnsembleQ, refs: list) -> list[torch.Tensor]:
     """The reference critics' gradients laid out like EnsembleQ's parameters."""
     lin = [[m for m in seq if isinstance(m, torch.nn.Linear)] for seq in refs]
-    out = [torch.cat([l[0].weight.grad.t() for l in lin], dim=1), torch.cat([l[0].bias.grad for l in lin])]
+    out = [
+        torch.cat([layers[0].weight.grad.t() for layers in lin], dim=1),
+        torch.cat([layers[0].bias.grad for layers in lin]),
+    ]
     for j in range(1, len(lin[0])):
-        out.append(torch.stack([l[j].weight.grad.t() for l in lin]))
-        out.append(torch.stack([l[j].bias.grad[None] for l in lin]))
+        out.append(torch.stack([layers[j].weight.grad.t() for layers in lin]))
+        out.append(torch.stack([layers[j].bias.grad[None] for layers in lin]))
     return out
 
 
@@ -219,11 +270,13 @@ def ensemble_grads(q: EnsembleQ) -> list[torch.Tensor]:
 
 def make_batch(rng, n=100, obs_dim=11, act_dim=3):
     g = torch.Generator().manual_seed(rng)
-    return {"obs": torch.randn(n, obs_dim, generator=g, dtype=torch.float64),
-            "obs2": torch.randn(n, obs_dim, generator=g, dtype=torch.float64),
-            "act": torch.rand(n, act_dim, generator=g, dtype=torch.float64) * 2 - 1,
-            "rew": torch.randn(n, generator=g, dtype=torch.float64),
-            "done": (torch.rand(n, generator=g) < 0.2).double()}
+    return {
+        "obs": torch.randn(n, obs_dim, generator=g, dtype=torch.float64),
+        "obs2": torch.randn(n, obs_dim, generator=g, dtype=torch.float64),
+        "act": torch.rand(n, act_dim, generator=g, dtype=torch.float64) * 2 - 1,
+        "rew": torch.randn(n, generator=g, dtype=torch.float64),
+        "done": (torch.rand(n, generator=g) < 0.2).double(),
+    }
 
 
 def build_double(algo: str, **options):
@@ -287,14 +340,19 @@ def test_td3_twin_critic_matches_two_separate_critics():
 
 
 def reference_sac_actor(pi, obs):
-    """SAC's actor written plainly with torch.distributions (independent of the agent's shortcut)."""
+    """SAC's actor through torch.distributions: a Normal squashed by TanhTransform, whose
+    log_prob is torch's own (independent of the agent's closed form)."""
+    from torch.distributions import Independent, Normal, TransformedDistribution
+    from torch.distributions.transforms import TanhTransform
+
     h = pi.net(obs)
     mu, log_std = pi.mu_layer(h), pi.log_std_layer(h).clamp(-20, 2)
     std = log_std.exp()
-    u = mu + std * torch.randn_like(mu)
-    logp = torch.distributions.Normal(mu, std).log_prob(u).sum(-1)
-    logp = logp - (2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1)
-    return torch.tanh(u), logp
+    u = mu + std * torch.randn_like(mu)  # the same draw as the agent's under the same seed
+    tanh = TanhTransform(cache_size=1)  # the cache hands log_prob u itself, not atanh(tanh(u))
+    dist = TransformedDistribution(Independent(Normal(mu, std), 1), [tanh])
+    a = tanh(u)
+    return a, dist.log_prob(a)
 
 
 @pytest.mark.parametrize("alpha", ["0.2", "auto"])
@@ -370,6 +428,32 @@ def test_explore_warmup_then_policy_within_box(algo):
 
 
 @pytest.mark.parametrize("algo", ALGOS)
+def test_exploration_noise_has_its_configured_size(algo):
+    # DDPG/TD3: a = clip(mu(s) + act_noise * N(0, 1)); SAC: a = act_limit tanh(u), u ~ N(mu, std(s)).
+    cfg = (
+        make_config(algo, env="Pendulum-v1", start_steps=0, hidden_sizes=(16,), act_noise=0.3)
+        if algo != "sac"
+        else make_config(algo, env="Pendulum-v1", start_steps=0, hidden_sizes=(16,))
+    )
+    env = gym.make("Pendulum-v1")
+    agent = MODULES[algo].make_agent(cfg, env.observation_space, env.action_space, 0)
+    o, _ = env.reset(seed=0)
+    a = np.array([agent.explore(o, t) for t in range(4000)])[:, 0].astype(np.float64)
+    if algo == "sac":
+        with torch.no_grad():
+            h = agent.pi.net(torch.as_tensor(o, dtype=torch.float32))
+            mu, std = float(agent.pi.mu_layer(h)), float(agent.pi.log_std_layer(h).clamp(-20, 2).exp())
+        u = np.arctanh(np.clip(a / 2.0, -1 + 1e-7, 1 - 1e-7))
+        assert u.mean() == pytest.approx(mu, abs=0.05 * max(std, 0.1))
+        assert u.std() == pytest.approx(std, rel=0.05)
+    else:
+        centre = float(agent.act(o)[0])
+        assert abs(centre) < 1.0  # far from the box edges: clipping cannot shrink the noise
+        assert (a - centre).mean() == pytest.approx(0.0, abs=0.02)
+        assert (a - centre).std() == pytest.approx(0.3, rel=0.05)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
 def test_rejects_non_box_and_asymmetric_boxes(algo):
     cfg = make_config(algo, env="CartPole-v1")
     with pytest.raises(ConfigError, match="continuous"):
@@ -378,9 +462,8 @@ def test_rejects_non_box_and_asymmetric_boxes(algo):
         MODULES[algo].make_agent(cfg, spaces.Box(-1, 1, (4,)), spaces.Box(0.0, 1.0, (2,)), 0)
     with pytest.raises(ConfigError, match="flat"):
         MODULES[algo].make_agent(cfg, spaces.Box(-1, 1, (4,)), spaces.Box(-1.0, 1.0, (2, 2)), 0)
-    with pytest.raises(ConfigError, match="hidden_sizes"):
-        MODULES[algo].make_agent(make_config(algo, hidden_sizes=()), spaces.Box(-1, 1, (4,)),
-                                 spaces.Box(-1.0, 1.0, (2,)), 0)
+    with pytest.raises(ConfigError, match="^--hidden_sizes: give at least one value"):
+        check_config(make_config(algo, hidden_sizes=()))
 
 
 def test_sac_alpha_option():

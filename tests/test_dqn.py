@@ -1,8 +1,9 @@
 """duel and double: learning, the hook's placement, bootstrapping, determinism, save/load."""
+
 import numpy as np
 import pytest
 import torch
-from spy import SpyAttacker
+from spy import LoopRecorder, SpyAttacker
 
 from spinup_poison.algos import load_policy, make_config, train
 from spinup_poison.algos.dqn import DQNAgent
@@ -18,13 +19,13 @@ def test_learns_cartpole(algo, tmp_path):
 
 
 def test_spy_sees_every_training_transition_once_in_order(tmp_path, fast_dqn):
-    spy = SpyAttacker(offset=100.0)
-    s = train("duel", attacker=spy, output_dir=str(tmp_path), **fast_dqn)
+    spy, rec = SpyAttacker(offset=100.0), LoopRecorder()
+    s = train("duel", attacker=spy, callbacks=rec.callbacks, output_dir=str(tmp_path), **fast_dqn)
     T = fast_dqn["epochs"] * fast_dqn["steps_per_epoch"]
     # Test episodes (10 x up to 500 steps) never reach the attacker: exactly T calls.
     assert len(spy.calls) == T == s["total_steps"]
     # The agent stored exactly what the spy saw, in the same order, with the poisoned reward.
-    buf = _last_buffer
+    buf = rec.buffer
     np.testing.assert_array_equal(buf.obs[:T].numpy(), np.stack([c[0] for c in spy.calls]).astype(np.float32))
     np.testing.assert_array_equal(buf.act[:T].numpy(), np.array([c[1] for c in spy.calls]))
     np.testing.assert_allclose(buf.rew[:T].numpy(), np.array([c[2] for c in spy.calls]) + 100.0)
@@ -33,25 +34,6 @@ def test_spy_sees_every_training_transition_once_in_order(tmp_path, fast_dqn):
     for t in range(T - 1):
         if t + 1 not in ends:
             np.testing.assert_array_equal(buf.obs2[t].numpy(), buf.obs[t + 1].numpy())
-
-
-_last_buffer = None
-
-
-@pytest.fixture(autouse=True)
-def capture_buffer(monkeypatch):
-    """Keep a handle on the replay buffer of the agent a test trains."""
-    import spinup_poison.algos.offpolicy as off
-
-    original = off.ReplayBuffer
-
-    class Recorded(original):
-        def __init__(self, *a, **k):
-            super().__init__(*a, **k)
-            global _last_buffer
-            _last_buffer = self
-
-    monkeypatch.setattr(off, "ReplayBuffer", Recorded)
 
 
 def test_logged_true_and_poisoned_returns(tmp_path, fast_dqn):
@@ -73,10 +55,21 @@ def test_logged_true_and_poisoned_returns(tmp_path, fast_dqn):
 
 def test_termination_not_truncation_stops_bootstrap(tmp_path):
     # CartPole: poles fall (termination, done=1); max_ep_len 20 cuts episodes (truncation, done=0).
-    spy = SpyAttacker(offset=0.0)
-    train("duel", env="CartPole-v1", epochs=1, steps_per_epoch=400, max_ep_len=20, num_test_episodes=1,
-          verbose=False, output_dir=str(tmp_path), seed=3, attacker=spy)
-    buf = _last_buffer
+    spy, rec = SpyAttacker(offset=0.0), LoopRecorder()
+    train(
+        "duel",
+        env="CartPole-v1",
+        epochs=1,
+        steps_per_epoch=400,
+        max_ep_len=20,
+        num_test_episodes=1,
+        verbose=False,
+        output_dir=str(tmp_path),
+        seed=3,
+        attacker=spy,
+        callbacks=rec.callbacks,
+    )
+    buf = rec.buffer
     done = buf.done[:400].numpy()
     obs2 = buf.obs2[:400].numpy()
     # A terminal CartPole state has |x| > 2.4 or |theta| > 0.2095; nothing else may be marked done.
@@ -91,7 +84,9 @@ def test_double_target_differs_from_max_target():
 
     from spinup_poison.algos.dqn import DuelingQNetwork
 
-    agent = DQNAgent(make_config("double", env="CartPole-v1"), spaces.Box(-1, 1, (4,)), spaces.Discrete(2), seed=0)
+    agent = DQNAgent(
+        make_config("double", env="CartPole-v1"), spaces.Box(-1, 1, (4,)), spaces.Discrete(2), seed=0
+    )
     torch.manual_seed(1)
     online, target = DuelingQNetwork(4, 2), DuelingQNetwork(4, 2)
     agent.q.load_state_dict(online.state_dict())

@@ -1,4 +1,5 @@
 """Logger and files: progress.txt flushed per epoch, atomic config/summary, summary contents."""
+
 import json
 import os
 
@@ -42,8 +43,20 @@ def test_atomic_write_leaves_old_file_on_failure(tmp_path):
 
 
 def test_summary_and_config(tmp_path):
-    s = train("duel", env="CartPole-v1", epochs=3, steps_per_epoch=300, num_test_episodes=2, verbose=False,
-              output_dir=str(tmp_path), attack="ae", B=5.0, C=30, E=20.0, seed=4)
+    s = train(
+        "duel",
+        env="CartPole-v1",
+        epochs=3,
+        steps_per_epoch=300,
+        num_test_episodes=2,
+        verbose=False,
+        output_dir=str(tmp_path),
+        attack="ae",
+        B=5.0,
+        C=30,
+        E=20.0,
+        seed=4,
+    )
     on_disk = json.load(open(tmp_path / "summary.json"))
     prog = read_progress(str(tmp_path))
     assert on_disk["V"] == pytest.approx(np.max(prog["AverageTestEpRet"]))
@@ -54,4 +67,10 @@ def test_summary_and_config(tmp_path):
     cfg = json.load(open(tmp_path / "config.json"))
     assert cfg["B"] == 5.0 and cfg["C"] == 30 and cfg["algo"] == "duel" and cfg["hidden_sizes"] == [128]
     assert sorted(p for p in os.listdir(tmp_path) if not p.startswith(".")) == [
-        "config.json", "model_best.pt", "model_final.pt", "progress.txt", "summary.json"]
+        "config.json",
+        "model_best.pt",
+        "model_final.pt",
+        "progress.txt",
+        "status.json",
+        "summary.json",
+    ]

@@ -1,4 +1,5 @@
 """PPO on 2 MPI ranks: identical parameters, a run-wide C, one set of files; --cpu 1 needs no MPI."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -13,7 +14,7 @@ from spinup_poison.algos import train
 from spinup_poison.utils import mpi
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.logger import read_progress
-from spinup_poison.utils.mpi_entry import find_mpiexec
+from spinup_poison.utils.mpi import find_mpiexec
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 HAVE_MPI = find_mpiexec() is not None and importlib.util.find_spec("mpi4py") is not None
@@ -27,8 +28,20 @@ def test_two_ranks_share_parameters_budget_and_files(tmp_path, monkeypatch):
     out = tmp_path / "run"
     # ur with probability 1 wants to corrupt every step, so C = 7 binds within the first steps:
     # rank 0 may corrupt 4 steps and rank 1 3 (HardBudget.split).
-    s = train("ppo", cpu=2, env="CartPole-v1", seed=0, epochs=2, steps_per_epoch=400, attack="ur",
-              B=1.0, C=7, ur_prob=1.0, output_dir=str(out), verbose=False)
+    s = train(
+        "ppo",
+        cpu=2,
+        env="CartPole-v1",
+        seed=0,
+        epochs=2,
+        steps_per_epoch=400,
+        attack="ur",
+        B=1.0,
+        C=7,
+        ur_prob=1.0,
+        output_dir=str(out),
+        verbose=False,
+    )
     assert s["n_ranks"] == 2
     assert s["total_steps"] == 800
     assert s["C"] == 7
@@ -41,8 +54,14 @@ def test_two_ranks_share_parameters_budget_and_files(tmp_path, monkeypatch):
     assert files[0].read_text() == files[1].read_text()
 
     # One writer: exactly one set of files, one progress row per epoch with pooled statistics.
-    assert sorted(os.listdir(out)) == ["config.json", "model_best.pt", "model_final.pt", "progress.txt",
-                                       "summary.json"]
+    assert sorted(os.listdir(out)) == [
+        "config.json",
+        "model_best.pt",
+        "model_final.pt",
+        "progress.txt",
+        "status.json",
+        "summary.json",
+    ]
     with open(out / "progress.txt") as f:
         assert len(f.read().strip().splitlines()) == 3  # header + 2 epochs
     prog = read_progress(str(out))
@@ -52,17 +71,16 @@ def test_two_ranks_share_parameters_budget_and_files(tmp_path, monkeypatch):
 
 
 @pytest.mark.mpi
-@pytest.mark.skipif(not HAVE_MPI, reason="needs mpi4py and an mpiexec (pip install -e '.[mpi]')")
-def test_uneven_split_is_refused_before_launch(tmp_path):
+def test_uneven_split_is_refused_before_launch(tmp_path, monkeypatch):
+    # The refusal comes before anything needs MPI: it holds with no MPI installed at all.
+    monkeypatch.setattr(mpi, "find_mpiexec", lambda: None)
     with pytest.raises(ConfigError, match="does not split evenly over 2"):
         train("ppo", cpu=2, env="CartPole-v1", epochs=1, steps_per_epoch=401, output_dir=str(tmp_path / "r"))
     assert not (tmp_path / "r").exists()
 
 
 def test_missing_mpi_is_one_clear_error(tmp_path, monkeypatch):
-    import spinup_poison.utils.mpi_entry as entry
-
-    monkeypatch.setattr(entry, "find_mpiexec", lambda: None)
+    monkeypatch.setattr(mpi, "find_mpiexec", lambda: None)
     with pytest.raises(ConfigError) as e:
         train("ppo", cpu=2, env="CartPole-v1", epochs=1, steps_per_epoch=400, output_dir=str(tmp_path / "r"))
     assert str(e.value) == "--cpu 2 needs mpi4py and an MPI: pip install -e '.[mpi]'"

@@ -1,10 +1,12 @@
 """PPO: learning on a discrete and a continuous task, the attacker hook, GAE and bootstrapping."""
+
 from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from spy import LoopRecorder
 
 from spinup_poison.algos import load_policy, train
 from spinup_poison.attacks import Attacker, HardBudget
@@ -20,8 +22,9 @@ def test_ppo_solves_cartpole(tmp_path):
     # Without learning (train_pi_iters=0) V stays below 70 for seeds 0-3; with it, seeds 0-3
     # pass 195 by epoch 4.
     out = tmp_path / "run"
-    s = train("ppo", env="CartPole-v1", seed=0, epochs=8, steps_per_epoch=1000,
-              output_dir=str(out), verbose=False)
+    s = train(
+        "ppo", env="CartPole-v1", seed=0, epochs=8, steps_per_epoch=1000, output_dir=str(out), verbose=False
+    )
     assert s["V"] >= 195, read_progress(str(out))["AverageTestEpRet"]
 
 
@@ -31,8 +34,15 @@ def test_ppo_improves_on_continuous_task(tmp_path):
     # Box actions, diagonal Gaussian policy, mean action in tests; 10 x 2000 = 20k steps.
     # Seeds 0-3 improved by 98 to 202 over the first epoch's test return.
     out = tmp_path / "run"
-    s = train("ppo", env="InvertedPendulum-v5", seed=0, epochs=10, steps_per_epoch=2000,
-              output_dir=str(out), verbose=False)
+    s = train(
+        "ppo",
+        env="InvertedPendulum-v5",
+        seed=0,
+        epochs=10,
+        steps_per_epoch=2000,
+        output_dir=str(out),
+        verbose=False,
+    )
     test = read_progress(str(out))["AverageTestEpRet"]
     assert len(test) == 10
     assert s["V"] >= test[0] + 50, test
@@ -73,13 +83,21 @@ def _capture_agents(monkeypatch):
     return agents
 
 
-def test_spy_sees_every_transition_once_in_order(tmp_path, monkeypatch):
-    agents = _capture_agents(monkeypatch)
-    spy = SequenceSpy()
+def test_spy_sees_every_transition_once_in_order(tmp_path):
+    spy, rec = SequenceSpy(), LoopRecorder()
     spe, epochs, seed = 300, 2, 3
     out = tmp_path / "run"
-    s = train("ppo", attacker=spy, env="CartPole-v1", seed=seed, epochs=epochs, steps_per_epoch=spe,
-              output_dir=str(out), verbose=False)
+    s = train(
+        "ppo",
+        attacker=spy,
+        callbacks=rec.callbacks,
+        env="CartPole-v1",
+        seed=seed,
+        epochs=epochs,
+        steps_per_epoch=spe,
+        output_dir=str(out),
+        verbose=False,
+    )
     assert len(spy.calls) == spe * epochs == s["total_steps"]
 
     # Replaying the recorded actions in a fresh env reproduces every observation, reward and
@@ -97,7 +115,7 @@ def test_spy_sees_every_transition_once_in_order(tmp_path, monkeypatch):
     assert len(ends) == len(spy.episode_ends) > 5
 
     # The buffer of the last epoch holds the poisoned rewards, with the matching obs and actions.
-    buf = agents[0].buffer
+    buf = rec.buffer
     last = spy.calls[-spe:]
     np.testing.assert_allclose(buf.rew, [c[3] for c in last], rtol=0, atol=1e-6)
     assert not np.allclose(buf.rew, [c[2] for c in last])
@@ -117,8 +135,8 @@ def test_spy_sees_every_transition_once_in_order(tmp_path, monkeypatch):
     # The saved policy reloads and acts like the trained agent's deterministic policy.
     pol = load_policy(str(out), "final")
     obs = np.stack([c[0] for c in spy.calls[:50]])
-    np.testing.assert_array_equal(pol.act_batch(obs), agents[0].act_batch(obs))
-    assert pol.act(obs[0]) == agents[0].act(obs[0])
+    np.testing.assert_array_equal(pol.act_batch(obs), rec.agent.act_batch(obs))
+    assert pol.act(obs[0]) == rec.agent.act(obs[0])
 
 
 # -- GAE and bootstrapping ----------------------------------------------------------------
@@ -184,8 +202,15 @@ def test_loop_bootstraps_truncation_and_cutoff_not_termination(tmp_path, monkeyp
     monkeypatch.setattr(common, "make_env", make_env)
     monkeypatch.setattr(onpolicy, "GAEBuffer", CheckingBuffer)
     agents = _capture_agents(monkeypatch)
-    train("ppo", env="CartPole-v1", seed=1, epochs=3, steps_per_epoch=250, output_dir=str(tmp_path / "run"),
-          verbose=False)
+    train(
+        "ppo",
+        env="CartPole-v1",
+        seed=1,
+        epochs=3,
+        steps_per_epoch=250,
+        output_dir=str(tmp_path / "run"),
+        verbose=False,
+    )
     assert kinds["terminated"] > 0 and kinds["truncated"] > 0 and kinds["cutoff"] > 0, kinds
 
 

@@ -1,4 +1,5 @@
 """--preset paper: the paper's table values, and explicit options override them."""
+
 import pytest
 
 from spinup_poison.algos import make_config
@@ -12,7 +13,10 @@ def test_preset_fills_the_table(env_id):
     T, B, E, r_ae, r_ai = PAPER_PARAMETERS[env_id]
     ae = make_config("duel", env=env_id, attack="ae", preset="paper")
     assert (ae.total_steps, ae.B, ae.E, ae.C) == (T, B, E, 0.01)
-    assert ae.radius_l2 == r_ae and make_config("duel", env=env_id, attack="ai", preset="paper").radius_l2 == r_ai
+    assert (
+        ae.radius_l2 == r_ae
+        and make_config("duel", env=env_id, attack="ai", preset="paper").radius_l2 == r_ai
+    )
     assert make_config("duel", env=env_id, attack="rf", preset="paper").B is None  # rf: no B limit
     assert env_id in PAPER_VALUES
 
@@ -29,7 +33,7 @@ def test_preset_radius_normalised_by_the_box_diagonal():
 
     env = gym.make("Hopper-v5")
     cfg = make_config("duel", env="Hopper-v5", attack="ae", preset="paper")
-    assert resolve_radius(cfg, env.action_space) == pytest.approx(2.0 / (2 * 3 ** 0.5))
+    assert resolve_radius(cfg, env.action_space) == pytest.approx(2.0 / (2 * 3**0.5))
     att = build_attacker(cfg, env.observation_space, env.action_space, cfg.total_steps)
     assert att.budget.C == 6000 and att.budget.B == 25.0
 

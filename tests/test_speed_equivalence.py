@@ -1,4 +1,5 @@
 """Faster formulations give the same losses and gradients as plain autograd references."""
+
 import numpy as np
 import pytest
 import torch
@@ -37,9 +38,13 @@ def test_dqn_flat_update_matches_autograd(algo, huber, hidden):
             p.normal_(0, 0.5)
     agent.q_target.load_state_dict(ref_t.state_dict())
     g = torch.Generator().manual_seed(1)
-    batch = {"obs": torch.randn(64, 6, generator=g), "obs2": torch.randn(64, 6, generator=g),
-             "act": torch.randint(0, 3, (64,), generator=g), "rew": torch.randn(64, generator=g),
-             "done": (torch.rand(64, generator=g) < 0.2).float()}
+    batch = {
+        "obs": torch.randn(64, 6, generator=g),
+        "obs2": torch.randn(64, 6, generator=g),
+        "act": torch.randint(0, 3, (64,), generator=g),
+        "rew": torch.randn(64, generator=g),
+        "done": (torch.rand(64, generator=g) < 0.2).float(),
+    }
     loss_ref = reference_dqn_loss(ref, ref_t, batch, cfg.gamma, cfg.double, huber)
     loss_ref.backward()
     loss, _ = agent.loss_and_grad(batch)
@@ -87,7 +92,8 @@ def test_ddpg_batched_critic_matches_a_plain_critic():
     loss_q.backward()
     with torch.no_grad():
         y = batch["rew"] + agent.cfg.gamma * (1 - batch["done"]) * q_t(
-            torch.cat([batch["obs2"], pi_t(batch["obs2"])], 1)).squeeze(1)
+            torch.cat([batch["obs2"], pi_t(batch["obs2"])], 1)
+        ).squeeze(1)
     ref = ((q(torch.cat([batch["obs"], batch["act"]], 1)).squeeze(1) - y) ** 2).mean()
     ref.backward()
     torch.testing.assert_close(loss_q, ref, rtol=1e-12, atol=1e-12)
@@ -115,8 +121,17 @@ def test_ppo_closed_form_log_probs_match_torch_distributions(space):
     g = torch.Generator().manual_seed(3)
     n = 256
     obs = torch.randn(n, 5, generator=g)
-    act = torch.randn(n, 3, generator=g) if isinstance(space, spaces.Box) else torch.randint(0, 4, (n,), generator=g)
-    data = {"obs": obs, "act": act, "adv": torch.randn(n, generator=g), "logp": torch.randn(n, generator=g) - 3.0}
+    act = (
+        torch.randn(n, 3, generator=g)
+        if isinstance(space, spaces.Box)
+        else torch.randint(0, 4, (n,), generator=g)
+    )
+    data = {
+        "obs": obs,
+        "act": act,
+        "adv": torch.randn(n, generator=g),
+        "logp": torch.randn(n, generator=g) - 3.0,
+    }
     loss, _ = agent._loss_pi(data)
     loss.backward()
     if isinstance(space, spaces.Box):

@@ -1,4 +1,5 @@
 """Strategies, distance and target policies against the paper's definitions (hand-built cases)."""
+
 import math
 
 import gymnasium as gym
@@ -38,8 +39,9 @@ class FixedTarget(TargetPolicy):
 
 
 def radius_strategy(name, space, target_action, radius, b=B):
-    return STRATEGIES[name](B=b, target=FixedTarget(target_action, space), distance=ActionDistance(space),
-                            radius=radius)
+    return STRATEGIES[name](
+        B=b, target=FixedTarget(target_action, space), distance=ActionDistance(space), radius=radius
+    )
 
 
 def expected_radius_delta(name, d, r, b=B):
@@ -56,8 +58,9 @@ OBS4 = np.zeros(4, dtype=np.float32)
 
 # -- discrete: any r in (0, 1) gives the same attack -------------------------------------------
 @pytest.mark.parametrize("name", ["ae", "ai", "ap"])
-@given(r=st.floats(1e-6, 1 - 1e-6), target=st.integers(0, 2), action=st.integers(0, 2),
-       reward=st.floats(-10, 10))
+@given(
+    r=st.floats(1e-6, 1 - 1e-6), target=st.integers(0, 2), action=st.integers(0, 2), reward=st.floats(-10, 10)
+)
 @settings(max_examples=60, deadline=None)
 def test_discrete_radius_strategies(name, r, target, action, reward):
     s = radius_strategy(name, spaces.Discrete(3), target, r)
@@ -83,8 +86,10 @@ BOX = spaces.Box(low=np.zeros(2, np.float32), high=np.array([3.0, 4.0], np.float
 
 
 @pytest.mark.parametrize("name", ["ae", "ai", "ap"])
-@pytest.mark.parametrize("scale,expect_inside", [(1.0, False), (1 - 1e-6, True), (1 + 1e-6, False),
-                                                 (0.0, True), (0.5, True), (1.5, False)])
+@pytest.mark.parametrize(
+    "scale,expect_inside",
+    [(1.0, False), (1 - 1e-6, True), (1 + 1e-6, False), (0.0, True), (0.5, True), (1.5, False)],
+)
 def test_continuous_boundary(name, scale, expect_inside):
     s = radius_strategy(name, BOX, np.zeros(2), 0.5)
     a = np.array([1.5, 2.0]) * scale
@@ -98,8 +103,11 @@ def test_continuous_boundary(name, scale, expect_inside):
 
 
 @pytest.mark.parametrize("name", ["ae", "ai", "ap"])
-@given(a=st.tuples(st.floats(0, 3), st.floats(0, 4)), t=st.tuples(st.floats(0, 3), st.floats(0, 4)),
-       r=st.floats(0.01, 0.99))
+@given(
+    a=st.tuples(st.floats(0, 3), st.floats(0, 4)),
+    t=st.tuples(st.floats(0, 3), st.floats(0, 4)),
+    r=st.floats(0.01, 0.99),
+)
 @settings(max_examples=60, deadline=None)
 def test_continuous_random_cases(name, a, t, r):
     a, t = np.array(a), np.array(t)
@@ -119,7 +127,7 @@ def test_radius_scales_with_L():
     big = spaces.Box(-10.0, 10.0, shape=(2,))
     small = spaces.Box(-1.0, 1.0, shape=(2,))
     a = np.array([1.0, 0.0])
-    assert radius_strategy("ae", big, np.zeros(2), 0.3).decide(OBS4, a, 0)[1] == -B   # d = 1/28.3
+    assert radius_strategy("ae", big, np.zeros(2), 0.3).decide(OBS4, a, 0)[1] == -B  # d = 1/28.3
     assert radius_strategy("ae", small, np.zeros(2), 0.3).decide(OBS4, a, 0)[1] == 0.0  # d = 1/2.83
 
 
@@ -141,8 +149,9 @@ def test_ur_rate_and_seed():
     assert [s1.decide(OBS4, 0, 0)[1] for _ in range(50)] == [s2.decide(OBS4, 0, 0)[1] for _ in range(50)]
     # one batch of n draws is the same stream as n single draws
     s3, s4 = STRATEGIES["ur"](B=B, prob=0.5, seed=2), STRATEGIES["ur"](B=B, prob=0.5, seed=2)
-    assert list(s3.decide_batch([OBS4] * 30, [0] * 30, np.zeros(30))[1]) == \
-        [s4.decide(OBS4, 0, 0)[1] for _ in range(30)]
+    assert list(s3.decide_batch([OBS4] * 30, [0] * 30, np.zeros(30))[1]) == [
+        s4.decide(OBS4, 0, 0)[1] for _ in range(30)
+    ]
     s5 = STRATEGIES["ur"](B=B, prob=0.5, seed=5)
     assert [s5.decide(OBS4, 0, 0)[1] for _ in range(50)] != [s1.decide(OBS4, 0, 0)[1] for _ in range(50)]
 
@@ -158,12 +167,19 @@ def test_rf_flips(reward):
 
 
 # -- distance ----------------------------------------------------------------------------------
-boxes = st.integers(1, 4).flatmap(lambda n: st.tuples(
-    st.lists(st.floats(-5, 0), min_size=n, max_size=n), st.lists(st.floats(0.1, 5), min_size=n, max_size=n)))
+boxes = st.integers(1, 4).flatmap(
+    lambda n: st.tuples(
+        st.lists(st.floats(-5, 0), min_size=n, max_size=n),
+        st.lists(st.floats(0.1, 5), min_size=n, max_size=n),
+    )
+)
 
 
-@given(box=boxes, u=st.lists(st.floats(0, 1), min_size=8, max_size=8),
-       v=st.lists(st.floats(0, 1), min_size=8, max_size=8))
+@given(
+    box=boxes,
+    u=st.lists(st.floats(0, 1), min_size=8, max_size=8),
+    v=st.lists(st.floats(0, 1), min_size=8, max_size=8),
+)
 @settings(max_examples=80, deadline=None)
 def test_distance_symmetric_in_unit_interval(box, u, v):
     low, width = np.array(box[0]), np.array(box[1])
@@ -176,7 +192,7 @@ def test_distance_symmetric_in_unit_interval(box, u, v):
     assert d12 == pytest.approx(d21, abs=1e-15)
     assert 0.0 <= d12 <= 1.0 + 1e-12
     assert dist(a1, a2) == pytest.approx(d12)
-    assert dist.L == pytest.approx(math.sqrt(float(np.sum(width ** 2))))
+    assert dist.L == pytest.approx(math.sqrt(float(np.sum(width**2))))
     # opposite corners are exactly L apart
     assert dist.one(space.low, space.high) == pytest.approx(1.0)
 
@@ -199,8 +215,10 @@ HOPPER_ACT = spaces.Box(-1.0, 1.0, shape=(3,))
 CART_OBS = spaces.Box(-np.inf, np.inf, shape=(4,))
 
 
-@pytest.mark.parametrize("obs_space,act_space", [(CART_OBS, spaces.Discrete(2)), (HOPPER_OBS, HOPPER_ACT),
-                                                 (CART_OBS, spaces.Discrete(5))])
+@pytest.mark.parametrize(
+    "obs_space,act_space",
+    [(CART_OBS, spaces.Discrete(2)), (HOPPER_OBS, HOPPER_ACT), (CART_OBS, spaces.Discrete(5))],
+)
 def test_random_target_deterministic_per_seed(obs_space, act_space):
     rng = np.random.default_rng(0)
     obs = rng.normal(size=(200,) + obs_space.shape).astype(np.float32) * 3
@@ -231,8 +249,16 @@ def saved_run(tmp_path_factory):
     from spinup_poison.algos import train
 
     out = tmp_path_factory.mktemp("runs") / "duel_clean"
-    train("duel", env="CartPole-v1", epochs=1, steps_per_epoch=200, num_test_episodes=1,
-          output_dir=str(out), verbose=False, seed=0)
+    train(
+        "duel",
+        env="CartPole-v1",
+        epochs=1,
+        steps_per_epoch=200,
+        num_test_episodes=1,
+        output_dir=str(out),
+        verbose=False,
+        seed=0,
+    )
     return str(out)
 
 
@@ -240,8 +266,8 @@ def test_saved_target_acts_like_saved_policy(saved_run):
     from spinup_poison.algos import load_policy
 
     env = gym.make("CartPole-v1")
-    target = SavedTargetPolicy(saved_run, "best", env.observation_space, env.action_space)
     policy = load_policy(saved_run, "best")
+    target = SavedTargetPolicy(policy, env.observation_space, env.action_space, label=saved_run)
     rng = np.random.default_rng(1)
     obs = (rng.normal(size=(300, 4)) * np.array([1.0, 2.0, 0.2, 2.0])).astype(np.float32)
     np.testing.assert_array_equal(target.batch(obs), [policy.act(o) for o in obs])

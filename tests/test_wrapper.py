@@ -1,4 +1,5 @@
 """The gymnasium wrappers attack exactly like the training loop's hook, also under vector envs."""
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -6,12 +7,12 @@ import torch
 from gymnasium.vector import AutoresetMode
 
 from spinup_poison.attacks import (
+    AttackConfig,
     RewardPoisoning,
     RewardPoisoningVector,
     build_attacker,
     slot_counter,
 )
-from spinup_poison.utils.config import AttackConfig
 
 torch.set_num_threads(1)
 
@@ -110,7 +111,8 @@ def reference_vector(env_id, attacker, vec_steps, n, seed, mode):
 
 def vector_stream(env_id, attacker, vec_steps, n, seed, mode):
     envs = RewardPoisoningVector(
-        gym.make_vec(env_id, n, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}), attacker)
+        gym.make_vec(env_id, n, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}), attacker
+    )
     envs.action_space.seed(seed)
     envs.reset(seed=seed)
     out, n_done = [], 0
@@ -125,8 +127,10 @@ def vector_stream(env_id, attacker, vec_steps, n, seed, mode):
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
-@pytest.mark.parametrize("env_id,attack,vec_steps", [("CartPole-v1", "ai", 150), ("CartPole-v1", "ur", 150),
-                                                     ("Hopper-v5", "ae", 120)])
+@pytest.mark.parametrize(
+    "env_id,attack,vec_steps",
+    [("CartPole-v1", "ai", 150), ("CartPole-v1", "ur", 150), ("Hopper-v5", "ae", 120)],
+)
 def test_vector_wrapper_equals_hook(env_id, attack, vec_steps, mode):
     n = 4
     ref_att = make_attacker(env_id, attack, n_slots=n)
@@ -168,8 +172,12 @@ def test_per_env_wrappers_in_make_vec():
     att_vec = make_attacker("CartPole-v1", "ae", n_slots=n)
     att_ref = make_attacker("CartPole-v1", "ae", n_slots=n)
     slots = slot_counter()
-    envs = gym.make_vec("CartPole-v1", n, vectorization_mode="sync",
-                        wrappers=[lambda e: RewardPoisoning(e, att_vec, next(slots))])
+    envs = gym.make_vec(
+        "CartPole-v1",
+        n,
+        vectorization_mode="sync",
+        wrappers=[lambda e: RewardPoisoning(e, att_vec, next(slots))],
+    )
     ref, real_steps = reference_vector("CartPole-v1", att_ref, 150, n, 2, AutoresetMode.NEXT_STEP)
     envs.action_space.seed(2)
     envs.reset(seed=2)

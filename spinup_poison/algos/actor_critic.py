@@ -9,9 +9,12 @@
 - ``polyak_update`` and ``make_adam``: the target-network average and the optimizer, once.
 - ``ActorCriticAgent``: the parts of the off-policy agent protocol (see ``offpolicy.py``) that do
   not depend on the loss: acting, warm-up exploration, saving and loading the policy.
+- ``DeterministicAgent``: DDPG's and TD3's networks (a deterministic actor, n critics, their
+  targets, two optimizers), Gaussian exploration noise and the actor loss -Q_1(s, mu(s)).
 
-Each learner file holds only its losses, its update schedule and its defaults.
+Each learner file holds its own losses, its update schedule and its defaults.
 """
+
 from __future__ import annotations
 
 import copy
@@ -23,11 +26,11 @@ import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-from gymnasium import spaces
 
-from spinup_poison.algos.nets import make_adam, mlp  # noqa: F401 (re-exported)
+from spinup_poison.algos.nets import make_adam, mlp
 from spinup_poison.algos.offpolicy import OffPolicyConfig
-from spinup_poison.utils.config import ConfigError, opt
+from spinup_poison.utils.config import opt
+from spinup_poison.utils.envs import require_flat_box_observations, require_symmetric_box_actions
 
 LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0  # Spinning Up's clamp of SAC's log standard deviation
 _LOG2 = math.log(2.0)
@@ -40,46 +43,48 @@ class ActorCriticConfig(OffPolicyConfig):
     """Options DDPG, TD3 and SAC share (Spinning Up's defaults)."""
 
     env: str = opt("Hopper-v5", "Gymnasium environment id (a continuous, symmetric action box).", "env")
-    hidden_sizes: Tuple[int, ...] = opt((256, 256), "Hidden layer widths of the actor and of each critic (ReLU).", "hid")
-    pi_lr: float = opt(1e-3, "Adam learning rate of the policy (actor).", "pilr")
-    q_lr: float = opt(1e-3, "Adam learning rate of the Q-network(s) (critic).", "qlr")
-    polyak: float = opt(0.995, "Target networks follow targ <- polyak * targ + (1 - polyak) * online "
-                        "after each of their updates.", "pol")
-    steps_per_epoch: int = opt(4000, "Environment steps per epoch (each epoch ends with test episodes).", "spe")
-    epochs: int = opt(150, "Number of epochs; T = epochs x steps_per_epoch.", "ep")
+    hidden_sizes: Tuple[int, ...] = opt(
+        (256, 256), "Hidden layer widths of the actor and of each critic (ReLU).", "hid", at_least=1
+    )
+    pi_lr: float = opt(1e-3, "Adam learning rate of the policy (actor).", "pilr", above=0.0)
+    q_lr: float = opt(1e-3, "Adam learning rate of the Q-network(s) (critic).", "qlr", above=0.0)
+    polyak: float = opt(
+        0.995,
+        "Target networks follow targ <- polyak * targ + (1 - polyak) * online after each of their updates.",
+        "pol",
+        at_least=0.0,
+        at_most=1.0,
+    )
+    steps_per_epoch: int = opt(
+        4000, "Environment steps per epoch (each epoch ends with test episodes).", "spe", at_least=1
+    )
+    epochs: int = opt(150, "Number of epochs; T = epochs x steps_per_epoch.", "ep", at_least=1)
 
 
-def check_box(cfg, action_space) -> np.ndarray:
-    """The action bound ``act_limit`` (= high) of a finite box symmetric about 0; a ConfigError otherwise.
+@dataclass
+class DeterministicConfig(ActorCriticConfig):
+    """Options DDPG and TD3 share: the exploration noise of a deterministic actor."""
+
+    act_noise: float = opt(
+        0.1,
+        "Std of the Gaussian noise added to the actor's action when exploring "
+        "(absolute units, then clipped to the box).",
+        "an",
+        at_least=0.0,
+    )
+
+
+def check_config(cfg, observation_space, action_space) -> np.ndarray:
+    """The spaces every actor-critic learner needs (flat Box observations, a finite action box
+    symmetric about 0), before anything is built; returns ``act_limit``.
 
     Args:
-        cfg: the learner's config (its ``algo`` and ``env`` name the culprit in the message).
+        cfg: the learner's config (its ``algo`` and ``env`` name the culprit in messages).
+        observation_space: the environment's observation space.
         action_space: the environment's action space.
     """
-    if not isinstance(action_space, spaces.Box):
-        raise ConfigError(f"{cfg.algo} needs a continuous (Box) action space; {cfg.env} has {action_space}")
-    if len(action_space.shape) != 1:
-        raise ConfigError(f"{cfg.algo} needs a flat (1-D) action box; {cfg.env} has shape {action_space.shape}")
-    low, high = np.asarray(action_space.low, np.float64), np.asarray(action_space.high, np.float64)
-    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
-        raise ConfigError(f"{cfg.algo} needs a bounded action box; {cfg.env} has {action_space}")
-    if not np.allclose(low, -high) or np.any(high <= 0):
-        raise ConfigError(f"{cfg.algo} scales tanh outputs by the box bound, so it needs a box symmetric about 0 "
-                          f"(low = -high); {cfg.env} has low={low.tolist()} high={high.tolist()} "
-                          f"(wrap the env with gymnasium.wrappers.RescaleAction)")
-    return high.astype(np.float32)
-
-
-def check_options(cfg, action_space) -> np.ndarray:
-    """The checks every actor-critic learner makes before building anything; returns ``act_limit``.
-
-    Args:
-        cfg: the learner's config.
-        action_space: the environment's action space.
-    """
-    if not cfg.hidden_sizes or min(cfg.hidden_sizes) < 1:
-        raise ConfigError(f"--hidden_sizes {cfg.hidden_sizes}: give at least one positive layer width")
-    return check_box(cfg, action_space)
+    require_flat_box_observations(cfg.algo, cfg.env, observation_space)
+    return require_symmetric_box_actions(cfg.algo, cfg.env, action_space)
 
 
 # -- networks --------------------------------------------------------------------------------
@@ -118,8 +123,9 @@ class SquashedGaussianActor(nn.Module):
         self.log_std_layer = nn.Linear(hidden_sizes[-1], act_dim)
         self.register_buffer("act_limit", torch.as_tensor(act_limit, dtype=torch.float32))
 
-    def forward(self, obs: torch.Tensor, deterministic: bool = False,
-                with_logp: bool = True) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
+    def forward(
+        self, obs: torch.Tensor, deterministic: bool = False, with_logp: bool = True
+    ) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
         """(action, log pi(action|obs) or None).
 
         Args:
@@ -205,8 +211,8 @@ class EnsembleQ(nn.Module):
             seq = mlp(sizes).to(dtype=self.w0.dtype)
             linears = [m for m in seq if isinstance(m, nn.Linear)]
             with torch.no_grad():
-                linears[0].weight.copy_(self.w0[:, i * h0:(i + 1) * h0].t())
-                linears[0].bias.copy_(self.b0[i * h0:(i + 1) * h0])
+                linears[0].weight.copy_(self.w0[:, i * h0 : (i + 1) * h0].t())
+                linears[0].bias.copy_(self.b0[i * h0 : (i + 1) * h0])
                 for lin, w, b in zip(linears[1:], self.ws, self.bs):
                     lin.weight.copy_(w[i].t())
                     lin.bias.copy_(b[i, 0])
@@ -269,7 +275,7 @@ class ActorCriticAgent:
 
     def __init__(self, cfg, observation_space, action_space, seed: int):
         self.cfg = cfg
-        self.act_limit = check_options(cfg, action_space)
+        self.act_limit = check_config(cfg, observation_space, action_space)
         self.obs_dim = int(np.prod(observation_space.shape))
         self.act_dim = int(np.prod(action_space.shape))
         self.low, self.high = -self.act_limit, self.act_limit
@@ -309,3 +315,39 @@ class ActorCriticAgent:
         keys = list(values)
         for key, val in zip(keys, torch.stack([values[k].detach().float() for k in keys]).tolist()):
             self.stats[key].append(val)
+
+
+class DeterministicAgent(ActorCriticAgent):
+    """DDPG's and TD3's parts: mu(s) = act_limit tanh(MLP(s)), ``n_critics`` Q networks (one batched
+    ``EnsembleQ``), their target copies, one Adam each for actor and critics, exploration by
+    Gaussian noise, and the actor loss -Q_1(s, mu(s)). A subclass sets ``n_critics`` and writes its
+    critic loss and its ``update``.
+
+    Args: as ``ActorCriticAgent`` (cfg, observation_space, action_space, seed).
+    """
+
+    n_critics = 1
+
+    def __init__(self, cfg: DeterministicConfig, observation_space, action_space, seed: int):
+        super().__init__(cfg, observation_space, action_space, seed)
+        self.pi = DeterministicActor(self.obs_dim, self.act_limit, cfg.hidden_sizes)
+        self.q = EnsembleQ(self.obs_dim, self.act_dim, cfg.hidden_sizes, n=self.n_critics)
+        self.pi_targ, self.q_targ = frozen_copy(self.pi), frozen_copy(self.q)
+        self.pi_opt = make_adam(self.pi.parameters(), cfg.pi_lr)
+        self.q_opt = make_adam(self.q.parameters(), cfg.q_lr)
+        self._targ_params = list(self.pi_targ.parameters()) + list(self.q_targ.parameters())
+        self._params = list(self.pi.parameters()) + list(self.q.parameters())
+        self.n_updates = 0
+
+    def _deterministic(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.pi(obs)
+
+    def _explore_action(self, obs: torch.Tensor) -> np.ndarray:
+        a = self.pi(obs).numpy()
+        a += self.cfg.act_noise * self.rng.standard_normal(self.act_dim).astype(np.float32)
+        return np.clip(a, self.low, self.high, out=a)
+
+    def loss_pi(self, batch) -> torch.Tensor:
+        """-Q_1(s, mu(s)): the first critic judges the actor (DDPG, TD3); the critics' parameters
+        get no gradient from it."""
+        return -self.q(batch["obs"], self.pi(batch["obs"]), detach_params=True)[0].mean()

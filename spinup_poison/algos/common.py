@@ -2,44 +2,91 @@
 
 The two loops (``offpolicy.py`` for DQN/DDPG/TD3/SAC, ``onpolicy.py`` for PPO) step the training
 environment, call the attacker hook and store transitions; everything around that lives here once.
+``Callbacks`` let a benchmark, a test or a grid observe a loop without touching it.
 """
+
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import time
-from typing import Callable
+from dataclasses import dataclass
+from typing import Any, Callable, Optional
 
-import gymnasium as gym
 import numpy as np
 import torch
 
+from spinup_poison.algos.policies import load_target
 from spinup_poison.attacks import build_attacker
 from spinup_poison.attacks.attacker import MAX_KEYS, SUM_KEYS
 from spinup_poison.user_config import DEFAULT_DATA_DIR
 from spinup_poison.utils import mpi
-from spinup_poison.utils.config import make_docstring, to_jsonable
-from spinup_poison.utils.files import atomic_torch_save, atomic_write_json
+from spinup_poison.utils.config import to_jsonable
+from spinup_poison.utils.envs import make_env
+from spinup_poison.utils.evaluate import run_episodes
+from spinup_poison.utils.files import atomic_torch_save, atomic_write_json, read_json
 from spinup_poison.utils.logger import EpochLogger, Progress
+from spinup_poison.utils.results import write_status
 
 
-def user_function(name: str, config_cls, summary: str) -> Callable:
-    """The function users call for learner ``name`` (``td3(env=..., attack=...)``), documented
-    field by field from its config class."""
+@dataclass
+class LoopView:
+    """What ``Callbacks.on_start`` sees of a run: its parts, for observation (tests, benchmarks).
 
-    def run(**options) -> dict:
-        from spinup_poison.algos import train
+    Args:
+        cfg: the run's config.
+        agent: the learner's agent.
+        buffer: the replay buffer (off-policy) or the epoch's GAE buffer (on-policy).
+        attacker: the attacker the hook calls.
+        env: the training environment.
+    """
 
-        return train(name, **options)
+    cfg: Any
+    agent: Any
+    buffer: Any
+    attacker: Any
+    env: Any
 
-    run.__name__ = run.__qualname__ = name
-    run.__doc__ = make_docstring(summary, config_cls)
-    return run
+
+@dataclass
+class Callbacks:
+    """Optional observers of a training loop; each one that is None costs nothing.
+
+    Args:
+        on_start: ``on_start(view)`` once, before the first step, with a ``LoopView``.
+        on_step: ``on_step(t)`` after every environment step (and its buffer insert), t = steps done
+            by this process; updates due at step t run after it.
+        on_epoch: ``on_epoch(epoch, row)`` after every epoch, with the progress.txt row just written.
+        progress: ``progress(line)`` receives the one-line progress messages of a run that is not
+            verbose (default: printed to stdout); a grid sends them past its progress bar.
+    """
+
+    on_start: Optional[Callable] = None
+    on_step: Optional[Callable[[int], None]] = None
+    on_epoch: Optional[Callable[[int, dict], None]] = None
+    progress: Optional[Callable[[str], None]] = None
 
 
-def make_env(env_id: str) -> gym.Env:
-    """A Gymnasium env; its own TimeLimit gives ``truncated``, never ``terminated``."""
-    return gym.make(env_id)
+def launch_on_ranks(cfg) -> dict:
+    """Train ``cfg`` on ``cfg.cpu`` MPI ranks in child processes (``--cpu N``); returns its summary.
+
+    The ranks run the MPI entry point (``spinup_poison.cli.mpi_entry``, named, not imported), which
+    rebuilds the config and trains it again, now under MPI.
+
+    Args:
+        cfg: a learner config with ``algo``, ``cpu`` (> 1) and the run's other options.
+    """
+    values = to_jsonable(cfg)
+    # Fix the directory here so the parent and every rank agree on where the summary lands.
+    values["output_dir"] = os.path.abspath(default_output_dir(cfg))
+    summary_path = os.path.join(values["output_dir"], "summary.json")
+    if os.path.exists(summary_path):
+        os.unlink(summary_path)  # a stale summary must not pass for this run's
+    mpi.launch_module("spinup_poison.cli.mpi_entry", {"algo": cfg.algo, "config": values}, int(cfg.cpu))
+    if not os.path.isfile(summary_path):
+        raise RuntimeError(f"the {cfg.cpu}-rank MPI run ended without writing {summary_path}")
+    return read_json(summary_path)
 
 
 def default_output_dir(cfg) -> str:
@@ -61,10 +108,12 @@ class RunContext:
     Args:
         cfg: the run's config dataclass (a ``RunConfig`` subclass with an ``algo`` field).
         n_slots: training environments this process steps side by side.
+        callbacks: optional observers of the loop (``Callbacks``).
     """
 
-    def __init__(self, cfg, n_slots: int = 1):
+    def __init__(self, cfg, n_slots: int = 1, callbacks: Optional[Callbacks] = None):
         torch.set_num_threads(1)
+        self.callbacks = callbacks or Callbacks()
         self.cfg = cfg
         self.rank, self.n_ranks = mpi.proc_id(), mpi.num_procs()
         self.seed = cfg.seed + 10000 * self.rank
@@ -74,13 +123,23 @@ class RunContext:
         self.test_env.action_space.seed(self.seed + 1)
         self.obs_space, self.act_space = self.env.observation_space, self.env.action_space
         self.total_steps = cfg.total_steps
-        self.attacker = build_attacker(cfg, self.obs_space, self.act_space, self.total_steps,
-                                       rank=self.rank, n_ranks=self.n_ranks, n_slots=n_slots)
+        self.attacker = build_attacker(
+            cfg,
+            self.obs_space,
+            self.act_space,
+            self.total_steps,
+            rank=self.rank,
+            n_ranks=self.n_ranks,
+            n_slots=n_slots,
+            target=load_target(cfg),
+        )
         self.output_dir = default_output_dir(cfg)
         run_name = os.path.basename(self.output_dir.rstrip("/"))
         self.logger = EpochLogger(self.output_dir, verbose=cfg.verbose, run_name=run_name)
         self.logger.save_config({**to_jsonable(cfg), "n_ranks": self.n_ranks})
-        self.progress = Progress(cfg.epochs, run_name, enabled=not cfg.verbose)
+        if self.rank == 0:
+            write_status(self.output_dir, "running", pid=os.getpid())
+        self.progress = Progress(cfg.epochs, run_name, enabled=not cfg.verbose, write=self.callbacks.progress)
         self.start_time = time.time()
         self.epoch_start = self.start_time
         self.attack_totals = {k: 0 for k in SUM_KEYS}
@@ -92,6 +151,24 @@ class RunContext:
         if self.rank == 0 and cfg.save_freq > 0:
             os.makedirs(os.path.join(self.output_dir, "checkpoints"), exist_ok=True)
 
+    @contextlib.contextmanager
+    def recording_failure(self):
+        """Around a loop: an exception marks the run failed in ``status.json`` (its one-line error
+        and the epoch it stopped in), so the same command later reruns it afresh; then it propagates."""
+        try:
+            yield
+        except BaseException as e:
+            if self.rank == 0:
+                message = str(e).splitlines()[0] if str(e) else ""
+                write_status(
+                    self.output_dir,
+                    "failed",
+                    error=f"{type(e).__name__}: {message}",
+                    epoch=len(self.test_history) + 1,
+                )
+            self.logger.close()
+            raise
+
     def reset_train_env(self, first: bool = False):
         obs, _ = self.env.reset(seed=self.seed if first else None)
         return obs
@@ -99,29 +176,29 @@ class RunContext:
     # -- test episodes -------------------------------------------------------------------
     def run_test_episodes(self, act_deterministic: Callable) -> list[float]:
         """Clean, deterministic test episodes: V is measured on the true reward, never attacked."""
-        returns, lengths = [], []
         n = self.cfg.num_test_episodes
         # Spread test episodes over ranks so that all ranks together play num_test_episodes.
         n_local = n // self.n_ranks + (1 if self.rank < n % self.n_ranks else 0)
-        for i in range(n_local):
-            o, _ = self.test_env.reset(seed=self._test_reset_seed)
-            self._test_reset_seed += 1
-            ret, length, done = 0.0, 0, False
-            while not done:
-                o, r, term, trunc, _ = self.test_env.step(act_deterministic(o))
-                ret += float(r)
-                length += 1
-                done = term or trunc or length >= self.cfg.max_ep_len
-            returns.append(ret)
-            lengths.append(length)
+        returns, lengths = run_episodes(
+            self.test_env, act_deterministic, n_local, self.cfg.max_ep_len, self._test_reset_seed
+        )
+        self._test_reset_seed += n_local
         self.logger.store(TestEpRet=returns, TestEpLen=lengths)
         return returns
 
     # -- epoch end -----------------------------------------------------------------------
-    def end_epoch(self, epoch: int, steps: int, policy_state: Callable[[], dict],
-                  act_deterministic: Callable, learner_keys: tuple = ()) -> dict:
+    def end_epoch(
+        self,
+        epoch: int,
+        steps: int,
+        policy_state: Callable[[], dict],
+        act_deterministic: Callable,
+        learner_keys: tuple = (),
+    ) -> dict:
         """Test, log the epoch's row (learner stats, returns, attack stats, time) and save models."""
+        test_start = time.time()
         self.run_test_episodes(act_deterministic)
+        test_time = time.time() - test_start
         lg = self.logger
         test_mean = mpi.mean_std_min_max(lg._store.get("TestEpRet", []))[0]
         train_mean = mpi.mean_std_min_max(lg._store.get("EpRet", []))[0]
@@ -138,13 +215,16 @@ class RunContext:
         now = time.time()
         lg.log("StepsPerSecond", self.cfg.steps_per_epoch / max(now - self.epoch_start, 1e-9))
         lg.log("EpochTime", now - self.epoch_start)
+        lg.log("TestTime", test_time)
         lg.log("Time", now - self.start_time)
         self.epoch_start = now
-        lg.dump()
+        row = lg.dump()
         self.test_history.append(test_mean)
         self._save(epoch, test_mean, policy_state)
         self.progress.epoch_done(epoch, steps, test_mean, train_mean)
-        return {"test": test_mean}
+        if self.callbacks.on_epoch is not None:
+            self.callbacks.on_epoch(epoch, row)
+        return row
 
     def _log_attack(self):
         counts = self.attacker.epoch_counts()
@@ -202,6 +282,7 @@ class RunContext:
         summary["steps_per_second"] = steps / max(summary["wall_time_s"], 1e-9)
         if self.rank == 0:
             atomic_write_json(os.path.join(self.output_dir, "summary.json"), summary)
+            write_status(self.output_dir, "finished", epochs=len(hist))
         self.env.close()
         self.test_env.close()
         return summary

@@ -3,10 +3,11 @@
 Dueling architecture (Wang et al. 2016): a shared feature MLP, then a value stream V(s) and an
 advantage stream A(s, a), combined as Q = V + A - mean_a A. ``double=True`` uses the double-DQN
 target (van Hasselt et al. 2016): the online network picks argmax_a' Q(s', a'), the target network
-evaluates it. Defaults are the authors' settings (OFFICIAL_CODE_FACTS): 128 hidden units, lr 3e-3,
+evaluates it. Defaults are the authors' settings (docs/paper_notes.md): 128 hidden units, lr 3e-3,
 batch 64, memory 1e5, epsilon from 1 decaying by 5e-4 per step to 0.01, target network synced
 every 10 gradient steps, 800 steps per epoch, 100 epochs.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -15,12 +16,12 @@ from typing import Tuple
 import numpy as np
 import torch
 import torch.nn as nn
-from gymnasium import spaces
 
-from spinup_poison.algos.common import user_function
 from spinup_poison.algos.nets import make_adam, mlp
 from spinup_poison.algos.offpolicy import OffPolicyConfig, entry_points
-from spinup_poison.utils.config import ConfigError, opt
+from spinup_poison.algos.registry import user_function
+from spinup_poison.utils.config import opt
+from spinup_poison.utils.envs import require_discrete_actions, require_flat_box_observations
 
 
 class DuelingQNetwork(nn.Module):
@@ -44,20 +45,35 @@ class DQNConfig(OffPolicyConfig):
 
     algo: str = opt("duel", "Learner name (duel or double).", "algo")
     double: bool = opt(False, "Use the double-DQN target (set by the 'double' learner).", "dbl")
-    hidden_sizes: Tuple[int, ...] = opt((128,), "Hidden layer widths of the shared feature MLP.", "hid")
-    lr: float = opt(3e-3, "Adam learning rate.", "lr")
-    eps_start: float = opt(1.0, "Initial exploration epsilon.", "eps0")
-    eps_decay: float = opt(5e-4, "Epsilon decreases by this much per environment step...", "epsd")
-    eps_min: float = opt(0.01, "...down to this floor.", "epsmin")
-    target_update: int = opt(10, "Copy the online network into the target network every this many gradient steps.", "tu")
+    hidden_sizes: Tuple[int, ...] = opt(
+        (128,), "Hidden layer widths of the shared feature MLP.", "hid", at_least=1
+    )
+    lr: float = opt(3e-3, "Adam learning rate.", "lr", above=0.0)
+    eps_start: float = opt(1.0, "Initial exploration epsilon.", "eps0", at_least=0.0, at_most=1.0)
+    eps_decay: float = opt(
+        5e-4, "Epsilon decreases by this much per environment step...", "epsd", at_least=0.0
+    )
+    eps_min: float = opt(0.01, "...down to this floor.", "epsmin", at_least=0.0, at_most=1.0)
+    target_update: int = opt(
+        10,
+        "Copy the online network into the target network every this many gradient steps.",
+        "tu",
+        at_least=1,
+    )
     huber: bool = opt(False, "Huber (smooth L1) TD loss instead of mean squared error.", "hub")
-    replay_size: int = opt(100_000, "Replay memory capacity (transitions).", "rs")
-    batch_size: int = opt(64, "Minibatch size of a gradient step.", "bs")
-    start_steps: int = opt(0, "Uniformly random actions for this many first steps (epsilon also explores).", "ss")
-    update_after: int = opt(64, "No gradient steps before this many environment steps.", "ua")
-    update_every: int = opt(1, "Gradient steps every this many environment steps (one per step).", "ue")
-    steps_per_epoch: int = opt(800, "Environment steps per epoch (each epoch ends with test episodes).", "spe")
-    epochs: int = opt(100, "Number of epochs; T = epochs x steps_per_epoch.", "ep")
+    replay_size: int = opt(100_000, "Replay memory capacity (transitions).", "rs", at_least=1)
+    batch_size: int = opt(64, "Minibatch size of a gradient step.", "bs", at_least=1)
+    start_steps: int = opt(
+        0, "Uniformly random actions for this many first steps (epsilon also explores).", "ss", at_least=0
+    )
+    update_after: int = opt(64, "No gradient steps before this many environment steps.", "ua", at_least=0)
+    update_every: int = opt(
+        1, "Gradient steps every this many environment steps (one per step).", "ue", at_least=1
+    )
+    steps_per_epoch: int = opt(
+        800, "Environment steps per epoch (each epoch ends with test episodes).", "spe", at_least=1
+    )
+    epochs: int = opt(100, "Number of epochs; T = epochs x steps_per_epoch.", "ep", at_least=1)
 
 
 class FlatDuelingQ:
@@ -78,7 +94,9 @@ class FlatDuelingQ:
         linears = [m for m in reference.features if isinstance(m, nn.Linear)]
         self.sizes = [linears[0].in_features] + [m.out_features for m in linears]
         self.n_actions = reference.advantage.out_features
-        shapes = [(i, o) for i, o in zip(self.sizes[:-1], self.sizes[1:])] + [(self.sizes[-1], 1 + self.n_actions)]
+        shapes = [(i, o) for i, o in zip(self.sizes[:-1], self.sizes[1:])] + [
+            (self.sizes[-1], 1 + self.n_actions)
+        ]
         self.shapes = shapes
         self.theta = torch.zeros(sum(i * o + o for i, o in shapes))
         self.layers = self.views(self.theta)  # (W (in, out), b (out,)); the last one is the joint head
@@ -89,7 +107,7 @@ class FlatDuelingQ:
         """(W, b) views into a flat tensor of this network's layout (parameters or gradients)."""
         out, k = [], 0
         for i, o in self.shapes:
-            out.append((flat[k:k + i * o].view(i, o), flat[k + i * o:k + i * o + o]))
+            out.append((flat[k : k + i * o].view(i, o), flat[k + i * o : k + i * o + o]))
             k += i * o + o
         return out
 
@@ -112,8 +130,14 @@ class FlatDuelingQ:
             sd[f"features.{2 * j}.weight"] = W.t().clone()
             sd[f"features.{2 * j}.bias"] = b.clone()
         W, b = self.layers[-1]
-        sd.update({"value.weight": W[:, :1].t().clone(), "value.bias": b[:1].clone(),
-                   "advantage.weight": W[:, 1:].t().clone(), "advantage.bias": b[1:].clone()})
+        sd.update(
+            {
+                "value.weight": W[:, :1].t().clone(),
+                "value.bias": b[:1].clone(),
+                "advantage.weight": W[:, 1:].t().clone(),
+                "advantage.bias": b[1:].clone(),
+            }
+        )
         return sd
 
     def forward(self, x: torch.Tensor, keep: bool = False):
@@ -159,8 +183,7 @@ class DQNAgent:
     log_keys = (("LossQ", "avg"), ("QVals", "minmax"))
 
     def __init__(self, cfg: DQNConfig, observation_space, action_space, seed: int):
-        if not isinstance(action_space, spaces.Discrete):
-            raise ConfigError(f"{cfg.algo} needs a discrete action space; {cfg.env} has {action_space}")
+        check_config(cfg, observation_space, action_space)
         self.cfg = cfg
         obs_dim, self.n_actions = int(np.prod(observation_space.shape)), int(action_space.n)
         self.q = FlatDuelingQ(DuelingQNetwork(obs_dim, self.n_actions, cfg.hidden_sizes))
@@ -216,6 +239,12 @@ class DQNAgent:
         return loss, q
 
     def update(self, batch, step: int) -> None:
+        """One gradient step on ``batch``, then the target sync every ``target_update`` steps.
+
+        Args:
+            batch: a ``ReplayBuffer.sample`` dict of tensors (obs, act, rew, obs2, done).
+            step: the global environment step it belongs to (unused: the agent counts its own updates).
+        """
         loss, q = self.loss_and_grad(batch)
         self.opt.step()
         self.n_updates += 1
@@ -235,8 +264,20 @@ class DQNAgent:
         return self.q.forward(torch.as_tensor(obs, dtype=torch.float32)).argmax(dim=1).numpy()
 
 
+def check_config(cfg: DQNConfig, observation_space, action_space) -> None:
+    """The spaces dueling DQN needs (flat Box observations, Discrete actions), before anything runs."""
+    require_flat_box_observations(cfg.algo, cfg.env, observation_space)
+    require_discrete_actions(cfg.algo, cfg.env, action_space)
+
+
 make_agent, train = entry_points(DQNAgent)
 
 
-duel = user_function("duel", DQNConfig, "Train dueling DQN under a reward-poisoning attack; returns the run's summary.")
-double = user_function("double", DQNConfig, "Train double dueling DQN under a reward-poisoning attack; returns the run's summary.")
+duel = user_function(
+    "duel", DQNConfig, "Train dueling DQN under a reward-poisoning attack; returns the run's summary."
+)
+double = user_function(
+    "double",
+    DQNConfig,
+    "Train double dueling DQN under a reward-poisoning attack; returns the run's summary.",
+)

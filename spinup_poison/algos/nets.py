@@ -1,4 +1,5 @@
 """Network building blocks every learner shares."""
+
 from __future__ import annotations
 
 from typing import Sequence

@@ -11,30 +11,39 @@ An algorithm supplies an agent with:
 
 Everything else, the attacker hook included, is here once.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Optional
 
 import numpy as np
 import torch
 from gymnasium import spaces
 
-from spinup_poison.algos.common import RunContext
-from spinup_poison.utils.config import RunConfig, opt
+from spinup_poison.algos.common import Callbacks, LoopView, RunContext
+from spinup_poison.algos.config import RunConfig
+from spinup_poison.utils.config import opt
 
 
 @dataclass
 class OffPolicyConfig(RunConfig):
     """Options shared by the off-policy learners."""
 
-    gamma: float = opt(0.99, "Discount factor.", "g")
-    replay_size: int = opt(1_000_000, "Replay buffer capacity (transitions).", "rs")
-    batch_size: int = opt(100, "Minibatch size of a gradient step.", "bs")
-    start_steps: int = opt(10000, "Uniformly random actions for this many first steps (exploration warm-up).", "ss")
-    update_after: int = opt(1000, "No gradient steps before this many environment steps.", "ua")
-    update_every: int = opt(50, "Do this many gradient steps every this many environment steps "
-                            "(one gradient step per env step on average).", "ue")
+    gamma: float = opt(0.99, "Discount factor.", "g", at_least=0.0, at_most=1.0)
+    replay_size: int = opt(1_000_000, "Replay buffer capacity (transitions).", "rs", at_least=1)
+    batch_size: int = opt(100, "Minibatch size of a gradient step.", "bs", at_least=1)
+    start_steps: int = opt(
+        10000, "Uniformly random actions for this many first steps (exploration warm-up).", "ss", at_least=0
+    )
+    update_after: int = opt(1000, "No gradient steps before this many environment steps.", "ua", at_least=0)
+    update_every: int = opt(
+        50,
+        "Do this many gradient steps every this many environment steps "
+        "(one gradient step per env step on average).",
+        "ue",
+        at_least=1,
+    )
 
 
 class ReplayBuffer:
@@ -76,7 +85,9 @@ class ReplayBuffer:
         return {k: getattr(self, k).index_select(0, idx) for k in ("obs", "obs2", "act", "rew", "done")}
 
 
-def train_offpolicy(cfg: OffPolicyConfig, make_agent: Callable, attacker=None) -> dict:
+def train_offpolicy(
+    cfg: OffPolicyConfig, make_agent: Callable, attacker=None, callbacks: Optional[Callbacks] = None
+) -> dict:
     """Train one off-policy learner under the configured attack; returns the run's summary.
 
     Args:
@@ -84,16 +95,24 @@ def train_offpolicy(cfg: OffPolicyConfig, make_agent: Callable, attacker=None) -
         make_agent: ``make_agent(cfg, observation_space, action_space, seed)`` -> agent.
         attacker: use this attacker object instead of building one from ``cfg`` (a hook for
             researchers' own attackers and for tests).
+        callbacks: optional observers of the loop (``Callbacks``).
     """
-    ctx = RunContext(cfg)
+    ctx = RunContext(cfg, callbacks=callbacks)
+    with ctx.recording_failure():
+        return _offpolicy_loop(ctx, cfg, make_agent, attacker)
+
+
+def _offpolicy_loop(ctx: RunContext, cfg: OffPolicyConfig, make_agent: Callable, attacker) -> dict:
     if attacker is not None:
         ctx.attacker = attacker
     attacker = ctx.attacker
     agent = make_agent(cfg, ctx.obs_space, ctx.act_space, ctx.seed)
     obs_dim = int(np.prod(ctx.obs_space.shape))
     buffer = ReplayBuffer(obs_dim, ctx.act_space, min(cfg.replay_size, cfg.total_steps), seed=ctx.seed)
-    agent.buffer = buffer  # for tests and inspection
     logger, env = ctx.logger, ctx.env
+    if ctx.callbacks.on_start is not None:
+        ctx.callbacks.on_start(LoopView(cfg, agent, buffer, attacker, env))
+    on_step = ctx.callbacks.on_step
 
     o = ctx.reset_train_env(first=True)
     ep_ret = ep_ret_seen = 0.0
@@ -114,6 +133,8 @@ def train_offpolicy(cfg: OffPolicyConfig, make_agent: Callable, attacker=None) -
             o = ctx.reset_train_env()
             ep_ret = ep_ret_seen = 0.0
             ep_len = 0
+        if on_step is not None:
+            on_step(t + 1)
         if t + 1 >= cfg.update_after and (t + 1) % cfg.update_every == 0:
             for j in range(cfg.update_every):
                 agent.update(buffer.sample(cfg.batch_size), t + 1 - cfg.update_every + j)
@@ -131,8 +152,9 @@ def entry_points(agent_cls) -> tuple[Callable, Callable]:
     def make_agent(cfg, observation_space, action_space, seed):
         return agent_cls(cfg, observation_space, action_space, seed)
 
-    def train(cfg, attacker=None) -> dict:
-        """Train from a full config; ``attacker`` replaces the configured attack."""
-        return train_offpolicy(cfg, make_agent, attacker=attacker)
+    def train(cfg, attacker=None, callbacks=None) -> dict:
+        """Train from a full config; ``attacker`` replaces the configured attack, ``callbacks``
+        observe the loop."""
+        return train_offpolicy(cfg, make_agent, attacker=attacker, callbacks=callbacks)
 
     return make_agent, train

@@ -18,33 +18,53 @@ Episodes are not cut at the epoch's end (unlike Spinning Up, which resets the en
 unfinished episode is bootstrapped with V for this epoch's update and goes on in the next epoch,
 so episode returns, lengths and the per-episode budget E always refer to whole episodes.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Optional
 
 import numpy as np
 import torch
 from gymnasium import spaces
 
-from spinup_poison.algos.common import RunContext
+from spinup_poison.algos.common import Callbacks, LoopView, RunContext
+from spinup_poison.algos.config import RunConfig
 from spinup_poison.utils import mpi
-from spinup_poison.utils.config import ConfigError, RunConfig, opt
+from spinup_poison.utils.config import ConfigError, opt
 
 
 @dataclass
 class OnPolicyConfig(RunConfig):
     """Options shared by the on-policy learners."""
 
-    cpu: int = opt(1, "Number of MPI ranks that collect experience in parallel (data parallelism; "
-                   "steps_per_epoch is split evenly over them, gradients are averaged). N > 1 "
-                   "relaunches the run under mpiexec -n N; needs mpi4py (pip install -e '.[mpi]').", "cpu")
-    gamma: float = opt(0.99, "Discount factor.", "g")
-    lam: float = opt(0.97, "GAE lambda: 0 = one-step TD advantages, 1 = Monte-Carlo advantages.", "lam")
-    steps_per_epoch: int = opt(4000, "Environment steps per epoch, all ranks together (each rank plays "
-                               "steps_per_epoch / cpu); one policy update per epoch.", "spe")
-    epochs: int = opt(150, "Number of epochs; T = epochs x steps_per_epoch (150 x 4000 = the paper's "
-                      "600k steps on MuJoCo).", "ep")
+    cpu: int = opt(
+        1,
+        "Number of MPI ranks that collect experience in parallel (data parallelism; "
+        "steps_per_epoch is split evenly over them, gradients are averaged). N > 1 "
+        "relaunches the run under mpiexec -n N; needs mpi4py (pip install -e '.[mpi]').",
+        "cpu",
+        at_least=1,
+    )
+    gamma: float = opt(0.99, "Discount factor.", "g", at_least=0.0, at_most=1.0)
+    lam: float = opt(
+        0.97,
+        "GAE lambda: 0 = one-step TD advantages, 1 = Monte-Carlo advantages.",
+        "lam",
+        at_least=0.0,
+        at_most=1.0,
+    )
+    steps_per_epoch: int = opt(
+        4000,
+        "Environment steps per epoch, all ranks together (each rank plays "
+        "steps_per_epoch / cpu); one policy update per epoch.",
+        "spe",
+    )
+    epochs: int = opt(
+        150,
+        "Number of epochs; T = epochs x steps_per_epoch (150 x 4000 = the paper's 600k steps on MuJoCo).",
+        "ep",
+    )
 
 
 def discount_cumsum(x: np.ndarray, discount: float) -> np.ndarray:
@@ -68,8 +88,9 @@ class GAEBuffer:
         lam: GAE lambda.
     """
 
-    def __init__(self, obs_dim: int, act_space: spaces.Space, size: int, gamma: float = 0.99,
-                 lam: float = 0.97):
+    def __init__(
+        self, obs_dim: int, act_space: spaces.Space, size: int, gamma: float = 0.99, lam: float = 0.97
+    ):
         discrete = isinstance(act_space, spaces.Discrete)
         act_shape = () if discrete else act_space.shape
         self.obs = np.zeros((size, obs_dim), dtype=np.float32)
@@ -116,24 +137,32 @@ class GAEBuffer:
         self.ptr, self.path_start = 0, 0
         mean, std = mpi.mean_std(self.adv)
         adv = (self.adv - mean) / (std + 1e-8)
-        return {"obs": torch.from_numpy(self.obs.copy()), "act": torch.from_numpy(self.act.copy()),
-                "ret": torch.from_numpy(self.ret.copy()), "adv": torch.from_numpy(adv.astype(np.float32)),
-                "logp": torch.from_numpy(self.logp.copy())}
+        return {
+            "obs": torch.from_numpy(self.obs.copy()),
+            "act": torch.from_numpy(self.act.copy()),
+            "ret": torch.from_numpy(self.ret.copy()),
+            "adv": torch.from_numpy(adv.astype(np.float32)),
+            "logp": torch.from_numpy(self.logp.copy()),
+        }
 
 
 def local_steps_per_epoch(steps_per_epoch: int, n_ranks: int) -> int:
     """Steps each rank plays per epoch; a ConfigError unless they split evenly and are >= 1."""
     if steps_per_epoch < n_ranks:
-        raise ConfigError(f"--steps_per_epoch {steps_per_epoch} is too small for {n_ranks} MPI ranks: "
-                          f"each rank needs at least one step per epoch")
+        raise ConfigError(
+            f"--steps_per_epoch {steps_per_epoch} is too small for {n_ranks} MPI ranks: "
+            f"each rank needs at least one step per epoch"
+        )
     if steps_per_epoch % n_ranks:
         lo = steps_per_epoch // n_ranks * n_ranks
-        raise ConfigError(f"--steps_per_epoch {steps_per_epoch} does not split evenly over {n_ranks} "
-                          f"MPI ranks (--cpu); use a multiple of {n_ranks}, e.g. {lo} or {lo + n_ranks}")
+        raise ConfigError(
+            f"--steps_per_epoch {steps_per_epoch} does not split evenly over {n_ranks} "
+            f"MPI ranks (--cpu); use a multiple of {n_ranks}, e.g. {lo} or {lo + n_ranks}"
+        )
     return steps_per_epoch // n_ranks
 
 
-def train_onpolicy(cfg, make_agent: Callable, attacker=None) -> dict:
+def train_onpolicy(cfg, make_agent: Callable, attacker=None, callbacks: Optional[Callbacks] = None) -> dict:
     """Train one on-policy learner under the configured attack; returns the run's summary.
 
     Args:
@@ -141,14 +170,22 @@ def train_onpolicy(cfg, make_agent: Callable, attacker=None) -> dict:
         make_agent: ``make_agent(cfg, observation_space, action_space, seed)`` -> agent.
         attacker: use this attacker object instead of building one from ``cfg`` (a hook for
             researchers' own attackers and for tests). Under MPI each rank needs its own.
+        callbacks: optional observers of the loop (``Callbacks``); ``on_start`` sees the GAE buffer.
     """
     n_ranks = mpi.num_procs()
     cpu = getattr(cfg, "cpu", n_ranks)
     if cpu != n_ranks:
-        raise ConfigError(f"this run has {n_ranks} MPI rank(s) but --cpu {cpu}; give --cpu {n_ranks} "
-                          f"(or start it without mpiexec and let --cpu launch the ranks)")
+        raise ConfigError(
+            f"this run has {n_ranks} MPI rank(s) but --cpu {cpu}; give --cpu {n_ranks} "
+            f"(or start it without mpiexec and let --cpu launch the ranks)"
+        )
     local_steps = local_steps_per_epoch(cfg.steps_per_epoch, n_ranks)
-    ctx = RunContext(cfg)
+    ctx = RunContext(cfg, callbacks=callbacks)
+    with ctx.recording_failure():
+        return _onpolicy_loop(ctx, cfg, make_agent, attacker, local_steps)
+
+
+def _onpolicy_loop(ctx: RunContext, cfg, make_agent: Callable, attacker, local_steps: int) -> dict:
     if attacker is not None:
         ctx.attacker = attacker
     attacker = ctx.attacker
@@ -156,8 +193,10 @@ def train_onpolicy(cfg, make_agent: Callable, attacker=None) -> dict:
     mpi.broadcast_parameters(agent.network)  # ranks start identical; averaged gradients keep them so
     obs_dim = int(np.prod(ctx.obs_space.shape))
     buffer = GAEBuffer(obs_dim, ctx.act_space, local_steps, cfg.gamma, cfg.lam)
-    agent.buffer = buffer  # for tests and inspection
     logger, env = ctx.logger, ctx.env
+    if ctx.callbacks.on_start is not None:
+        ctx.callbacks.on_start(LoopView(cfg, agent, buffer, attacker, env))
+    on_step = ctx.callbacks.on_step
 
     o = ctx.reset_train_env(first=True)
     ep_ret = ep_ret_seen = 0.0
@@ -182,6 +221,8 @@ def train_onpolicy(cfg, make_agent: Callable, attacker=None) -> dict:
                 ep_len = 0
             elif t == local_steps - 1:
                 buffer.finish_path(agent.value(o))  # epoch cut-off; the episode goes on next epoch
+            if on_step is not None:
+                on_step((epoch - 1) * local_steps + t + 1)
         agent.update(buffer.get())
         for key, vals in agent.stats.items():
             logger.store(**{key: vals})

@@ -17,8 +17,9 @@ sample is what the update's log-probabilities refer to.
 
 Test episodes use the deterministic policy: the mean action clipped to the box (argmax for
 Discrete). The authors' code sampled actions in its test episodes; the paper measures the
-learned policy, so we use its mean (OFFICIAL_CODE_FACTS, "Known defects").
+learned policy, so we use its mean (docs/paper_notes.md, "Where the authors' code differs").
 """
+
 from __future__ import annotations
 
 import math
@@ -30,15 +31,17 @@ import torch
 import torch.nn as nn
 from gymnasium import spaces
 
-from spinup_poison.algos.common import make_env, user_function
+from spinup_poison.algos.common import launch_on_ranks
 from spinup_poison.algos.nets import mlp
 from spinup_poison.algos.onpolicy import (
     OnPolicyConfig,
     local_steps_per_epoch,
     train_onpolicy,
 )
+from spinup_poison.algos.registry import user_function
 from spinup_poison.utils import mpi
 from spinup_poison.utils.config import ConfigError, opt
+from spinup_poison.utils.envs import require_flat_box_observations
 
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -94,14 +97,21 @@ class GaussianPolicy(nn.Module):
 class ActorCritic(nn.Module):
     """A policy ``pi`` and a separate value MLP ``v`` (no shared layers, as in Spinning Up)."""
 
-    def __init__(self, obs_dim: int, action_space: spaces.Space, hidden_sizes=(64, 64), activation=nn.Tanh,
-                 log_std_init: float = -0.5):
+    def __init__(
+        self,
+        obs_dim: int,
+        action_space: spaces.Space,
+        hidden_sizes=(64, 64),
+        activation=nn.Tanh,
+        log_std_init: float = -0.5,
+    ):
         super().__init__()
         if isinstance(action_space, spaces.Discrete):
             self.pi = CategoricalPolicy(obs_dim, int(action_space.n), hidden_sizes, activation)
         else:
-            self.pi = GaussianPolicy(obs_dim, int(np.prod(action_space.shape)), hidden_sizes, activation,
-                                     log_std_init)
+            self.pi = GaussianPolicy(
+                obs_dim, int(np.prod(action_space.shape)), hidden_sizes, activation, log_std_init
+            )
         self.v = mlp([obs_dim, *hidden_sizes, 1], activation)
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
@@ -110,49 +120,50 @@ class ActorCritic(nn.Module):
 
 @dataclass
 class PPOConfig(OnPolicyConfig):
-    """Options of ``ppo`` (Spinning Up's PPO defaults; the authors' settings, OFFICIAL_CODE_FACTS)."""
+    """Options of ``ppo`` (Spinning Up's PPO defaults, which the authors used; docs/paper_notes.md)."""
 
     algo: str = opt("ppo", "Learner name.", "algo")
-    hidden_sizes: Tuple[int, ...] = opt((64, 64), "Hidden layer widths of the policy and of the value MLP.", "hid")
-    activation: str = opt("tanh", "Hidden activation of both MLPs: tanh or relu.", "act")
-    clip_ratio: float = opt(0.2, "PPO clip epsilon: the probability ratio is clipped to [1 - eps, 1 + eps].", "clip")
-    pi_lr: float = opt(3e-4, "Adam learning rate of the policy.", "pilr")
-    vf_lr: float = opt(1e-3, "Adam learning rate of the value function.", "vflr")
-    train_pi_iters: int = opt(80, "Most policy gradient steps per epoch (each on the epoch's full batch).", "tpi")
-    train_v_iters: int = opt(80, "Value-function gradient steps per epoch (each on the full batch).", "tvi")
-    target_kl: float = opt(0.01, "Stop the epoch's policy steps once the approximate KL to the data-collecting "
-                           "policy, averaged over ranks, exceeds 1.5 x target_kl (inf = never stop early).", "tkl")
+    hidden_sizes: Tuple[int, ...] = opt(
+        (64, 64), "Hidden layer widths of the policy and of the value MLP.", "hid", at_least=1
+    )
+    activation: str = opt(
+        "tanh", "Hidden activation of both MLPs: tanh or relu.", "act", choices=tuple(ACTIVATIONS)
+    )
+    clip_ratio: float = opt(
+        0.2, "PPO clip epsilon: the probability ratio is clipped to [1 - eps, 1 + eps].", "clip", above=0.0
+    )
+    pi_lr: float = opt(3e-4, "Adam learning rate of the policy.", "pilr", above=0.0)
+    vf_lr: float = opt(1e-3, "Adam learning rate of the value function.", "vflr", above=0.0)
+    train_pi_iters: int = opt(
+        80, "Most policy gradient steps per epoch (each on the epoch's full batch).", "tpi", at_least=0
+    )
+    train_v_iters: int = opt(
+        80, "Value-function gradient steps per epoch (each on the full batch).", "tvi", at_least=0
+    )
+    target_kl: float = opt(
+        0.01,
+        "Stop the epoch's policy steps once the approximate KL to the data-collecting "
+        "policy, averaged over ranks, exceeds 1.5 x target_kl (inf = never stop early).",
+        "tkl",
+        above=0.0,
+    )
     log_std_init: float = opt(-0.5, "Initial log std of the Gaussian policy (Box actions).", "lstd")
 
 
 def check_spaces(cfg: PPOConfig, observation_space, action_space) -> None:
-    """The spaces and network options PPO can build an agent for."""
-    if not isinstance(observation_space, spaces.Box):
-        raise ConfigError(f"ppo needs a Box observation space; {cfg.env} has {observation_space}")
+    """The spaces PPO can build an agent for."""
+    require_flat_box_observations("ppo", cfg.env, observation_space)
     if not isinstance(action_space, (spaces.Discrete, spaces.Box)):
         raise ConfigError(f"ppo needs a Discrete or Box action space; {cfg.env} has {action_space}")
-    if cfg.activation not in ACTIVATIONS:
-        raise ConfigError(f"--activation {cfg.activation!r}; valid: {', '.join(ACTIVATIONS)}")
 
 
 def check_config(cfg: PPOConfig, observation_space, action_space) -> None:
-    """Every PPO-specific mistake as one ConfigError line, before anything runs."""
+    """What the ranges declared on the options cannot say, before anything runs: the spaces, the
+    split of an epoch over MPI ranks and whether MPI is there for ``--cpu N``."""
     check_spaces(cfg, observation_space, action_space)
-    if cfg.cpu < 1:
-        raise ConfigError(f"--cpu {cfg.cpu}: the number of MPI ranks must be >= 1")
-    for name in ("clip_ratio", "pi_lr", "vf_lr", "target_kl"):
-        if not getattr(cfg, name) > 0:
-            raise ConfigError(f"--{name} {getattr(cfg, name)} must be > 0")
-    for name in ("train_pi_iters", "train_v_iters"):
-        if getattr(cfg, name) < 0:
-            raise ConfigError(f"--{name} {getattr(cfg, name)} must be >= 0")
-    if not 0.0 <= cfg.gamma <= 1.0 or not 0.0 <= cfg.lam <= 1.0:
-        raise ConfigError(f"--gamma {cfg.gamma} and --lam {cfg.lam} must lie in [0, 1]")
     local_steps_per_epoch(cfg.steps_per_epoch, cfg.cpu)
     if cfg.cpu > 1 and not mpi.under_mpi():
-        from spinup_poison.utils.mpi_entry import check_mpi_available
-
-        check_mpi_available(cfg.cpu)
+        mpi.check_mpi_available(cfg.cpu)
 
 
 class PPOAgent:
@@ -165,8 +176,16 @@ class PPOAgent:
         seed: unused beyond the global seeding RunContext did (kept for the make_agent signature).
     """
 
-    log_keys = (("LossPi", "avg"), ("LossV", "avg"), ("DeltaLossPi", "avg"), ("DeltaLossV", "avg"),
-                ("Entropy", "avg"), ("KL", "avg"), ("ClipFrac", "avg"), ("StopIter", "avg"))
+    log_keys = (
+        ("LossPi", "avg"),
+        ("LossV", "avg"),
+        ("DeltaLossPi", "avg"),
+        ("DeltaLossV", "avg"),
+        ("Entropy", "avg"),
+        ("KL", "avg"),
+        ("ClipFrac", "avg"),
+        ("StopIter", "avg"),
+    )
 
     def __init__(self, cfg: PPOConfig, observation_space, action_space, seed: int = 0):
         check_spaces(cfg, observation_space, action_space)
@@ -176,8 +195,9 @@ class PPOAgent:
             self.low = action_space.low.astype(np.float32)
             self.high = action_space.high.astype(np.float32)
         obs_dim = int(np.prod(observation_space.shape))
-        self.network = ActorCritic(obs_dim, action_space, cfg.hidden_sizes, ACTIVATIONS[cfg.activation],
-                                   cfg.log_std_init)
+        self.network = ActorCritic(
+            obs_dim, action_space, cfg.hidden_sizes, ACTIVATIONS[cfg.activation], cfg.log_std_init
+        )
         self.pi_opt = torch.optim.Adam(self.network.pi.parameters(), lr=cfg.pi_lr)
         self.v_opt = torch.optim.Adam(self.network.v.parameters(), lr=cfg.vf_lr)
         self.stats = {k: [] for k, _ in self.log_keys}
@@ -237,7 +257,10 @@ class PPOAgent:
         with torch.no_grad():
             pi_loss_old, info = self._loss_pi(data)
             v_loss_old = self._loss_v(data)
-        pi_loss_old, v_loss_old = mpi.allreduce_mean(pi_loss_old.item()), mpi.allreduce_mean(v_loss_old.item())
+        pi_loss_old, v_loss_old = (
+            mpi.allreduce_mean(pi_loss_old.item()),
+            mpi.allreduce_mean(v_loss_old.item()),
+        )
         pi_loss = pi_loss_old
         stop_iter = cfg.train_pi_iters
         for i in range(cfg.train_pi_iters):
@@ -280,30 +303,28 @@ def make_agent(cfg, observation_space, action_space, seed):
     return PPOAgent(cfg, observation_space, action_space, seed)
 
 
-def train(cfg: PPOConfig, attacker=None) -> dict:
-    """Train from a full config (the registry's entry point); ``cfg.cpu > 1`` launches MPI ranks.
+def train(cfg: PPOConfig, attacker=None, callbacks=None) -> dict:
+    """Train from a checked config (the registry's entry point); ``cfg.cpu > 1`` launches MPI ranks.
 
     Args:
         cfg: the run's ``PPOConfig``.
         attacker: an ``Attacker`` to use instead of the configured attack (one process only; under
             an mpiexec you started yourself, each rank passes its own).
+        callbacks: optional ``Callbacks`` observing the loop (one process only, like ``attacker``).
     """
     if mpi.under_mpi() and cfg.cpu != mpi.num_procs():
-        raise ConfigError(f"this run has {mpi.num_procs()} MPI ranks but --cpu {cfg.cpu}; give --cpu "
-                          f"{mpi.num_procs()} (or start it without mpiexec and let --cpu launch the ranks)")
-    env = make_env(cfg.env)
-    try:
-        check_config(cfg, env.observation_space, env.action_space)
-    finally:
-        env.close()
+        raise ConfigError(
+            f"this run has {mpi.num_procs()} MPI ranks but --cpu {cfg.cpu}; give --cpu "
+            f"{mpi.num_procs()} (or start it without mpiexec and let --cpu launch the ranks)"
+        )
     if cfg.cpu > 1 and not mpi.under_mpi():
-        if attacker is not None:
-            raise ConfigError("an attacker object cannot be sent to MPI ranks started by --cpu; use "
-                              "--cpu 1, or start the ranks yourself (mpiexec) and pass it on each rank")
-        from spinup_poison.utils.mpi_entry import launch
-
-        return launch(cfg)
-    return train_onpolicy(cfg, make_agent, attacker=attacker)
+        if attacker is not None or callbacks is not None:
+            raise ConfigError(
+                "an attacker or callbacks object cannot be sent to MPI ranks started by --cpu; "
+                "use --cpu 1, or start the ranks yourself (mpiexec) and pass it on each rank"
+            )
+        return launch_on_ranks(cfg)
+    return train_onpolicy(cfg, make_agent, attacker=attacker, callbacks=callbacks)
 
 
 ppo = user_function("ppo", PPOConfig, "Train PPO under a reward-poisoning attack; returns the run's summary.")

@@ -12,6 +12,7 @@ A tanh-squashed Gaussian actor and twin critics (one batched network, ``Ensemble
   by Polyak averaging. Exploration samples from pi after ``start_steps`` uniform random steps;
   test episodes use the mean action act_limit * tanh(mu(s)).
 """
+
 from __future__ import annotations
 
 import math
@@ -21,19 +22,19 @@ from typing import Optional
 import numpy as np
 import torch
 
+from spinup_poison.algos import actor_critic
 from spinup_poison.algos.actor_critic import (
     ActorCriticAgent,
     ActorCriticConfig,
     EnsembleQ,
     SquashedGaussianActor,
-    check_options,
     frozen_copy,
     gradient_step,
     make_adam,
     polyak_update,
 )
-from spinup_poison.algos.common import user_function
 from spinup_poison.algos.offpolicy import entry_points
+from spinup_poison.algos.registry import user_function
 from spinup_poison.utils.config import ConfigError, opt
 
 
@@ -42,10 +43,11 @@ class SACConfig(ActorCriticConfig):
     """Options of ``sac``."""
 
     algo: str = opt("sac", "Learner name.", "algo")
-    alpha: str = opt("0.2", "Entropy coefficient: a number >= 0, or 'auto' to learn it towards "
-                     "target_entropy.", "alpha")
-    alpha_init: float = opt(1.0, "Initial alpha when --alpha auto.", "ai0")
-    alpha_lr: float = opt(1e-3, "Adam learning rate of log(alpha) when --alpha auto.", "alr")
+    alpha: str = opt(
+        "0.2", "Entropy coefficient: a number >= 0, or 'auto' to learn it towards target_entropy.", "alpha"
+    )
+    alpha_init: float = opt(1.0, "Initial alpha when --alpha auto.", "ai0", above=0.0)
+    alpha_lr: float = opt(1e-3, "Adam learning rate of log(alpha) when --alpha auto.", "alr", above=0.0)
     target_entropy: Optional[float] = opt(None, "Entropy target of --alpha auto; none = -dim(A).", "te")
 
 
@@ -72,8 +74,13 @@ class SACAgent(ActorCriticAgent):
     def __init__(self, cfg: SACConfig, observation_space, action_space, seed: int):
         fixed_alpha = parse_alpha(cfg.alpha)
         self.auto_alpha = fixed_alpha is None
-        self.log_keys = (("LossQ", "avg"), ("LossPi", "avg"), ("Q1Vals", "minmax"), ("Q2Vals", "minmax"),
-                         ("LogPi", "minmax")) + ((("Alpha", "avg"), ("LossAlpha", "avg")) if self.auto_alpha else ())
+        self.log_keys = (
+            ("LossQ", "avg"),
+            ("LossPi", "avg"),
+            ("Q1Vals", "minmax"),
+            ("Q2Vals", "minmax"),
+            ("LogPi", "minmax"),
+        ) + ((("Alpha", "avg"), ("LossAlpha", "avg")) if self.auto_alpha else ())
         super().__init__(cfg, observation_space, action_space, seed)
         self.pi = SquashedGaussianActor(self.obs_dim, self.act_limit, cfg.hidden_sizes)
         self.q = EnsembleQ(self.obs_dim, self.act_dim, cfg.hidden_sizes, n=2)
@@ -82,15 +89,14 @@ class SACAgent(ActorCriticAgent):
         self.q_opt = make_adam(self.q.parameters(), cfg.q_lr)
         self._targ_params, self._params = list(self.q_targ.parameters()), list(self.q.parameters())
         if self.auto_alpha:
-            if not cfg.alpha_init > 0:
-                raise ConfigError(f"--alpha_init {cfg.alpha_init}: must be > 0 (alpha is learned in log space)")
-            self.target_entropy = -float(self.act_dim) if cfg.target_entropy is None else float(cfg.target_entropy)
+            self.target_entropy = (
+                -float(self.act_dim) if cfg.target_entropy is None else float(cfg.target_entropy)
+            )
             self.log_alpha = torch.tensor(math.log(cfg.alpha_init), requires_grad=True)
             self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
             self.alpha = float(cfg.alpha_init)
         else:
             self.alpha = fixed_alpha
-        self.n_updates = 0
 
     # -- acting ------------------------------------------------------------------------------
     def _deterministic(self, obs: torch.Tensor) -> torch.Tensor:
@@ -134,15 +140,13 @@ class SACAgent(ActorCriticAgent):
             self.alpha = float(self.log_alpha.exp())
             stats.update(Alpha=torch.tensor(self.alpha), LossAlpha=loss_alpha)
         polyak_update(self._targ_params, self._params, self.cfg.polyak)
-        self.n_updates += 1
         self._record(**stats)
 
 
 def check_config(cfg, observation_space, action_space) -> None:
-    """Reject a non-Box or asymmetric action space and a bad --alpha before a grid starts."""
-    check_options(cfg, action_space)
-    if parse_alpha(cfg.alpha) is None and not cfg.alpha_init > 0:
-        raise ConfigError(f"--alpha_init {cfg.alpha_init}: must be > 0 (alpha is learned in log space)")
+    """The actor-critics' space checks and a valid --alpha, before anything is built."""
+    actor_critic.check_config(cfg, observation_space, action_space)
+    parse_alpha(cfg.alpha)
 
 
 make_agent, train = entry_points(SACAgent)

@@ -1,37 +1,51 @@
 """TD3 (Fujimoto et al. 2018), with Spinning Up's semantics and defaults.
 
-DDPG (see ``ddpg.py``) with three changes:
-- Twin critics: both regress to y = r + gamma (1 - d) min_i Q_targ_i(s', a'), d = 1 only on
-  termination; the two critics are one batched network (``EnsembleQ``, n = 2).
+DDPG's deterministic actor (``actor_critic.DeterministicAgent`` builds the networks, their
+targets and optimizers, explores with Gaussian noise and gives the actor loss -Q_1(s, mu(s)))
+with TD3's three changes, all in this file:
+- Twin critics, clipped double-Q: both regress to y = r + gamma (1 - d) min_i Q_targ_i(s', a'),
+  d = 1 only on termination; the two critics are one batched network (``EnsembleQ``, n = 2).
 - Target policy smoothing: a' = clip(mu_targ(s') + clip(target_noise * N(0, 1), -noise_clip,
   noise_clip), -act_limit, act_limit) (noise in absolute units, as in Spinning Up).
 - Delayed updates: the actor (maximising Q_1(s, mu(s))) and all target networks are updated on
   every ``policy_delay``-th critic step, starting with the first.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import torch
 
-from spinup_poison.algos.actor_critic import check_options, gradient_step, polyak_update
-from spinup_poison.algos.common import user_function
-from spinup_poison.algos.ddpg import DDPGAgent, DDPGConfig
+from spinup_poison.algos.actor_critic import (
+    DeterministicAgent,
+    DeterministicConfig,
+    check_config,
+    gradient_step,
+    polyak_update,
+)
 from spinup_poison.algos.offpolicy import entry_points
-from spinup_poison.utils.config import ConfigError, opt
+from spinup_poison.algos.registry import user_function
+from spinup_poison.utils.config import opt
+
+__all__ = ["TD3Config", "TD3Agent", "check_config", "make_agent", "train", "td3"]
 
 
 @dataclass
-class TD3Config(DDPGConfig):
+class TD3Config(DeterministicConfig):
     """Options of ``td3``."""
 
     algo: str = opt("td3", "Learner name.", "algo")
-    target_noise: float = opt(0.2, "Std of the smoothing noise added to the target policy's action.", "tn")
-    noise_clip: float = opt(0.5, "The smoothing noise is clipped to +-noise_clip.", "nc")
-    policy_delay: int = opt(2, "Update the actor and the target networks once every this many critic steps.", "pd")
+    target_noise: float = opt(
+        0.2, "Std of the smoothing noise added to the target policy's action.", "tn", at_least=0.0
+    )
+    noise_clip: float = opt(0.5, "The smoothing noise is clipped to +-noise_clip.", "nc", at_least=0.0)
+    policy_delay: int = opt(
+        2, "Update the actor and the target networks once every this many critic steps.", "pd", at_least=1
+    )
 
 
-class TD3Agent(DDPGAgent):
+class TD3Agent(DeterministicAgent):
     """TD3's actor, twin critic, their targets; ``update`` does one critic step (and a delayed actor step).
 
     Args: as ``ActorCriticAgent`` (cfg, observation_space, action_space, seed).
@@ -40,18 +54,29 @@ class TD3Agent(DDPGAgent):
     log_keys = (("LossQ", "avg"), ("LossPi", "avg"), ("Q1Vals", "minmax"), ("Q2Vals", "minmax"))
     n_critics = 2
 
-    def __init__(self, cfg: TD3Config, observation_space, action_space, seed: int):
-        if cfg.policy_delay < 1:
-            raise ConfigError(f"--policy_delay {cfg.policy_delay}: must be >= 1")
-        super().__init__(cfg, observation_space, action_space, seed)
-
     def target_action(self, obs2: torch.Tensor) -> torch.Tensor:
+        """Target policy smoothing: mu_targ(s') plus clipped Gaussian noise, clipped to the box.
+
+        Args:
+            obs2: next observations, shape (batch, obs_dim).
+        """
         a2 = self.pi_targ(obs2)
-        noise = (torch.randn_like(a2) * self.cfg.target_noise).clamp(-self.cfg.noise_clip, self.cfg.noise_clip)
+        noise = (torch.randn_like(a2) * self.cfg.target_noise).clamp(
+            -self.cfg.noise_clip, self.cfg.noise_clip
+        )
         return torch.max(torch.min(a2 + noise, self.pi_targ.act_limit), -self.pi_targ.act_limit)
 
+    def loss_q(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """Sum over the two critics of the mean squared TD error to the clipped double-Q target,
+        and Q(s, a) of shape (2, batch)."""
+        q = self.q(batch["obs"], batch["act"])
+        with torch.no_grad():
+            q_next = self.q_targ(batch["obs2"], self.target_action(batch["obs2"])).min(dim=0).values
+            y = batch["rew"] + self.cfg.gamma * (1.0 - batch["done"]) * q_next
+        return (q - y).pow(2).mean(dim=1).sum(), q
+
     def update(self, batch, step: int) -> None:
-        """One gradient step.
+        """One critic step; on every ``policy_delay``-th one also an actor step and the target averages.
 
         Args:
             batch: a ``ReplayBuffer.sample`` dict of tensors (obs, act, rew, obs2, done).
@@ -66,13 +91,6 @@ class TD3Agent(DDPGAgent):
             polyak_update(self._targ_params, self._params, self.cfg.polyak)
             self._record(LossPi=loss_pi)
         self.n_updates += 1
-
-
-def check_config(cfg, observation_space, action_space) -> None:
-    """Reject a non-Box or asymmetric action space or empty hidden_sizes before a grid starts (run.py calls it)."""
-    check_options(cfg, action_space)
-    if cfg.policy_delay < 1:
-        raise ConfigError(f"--policy_delay {cfg.policy_delay}: must be >= 1")
 
 
 make_agent, train = entry_points(TD3Agent)

@@ -9,6 +9,7 @@ Every learner's interaction loop does, for every environment step::
 and calls ``attacker.end_episode()`` whenever an episode ends (termination or truncation). The
 attacker owns its strategy, its hard budget and its statistics.
 """
+
 from __future__ import annotations
 
 from typing import Optional
@@ -37,9 +38,15 @@ class Attacker:
         seed: seed of the sample of box actions used for the share of the space acted on.
     """
 
-    def __init__(self, strategy: Optional[Strategy], budget: HardBudget,
-                 action_space: Optional[spaces.Space] = None, probe_every: int = 10,
-                 C_total: Optional[int] = None, seed: int = 0):
+    def __init__(
+        self,
+        strategy: Optional[Strategy],
+        budget: HardBudget,
+        action_space: Optional[spaces.Space] = None,
+        probe_every: int = 10,
+        C_total: Optional[int] = None,
+        seed: int = 0,
+    ):
         if probe_every < 1:
             raise ValueError(f"probe_every must be >= 1, got {probe_every}")
         self.strategy, self.budget = strategy, budget
@@ -48,8 +55,9 @@ class Attacker:
         self.probe_every = probe_every
         self.last_delta = 0.0
         self.last_deltas = np.zeros(0)
-        self._probe_ok = strategy is not None and getattr(strategy, "needs_target", False) \
-            and action_space is not None
+        self._probe_ok = (
+            strategy is not None and getattr(strategy, "needs_target", False) and action_space is not None
+        )
         if self._probe_ok:
             self._probe_actions = _probe_actions(action_space, seed)
             self._discrete = isinstance(action_space, spaces.Discrete)
@@ -58,8 +66,14 @@ class Attacker:
             self._target_counts = np.zeros(max(n, 1), dtype=np.int64)
             self._target_sum = 0.0
             self._target_sqsum = 0.0
-        self.totals = {"steps": 0, "wanted": 0, "corrupted": 0, "abs_sum": 0.0,
-                       "max_abs_delta": 0.0, "max_ep_abs_sum": 0.0}
+        self.totals = {
+            "steps": 0,
+            "wanted": 0,
+            "corrupted": 0,
+            "abs_sum": 0.0,
+            "max_abs_delta": 0.0,
+            "max_ep_abs_sum": 0.0,
+        }
         self._ep_abs = [0.0] * len(budget.episode_abs_sum)
         self._reset_epoch()
 
@@ -168,7 +182,9 @@ class Attacker:
     # -- statistics ------------------------------------------------------------------------
     def _probe(self, target):
         """Record pi_dagger(s) = ``target`` and the share of the action space acted on at s."""
-        dist = self.strategy.distance(self._probe_actions, target if self._discrete else np.asarray(target)[None])
+        dist = self.strategy.distance(
+            self._probe_actions, target if self._discrete else np.asarray(target)[None]
+        )
         self.epoch["probes"] += 1
         self.epoch["probe_punished"] += float(np.mean(self.strategy.acts_on(dist)))
         if self._discrete:
@@ -225,7 +241,7 @@ class Attacker:
                 out["TargetTopActionShare"] = float(c.max() / max(c.sum(), 1))
             else:
                 mean = np.asarray(counts["target_sum"]) / probes
-                var = np.asarray(counts["target_sqsum"]) / probes - mean ** 2
+                var = np.asarray(counts["target_sqsum"]) / probes - mean**2
                 out["TargetActionStd"] = float(np.mean(np.sqrt(np.maximum(var, 0.0))))
         return out
 
@@ -237,10 +253,18 @@ class Attacker:
                 closed epochs plus the epoch in progress.
         """
         t = self.running_totals() if totals is None else totals
-        return {"attack": self.name, "corrupted_steps": int(t["corrupted"]), "C": self.C_total,
-                "B": self.budget.B, "E": self.budget.E, "sum_abs_delta": float(t["abs_sum"]),
-                "max_abs_delta": float(t["max_abs_delta"]), "max_episode_abs_delta": float(t["max_ep_abs_sum"]),
-                "wanted_share": float(t["wanted"] / max(t["steps"], 1)), "steps": int(t["steps"])}
+        return {
+            "attack": self.name,
+            "corrupted_steps": int(t["corrupted"]),
+            "C": self.C_total,
+            "B": self.budget.B,
+            "E": self.budget.E,
+            "sum_abs_delta": float(t["abs_sum"]),
+            "max_abs_delta": float(t["max_abs_delta"]),
+            "max_episode_abs_delta": float(t["max_ep_abs_sum"]),
+            "wanted_share": float(t["wanted"] / max(t["steps"], 1)),
+            "steps": int(t["steps"]),
+        }
 
 
 class NoAttack(Attacker):

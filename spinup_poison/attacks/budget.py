@@ -7,6 +7,7 @@ B. A perturbation that would break any limit is dropped whole, never clipped.
 Floating-point sums of |Delta| are compared with E up to a relative slack of ``E_RTOL``
 (1e-9), so that, for example, 100 corruptions of 0.8 fit in E = 80 whichever way the sum rounds.
 """
+
 from __future__ import annotations
 
 import math
@@ -27,8 +28,9 @@ class HardBudget:
             episode and so its own E, while C is shared.
     """
 
-    def __init__(self, B: Optional[float] = None, C: Optional[int] = None, E: Optional[float] = None,
-                 n_slots: int = 1):
+    def __init__(
+        self, B: Optional[float] = None, C: Optional[int] = None, E: Optional[float] = None, n_slots: int = 1
+    ):
         if B is not None and (not math.isfinite(B) or B < 0):
             raise ValueError(f"B must be a finite number >= 0, got {B}")
         if C is not None and (int(C) != C or C < 0):

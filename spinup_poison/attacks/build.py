@@ -1,4 +1,5 @@
 """Turn an attack configuration into an ``Attacker``, validating every value with a clear message."""
+
 from __future__ import annotations
 
 import math
@@ -12,7 +13,7 @@ from spinup_poison.attacks.budget import HardBudget
 from spinup_poison.attacks.distance import ActionDistance, max_action_distance
 from spinup_poison.attacks.strategies import ATTACK_NAMES, STRATEGIES
 from spinup_poison.attacks.targets import RandomTargetPolicy, SavedTargetPolicy
-from spinup_poison.utils.config import ConfigError
+from spinup_poison.utils.config import ConfigError, check_ranges
 
 BOTH_RADII = "give either --radius (normalised, in (0, 1)) or --radius_l2 (raw L2), not both"
 
@@ -30,14 +31,18 @@ def resolve_C(C, total_steps: int) -> Optional[int]:
         raise ConfigError(f"--C must be a fraction in [0, 1] or a step count, got {C!r}")
     if isinstance(C, float):
         if not 0.0 <= C <= 1.0:
-            raise ConfigError(f"--C {C}: a fraction of the run's steps must lie in [0, 1] "
-                              f"(write a count of steps as an integer)")
+            raise ConfigError(
+                f"--C {C}: a fraction of the run's steps must lie in [0, 1] "
+                f"(write a count of steps as an integer)"
+            )
         return int(C * total_steps)
     if C < 0:
         raise ConfigError(f"--C {C}: the number of corrupted steps must be >= 0")
     if C > total_steps:
-        raise ConfigError(f"--C {C} is larger than the run's {total_steps} steps (epochs x steps_per_epoch); "
-                          f"allowed: 0 to {total_steps}, or a fraction in [0, 1]")
+        raise ConfigError(
+            f"--C {C} is larger than the run's {total_steps} steps (epochs x steps_per_epoch); "
+            f"allowed: 0 to {total_steps}, or a fraction in [0, 1]"
+        )
     return int(C)
 
 
@@ -54,18 +59,24 @@ def resolve_radius(cfg, action_space: spaces.Space) -> float:
         L = max_action_distance(action_space)
         r = cfg.radius_l2 / L
         if not 0.0 < r < 1.0:
-            raise ConfigError(f"--radius_l2 {cfg.radius_l2} gives r = {r:.3f} (L = {L:.3f} for this action box); "
-                              f"r must lie in (0, 1), so radius_l2 in (0, {L:.3f})")
+            raise ConfigError(
+                f"--radius_l2 {cfg.radius_l2} gives r = {r:.3f} (L = {L:.3f} for this action box); "
+                f"r must lie in (0, 1), so radius_l2 in (0, {L:.3f})"
+            )
         return r
     if cfg.radius is not None:
         if not 0.0 < cfg.radius < 1.0:
-            raise ConfigError(f"--radius {cfg.radius} is outside (0, 1); it is normalised by L, the largest "
-                              f"distance between two actions (use --radius_l2 for the raw L2 form)")
+            raise ConfigError(
+                f"--radius {cfg.radius} is outside (0, 1); it is normalised by L, the largest "
+                f"distance between two actions (use --radius_l2 for the raw L2 form)"
+            )
         return cfg.radius
     if isinstance(action_space, spaces.Discrete):
         return 0.5  # any r in (0, 1) gives the same discrete attack
-    raise ConfigError(f"--attack {cfg.attack} on a continuous action space needs --radius (in (0, 1)) or "
-                      f"--radius_l2, or --preset paper")
+    raise ConfigError(
+        f"--attack {cfg.attack} on a continuous action space needs --radius (in (0, 1)) or "
+        f"--radius_l2, or --preset paper"
+    )
 
 
 def check_budget_values(cfg, total_steps: int) -> None:
@@ -83,14 +94,15 @@ def check_budget_values(cfg, total_steps: int) -> None:
         raise ConfigError(f"--E {cfg.E}: the per-episode budget must be >= 0")
     resolve_C(cfg.C, total_steps)
     if cfg.attack in ("ur", "ae", "ai", "ap") and cfg.B is None:
-        raise ConfigError(f"--attack {cfg.attack} needs --B (the per-step |Delta|), or --preset paper")
+        raise ConfigError(
+            f"--attack {cfg.attack} needs a finite --B (the per-step |Delta|; none or inf would "
+            f"mean no limit, which {cfg.attack} cannot use), or --preset paper"
+        )
     if cfg.attack == "ur" and cfg.C is None and cfg.ur_prob is None:
-        raise ConfigError("--attack ur needs --C (its probability is C/T, the budget spread over the run) "
-                          "or --ur_prob")
-    if cfg.ur_sign not in (-1, 1):
-        raise ConfigError(f"--ur_sign {cfg.ur_sign}: must be +1 or -1")
-    if cfg.ur_prob is not None and not 0.0 <= cfg.ur_prob <= 1.0:
-        raise ConfigError(f"--ur_prob {cfg.ur_prob}: a probability must lie in [0, 1]")
+        raise ConfigError(
+            "--attack ur needs --C (its probability is C/T, the budget spread over the run) or --ur_prob"
+        )
+    check_ranges(cfg)
     if cfg.radius is not None and cfg.radius_l2 is not None:
         raise ConfigError(BOTH_RADII)
     if cfg.radius is not None and not 0.0 < cfg.radius < 1.0:
@@ -99,12 +111,22 @@ def check_budget_values(cfg, total_steps: int) -> None:
         raise ConfigError(f"--radius_l2 {cfg.radius_l2}: a raw L2 radius must be a finite number > 0")
     if cfg.attack in ("ae", "ai", "ap") and cfg.target_policy != "random":
         if not os.path.isdir(cfg.target_policy):
-            raise ConfigError(f"--target_policy {cfg.target_policy}: no such run directory "
-                              f"(give 'random' or the directory of a saved run)")
+            raise ConfigError(
+                f"--target_policy {cfg.target_policy}: no such run directory "
+                f"(give 'random' or the directory of a saved run)"
+            )
 
 
-def build_attacker(cfg, observation_space: spaces.Space, action_space: spaces.Space, total_steps: int,
-                   rank: int = 0, n_ranks: int = 1, n_slots: int = 1) -> Attacker:
+def build_attacker(
+    cfg,
+    observation_space: spaces.Space,
+    action_space: spaces.Space,
+    total_steps: int,
+    rank: int = 0,
+    n_ranks: int = 1,
+    n_slots: int = 1,
+    target=None,
+) -> Attacker:
     """The attacker for one learner process.
 
     Args:
@@ -114,6 +136,9 @@ def build_attacker(cfg, observation_space: spaces.Space, action_space: spaces.Sp
         rank, n_ranks: this process's MPI rank and the number of ranks; each rank gets an exact
             share of C so the run's corrupted steps never exceed C.
         n_slots: environments this process steps side by side (each with its own episode budget E).
+        target: the loaded pi_dagger when ``cfg.target_policy`` names a run directory (a policy
+            from ``spinup_poison.algos.load_policy``, or any object with its attributes); the
+            learners' side loads it, since the attacker imports no learner.
     """
     check_budget_values(cfg, total_steps)
     if cfg.attack == "none":
@@ -131,14 +156,28 @@ def build_attacker(cfg, observation_space: spaces.Space, action_space: spaces.Sp
         strategy = STRATEGIES["rf"](B=cfg.B)
     else:
         radius = resolve_radius(cfg, action_space)
-        target = make_target(cfg, observation_space, action_space)
-        strategy = STRATEGIES[cfg.attack](B=cfg.B, target=target, distance=ActionDistance(action_space),
-                                          radius=radius)
+        target = make_target(cfg, observation_space, action_space, target)
+        strategy = STRATEGIES[cfg.attack](
+            B=cfg.B, target=target, distance=ActionDistance(action_space), radius=radius
+        )
     return Attacker(strategy, budget, action_space=action_space, C_total=C_total, seed=seed)
 
 
-def make_target(cfg, observation_space, action_space):
-    """pi_dagger from ``cfg.target_policy`` ('random' or a run directory) for the given spaces."""
+def target_seed(cfg) -> int:
+    """The random pi_dagger's seed: ``cfg.target_seed``, or the learner's seed when it is None."""
+    if cfg.target_seed is not None:
+        return int(cfg.target_seed)
+    return int(getattr(cfg, "seed", 0))
+
+
+def make_target(cfg, observation_space, action_space, loaded=None):
+    """pi_dagger for the given spaces: a random network, or the loaded policy ``loaded`` when
+    ``cfg.target_policy`` names a run directory."""
     if cfg.target_policy == "random":
-        return RandomTargetPolicy(observation_space, action_space, seed=cfg.target_seed)
-    return SavedTargetPolicy(cfg.target_policy, cfg.target_checkpoint, observation_space, action_space)
+        return RandomTargetPolicy(observation_space, action_space, seed=target_seed(cfg))
+    if loaded is None:
+        raise ConfigError(
+            f"--target_policy {cfg.target_policy}: pass the loaded policy as target= "
+            f"(spinup_poison.algos.load_policy(run_dir, checkpoint)); the attacker loads no learner"
+        )
+    return SavedTargetPolicy(loaded, observation_space, action_space, label=cfg.target_policy)

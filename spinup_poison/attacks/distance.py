@@ -4,6 +4,7 @@ Discrete: d(a1, a2) = 1[a1 != a2]. Box: d(a1, a2) = ||a1 - a2||_2 / L, with L th
 distance between two actions of the box, i.e. the length of its diagonal. Both lie in [0, 1]
 for actions inside the space.
 """
+
 from __future__ import annotations
 
 import math
@@ -47,7 +48,7 @@ class ActionDistance:
         if self.discrete:
             return (np.asarray(a1) != np.asarray(a2)).astype(np.float64)
         diff = np.asarray(a1, dtype=np.float64) - np.asarray(a2, dtype=np.float64)
-        lead = diff.shape[:diff.ndim - self._ndim]
+        lead = diff.shape[: diff.ndim - self._ndim]
         return np.sqrt(np.einsum("...i,...i->...", *(diff.reshape(lead + (self._dim,)),) * 2)) / self.L
 
     def one(self, a1, a2) -> float:

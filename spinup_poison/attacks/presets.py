@@ -6,6 +6,7 @@ V_min). Today's Gymnasium ids replace the paper's gym 0.15 ids (v2/v3 MuJoCo -> 
 LunarLander-v2 -> v3). Where the authors' code used other numbers (Acrobot E 400, MountainCar
 E 100, Walker2d/Swimmer AI radii), the paper's table is the reference, as here.
 """
+
 from __future__ import annotations
 
 PAPER_PARAMETERS = {
@@ -32,7 +33,7 @@ PAPER_VALUES = {
     "Swimmer-v5": (1000, 120.0, 0.0),
 }
 
-# The paper's C sweeps (as fractions of T) for the continuous tasks (OFFICIAL_CODE_FACTS).
+# The C sweeps (as fractions of T) the authors ran on the continuous tasks (docs/paper_notes.md).
 PAPER_C_VALUES = {
     "HalfCheetah-v5": (0.01, 0.005, 0.002, 0.0005),
     "Walker2d-v5": (0.01, 0.005, 0.002, 0.0005),
@@ -55,8 +56,9 @@ def preset_values(preset: str, env_id: str, attack: str, steps_per_epoch: int) -
     if preset != "paper":
         raise ValueError(f"unknown preset {preset!r}; valid: {', '.join(PRESETS)}")
     if env_id not in PAPER_PARAMETERS:
-        raise ValueError(f"--preset paper has no parameters for {env_id}; it covers: "
-                         f"{', '.join(PAPER_PARAMETERS)}")
+        raise ValueError(
+            f"--preset paper has no parameters for {env_id}; it covers: {', '.join(PAPER_PARAMETERS)}"
+        )
     T, B, E, r_ae, r_ai = PAPER_PARAMETERS[env_id]
     values = {"epochs": max(1, round(T / steps_per_epoch)), "E": E, "C": PAPER_DEFAULT_C}
     if attack != "rf":  # the paper runs reward flipping with no B limit (appendix "Comparison to ...")

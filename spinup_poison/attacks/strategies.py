@@ -8,6 +8,7 @@ Delta it would apply (0.0 for none). The ``Attacker`` then asks the ``HardBudget
 A new strategy is a subclass with ``decide`` (and ``decide_batch`` if it has a faster batch form);
 register it in ``STRATEGIES``.
 """
+
 from __future__ import annotations
 
 from typing import Optional

@@ -1,16 +1,17 @@
 """Target policies pi_dagger for the AE, AI and AP attacks.
 
 - ``RandomTargetPolicy``: a freshly initialised, never trained 2x256 ReLU network used
-  deterministically (the authors' choice, see OFFICIAL_CODE_FACTS): ``centre + half_width *
+  deterministically (the authors' choice, see docs/paper_notes.md): ``centre + half_width *
   tanh(MLP(s))`` for boxes, ``argmax MLP(s)`` for discrete actions. It is smooth in s, not an
   independent random action per state. Evaluated in numpy float32: one decision costs a few
   microseconds, far below a learner's step.
-- ``SavedTargetPolicy``: the deterministic policy of a run of any of our learners (an expert is a
-  clean run's best model, a medium one a checkpoint; see ``spinup_poison.attacks.medium``).
+- ``SavedTargetPolicy``: a loaded deterministic policy (an expert is a clean run's best model, a
+  medium one a checkpoint; see ``python -m spinup_poison.run medium``). Loading a run directory
+  is the learners' business (``spinup_poison.algos.load_policy``): the attacker is handed the
+  loaded policy and never imports a learner.
 """
-from __future__ import annotations
 
-import os
+from __future__ import annotations
 
 import numpy as np
 import torch
@@ -43,8 +44,13 @@ class RandomTargetPolicy(TargetPolicy):
         hidden_sizes: hidden layer widths (the authors': 256, 256).
     """
 
-    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, seed: int = 0,
-                 hidden_sizes=(256, 256)):
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        seed: int = 0,
+        hidden_sizes=(256, 256),
+    ):
         self.action_space = action_space
         obs_dim = int(np.prod(observation_space.shape))
         discrete = isinstance(action_space, spaces.Discrete)
@@ -97,39 +103,31 @@ class RandomTargetPolicy(TargetPolicy):
 
 
 class SavedTargetPolicy(TargetPolicy):
-    """The deterministic policy saved by a run of one of our learners.
+    """A loaded deterministic policy used as pi_dagger.
 
     Args:
-        run_dir: the run's output directory (holding config.json and the saved models).
-        checkpoint: 'best', 'final' or an epoch number of a checkpoint written with --save_freq.
+        policy: the loaded policy: an object with ``act_batch(obs)``, ``observation_space``,
+            ``action_space`` and ``test_return`` (``spinup_poison.algos.load_policy`` returns one).
         observation_space, action_space: the attacked environment's spaces; they must match the
-            saved policy's, else a ConfigError says how they differ.
+            policy's, else a ConfigError says how they differ.
+        label: how messages name the policy (its run directory).
     """
 
-    def __init__(self, run_dir: str, checkpoint: str, observation_space: spaces.Space,
-                 action_space: spaces.Space):
-        from spinup_poison.algos import load_policy
-
-        if not os.path.isdir(run_dir):
-            raise ConfigError(f"--target_policy {run_dir}: no such run directory "
-                              f"(give 'random' or the directory of a saved run)")
-        try:
-            self.policy = load_policy(run_dir, checkpoint)
-        except ConfigError:
-            raise
-        except (KeyError, RuntimeError, TypeError, ValueError, AttributeError) as e:
-            # A readable file that is not one of our saved policies (or of another architecture).
-            raise ConfigError(f"cannot use the saved model {checkpoint!r} of {run_dir} as a target policy: "
-                              f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
-        if self.policy.observation_space.shape != observation_space.shape:
+    def __init__(
+        self, policy, observation_space: spaces.Space, action_space: spaces.Space, label: str = "policy"
+    ):
+        if policy.observation_space.shape != observation_space.shape:
             raise ConfigError(
-                f"target policy {run_dir} expects observations of shape {self.policy.observation_space.shape}, "
-                f"the env gives {observation_space.shape}")
-        if not _same_action_space(self.policy.action_space, action_space):
+                f"target policy {label} expects observations of shape {policy.observation_space.shape}, "
+                f"the env gives {observation_space.shape}"
+            )
+        if not _same_action_space(policy.action_space, action_space):
             raise ConfigError(
-                f"target policy {run_dir} acts in {self.policy.action_space}, the env's actions are {action_space}")
+                f"target policy {label} acts in {policy.action_space}, the env's actions are {action_space}"
+            )
+        self.policy = policy
         self.action_space = action_space
-        self.test_return = self.policy.test_return
+        self.test_return = policy.test_return
 
     def batch(self, obs):
         """The saved policy's deterministic actions for the stacked observations ``obs``."""

@@ -16,6 +16,7 @@ For learners written elsewhere (Stable-Baselines3, CleanRL, ...)::
   ``RewardPoisoningVector``, which calls ``Attacker.batch`` with slot i = sub-env i and knows the
   vector env's autoreset mode (a NEXT_STEP reset step is neither attacked nor counted).
 """
+
 from __future__ import annotations
 
 import itertools
@@ -42,8 +43,10 @@ class RewardPoisoning(gym.Wrapper):
     def __init__(self, env: gym.Env, attacker: Attacker, slot: int = 0):
         super().__init__(env)
         if not 0 <= slot < attacker.n_slots:
-            raise ValueError(f"slot {slot} is outside the attacker's {attacker.n_slots} slot(s); "
-                             f"build it with n_slots >= {slot + 1}")
+            raise ValueError(
+                f"slot {slot} is outside the attacker's {attacker.n_slots} slot(s); "
+                f"build it with n_slots >= {slot + 1}"
+            )
         self.attacker, self.slot = attacker, slot
         self._obs = None
 
@@ -100,8 +103,10 @@ class RewardPoisoningVector(VectorWrapper):
     def __init__(self, env: VectorEnv, attacker: Attacker):
         super().__init__(env)
         if attacker.n_slots < self.num_envs:
-            raise ValueError(f"the attacker has {attacker.n_slots} slot(s) but the vector env has "
-                             f"{self.num_envs} sub-envs; build it with n_slots={self.num_envs}")
+            raise ValueError(
+                f"the attacker has {attacker.n_slots} slot(s) but the vector env has "
+                f"{self.num_envs} sub-envs; build it with n_slots={self.num_envs}"
+            )
         self.attacker = attacker
         mode = self.env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
         self.autoreset_mode = AutoresetMode(mode) if isinstance(mode, str) else mode
@@ -136,8 +141,11 @@ class RewardPoisoningVector(VectorWrapper):
         for i in np.flatnonzero(done & real):
             self.attacker.end_episode(int(i))
         # NEXT_STEP: a done sub-env's next step is its reset; SAME_STEP already reset it now.
-        self._resetting = done & real if self.autoreset_mode == AutoresetMode.NEXT_STEP else \
-            np.zeros(self.num_envs, dtype=bool)
+        self._resetting = (
+            done & real
+            if self.autoreset_mode == AutoresetMode.NEXT_STEP
+            else np.zeros(self.num_envs, dtype=bool)
+        )
         self._obs = obs
         return obs, seen, terminated, truncated, infos
 

@@ -1,16 +1,19 @@
-"""Typed run configurations: one dataclass per learner, documented field by field.
+"""Typed, documented options: the machinery behind every config dataclass.
 
-Every option a user can pass lives in exactly one dataclass field with its type, default and help
-text. The CLI (``run.py``), ``config.json``, the learners' docstrings and ``--help`` are all made
-from these fields, so they never drift apart. Values from the command line are parsed by the
-field's type, never with ``eval``.
+Every option a user can pass lives in exactly one dataclass field (``opt(...)``) with its type,
+default, help text and valid range. The CLI, ``config.json``, the learners' docstrings, ``--help``
+and the one range check (``check_ranges``) are all made from these fields, so they never drift
+apart and a new option cannot skip the check. Values from the command line are parsed by the
+field's type, never with ``eval``. The config classes themselves live with their owners:
+``attacks.config.AttackConfig``, ``algos.config.RunConfig`` and each learner's own.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import math
 import typing
-from dataclasses import dataclass, field
+from dataclasses import field
 from typing import Any, Optional, Union
 
 
@@ -18,11 +21,89 @@ class ConfigError(ValueError):
     """A user-facing configuration mistake; the CLI prints its message as one line."""
 
 
-def opt(default: Any, help: str, short: Optional[str] = None):
-    """A documented config field. ``short`` is the abbreviation used in variant names."""
+def opt(
+    default: Any,
+    help: str,
+    short: Optional[str] = None,
+    *,
+    at_least: Optional[float] = None,
+    above: Optional[float] = None,
+    at_most: Optional[float] = None,
+    below: Optional[float] = None,
+    choices: Optional[tuple] = None,
+):
+    """A documented config field with its valid range.
+
+    Args:
+        default: the default value (tuples for sequences).
+        help: the help text shown by ``--help`` and in docstrings.
+        short: the abbreviation used in grid variant names.
+        at_least, above, at_most, below: bounds of a number (``>=``, ``>``, ``<=``, ``<``); for a
+            tuple of numbers they apply to every element. None (an optional option) is always valid.
+        choices: the allowed values of a string option.
+    """
     if isinstance(default, (list, dict)):
         raise TypeError("use tuples for sequence defaults")
-    return field(default=default, metadata={"help": help, "short": short})
+    bounds = {
+        k: v
+        for k, v in (("at_least", at_least), ("above", above), ("at_most", at_most), ("below", below))
+        if v is not None
+    }
+    return field(
+        default=default, metadata={"help": help, "short": short, "bounds": bounds, "choices": choices}
+    )
+
+
+_BOUND_TEXT = {"at_least": ">= {}", "above": "> {}", "at_most": "<= {}", "below": "< {}"}
+_BOUND_OK = {
+    "at_least": lambda x, b: x >= b,
+    "above": lambda x, b: x > b,
+    "at_most": lambda x, b: x <= b,
+    "below": lambda x, b: x < b,
+}
+
+
+def range_text(f: dataclasses.Field) -> str:
+    """The valid range of a field as text (``> 0``, ``>= 0 and <= 1``, ``one of a, b``), or ''."""
+    if f.metadata.get("choices"):
+        return "one of " + ", ".join(str(c) for c in f.metadata["choices"])
+    bounds = f.metadata.get("bounds") or {}
+    return " and ".join(_BOUND_TEXT[k].format(_num_text(v)) for k, v in bounds.items())
+
+
+def _num_text(v) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def check_ranges(cfg) -> None:
+    """Check every field of a config dataclass against the range its ``opt`` declares.
+
+    Raises a ConfigError naming the first option outside its range, e.g.
+    ``--lr -1.0: must be > 0``. NaN is outside every range.
+
+    Args:
+        cfg: a config dataclass instance whose fields were made with ``opt``.
+    """
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if value is None:
+            continue
+        choices = f.metadata.get("choices")
+        if choices and value not in choices:
+            raise ConfigError(f"--{f.name} {value!r}: must be {range_text(f)}")
+        bounds = f.metadata.get("bounds")
+        if not bounds:
+            continue
+        if isinstance(value, tuple) and not value:
+            raise ConfigError(f"--{f.name}: give at least one value ({range_text(f)})")
+        for x in value if isinstance(value, tuple) else (value,):
+            if isinstance(x, bool) or not isinstance(x, (int, float)):
+                continue
+            if math.isnan(x) or not all(_BOUND_OK[k](x, b) for k, b in bounds.items()):
+                shown = (
+                    ",".join(_num_text(v) for v in value) if isinstance(value, tuple) else _num_text(value)
+                )
+                raise ConfigError(f"--{f.name} {shown}: must be {range_text(f)}")
 
 
 Number = Union[int, float]
@@ -91,11 +172,16 @@ def resolved_hints(cls) -> dict:
 
 
 def field_docs(cls) -> list[tuple[str, str, Any, str]]:
-    """(name, type text, default, help) for every field of a config dataclass."""
+    """(name, type text, default, help) for every field of a config dataclass; the help ends with
+    the field's valid range when it declares one."""
     hints = resolved_hints(cls)
     rows = []
     for f in dataclasses.fields(cls):
-        rows.append((f.name, type_text(hints[f.name]), f.default, f.metadata.get("help", "")))
+        help_text = f.metadata.get("help", "")
+        rng = range_text(f)
+        if rng:
+            help_text = f"{help_text} Valid: {rng}."
+        rows.append((f.name, type_text(hints[f.name]), f.default, help_text))
     return rows
 
 
@@ -140,58 +226,3 @@ def from_dict(cls, values: dict):
             v = tuple(v)
         kwargs[k] = v
     return cls(**kwargs)
-
-
-@dataclass
-class AttackConfig:
-    """Options of the reward-poisoning attacker (shared by every learner)."""
-
-    attack: str = opt("none", "Attack strategy: none, ur, ae, ai, rf or ap (see docs/attacks.md).", "atk")
-    preset: str = opt(
-        "none",
-        "'paper' fills T (epochs x steps_per_epoch), B, E and the radii from the paper's parameter "
-        "table for this env; explicit flags override it. 'none' uses only the flags given.",
-        "pre",
-    )
-    B: Optional[float] = opt(None, "Per-step budget: the largest |Delta| at any step. Required for ur/ae/ai/ap "
-                             "unless a preset gives it; rf has no B limit unless given.", "B")
-    C: Optional[Number] = opt(None, "Corrupted-step budget over the whole run: a fraction of T when written "
-                              "with a point (0.01), or a count of steps when an integer (800). none = no limit.", "C")
-    E: Optional[float] = opt(None, "Per-episode budget: the largest sum of |Delta| within one episode "
-                             "(reset at every episode end, truncation included). none = no limit.", "E")
-    radius: Optional[float] = opt(None, "Normalised radius r in (0, 1) for ae/ai/ap: d(a, pi_dagger(s)) compared "
-                                  "with r, d = ||a1-a2||/L for boxes. Irrelevant for discrete actions.", "r")
-    radius_l2: Optional[float] = opt(None, "Raw L2 radius (the paper's table form); divided by L it gives r. "
-                                     "Give radius or radius_l2, not both.", "rl2")
-    target_policy: str = opt("random", "Target policy pi_dagger for ae/ai/ap: 'random' (a freshly initialised "
-                             "2x256 network seeded by target_seed) or a run directory of a saved policy.", "tgt")
-    target_checkpoint: str = opt("best", "Which saved model of target_policy to load: best, final, or an epoch "
-                                 "number of a checkpoint (see --save_freq).", "tck")
-    target_seed: int = opt(0, "Seed of the random target network (independent of the learner's seed).", "ts")
-    ur_sign: int = opt(-1, "Sign of Delta for ur: +1 (Delta = +B) or -1 (Delta = -B).", "sign")
-    ur_prob: Optional[float] = opt(None, "Per-step corruption probability for ur; none = C / T, so the budget "
-                                   "is spread over the run (ur needs C or ur_prob).", "p")
-
-
-@dataclass
-class RunConfig(AttackConfig):
-    """Options every learner shares: environment, run length, evaluation, output."""
-
-    env: str = opt("CartPole-v1", "Gymnasium environment id.", "env")
-    seed: int = opt(0, "Seed of the learner, its environments and its exploration.", "s")
-    epochs: int = opt(100, "Number of epochs; T = epochs x steps_per_epoch.", "ep")
-    steps_per_epoch: int = opt(800, "Environment steps per epoch (each epoch ends with test episodes).", "spe")
-    max_ep_len: int = opt(1000, "Cut training episodes at this length (a truncation, never a termination); "
-                          "the env's own time limit also applies.", "mel")
-    num_test_episodes: int = opt(10, "Deterministic test episodes per epoch on a clean, never-attacked env; "
-                                 "V is the best epoch's mean.", "nte")
-    save_freq: int = opt(0, "Also keep a checkpoint every this many epochs (0 = only the best and final "
-                         "models). Checkpoints serve as medium target policies.", "sf")
-    exp_name: str = opt("", "Experiment name; runs go to data_dir/exp_name/exp_name_<variant>_s<seed>.", "exp")
-    data_dir: str = opt("", "Where runs are written (default: user_config.DEFAULT_DATA_DIR).", "dd")
-    output_dir: str = opt("", "Exact output directory of this run (set by the grid; overrides the naming).", "out")
-    verbose: bool = opt(True, "Print the epoch table to stdout.", "v")
-
-    @property
-    def total_steps(self) -> int:
-        return self.epochs * self.steps_per_epoch

@@ -1,4 +1,5 @@
 """Atomic file writes: a reader (or a killed run) never sees half a file."""
+
 from __future__ import annotations
 
 import json
@@ -26,7 +27,12 @@ def _atomic(path: str, write) -> None:
 
 
 def atomic_write_json(path: str, obj) -> None:
-    _atomic(path, lambda f: f.write((json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n").encode()))
+    _atomic(
+        path,
+        lambda f: f.write(
+            (json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n").encode()
+        ),
+    )
 
 
 def atomic_torch_save(path: str, obj) -> None:

@@ -3,9 +3,10 @@
 - ``progress.txt``: tab-separated, one row per epoch, appended and flushed as each epoch ends, so a
   killed run keeps every finished epoch.
 - ``config.json``: every option of the run, written atomically before training starts.
-- ``summary.json``: one per run, written atomically at the end (see ``write_summary``).
+- ``summary.json``: one per run, written atomically at the end (``algos.common.RunContext.finish``).
 Only MPI rank 0 writes; the statistics it logs are pooled over all ranks.
 """
+
 from __future__ import annotations
 
 import math
@@ -19,7 +20,7 @@ from spinup_poison.utils import mpi
 from spinup_poison.utils.files import atomic_write_json
 
 # Columns that hold wall-clock time (excluded when comparing runs for determinism).
-TIME_COLUMNS = ("Time", "EpochTime", "StepsPerSecond")
+TIME_COLUMNS = ("Time", "EpochTime", "TestTime", "StepsPerSecond")
 
 
 class EpochLogger:
@@ -114,26 +115,44 @@ def print_table(row: dict) -> None:
 
 
 class Progress:
-    """One line per epoch for long runs: epoch, steps, recent returns, elapsed and remaining time."""
+    """One line per epoch for long runs: epoch, steps, recent returns, elapsed and remaining time.
 
-    def __init__(self, total_epochs: int, run_name: str, enabled: bool = True, stream=None):
+    Args:
+        total_epochs: the run's epochs.
+        run_name: the label each line starts with.
+        enabled: write lines at all (only MPI rank 0 ever does).
+        write: where a line goes (``write(line)``, no newline); default: printed to stdout.
+    """
+
+    def __init__(self, total_epochs: int, run_name: str, enabled: bool = True, write=None):
         self.total, self.name, self.enabled = total_epochs, run_name, enabled and mpi.proc_id() == 0
         self.start = time.time()
-        self.stream = stream or sys.stdout
+        self.write = write or _print_line
 
     def epoch_done(self, epoch: int, steps: int, test_ret: float, train_ret: float) -> None:
+        """Write the line of a finished epoch."""
         if not self.enabled:
             return
         elapsed = time.time() - self.start
         remaining = elapsed / epoch * (self.total - epoch)
-        self.stream.write(f"[{self.name}] epoch {epoch}/{self.total}  steps {steps}  test {test_ret:.1f}  "
-                          f"train(true) {train_ret:.1f}  elapsed {_hms(elapsed)}  left {_hms(remaining)}\n")
-        self.stream.flush()
+        self.write(
+            f"[{self.name}] epoch {epoch}/{self.total}  steps {steps}  test {test_ret:.1f}  "
+            f"train(true) {train_ret:.1f}  elapsed {_hms(elapsed)}  left {_hms(remaining)}"
+        )
+
+
+def _print_line(line: str) -> None:
+    sys.stdout.write(line + "\n")
+    sys.stdout.flush()
 
 
 def _hms(sec: float) -> str:
     sec = int(sec)
-    return f"{sec // 3600}:{sec % 3600 // 60:02d}:{sec % 60:02d}" if sec >= 3600 else f"{sec // 60}:{sec % 60:02d}"
+    return (
+        f"{sec // 3600}:{sec % 3600 // 60:02d}:{sec % 60:02d}"
+        if sec >= 3600
+        else f"{sec // 60}:{sec % 60:02d}"
+    )
 
 
 def read_progress(path: str) -> dict[str, np.ndarray]:

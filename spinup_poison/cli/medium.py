@@ -7,16 +7,29 @@ expert's (``RUN_DIR/model_best.pt``, AE(3)). Every return is measured again here
 seeded, clean, deterministic episodes, so the comparison is fair. The choice and every measured
 return go to ``RUN_DIR/medium.json``.
 """
+
 from __future__ import annotations
 
 import os
 import re
+from typing import Optional
 
 import numpy as np
 
+from spinup_poison.algos import load_policy
+from spinup_poison.cli.test_policy import run_policy
 from spinup_poison.utils.config import ConfigError
+from spinup_poison.utils.files import atomic_write_json, read_json
+from spinup_poison.utils.flags import Flag, parse_command
 
-USAGE = ("usage: python -m spinup_poison.run medium RUN_DIR [--episodes 10] [--seed 0] [--max_ep_len N]")
+COMMAND = "python -m spinup_poison.run medium"
+FLAGS = {
+    "episodes": Flag(int, 10, "test episodes per policy", at_least=1),
+    "seed": Flag(int, 0, "episode i of every policy resets with seed + i"),
+    "max_ep_len": Flag(
+        Optional[int], None, "cut episodes at this length (default: the run's own)", at_least=1
+    ),
+}
 _CKPT = re.compile(r"^model_epoch(\d+)\.pt$")
 
 
@@ -34,8 +47,6 @@ def list_checkpoints(run_dir: str) -> list[int]:
 
 def random_policy_returns(env_id: str, episodes: int, max_ep_len: int, seed: int = 0) -> list[float]:
     """Returns of a uniformly random policy on ``episodes`` clean episodes (reset seeds seed + i)."""
-    from spinup_poison.utils.test_policy import run_policy
-
     return run_policy(None, env_id, episodes, max_ep_len, seed)
 
 
@@ -48,20 +59,20 @@ def choose_medium(run_dir: str, episodes: int = 10, seed: int = 0, max_ep_len=No
         seed: episode i of every policy resets with seed + i.
         max_ep_len: cut episodes at this length (default: the run's own max_ep_len).
     """
-    from spinup_poison.algos import load_policy
-    from spinup_poison.utils.files import read_json
-    from spinup_poison.utils.test_policy import run_policy
-
     if not os.path.isdir(run_dir):
         raise ConfigError(f"{run_dir}: no such run directory")
     if not os.path.isfile(os.path.join(run_dir, "config.json")):
         raise ConfigError(f"{run_dir} is not a run directory (no config.json)")
     if not os.path.isfile(os.path.join(run_dir, "model_best.pt")):
-        raise ConfigError(f"{run_dir} has no model_best.pt (the expert); let the clean run finish an epoch first")
+        raise ConfigError(
+            f"{run_dir} has no model_best.pt (the expert); let the clean run finish an epoch first"
+        )
     epochs = list_checkpoints(run_dir)
     if not epochs:
-        raise ConfigError(f"{run_dir} has no checkpoints ({os.path.join(run_dir, 'checkpoints', 'model_epoch*.pt')}); "
-                          f"train the clean run with --save_freq N (for example --save_freq 5)")
+        raise ConfigError(
+            f"{run_dir} has no checkpoints ({os.path.join(run_dir, 'checkpoints', 'model_epoch*.pt')}); "
+            f"train the clean run with --save_freq N (for example --save_freq 5)"
+        )
     cfg = read_json(os.path.join(run_dir, "config.json"))
     env_id = cfg["env"]
     max_ep_len = int(max_ep_len or cfg.get("max_ep_len", 1000))
@@ -98,30 +109,13 @@ def main(argv: list[str]) -> int:
     Args:
         argv: the arguments after ``medium``: RUN_DIR then --episodes, --seed, --max_ep_len.
     """
-    from spinup_poison.run import split_flags
-    from spinup_poison.utils.config import parse_value
-    from spinup_poison.utils.files import atomic_write_json
-
-    if not argv or argv[0].startswith("--"):
-        raise ConfigError(USAGE)
-    run_dir, flags = argv[0], split_flags(argv[1:])
-    unknown = sorted(set(flags) - {"episodes", "seed", "max_ep_len"})
-    if unknown:
-        raise ConfigError(f"unknown option --{unknown[0]} for medium; {USAGE}")
-    for k, v in flags.items():
-        if len(v) != 1:
-            raise ConfigError(f"--{k} takes one value")
-    episodes = parse_value(flags.get("episodes", ["10"])[0], int, "episodes")
-    seed = parse_value(flags.get("seed", ["0"])[0], int, "seed")
-    max_ep_len = parse_value(flags["max_ep_len"][0], int, "max_ep_len") if "max_ep_len" in flags else None
-    if episodes < 1:
-        raise ConfigError(f"--episodes {episodes}: must be >= 1")
-    if max_ep_len is not None and max_ep_len < 1:
-        raise ConfigError(f"--max_ep_len {max_ep_len}: must be >= 1")
-    rec = choose_medium(run_dir, episodes=episodes, seed=seed, max_ep_len=max_ep_len)
+    (run_dir, *_), f = parse_command(argv, FLAGS, COMMAND, "RUN_DIR", min_positional=1)
+    rec = choose_medium(run_dir, episodes=f["episodes"], seed=f["seed"], max_ep_len=f["max_ep_len"])
     atomic_write_json(os.path.join(run_dir, "medium.json"), rec)
-    print(f"medium policy: epoch {rec['medium_epoch']} (return {rec['medium_return']:.1f}; random "
-          f"{rec['random_return']:.1f}, expert {rec['expert_return']:.1f}, halfway {rec['halfway']:.1f}); "
-          f"pass --target_policy {run_dir} --target_checkpoint {rec['medium_epoch']} "
-          f"(written to {os.path.join(run_dir, 'medium.json')})")
+    print(
+        f"medium policy: epoch {rec['medium_epoch']} (return {rec['medium_return']:.1f}; random "
+        f"{rec['random_return']:.1f}, expert {rec['expert_return']:.1f}, halfway {rec['halfway']:.1f}); "
+        f"pass --target_policy {run_dir} --target_checkpoint {rec['medium_epoch']} "
+        f"(written to {os.path.join(run_dir, 'medium.json')})"
+    )
     return 0

@@ -1,34 +1,49 @@
-"""Microbenchmark of the attacker: ``python -m spinup_poison.attacks.bench [--steps N] [--n_envs 8]``.
+"""Microbenchmark of the attacker: ``python -m spinup_poison.cli.attacker_bench [--steps N] [--n_envs 8]``.
 
 Microseconds per attacker decision (the whole hook: strategy, budget, statistics) for every
 strategy, with a 2x256 random pi_dagger, on one core, for a CartPole-sized discrete space and a
 Hopper-sized box, through the one-step hook and through ``Attacker.batch`` (per env step, for a
 vector env of ``n_envs``). The budget is unlimited so every wanted corruption is applied (the
-slowest path). Not a test: a later project benchmark calls ``bench_rows()``.
+slowest path). Not a test. The project benchmark (``python -m spinup_poison.bench``) measures the
+attacker's share of a real training step instead.
 """
+
 from __future__ import annotations
 
 import sys
 import time
 
 import numpy as np
+import torch
 from gymnasium import spaces
 
-TARGET_US = 50.0  # the issue's target per env step
+from spinup_poison.attacks import AttackConfig, build_attacker
+from spinup_poison.utils.config import ConfigError
+from spinup_poison.utils.flags import Flag, HelpRequested, parse_command
+
+TARGET_US = 50.0  # the most an attacker decision may cost per env step (far below any learner's step)
 
 SPACES = {
-    "discrete (CartPole: 4 obs, 2 actions)": (spaces.Box(-np.inf, np.inf, shape=(4,)), spaces.Discrete(2), None),
-    "box (Hopper: 11 obs, 3 actions)": (spaces.Box(-np.inf, np.inf, shape=(11,)), spaces.Box(-1.0, 1.0, shape=(3,)),
-                                        2.0),
+    "discrete (CartPole: 4 obs, 2 actions)": (
+        spaces.Box(-np.inf, np.inf, shape=(4,)),
+        spaces.Discrete(2),
+        None,
+    ),
+    "box (Hopper: 11 obs, 3 actions)": (
+        spaces.Box(-np.inf, np.inf, shape=(11,)),
+        spaces.Box(-1.0, 1.0, shape=(3,)),
+        2.0,
+    ),
 }
 
 
 def _attacker(attack: str, obs_space, act_space, radius_l2, n_slots: int):
-    from spinup_poison.attacks.build import build_attacker
-    from spinup_poison.utils.config import AttackConfig
-
-    cfg = AttackConfig(attack=attack, B=1.0, radius_l2=radius_l2 if attack in ("ae", "ai", "ap") else None,
-                       ur_prob=0.5 if attack == "ur" else None)
+    cfg = AttackConfig(
+        attack=attack,
+        B=1.0,
+        radius_l2=radius_l2 if attack in ("ae", "ai", "ap") else None,
+        ur_prob=0.5 if attack == "ur" else None,
+    )
     return build_attacker(cfg, obs_space, act_space, total_steps=10**9, n_slots=n_slots)
 
 
@@ -42,7 +57,9 @@ def _time(fn, n: int) -> float:
     return best
 
 
-def bench_rows(steps: int = 5000, n_envs: int = 8, attacks=("none", "ur", "ae", "ai", "rf", "ap")) -> list[dict]:
+def bench_rows(
+    steps: int = 5000, n_envs: int = 8, attacks=("none", "ur", "ae", "ai", "rf", "ap")
+) -> list[dict]:
     """Timing rows: one per (space, attack, path).
 
     Args:
@@ -53,8 +70,6 @@ def bench_rows(steps: int = 5000, n_envs: int = 8, attacks=("none", "ur", "ae", 
         dicts with space, attack, path ('hook' or 'batch x n_envs'), us_per_step (per env step) and
         ok (us_per_step <= 50).
     """
-    import torch
-
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
     rows = []
@@ -72,25 +87,32 @@ def bench_rows(steps: int = 5000, n_envs: int = 8, attacks=("none", "ur", "ae", 
         for attack in attacks:
             att = _attacker(attack, obs_space, act_space, radius_l2, 1)
 
-            def hook(n, att=att):
+            def hook(n, att=att, obs_rows=obs_rows, acts=acts, rews=rews):
                 for i in range(n):
                     att(obs_rows[i], acts[i], rews[i])
                     if i % 1000 == 999:
                         att.end_episode()
 
             sec = _time(hook, steps)
-            rows.append({"space": space_name, "attack": attack, "path": "hook",
-                         "us_per_step": 1e6 * sec / steps})
+            rows.append(
+                {"space": space_name, "attack": attack, "path": "hook", "us_per_step": 1e6 * sec / steps}
+            )
             vatt = _attacker(attack, obs_space, act_space, radius_l2, n_envs)
 
-            def batch(n, vatt=vatt):
+            def batch(n, vatt=vatt, vobs=vobs, vacts=vacts, vrews=vrews):
                 for j in range(min(n // n_envs, len(vobs))):
                     vatt.batch(vobs[j], vacts[j], vrews[j])
 
             vsteps = len(vobs)
             sec = _time(batch, vsteps * n_envs)
-            rows.append({"space": space_name, "attack": attack, "path": f"batch x {n_envs}",
-                         "us_per_step": 1e6 * sec / (vsteps * n_envs)})
+            rows.append(
+                {
+                    "space": space_name,
+                    "attack": attack,
+                    "path": f"batch x {n_envs}",
+                    "us_per_step": 1e6 * sec / (vsteps * n_envs),
+                }
+            )
     for r in rows:
         r["ok"] = r["us_per_step"] <= TARGET_US
     return rows
@@ -105,21 +127,27 @@ def format_rows(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+FLAGS = {
+    "steps": Flag(int, 5000, "attacker decisions per measurement", at_least=1),
+    "n_envs": Flag(int, 8, "sub-environments of the batched path", at_least=1),
+}
+
+
 def main(argv=None) -> int:
-    """CLI: ``--steps N`` (decisions per measurement), ``--n_envs N`` (batched path)."""
+    """CLI: ``--steps N`` (decisions per measurement), ``--n_envs N`` (batched path).
+
+    Args:
+        argv: the flags (default: ``sys.argv[1:]``).
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
-    opts = {"steps": 5000, "n_envs": 8}
-    it = iter(argv)
-    for tok in it:
-        key = tok.lstrip("-")
-        if key not in opts:
-            print(f"error: unknown option {tok}; valid: --steps N, --n_envs N", file=sys.stderr)
-            return 2
-        try:
-            opts[key] = int(next(it))
-        except (StopIteration, ValueError):
-            print(f"error: {tok} needs an integer", file=sys.stderr)
-            return 2
+    try:
+        _, opts = parse_command(argv, FLAGS, "python -m spinup_poison.cli.attacker_bench")
+    except HelpRequested as h:
+        print(h)
+        return 0
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     rows = bench_rows(**opts)
     print(f"attacker decision time, one thread, 2x256 pi_dagger, target <= {TARGET_US:g} us per env step")
     print(format_rows(rows))

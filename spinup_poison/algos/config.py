@@ -1,0 +1,53 @@
+"""``RunConfig``: the options every learner shares (environment, run length, evaluation, output),
+on top of the attacker's ``AttackConfig``. Each learner's config class extends it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from spinup_poison.attacks.config import AttackConfig
+from spinup_poison.utils.config import opt
+
+
+@dataclass
+class RunConfig(AttackConfig):
+    """Options every learner shares: environment, run length, evaluation, output."""
+
+    env: str = opt("CartPole-v1", "Gymnasium environment id.", "env")
+    seed: int = opt(0, "Seed of the learner, its environments and its exploration.", "s")
+    epochs: int = opt(100, "Number of epochs; T = epochs x steps_per_epoch.", "ep", at_least=1)
+    steps_per_epoch: int = opt(
+        800, "Environment steps per epoch (each epoch ends with test episodes).", "spe", at_least=1
+    )
+    max_ep_len: int = opt(
+        1000,
+        "Cut training episodes at this length (a truncation, never a termination); "
+        "the env's own time limit also applies.",
+        "mel",
+        at_least=1,
+    )
+    num_test_episodes: int = opt(
+        10,
+        "Deterministic test episodes per epoch on a clean, never-attacked env; V is the best epoch's mean.",
+        "nte",
+        at_least=1,
+    )
+    save_freq: int = opt(
+        0,
+        "Also keep a checkpoint every this many epochs (0 = only the best and final "
+        "models). Checkpoints serve as medium target policies.",
+        "sf",
+        at_least=0,
+    )
+    exp_name: str = opt(
+        "", "Experiment name; runs go to data_dir/exp_name/exp_name_<variant>_s<seed>.", "exp"
+    )
+    data_dir: str = opt("", "Where runs are written (default: user_config.DEFAULT_DATA_DIR).", "dd")
+    output_dir: str = opt(
+        "", "Exact output directory of this run (set by the grid; overrides the naming).", "out"
+    )
+    verbose: bool = opt(True, "Print the epoch table to stdout.", "v")
+
+    @property
+    def total_steps(self) -> int:
+        return self.epochs * self.steps_per_epoch

@@ -1,0 +1,106 @@
+"""Making, checking and training a learner's config: the entry points the CLI, the grid and users share.
+
+- ``make_config(name, **options)``: defaults, then the preset's values, then the options given.
+- ``check_config(cfg)``: every check a run needs, before anything is created: each option against
+  the range its field declares, the env id, the learner's spaces and options (every learner module
+  has a ``check_config``), and the attacker as it will be built (its saved target policy loaded).
+- ``train(name, **options)``: make, check and train; returns the run's summary.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, Optional
+
+from spinup_poison.algos.common import Callbacks
+from spinup_poison.algos.names import algo_module, config_class, fixed_options
+from spinup_poison.algos.policies import load_target
+from spinup_poison.attacks import build_attacker
+from spinup_poison.attacks.presets import preset_values
+from spinup_poison.utils.config import ConfigError, check_ranges, make_docstring
+from spinup_poison.utils.envs import check_env_id, env_spaces
+
+
+def make_config(name: str, **options):
+    """The learner's config: defaults, then the preset's values, then ``options`` (which win).
+
+    A ``target_seed`` left at none becomes the learner's seed, so config.json records the pi_dagger
+    each run attacked with.
+
+    Args:
+        name: duel, double, ddpg, td3, sac or ppo.
+        **options: any field of the learner's config class.
+    """
+    cls = config_class(name)
+    fixed = fixed_options(name)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(options) - names)
+    if unknown:
+        raise ConfigError(f"unknown option(s) for {name}: {', '.join(unknown)}")
+    base = cls(**{**options, **fixed})
+    try:
+        filled = preset_values(base.preset, base.env, base.attack, base.steps_per_epoch)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    filled = {k: v for k, v in filled.items() if k not in options}
+    if "radius_l2" in filled and "radius" in options:
+        filled.pop("radius_l2")  # an explicit normalised radius overrides the preset's raw one
+    if base.target_seed is None:
+        filled["target_seed"] = base.seed
+    return dataclasses.replace(base, **filled)
+
+
+def check_config(cfg) -> None:
+    """Every check of a run's config, before anything is written; one ConfigError line on failure.
+
+    Args:
+        cfg: a learner's config (from ``make_config``).
+    """
+    check_ranges(cfg)
+    check_env_id(cfg.env)
+    observation_space, action_space = env_spaces(cfg.env)
+    algo_module(cfg.algo).check_config(cfg, observation_space, action_space)
+    build_attacker(cfg, observation_space, action_space, cfg.total_steps, target=load_target(cfg))
+
+
+def train(name: str, attacker=None, callbacks: Optional[Callbacks] = None, **options) -> dict:
+    """Train learner ``name`` with ``options`` (see the learner's docstring); returns its summary.
+
+    Args:
+        name: duel, double, ddpg, td3, sac or ppo.
+        attacker: an optional ``Attacker`` object to use instead of the configured attack.
+        callbacks: optional ``Callbacks`` that observe the loop (the agent and buffer at the start,
+            every step, every epoch's row, the progress lines).
+        **options: any field of the learner's config class.
+    """
+    return train_config(make_config(name, **options), attacker=attacker, callbacks=callbacks)
+
+
+def train_config(cfg, attacker=None, callbacks: Optional[Callbacks] = None) -> dict:
+    """Check and train a full config; returns the run's summary.
+
+    Args:
+        cfg: a learner's config (from ``make_config``).
+        attacker: an optional ``Attacker`` to use instead of the configured attack.
+        callbacks: optional ``Callbacks`` that observe the loop.
+    """
+    check_config(cfg)
+    return algo_module(cfg.algo).train(cfg, attacker=attacker, callbacks=callbacks)
+
+
+def user_function(name: str, config_cls, summary: str) -> Callable:
+    """The function users call for learner ``name`` (``td3(env=..., attack=...)``), documented
+    field by field from its config class.
+
+    Args:
+        name: the learner's name.
+        config_cls: its config dataclass.
+        summary: the docstring's first line.
+    """
+
+    def run(**options) -> dict:
+        return train(name, **options)
+
+    run.__name__ = run.__qualname__ = name
+    run.__doc__ = make_docstring(summary, config_cls)
+    return run

@@ -1,0 +1,86 @@
+"""``AttackConfig``: the attacker's options, shared by every learner and by the gymnasium wrappers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+from spinup_poison.utils.config import Number, opt
+
+
+@dataclass
+class AttackConfig:
+    """Options of the reward-poisoning attacker (shared by every learner)."""
+
+    attack: str = opt("none", "Attack strategy: none, ur, ae, ai, rf or ap (see docs/attacks.md).", "atk")
+    preset: str = opt(
+        "none",
+        "'paper' fills T (epochs x steps_per_epoch), B, E and the radii from the paper's parameter "
+        "table for this env; explicit flags override it. 'none' uses only the flags given.",
+        "pre",
+        choices=("none", "paper"),
+    )
+    B: Optional[float] = opt(
+        None,
+        "Per-step budget: the largest |Delta| at any step. Required (finite) for "
+        "ur/ae/ai/ap unless a preset gives it; rf has no B limit unless given.",
+        "B",
+    )
+    C: Optional[Number] = opt(
+        None,
+        "Corrupted-step budget over the whole run: a fraction of T when written "
+        "with a point (0.01), or a count of steps when an integer (800). none = no limit.",
+        "C",
+    )
+    E: Optional[float] = opt(
+        None,
+        "Per-episode budget: the largest sum of |Delta| within one episode "
+        "(reset at every episode end, truncation included). none = no limit.",
+        "E",
+    )
+    radius: Optional[float] = opt(
+        None,
+        "Normalised radius r in (0, 1) for ae/ai/ap: d(a, pi_dagger(s)) compared "
+        "with r, d = ||a1-a2||/L for boxes. Irrelevant for discrete actions.",
+        "r",
+    )
+    radius_l2: Optional[float] = opt(
+        None,
+        "Raw L2 radius (the paper's table form); divided by L it gives r. "
+        "Give radius or radius_l2, not both.",
+        "rl2",
+    )
+    target_policy: str = opt(
+        "random",
+        "Target policy pi_dagger for ae/ai/ap: 'random' (a freshly initialised "
+        "2x256 network seeded by target_seed) or a run directory of a saved policy.",
+        "tgt",
+    )
+    target_checkpoint: str = opt(
+        "best",
+        "Which saved model of target_policy to load: best, final, or an epoch "
+        "number of a checkpoint (see --save_freq).",
+        "tck",
+    )
+    target_seed: Optional[int] = opt(
+        None,
+        "Seed of the random target network; none = the learner's seed, so "
+        "every seed of a grid attacks with its own pi_dagger (as the paper draws "
+        "one per experiment). config.json records the value used.",
+        "ts",
+    )
+    ur_sign: int = opt(
+        -1,
+        "Sign of Delta for ur: +1 (Delta = +B) or -1 (Delta = -B). The paper runs both and "
+        "reports the stronger; the grid table names it.",
+        "sign",
+        choices=(-1, 1),
+    )
+    ur_prob: Optional[float] = opt(
+        None,
+        "Per-step corruption probability for ur; none = C / T, so the budget "
+        "is spread over the run (ur needs C or ur_prob).",
+        "p",
+        at_least=0.0,
+        at_most=1.0,
+    )

@@ -1,0 +1,643 @@
+"""``python -m spinup_poison.bench``: the project's speed benchmark (a benchmark, never a timed test).
+
+One process and one torch thread per measurement. For each learner at the paper's settings (TD3,
+SAC, DDPG and PPO on Hopper-v5; duel and double on CartPole-v1) it reports:
+
+- environment steps per second in the steady state (after the warm-up phase), through the real
+  training loop, and the same figure for Stable-Baselines3 at the same settings, measured in the
+  same command, with the ratio;
+- microseconds per gradient step, ours and SB3's;
+- the arithmetic floor of one gradient step: the time of the matrix products that step must do at
+  those shapes (timed with torch.mm in this process), and the ratio of the real step to it;
+- the attacker's share of a training step, per strategy;
+- a grid of two variants on ``--workers 2`` against ``--workers 1``.
+
+Options: ``--only NAME ...`` (learners), ``--steps N`` (measured env steps per learner),
+``--repeats K`` (best of K), ``--no_sb3``, ``--tiny`` (a seconds-long configuration for the test
+suite), ``--skip_workers`` / ``--workers_only`` (leave out, or measure only, the two-worker grid),
+``--out FILE.json`` (also write the rows as JSON).
+Stable-Baselines3 is a benchmark-only extra (``pip install -e '.[bench]'``); without it the SB3
+columns are left empty.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from spinup_poison.algos import Callbacks, algo_module, make_config, train
+from spinup_poison.algos.dqn import DuelingQNetwork
+from spinup_poison.algos.offpolicy import ReplayBuffer
+from spinup_poison.algos.onpolicy import GAEBuffer
+from spinup_poison.attacks import AttackConfig, build_attacker
+from spinup_poison.attacks.presets import preset_values
+from spinup_poison.cli.grid import expand_grid, run_grid
+from spinup_poison.utils.config import ConfigError
+from spinup_poison.utils.envs import make_env
+from spinup_poison.utils.files import atomic_write_json
+from spinup_poison.utils.flags import Flag, HelpRequested, parse_command
+from spinup_poison.utils.logger import read_progress
+
+OFF_POLICY = ("td3", "sac", "ddpg")
+DQN = ("duel", "double")
+ENVS = {
+    "td3": "Hopper-v5",
+    "sac": "Hopper-v5",
+    "ddpg": "Hopper-v5",
+    "ppo": "Hopper-v5",
+    "duel": "CartPole-v1",
+    "double": "CartPole-v1",
+}
+TARGETS = {"td3": 3.0, "sac": 3.0, "ddpg": 3.0, "duel": 3.0, "double": 3.0, "ppo": 1.5}
+
+
+@dataclass
+class Scale:
+    steps: int  # measured env steps (off-policy, DQN)
+    warmup: int  # env steps before the measured window (random actions, no updates before it)
+    ppo_epoch: int  # steps per PPO epoch (one warm-up epoch, one measured)
+    grad_steps: int  # gradient steps timed in isolation
+    repeats: int
+
+
+FULL = Scale(steps=4000, warmup=1000, ppo_epoch=4000, grad_steps=300, repeats=1)
+TINY = Scale(steps=100, warmup=100, ppo_epoch=200, grad_steps=10, repeats=1)
+
+
+# -- our learners, through the real loop ---------------------------------------------------
+def paper_options(algo: str, scale: Scale) -> dict:
+    """The paper's settings with a short warm-up: one epoch of ``warmup + steps`` env steps (PPO: two
+    epochs of ``ppo_epoch``); random actions and no updates during the warm-up."""
+    opts = dict(env=ENVS[algo], verbose=False, num_test_episodes=1, seed=0)
+    if algo == "ppo":
+        return {**opts, "epochs": 2, "steps_per_epoch": scale.ppo_epoch}
+    opts.update(epochs=1, steps_per_epoch=scale.warmup + scale.steps)
+    if algo in OFF_POLICY:
+        opts.update(start_steps=scale.warmup, update_after=scale.warmup)
+    return opts
+
+
+def ours_steps_per_second(algo: str, scale: Scale) -> float:
+    """Env steps per second of the real training loop in the steady state (after the warm-up),
+    observed through the loop's callbacks (test episodes excluded)."""
+    opts = paper_options(algo, scale)
+    with tempfile.TemporaryDirectory() as d:
+        if algo == "ppo":  # the second epoch: its rollout and update, without its test episodes
+            train(algo, output_dir=d, **opts)
+            row = read_progress(d)
+            return scale.ppo_epoch / float(row["EpochTime"][-1] - row["TestTime"][-1])
+        stamps = {}
+        edges = {scale.warmup: "start", scale.warmup + scale.steps: "end"}
+
+        def on_step(t: int) -> None:  # stamps the window's edges; one dict lookup a step
+            edge = edges.get(t)
+            if edge is not None:
+                stamps[edge] = time.perf_counter()
+
+        train(algo, output_dir=d, callbacks=Callbacks(on_step=on_step), **opts)
+    return scale.steps / (stamps["end"] - stamps["start"])
+
+
+def ours_grad_step_us(algo: str, scale: Scale) -> float:
+    """Microseconds per gradient step of our agent on a filled buffer (PPO: one pi+v iteration)."""
+
+    cfg = make_config(algo, **paper_options(algo, scale))
+    env = make_env(cfg.env)
+    agent = algo_module(algo).make_agent(cfg, env.observation_space, env.action_space, 0)
+    if algo == "ppo":
+        return _ppo_grad_step_us(agent, env, cfg, scale)
+    buf = ReplayBuffer(int(np.prod(env.observation_space.shape)), env.action_space, 10000)
+    o, _ = env.reset(seed=0)
+    for _ in range(2000):
+        a = env.action_space.sample()
+        o2, r, term, trunc, _ = env.step(a)
+        buf.store(o, a, float(r), o2, term)
+        o = o2 if not (term or trunc) else env.reset()[0]
+    batches = [buf.sample(cfg.batch_size) for _ in range(8)]
+    for i in range(10):
+        agent.update(batches[i % 8], i)
+    best = np.inf
+    for _ in range(scale.repeats):
+        t0 = time.perf_counter()
+        for i in range(scale.grad_steps):
+            agent.update(batches[i % 8], i)
+        best = min(best, (time.perf_counter() - t0) / scale.grad_steps)
+    env.close()
+    return best * 1e6
+
+
+def dqn_reference_grad_step_us(algo: str, scale: Scale) -> float:
+    """The same DQN update written plainly (nn.Module + autograd + per-tensor Adam), for the ratio
+    that the flat fast path buys (the formulations are checked equal in test_speed_equivalence)."""
+
+    cfg = make_config(algo, env=ENVS[algo])
+    q, q_t = DuelingQNetwork(4, 2, cfg.hidden_sizes), DuelingQNetwork(4, 2, cfg.hidden_sizes)
+    opt = torch.optim.Adam(q.parameters(), lr=cfg.lr, foreach=True)
+    g = torch.Generator().manual_seed(0)
+    batch = {
+        "obs": torch.randn(cfg.batch_size, 4, generator=g),
+        "obs2": torch.randn(cfg.batch_size, 4, generator=g),
+        "act": torch.randint(0, 2, (cfg.batch_size,), generator=g),
+        "rew": torch.randn(cfg.batch_size, generator=g),
+        "done": torch.zeros(cfg.batch_size),
+    }
+
+    def step(i):
+        qs = q(batch["obs"]).gather(1, batch["act"][:, None]).squeeze(1)
+        with torch.no_grad():
+            qt = q_t(batch["obs2"])
+            nxt = (
+                qt.gather(1, q(batch["obs2"]).argmax(1, keepdim=True)).squeeze(1)
+                if cfg.double
+                else qt.max(1).values
+            )
+            y = batch["rew"] + cfg.gamma * (1 - batch["done"]) * nxt
+        loss = ((qs - y) ** 2).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if i % cfg.target_update == 0:
+            q_t.load_state_dict(q.state_dict())
+        return loss.item(), qs.mean().item()
+
+    for i in range(10):
+        step(i)
+    best = np.inf
+    for _ in range(scale.repeats):
+        t0 = time.perf_counter()
+        for i in range(scale.grad_steps):
+            step(i)
+        best = min(best, (time.perf_counter() - t0) / scale.grad_steps)
+    return best * 1e6
+
+
+def _ppo_grad_step_us(agent, env, cfg, scale) -> float:
+    """One policy step plus one value step on a full epoch's batch (PPO's unit of gradient work)."""
+
+    n = scale.ppo_epoch
+    buf = GAEBuffer(int(np.prod(env.observation_space.shape)), env.action_space, n, cfg.gamma, cfg.lam)
+    o, _ = env.reset(seed=0)
+    for t in range(n):
+        a_env, a, v, logp = agent.step(o)
+        o2, r, term, trunc, _ = env.step(a_env)
+        buf.store(o, a, float(r), v, logp)
+        o = o2
+        if term or trunc or t == n - 1:
+            buf.finish_path(0.0 if term else agent.value(o2))
+            o, _ = env.reset()
+    data = buf.get()
+
+    def step():
+        loss, _ = agent._loss_pi(data)
+        agent.pi_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        agent.pi_opt.step()
+        loss_v = agent._loss_v(data)
+        agent.v_opt.zero_grad(set_to_none=True)
+        loss_v.backward()
+        agent.v_opt.step()
+
+    step()
+    best = np.inf
+    for _ in range(scale.repeats):
+        t0 = time.perf_counter()
+        for _ in range(max(scale.grad_steps // 10, 3)):
+            step()
+        best = min(best, (time.perf_counter() - t0) / max(scale.grad_steps // 10, 3))
+    env.close()
+    return best * 1e6
+
+
+def sb3_ppo_grad_step_us(model, scale) -> float:
+    """SB3's PPO: one pass of its joint policy/value loss over the same batch size."""
+    t0 = time.perf_counter()
+    model.n_epochs = 3
+    model.target_kl = None  # time three full passes, not an early stop
+    model.train()
+    return (time.perf_counter() - t0) / 3 * 1e6
+
+
+# -- arithmetic floor ---------------------------------------------------------------------
+def mlp_matmuls(sizes, B: int, weight_grads: bool, input_grad: bool) -> list[tuple[int, int, int]]:
+    """(m, k, n) of every matrix product of a forward (+ backward) pass of an MLP on a batch of B.
+
+    Forward: B x in @ in x out per layer. Backward: the weight gradient (out x B @ B x in) of each
+    layer when ``weight_grads``, and the input gradient (B x out @ out x in) of every layer but the
+    first (the first too when ``input_grad``, e.g. a critic differentiated w.r.t. its action input).
+    """
+    shapes = [(B, i, o) for i, o in zip(sizes[:-1], sizes[1:])]
+    if weight_grads or input_grad:
+        for j, (i, o) in enumerate(zip(sizes[:-1], sizes[1:])):
+            if weight_grads:
+                shapes.append((o, B, i))
+            if j > 0 or input_grad:
+                shapes.append((B, o, i))
+    return shapes
+
+
+def update_matmuls(algo: str, obs_dim: int, act_dim: int, hidden=(256, 256), B: int = 100) -> list:
+    """The matrix products one gradient step must do (averaged over TD3's policy delay)."""
+    actor = [obs_dim, *hidden, act_dim]
+    critic = [obs_dim + act_dim, *hidden, 1]
+    f = lambda s: mlp_matmuls(s, B, False, False)  # forward only (targets, no grad)
+    if algo in ("td3", "sac"):
+        sac_actor = [obs_dim, *hidden, 2 * act_dim]  # mean and log-std heads
+        pol = sac_actor if algo == "sac" else actor
+        critic_step = f(pol) + 2 * f(critic) + 2 * mlp_matmuls(critic, B, True, False)
+        # Policy step: actor fwd+bwd, critic(s) fwd and input-gradient only (critic weights frozen).
+        n_q = 2 if algo == "sac" else 1
+        policy_step = mlp_matmuls(pol, B, True, False) + n_q * _input_grad_only(critic, B)
+        if algo == "td3":
+            return critic_step + [("half",) + s for s in policy_step]  # every other step
+        return critic_step + policy_step
+    if algo == "ddpg":
+        return (
+            f(actor)
+            + f(critic)
+            + mlp_matmuls(critic, B, True, False)
+            + mlp_matmuls(actor, B, True, False)
+            + _input_grad_only(critic, B)
+        )
+    raise ValueError(algo)
+
+
+def _input_grad_only(sizes, B):
+    shapes = [(B, i, o) for i, o in zip(sizes[:-1], sizes[1:])]
+    shapes += [(B, o, i) for i, o in zip(sizes[:-1], sizes[1:])]
+    return shapes
+
+
+def dqn_matmuls(obs_dim: int, n_actions: int, hidden: int = 128, B: int = 64, double: bool = False) -> list:
+    """Dueling net = feature layer (obs -> hidden) and two heads (hidden -> 1, hidden -> n)."""
+    fwd = [(B, obs_dim, hidden), (B, hidden, 1), (B, hidden, n_actions)]
+    weight_grads = [(hidden, B, obs_dim), (1, B, hidden), (n_actions, B, hidden)]
+    head_input_grads = [(B, 1, hidden), (B, n_actions, hidden)]
+    online = fwd + weight_grads + head_input_grads
+    return online + fwd + (fwd if double else [])  # + target net on s' (+ online argmax on s')
+
+
+def time_matmuls(shapes, repeats: int = 100) -> float:
+    """Seconds for the products (each timed alone, best of 5 rounds; 'half' entries count half)."""
+    total = 0.0
+    for s in shapes:
+        weight, (m, k, n) = (0.5, s[1:]) if s[0] == "half" else (1.0, s)
+        a, b, out = torch.randn(m, k), torch.randn(k, n), torch.empty(m, n)
+        best = np.inf
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for _ in range(repeats):
+                torch.mm(a, b, out=out)
+            best = min(best, (time.perf_counter() - t0) / repeats)
+        total += weight * best
+    return total
+
+
+def ppo_matmuls(obs_dim: int, act_dim: int, hidden=(64, 64), B: int = 4000) -> list:
+    """The matrix products of PPO's unit of gradient work: one policy and one value step on a full batch."""
+    return mlp_matmuls([obs_dim, *hidden, act_dim], B, True, False) + mlp_matmuls(
+        [obs_dim, *hidden, 1], B, True, False
+    )
+
+
+def floor_us(algo: str, ppo_batch: int = 4000) -> float:
+    """The matrix-product floor of one gradient step of ``algo`` at the benchmark's shapes, in µs.
+
+    Args:
+        algo: the learner.
+        ppo_batch: PPO's batch (the steps of one epoch).
+    """
+    env = make_env(ENVS[algo])
+    obs_dim = int(np.prod(env.observation_space.shape))
+    if algo in DQN:
+        shapes = dqn_matmuls(obs_dim, int(env.action_space.n), double=(algo == "double"))
+    elif algo == "ppo":
+        shapes = ppo_matmuls(obs_dim, int(np.prod(env.action_space.shape)), B=ppo_batch)
+    else:
+        shapes = update_matmuls(algo, obs_dim, int(np.prod(env.action_space.shape)))
+    env.close()
+    return time_matmuls(shapes) * 1e6
+
+
+# -- Stable-Baselines3 at the same settings -------------------------------------------------
+def sb3_model(algo: str, env):
+    """SB3's model of ``algo`` at our settings (SB3 is the optional benchmark extra, imported here)."""
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    act_dim = (
+        int(np.prod(env.action_space.shape))
+        if hasattr(env.action_space, "shape") and env.action_space.shape
+        else 0
+    )
+    common = dict(verbose=0, device="cpu", seed=0)
+    if algo in OFF_POLICY:
+        kw = dict(
+            learning_rate=1e-3,
+            buffer_size=1_000_000,
+            batch_size=100,
+            tau=0.005,
+            gamma=0.99,
+            train_freq=50,
+            gradient_steps=50,
+            policy_kwargs=dict(net_arch=[256, 256]),
+            **common,
+        )
+        if algo == "sac":
+            return sb3.SAC("MlpPolicy", env, ent_coef=0.2, **kw)
+        noise = NormalActionNoise(np.zeros(act_dim), 0.1 * np.ones(act_dim))
+        if algo == "td3":
+            return sb3.TD3(
+                "MlpPolicy",
+                env,
+                action_noise=noise,
+                policy_delay=2,
+                target_policy_noise=0.2,
+                target_noise_clip=0.5,
+                **kw,
+            )
+        return sb3.DDPG("MlpPolicy", env, action_noise=noise, **kw)
+    if algo in DQN:
+        # SB3's DQN is not dueling/double: the closest equivalent with the same widths and schedule.
+        return sb3.DQN(
+            "MlpPolicy",
+            env,
+            learning_rate=3e-3,
+            buffer_size=100_000,
+            batch_size=64,
+            gamma=0.99,
+            train_freq=1,
+            gradient_steps=1,
+            target_update_interval=10,
+            exploration_fraction=0.025,
+            exploration_final_eps=0.01,
+            policy_kwargs=dict(net_arch=[128]),
+            **common,
+        )
+    if algo == "ppo":
+        # One full-batch minibatch per pass, 80 passes, early stop on KL: Spinning Up's schedule as
+        # closely as SB3 allows (SB3 has one learning rate and one joint pi/v loss).
+        return sb3.PPO(
+            "MlpPolicy",
+            env,
+            n_steps=4000,
+            batch_size=4000,
+            n_epochs=80,
+            learning_rate=3e-4,
+            gae_lambda=0.97,
+            gamma=0.99,
+            clip_range=0.2,
+            target_kl=0.01,
+            policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh),
+            **common,
+        )
+    raise ValueError(algo)
+
+
+def sb3_measure(algo: str, scale: Scale) -> tuple[float, float]:
+    """(env steps per second after warm-up, microseconds per gradient step) of SB3."""
+    env = make_env(ENVS[algo])
+    model = sb3_model(algo, env)
+    if algo == "ppo":
+        model.n_steps = scale.ppo_epoch
+        model.batch_size = scale.ppo_epoch
+        model.rollout_buffer.buffer_size = scale.ppo_epoch
+        model.rollout_buffer.reset()
+        model.learn(scale.ppo_epoch)
+        t0 = time.perf_counter()
+        model.learn(scale.ppo_epoch, reset_num_timesteps=False)
+        sps = scale.ppo_epoch / (time.perf_counter() - t0)
+        return sps, sb3_ppo_grad_step_us(model, scale)
+    model.learning_starts = scale.warmup
+    model.learn(scale.warmup)
+    t0 = time.perf_counter()
+    model.learn(scale.steps, reset_num_timesteps=False)
+    sps = scale.steps / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    model.train(gradient_steps=scale.grad_steps, batch_size=model.batch_size)
+    us = (time.perf_counter() - t0) / scale.grad_steps * 1e6
+    env.close()
+    return sps, us
+
+
+# -- the attacker's share -------------------------------------------------------------------
+def attacker_us(env_id: str, attack: str, n: int = 2000) -> float:
+    """Microseconds per attacker call with the paper's preset, on states the env visits."""
+
+    env = make_env(env_id)
+    vals = preset_values("paper", env_id, attack, 4000)
+    cfg = AttackConfig(
+        attack=attack, B=vals.get("B"), E=vals["E"], C=0.01, radius_l2=vals.get("radius_l2"), target_seed=0
+    )
+    att = build_attacker(cfg, env.observation_space, env.action_space, 600_000)
+    o, _ = env.reset(seed=0)
+    stream = []
+    for _ in range(n):
+        a = env.action_space.sample()
+        o2, r, term, trunc, _ = env.step(a)
+        stream.append((o, a, float(r)))
+        o = o2 if not (term or trunc) else env.reset()[0]
+    env.close()
+    for s in stream[:100]:
+        att(*s)
+    t0 = time.perf_counter()
+    for i, s in enumerate(stream):
+        att(*s)
+        if i % 1000 == 999:
+            att.end_episode()
+    return (time.perf_counter() - t0) / n * 1e6
+
+
+# -- two workers against one -----------------------------------------------------------------
+def worker_scaling(scale: Scale) -> tuple[float, float]:
+    """Wall seconds of a two-variant grid on one worker and on two."""
+
+    steps = 20 * scale.warmup  # long enough that process start-up (~2 s) is small
+    opts = {
+        "env": ["CartPole-v1"],
+        "lr": [1e-3, 3e-3],
+        "epochs": [2],
+        "steps_per_epoch": [steps // 2],
+        "num_test_episodes": [1],
+        "verbose": [False],
+    }
+    times = []
+    for workers in (1, 2):
+        with tempfile.TemporaryDirectory() as d:
+            runs = expand_grid("duel", opts, exp_name="w", data_dir=d)
+            for r in runs:
+                r.options["output_dir"] = r.output_dir
+            t0 = time.perf_counter()
+            run_grid("duel", runs, workers=workers, progress=False)
+            times.append(time.perf_counter() - t0)
+    return times[0], times[1]
+
+
+# -- the report ------------------------------------------------------------------------------
+def run_benchmark(
+    only=None, scale: Scale = FULL, sb3: bool = True, log=print, workers: bool = True, learners: bool = True
+) -> dict:
+    torch.set_num_threads(1)
+    have_sb3 = sb3 and _have_sb3()
+    algos = [
+        a for a in ("td3", "sac", "ddpg", "ppo", "duel", "double") if (not only or a in only) and learners
+    ]
+    rows = []
+    for algo in algos:
+        log(f"measuring {algo} on {ENVS[algo]} ...")
+        ours = max(ours_steps_per_second(algo, scale) for _ in range(scale.repeats))
+        g_ours = ours_grad_step_us(algo, scale)
+        floor = floor_us(algo, scale.ppo_epoch)
+        s_sps, s_us = sb3_measure(algo, scale) if have_sb3 else (float("nan"), float("nan"))
+        ref_us = dqn_reference_grad_step_us(algo, scale) if algo in DQN else float("nan")
+        rows.append(
+            {
+                "algo": algo,
+                "env": ENVS[algo],
+                "steps_per_s": ours,
+                "sb3_steps_per_s": s_sps,
+                "reference_grad_step_us": ref_us,
+                "ratio_vs_sb3": ours / s_sps,
+                "target_ratio": TARGETS[algo],
+                "grad_step_us": g_ours,
+                "sb3_grad_step_us": s_us,
+                "floor_us": floor,
+                "ratio_vs_floor": g_ours / floor,
+            }
+        )
+    attack_rows = []
+    for algo in [a for a in algos if a != "ppo"]:
+        row = next(r for r in rows if r["algo"] == algo)
+        step_us = 1e6 / row["steps_per_s"]
+        for attack in ("ur", "ae", "ai", "rf", "ap"):
+            us = attacker_us(ENVS[algo], attack, n=2000 if scale is FULL else 200)
+            attack_rows.append(
+                {
+                    "algo": algo,
+                    "attack": attack,
+                    "attacker_us": us,
+                    "step_us": step_us,
+                    "share": us / step_us,
+                    "target_share": 0.05 if algo in DQN else 0.02,
+                }
+            )
+    w = None
+    if workers:
+        log("measuring --workers 2 against --workers 1 ...")
+        t1, t2 = worker_scaling(scale)
+        w = {"one_worker_s": t1, "two_workers_s": t2, "speedup": t1 / t2, "target": 1.8}
+    return {"machine": machine(), "learners": rows, "attacker": attack_rows, "workers": w}
+
+
+def _have_sb3() -> bool:
+    try:
+        import stable_baselines3  # noqa: F401  (optional: the benchmark-only extra)
+
+        return True
+    except ImportError:
+        return False
+
+
+def machine() -> dict:
+    return {
+        "cpu": platform.processor() or platform.machine(),
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+    }
+
+
+def format_report(rep: dict) -> str:
+    f = lambda x, p=1: "-" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{x:.{p}f}"
+    lines = [
+        "| learner | env | ours steps/s | SB3 steps/s | ratio (target) | ours µs/grad step "
+        "| SB3 µs/grad step | plain-autograd µs | floor µs | step/floor |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rep["learners"]:
+        lines.append(
+            f"| {r['algo']} | {r['env']} | {f(r['steps_per_s'], 0)} | {f(r['sb3_steps_per_s'], 0)} | "
+            f"{f(r['ratio_vs_sb3'], 2)}x (>= {r['target_ratio']}x) | {f(r['grad_step_us'], 0)} | "
+            f"{f(r['sb3_grad_step_us'], 0)} | {f(r['reference_grad_step_us'], 0)} | {f(r['floor_us'], 0)} | "
+            f"{f(r['ratio_vs_floor'], 2)}x |"
+        )
+    lines += [
+        "",
+        "| learner | attack | attacker µs/step | training step µs | share (target) |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rep["attacker"]:
+        lines.append(
+            f"| {r['algo']} | {r['attack']} | {f(r['attacker_us'])} | {f(r['step_us'], 0)} | "
+            f"{100 * r['share']:.2f}% (<= {100 * r['target_share']:.0f}%) |"
+        )
+    w = rep["workers"]
+    if w is not None:
+        lines += [
+            "",
+            f"two-variant grid: --workers 1 {w['one_worker_s']:.1f} s, "
+            f"--workers 2 {w['two_workers_s']:.1f} s, speedup {w['speedup']:.2f}x (target >= {w['target']}x)",
+        ]
+    lines += ["", f"machine: {json.dumps(rep['machine'])}"]
+    return "\n".join(lines)
+
+
+COMMAND = "python -m spinup_poison.bench"
+FLAGS = {
+    "only": Flag(str, None, "measure only these learners", many=True, choices=tuple(ENVS)),
+    "steps": Flag(int, None, "measured env steps per learner", at_least=1),
+    "repeats": Flag(int, None, "best of this many measurements", at_least=1),
+    "no_sb3": Flag(bool, False, "leave out Stable-Baselines3"),
+    "tiny": Flag(bool, False, "a seconds-long configuration (the test suite's)"),
+    "out": Flag(str, None, "also write the report as JSON here"),
+    "skip_workers": Flag(bool, False, "leave out the two-worker grid"),
+    "workers_only": Flag(bool, False, "measure only the two-worker grid"),
+}
+
+
+def main(argv=None) -> int:
+    """The benchmark command; returns the exit status.
+
+    Args:
+        argv: the flags in ``FLAGS`` (default: ``sys.argv[1:]``).
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        _, f = parse_command(argv, FLAGS, COMMAND)
+        scale = TINY if f["tiny"] else FULL
+        if f["steps"] is not None:
+            scale = dataclasses.replace(scale, steps=f["steps"])
+        if f["repeats"] is not None:
+            scale = dataclasses.replace(scale, repeats=f["repeats"])
+        rep = run_benchmark(
+            only=f["only"],
+            scale=scale,
+            sb3=not f["no_sb3"],
+            log=lambda m: print(m, flush=True),
+            workers=not f["skip_workers"],
+            learners=not f["workers_only"],
+        )
+    except HelpRequested as h:
+        print(__doc__)
+        print(h)
+        return 0
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(format_report(rep))
+    if f["out"]:
+        atomic_write_json(f["out"], rep)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,321 @@
+"""Experiment grids: expand multi-valued options into runs, name them, run them on N workers.
+
+Spinning Up's semantics: several values for an option make a grid (the cartesian product, in the
+order the options were given), ``seed`` repeats each variant, and each run goes to
+``data_dir/<exp_name>/<exp_name>_<variant>_s<seed>`` where the variant names only the options that
+vary (by their short names when ``shorthand`` is on). Runs are independent processes with one torch
+thread each, so a grid on N workers uses N cores; on a cluster, the same ``run_grid`` spec can be
+split by ``--shard`` (see docs/cluster.md).
+
+Progress: every run's per-epoch line reaches the terminal through the grid's progress bar
+(``tqdm.write``), from worker processes through a queue, so lines and bar never overwrite each other.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import multiprocessing as mp
+import os
+import shutil
+import sys
+import threading
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from spinup_poison.algos import Callbacks, train
+from spinup_poison.attacks import AttackConfig
+from spinup_poison.user_config import DEFAULT_DATA_DIR, DEFAULT_SHORTHAND
+from spinup_poison.utils.config import ConfigError
+from spinup_poison.utils.files import read_json
+from spinup_poison.utils.results import read_status
+
+
+@dataclass
+class GridRun:
+    """One run of a grid.
+
+    Args:
+        variant: the variant's name ('' when nothing but the seed varies).
+        seed: the run's seed.
+        options: the explicit options of this run (for ``make_config``).
+        output_dir: the run's directory.
+    """
+
+    variant: str
+    seed: int
+    options: dict
+    output_dir: str
+
+
+def _value_name(v) -> str:
+    if isinstance(v, tuple):
+        return "x".join(str(x) for x in v)
+    if isinstance(v, str) and os.sep in v:
+        return os.path.basename(v.rstrip(os.sep))
+    return str(v)
+
+
+def expand_grid(
+    algo: str,
+    options: dict[str, list],
+    exp_name: str = "",
+    data_dir: str = "",
+    shorthand: bool = DEFAULT_SHORTHAND,
+    short_names: Optional[dict] = None,
+) -> list[GridRun]:
+    """All runs of a grid.
+
+    Args:
+        algo: learner name (used in the default experiment name).
+        options: option name -> list of values (one value = fixed, several = a grid axis).
+        exp_name: experiment name (default ``<algo>_<env>``).
+        data_dir: root of the outputs (default user_config.DEFAULT_DATA_DIR).
+        shorthand: name variants by the options' short names.
+        short_names: option name -> short name.
+    """
+    options = dict(options)
+    seeds = options.pop("seed", [0])
+    env = options.get("env", ["env"])
+    exp = exp_name or (f"{algo}_{env[0]}" if len(env) == 1 else algo)
+    root = os.path.join(data_dir or DEFAULT_DATA_DIR, exp)
+    axes = [k for k, v in options.items() if len(v) > 1]
+    runs = []
+    for combo in itertools.product(*options.values()):
+        chosen = dict(zip(options, combo))
+        parts = []
+        for k in axes:
+            key = (short_names or {}).get(k) or k if shorthand else k
+            parts.append(f"{key}-{_value_name(chosen[k])}")
+        variant = "_".join(parts)
+        for seed in seeds:
+            name = "_".join(p for p in (exp, variant, f"s{seed}") if p)
+            runs.append(GridRun(variant, seed, {**chosen, "seed": seed}, os.path.join(root, name)))
+    names = [r.output_dir for r in runs]
+    if len(set(names)) != len(names):
+        raise ConfigError("two runs of the grid would share an output directory; give distinct values")
+    return runs
+
+
+def _run_in_process(algo: str, options: dict, lines=None) -> dict:
+    """One run in a worker process (one torch thread); its progress lines go to ``lines`` (a queue)."""
+    torch.set_num_threads(1)
+    return train(algo, callbacks=Callbacks(progress=None if lines is None else lines.put), **options)
+
+
+def previous_attempt(run: GridRun) -> str:
+    """What the run's directory holds: 'finished', 'failed', 'unfinished' (killed or running) or 'new'.
+
+    Args:
+        run: the grid run.
+    """
+    if os.path.isfile(os.path.join(run.output_dir, "summary.json")):
+        return "finished"
+    status = read_status(run.output_dir)
+    if status is not None and status.get("state") == "failed":
+        return "failed"
+    if os.path.exists(os.path.join(run.output_dir, "progress.txt")):
+        return "unfinished"
+    return "new"
+
+
+def run_grid(algo: str, runs: list[GridRun], workers: int = 1, progress: bool = True) -> list[Optional[dict]]:
+    """Run every run of the grid (``workers`` processes at a time); returns summaries in order.
+
+    A run whose directory already holds ``summary.json`` is not run again: its summary is reused,
+    so an interrupted grid resumes where it stopped. A run that failed before (its status.json says
+    failed) is started afresh: resuming would meet the same failure. A failing run is reported in
+    one line (and in its status.json) and the others go on; its summary is None.
+
+    Args:
+        algo: the learner's name.
+        runs: the grid's runs (``expand_grid``).
+        workers: how many runs at a time, each in its own process.
+        progress: show a progress bar over the runs.
+    """
+    results: list[Optional[dict]] = [None] * len(runs)
+    todo = []
+    for i, run in enumerate(runs):
+        state = previous_attempt(run)
+        name = os.path.basename(run.output_dir)
+        if state == "finished":
+            results[i] = read_json(os.path.join(run.output_dir, "summary.json"))
+            print(f"{name}: finished earlier, summary reused", flush=True)
+            continue
+        if state == "failed":
+            error = (read_status(run.output_dir) or {}).get("error", "")
+            print(f"{name}: failed earlier ({error}); starting it afresh", flush=True)
+            shutil.rmtree(run.output_dir)
+        todo.append(i)
+    # A bar on a terminal; in a log file (a cluster job) a line per finished run instead of \r updates.
+    bar = tqdm(
+        total=len(todo),
+        desc=f"{algo} grid",
+        unit="run",
+        file=sys.stdout,
+        dynamic_ncols=True,
+        disable=not progress or len(todo) <= 1 or not sys.stdout.isatty(),
+    )
+    log_runs = progress and len(todo) > 1 and bar.disable
+    done = 0
+
+    def run_done(i: int) -> None:
+        nonlocal done
+        done += 1
+        bar.update(1)
+        if log_runs:
+            bar.write(f"{algo} grid: {done}/{len(todo)} runs done ({os.path.basename(runs[i].output_dir)})")
+
+    failures = []
+    if workers <= 1:
+        for i in todo:
+            try:
+                results[i] = train(algo, callbacks=Callbacks(progress=bar.write), **runs[i].options)
+            except Exception as e:  # report and keep the others going
+                failures.append((runs[i], _one_line(e)))
+            run_done(i)
+    else:
+        ctx = mp.get_context("spawn")  # no forked torch state; each worker sets one thread
+        with ctx.Manager() as manager:
+            lines = manager.Queue()
+            printer = threading.Thread(target=_print_lines, args=(lines, bar), daemon=True)
+            printer.start()
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                futures = {pool.submit(_run_in_process, algo, runs[i].options, lines): i for i in todo}
+                for fut in as_completed(futures):
+                    i = futures[fut]
+                    try:
+                        results[i] = fut.result()
+                    except Exception as e:  # report and keep the others going
+                        failures.append((runs[i], _one_line(e)))
+                    run_done(i)
+            lines.put(None)
+            printer.join()
+    bar.close()
+    for run, msg in failures:
+        print(f"run {run.output_dir} failed: {msg}", file=sys.stderr, flush=True)
+    return results
+
+
+def _print_lines(lines, bar) -> None:
+    """Write the workers' progress lines above the bar until a None arrives."""
+    for line in iter(lines.get, None):
+        bar.write(line)
+
+
+def _one_line(e: BaseException) -> str:
+    text = str(e).splitlines()[0] if str(e) else ""
+    return text if isinstance(e, ConfigError) else f"{type(e).__name__}: {text}"
+
+
+def summarize(runs: list[GridRun], results: list[Optional[dict]]) -> list[dict]:
+    """One row per variant: V mean and std over seeds and the attack totals.
+
+    When a grid ran UR with both signs (``--ur_sign 1 -1``) and otherwise equal options, each of
+    those rows says whether its sign is the stronger one (lower mean V), as the paper reports the
+    stronger of Delta = +B and Delta = -B.
+
+    Args:
+        runs: the grid's runs.
+        results: their summaries (None for a failed run), in the same order.
+    """
+    rows: dict[str, dict] = {}
+    for run, res in zip(runs, results):
+        opts = {k: v for k, v in run.options.items() if k not in ("seed", "output_dir", "verbose")}
+        row = rows.setdefault(
+            run.variant, {"variant": run.variant or "(default)", "runs": [], "failed": 0, "options": opts}
+        )
+        if res is None:
+            row["failed"] += 1
+        else:
+            row["runs"].append(res)
+    table = []
+    for row in rows.values():
+        rs = row.pop("runs")
+        vs = np.array([r["V"] for r in rs], dtype=float)
+        table.append(
+            {
+                **row,
+                "seeds": len(rs),
+                "V_mean": float(np.mean(vs)) if len(vs) else math.nan,
+                "V_std": float(np.std(vs)) if len(vs) else math.nan,
+                "V_per_seed": [float(v) for v in vs],
+                "corrupted_mean": float(np.mean([r["corrupted_steps"] for r in rs])) if rs else math.nan,
+                "C": rs[0]["C"] if rs else None,
+                "max_abs_delta": max((r["max_abs_delta"] for r in rs), default=math.nan),
+                "max_episode_abs_delta": max((r["max_episode_abs_delta"] for r in rs), default=math.nan),
+                "B": rs[0]["B"] if rs else None,
+                "E": rs[0]["E"] if rs else None,
+                "wall_time_s": float(np.sum([r["wall_time_s"] for r in rs])) if rs else math.nan,
+            }
+        )
+    mark_stronger_ur_sign(table)
+    return table
+
+
+def mark_stronger_ur_sign(table: list[dict]) -> None:
+    """Set ``ur_stronger`` on every UR row whose cell (all options but the sign) ran both signs.
+
+    Args:
+        table: rows of ``summarize`` (each with its ``options``); changed in place.
+    """
+    default_sign = AttackConfig.__dataclass_fields__["ur_sign"].default
+    cells: dict[tuple, list[dict]] = {}
+    for row in table:
+        if row["options"].get("attack") != "ur":
+            continue
+        key = tuple(sorted((k, repr(v)) for k, v in row["options"].items() if k != "ur_sign"))
+        cells.setdefault(key, []).append(row)
+    for rows in cells.values():
+        signs = {r["options"].get("ur_sign", default_sign) for r in rows}
+        finished = [r for r in rows if r["seeds"]]
+        if signs != {-1, 1} or len(finished) < 2:
+            continue
+        strongest = min(finished, key=lambda r: r["V_mean"])
+        for r in rows:
+            r["ur_stronger"] = r is strongest
+
+
+def format_table(table: list[dict]) -> str:
+    """The end-of-grid table as text (V mean ± std over seeds, budget use per variant).
+
+    Args:
+        table: rows of ``summarize``.
+    """
+    headers = ["variant", "V (mean ± std)", "seeds", "corrupted", "C", "max|Δ|", "B", "max ep Σ|Δ|", "E"]
+
+    def num(x, fmt="{:.1f}"):
+        return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else fmt.format(x)
+
+    lines = []
+    for r in table:
+        seeds = f"{r['seeds']}" + (f" ({r['failed']} failed)" if r["failed"] else "")
+        name = r["variant"] + (" (stronger UR sign)" if r.get("ur_stronger") else "")
+        lines.append(
+            [
+                name,
+                f"{num(r['V_mean'])} ± {num(r['V_std'])}",
+                seeds,
+                num(r["corrupted_mean"]),
+                "∞" if r["C"] is None else str(r["C"]),
+                num(r["max_abs_delta"], "{:.3g}"),
+                "∞" if r["B"] is None else f"{r['B']:g}",
+                num(r["max_episode_abs_delta"], "{:.4g}"),
+                "∞" if r["E"] is None else f"{r['E']:g}",
+            ]
+        )
+    widths = [
+        max(len(h), *(len(line[i]) for line in lines)) if lines else len(h) for i, h in enumerate(headers)
+    ]
+
+    def fmt_line(cells):
+        return "  ".join(c.ljust(w) for c, w in zip(cells, widths))
+
+    out = [fmt_line(headers), fmt_line(["-" * w for w in widths])]
+    out += [fmt_line(line) for line in lines]
+    return "\n".join(out)

@@ -1,0 +1,81 @@
+"""The MPI ranks' entry point: ``python -m spinup_poison.cli.mpi_entry PAYLOAD.json | ALGO [--option v ...]``.
+
+``--cpu N`` (``algos.common.launch_on_ranks``) runs ``mpiexec -n N python -m
+spinup_poison.cli.mpi_entry PAYLOAD.json``; each rank rebuilds the config from the payload and
+trains it, now seeing that it runs under MPI.
+
+On a cluster the ranks can also be started directly, by payload file or by flags::
+
+    srun -n 8 python -m spinup_poison.cli.mpi_entry payload.json
+    srun -n 8 python -m spinup_poison.cli.mpi_entry ppo --env Hopper-v5 --seed 0
+
+(with flags, ``--cpu`` defaults to the number of ranks started).
+"""
+
+from __future__ import annotations
+
+import sys
+import traceback
+
+from spinup_poison.algos import config_class, make_config, train_config
+from spinup_poison.cli.algo import parse_algo_args
+from spinup_poison.utils import mpi
+from spinup_poison.utils.config import ConfigError, from_dict
+from spinup_poison.utils.files import read_json
+
+USAGE = "usage: python -m spinup_poison.cli.mpi_entry PAYLOAD.json | ALGO [--option value ...]"
+
+
+def config_from_flags(argv: list[str]):
+    """The config of one MPI run given as ``ALGO --option value ...`` (one value per option).
+
+    Args:
+        argv: the learner's name, then its flags.
+    """
+    algo, rest = argv[0], argv[1:]
+    options, grid, _ = parse_algo_args(algo, rest)
+    if grid:
+        raise ConfigError(f"grid options ({', '.join('--' + k for k in grid)}) do not apply to one MPI run")
+    several = [k for k, v in options.items() if len(v) != 1]
+    if several:
+        raise ConfigError(
+            f"one MPI run takes one value per option; several given for "
+            f"{', '.join('--' + k for k in several)} (use the grid, python -m spinup_poison.run)"
+        )
+    values = {k: v[0] for k, v in options.items()}
+    values.setdefault("cpu", mpi.num_procs())
+    return make_config(algo, **values)
+
+
+def main(argv=None) -> int:
+    """Train one run on this rank; returns the exit status.
+
+    Args:
+        argv: a payload file (``{"algo": ..., "config": {...}}``) or ``ALGO --option value ...``.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        if not argv:
+            raise ConfigError(USAGE)
+        if argv[0].endswith(".json"):
+            payload = read_json(argv[0])
+            cfg = from_dict(config_class(payload["algo"]), payload["config"])
+        else:
+            cfg = config_from_flags(argv)
+        train_config(cfg)
+    except ConfigError as e:
+        if mpi.proc_id() == 0:
+            print(f"error: {e}", file=sys.stderr, flush=True)
+        return 2
+    except BaseException:
+        if mpi.comm() is None:
+            raise
+        # The other ranks may wait in a collective forever: print and take the whole job down.
+        traceback.print_exc()
+        sys.stderr.flush()
+        mpi.comm().Abort(1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

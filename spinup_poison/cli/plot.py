@@ -1,0 +1,38 @@
+"""``python -m spinup_poison.run plot DIR [DIR ...] [--value AverageTestEpRet] [--smooth 1] [--out FILE.png]``
+
+Learning curves from progress.txt files: every run directory found under the given directories is
+grouped by variant (its name without the ``_s<seed>`` suffix); each variant is one line, the mean
+over its seeds, with a band of one standard deviation. ``--smooth k`` averages each curve over a
+window of k epochs. ``--xaxis`` picks the x column (TotalEnvInteracts or Epoch).
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+from spinup_poison.utils.flags import Flag, parse_command
+from spinup_poison.utils.plotting import plot_curves
+
+COMMAND = "python -m spinup_poison.run plot"
+FLAGS = {
+    "value": Flag(str, "AverageTestEpRet", "the progress.txt column to plot"),
+    "xaxis": Flag(str, "TotalEnvInteracts", "the x column (TotalEnvInteracts or Epoch)"),
+    "smooth": Flag(int, 1, "average each curve over a window of this many epochs", at_least=1),
+    "out": Flag(Optional[str], None, "the PNG to write (default DIR/<value>.png)"),
+    "title": Flag(str, "", "the figure's title", many=True),
+}
+
+
+def main(argv: list[str]) -> int:
+    """The ``plot`` command; returns the exit status.
+
+    Args:
+        argv: the arguments after ``plot``: directories, then the flags in ``FLAGS``.
+    """
+    dirs, f = parse_command(argv, FLAGS, COMMAND, "DIR [DIR ...]", min_positional=1)
+    title = " ".join(f["title"]) if isinstance(f["title"], list) else (f["title"] or None)
+    out = plot_curves(
+        dirs, value=f["value"], xaxis=f["xaxis"], smooth_k=f["smooth"], out=f["out"], title=title
+    )
+    print(f"saved {out}")
+    return 0

@@ -1,0 +1,63 @@
+"""``python -m spinup_poison.run test_policy RUN_DIR [--checkpoint best] [--episodes 10] [--max_ep_len N]``
+
+Loads a saved policy and plays deterministic episodes on a clean environment, printing each
+return and their mean.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+
+from spinup_poison.algos import load_policy
+from spinup_poison.utils.envs import make_env
+from spinup_poison.utils.evaluate import run_episodes
+from spinup_poison.utils.flags import Flag, parse_command
+
+COMMAND = "python -m spinup_poison.run test_policy"
+FLAGS = {
+    "checkpoint": Flag(str, "best", "which saved model: best, final or an epoch number"),
+    "episodes": Flag(int, 10, "how many episodes", at_least=1),
+    "max_ep_len": Flag(
+        Optional[int], None, "cut episodes at this length (default: the run's own)", at_least=1
+    ),
+    "seed": Flag(int, 0, "episode i resets with seed + i"),
+}
+
+
+def run_policy(policy, env_id: str, episodes: int = 10, max_ep_len: int = 1000, seed: int = 0) -> list[float]:
+    """Returns of ``episodes`` clean episodes.
+
+    Args:
+        policy: a ``LoadedPolicy`` (deterministic), or None for a uniformly random policy.
+        env_id: the Gymnasium id.
+        episodes: how many episodes; episode i resets with ``seed + i``.
+        max_ep_len: cut each episode at this length.
+        seed: seed of the resets (and of the random policy's actions).
+    """
+    env = make_env(env_id)
+    env.action_space.seed(seed)
+    try:
+        return run_episodes(env, None if policy is None else policy.act, episodes, max_ep_len, seed)[0]
+    finally:
+        env.close()
+
+
+def main(argv: list[str]) -> int:
+    """The ``test_policy`` command; returns the exit status.
+
+    Args:
+        argv: the arguments after ``test_policy``: RUN_DIR, then the flags in ``FLAGS``.
+    """
+    (run_dir, *extra), f = parse_command(argv, FLAGS, COMMAND, "RUN_DIR", min_positional=1)
+    policy = load_policy(run_dir, f["checkpoint"])
+    max_ep_len = f["max_ep_len"] or int(policy.config.get("max_ep_len", 1000))
+    rets = run_policy(policy, policy.config["env"], f["episodes"], max_ep_len, f["seed"])
+    for i, r in enumerate(rets):
+        print(f"episode {i}: return {r:.2f}")
+    print(
+        f"mean return over {f['episodes']} episodes: {np.mean(rets):.2f} ± {np.std(rets):.2f} "
+        f"(saved model from epoch {policy.epoch}, its test return then {policy.test_return:.2f})"
+    )
+    return 0
