@@ -85,22 +85,23 @@ def test_double_target_differs_from_max_target():
     from spinup_poison.algos.dqn import DuelingQNetwork
 
     agent = DQNAgent(
-        make_config("double", env="CartPole-v1"), spaces.Box(-1, 1, (4,)), spaces.Discrete(2), seed=0
+        make_config("double", env="CartPole-v1"), spaces.Box(-1, 1, (4,)), spaces.Discrete(2), seeds=[0]
     )
     torch.manual_seed(1)
     online, target = DuelingQNetwork(4, 2), DuelingQNetwork(4, 2)
     agent.q.load_state_dict(online.state_dict())
     agent.q_target.load_state_dict(target.state_dict())
     batch = {"obs2": torch.randn(64, 4), "rew": torch.randn(64), "done": (torch.rand(64) < 0.3).float()}
+    packed = {k: v.unsqueeze(0) for k, v in batch.items()}  # a pack of one: a leading member axis
     with torch.no_grad():
         q_next_t = target(batch["obs2"])
         a_online = online(batch["obs2"]).argmax(1)
         not_done = 0.99 * (1 - batch["done"])
         expect_double = batch["rew"] + not_done * q_next_t.gather(1, a_online[:, None]).squeeze(1)
         expect_max = batch["rew"] + not_done * q_next_t.max(1).values
-    torch.testing.assert_close(agent.td_target(batch), expect_double)
+    torch.testing.assert_close(agent.td_target(packed)[0], expect_double)
     agent.cfg = make_config("duel", env="CartPole-v1")
-    torch.testing.assert_close(agent.td_target(batch), expect_max)
+    torch.testing.assert_close(agent.td_target(packed)[0], expect_max)
     assert not torch.allclose(expect_double, expect_max)
 
 

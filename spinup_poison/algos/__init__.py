@@ -11,7 +11,7 @@ from spinup_poison.algos.common import Callbacks, LoopView
 from spinup_poison.algos.config import RunConfig
 from spinup_poison.algos.names import ALGOS, algo_module, available_algos, config_class, fixed_options
 from spinup_poison.algos.policies import LoadedPolicy, checkpoint_path, load_policy, load_target
-from spinup_poison.algos.registry import check_config, make_config, train, train_config
+from spinup_poison.algos.registry import check_config, make_config, train, train_config, train_pack
 
 __all__ = [
     "ALGOS",
@@ -30,4 +30,5 @@ __all__ = [
     "make_config",
     "train",
     "train_config",
+    "train_pack",
 ]

@@ -40,6 +40,7 @@ class LoopView:
         buffer: the replay buffer (off-policy) or the epoch's GAE buffer (on-policy).
         attacker: the attacker the hook calls.
         env: the training environment.
+        member: the run's index in its pack (0 for a run trained alone); ``agent`` is the pack's.
     """
 
     cfg: Any
@@ -47,6 +48,7 @@ class LoopView:
     buffer: Any
     attacker: Any
     env: Any
+    member: int = 0
 
 
 @dataclass
@@ -54,10 +56,11 @@ class Callbacks:
     """Optional observers of a training loop; each one that is None costs nothing.
 
     Args:
-        on_start: ``on_start(view)`` once, before the first step, with a ``LoopView``.
+        on_start: ``on_start(view)`` before the first step, with a ``LoopView`` (once per pack member).
         on_step: ``on_step(t)`` after every environment step (and its buffer insert), t = steps done
             by this process; updates due at step t run after it.
-        on_epoch: ``on_epoch(epoch, row)`` after every epoch, with the progress.txt row just written.
+        on_epoch: ``on_epoch(epoch, row)`` after every epoch, with the progress.txt row just written
+            (once per pack member).
         progress: ``progress(line)`` receives the one-line progress messages of a run that is not
             verbose (default: printed to stdout); a grid sends them past its progress bar.
     """
@@ -109,12 +112,15 @@ class RunContext:
         cfg: the run's config dataclass (a ``RunConfig`` subclass with an ``algo`` field).
         n_slots: training environments this process steps side by side.
         callbacks: optional observers of the loop (``Callbacks``).
+        pack: the pack this run trains in (its size, this run's member index and the members' run
+            names), recorded in config.json; None for a run trained alone.
     """
 
-    def __init__(self, cfg, n_slots: int = 1, callbacks: Optional[Callbacks] = None):
+    def __init__(self, cfg, n_slots: int = 1, callbacks: Optional[Callbacks] = None, pack: Optional[dict] = None):
         torch.set_num_threads(1)
         self.callbacks = callbacks or Callbacks()
         self.cfg = cfg
+        self.failed: Optional[BaseException] = None
         self.rank, self.n_ranks = mpi.proc_id(), mpi.num_procs()
         self.seed = cfg.seed + 10000 * self.rank
         seed_everything(self.seed)
@@ -136,7 +142,8 @@ class RunContext:
         self.output_dir = default_output_dir(cfg)
         run_name = os.path.basename(self.output_dir.rstrip("/"))
         self.logger = EpochLogger(self.output_dir, verbose=cfg.verbose, run_name=run_name)
-        self.logger.save_config({**to_jsonable(cfg), "n_ranks": self.n_ranks})
+        extra = {"n_ranks": self.n_ranks} if pack is None else {"n_ranks": self.n_ranks, "pack": pack}
+        self.logger.save_config({**to_jsonable(cfg), **extra})
         if self.rank == 0:
             write_status(self.output_dir, "running", pid=os.getpid())
         self.progress = Progress(cfg.epochs, run_name, enabled=not cfg.verbose, write=self.callbacks.progress)
@@ -153,21 +160,28 @@ class RunContext:
 
     @contextlib.contextmanager
     def recording_failure(self):
-        """Around a loop: an exception marks the run failed in ``status.json`` (its one-line error
-        and the epoch it stopped in), so the same command later reruns it afresh; then it propagates."""
+        """Around a loop: an exception marks the run failed (``fail``), then propagates."""
         try:
             yield
         except BaseException as e:
-            if self.rank == 0:
-                message = str(e).splitlines()[0] if str(e) else ""
-                write_status(
-                    self.output_dir,
-                    "failed",
-                    error=f"{type(e).__name__}: {message}",
-                    epoch=len(self.test_history) + 1,
-                )
-            self.logger.close()
+            self.fail(e)
             raise
+
+    def fail(self, error: BaseException) -> None:
+        """Mark the run failed in ``status.json`` (its one-line error and the epoch it stopped in), so
+        the same command later reruns it afresh; close its files. The pack's other members go on.
+
+        Args:
+            error: what stopped the run.
+        """
+        self.failed = error
+        if self.rank == 0:
+            message = str(error).splitlines()[0] if str(error) else ""
+            write_status(self.output_dir, "failed", error=f"{type(error).__name__}: {message}",
+                         epoch=len(self.test_history) + 1)
+        self.logger.close()
+        self.env.close()
+        self.test_env.close()
 
     def reset_train_env(self, first: bool = False):
         obs, _ = self.env.reset(seed=self.seed if first else None)

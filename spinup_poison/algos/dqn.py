@@ -18,7 +18,7 @@ import torch
 import torch.nn as nn
 
 from spinup_poison.algos.nets import make_adam, mlp
-from spinup_poison.algos.offpolicy import OffPolicyConfig, entry_points
+from spinup_poison.algos.offpolicy import OffPolicyConfig, check_pack, entry_points
 from spinup_poison.algos.registry import user_function
 from spinup_poison.utils.config import opt
 from spinup_poison.utils.envs import require_discrete_actions, require_flat_box_observations
@@ -76,173 +76,213 @@ class DQNConfig(OffPolicyConfig):
     epochs: int = opt(100, "Number of epochs; T = epochs x steps_per_epoch.", "ep", at_least=1)
 
 
-class FlatDuelingQ:
-    """The dueling Q network with all parameters in one flat tensor and a hand-written backward.
+class MemberDuelingQ:
+    """M dueling Q networks (one per pack member) with all parameters in one (M, P) tensor and a
+    hand-written backward.
 
-    Same function as ``DuelingQNetwork`` (and initialised from one), reparametrised for speed:
-    the value and advantage heads are one (hidden x 1+n) matrix, layers compute ``x @ W + b``,
-    and the gradient of the TD loss is written out (a few matrix products) instead of taped by
-    autograd. One flat tensor means one fused Adam step and one copy to sync the target network;
-    numpy views of it give allocation-free acting. ``tests/test_speed_equivalence.py`` checks
-    losses and gradients against the autograd reference.
+    The same function as ``DuelingQNetwork`` for each member (and initialised from such networks),
+    reparametrised for speed: the value and advantage heads are one (hidden x 1+n) matrix, layers
+    compute ``x @ W + b`` for every member at once (``baddbmm``), and the gradient of the TD loss is
+    written out (a few batched matrix products) instead of taped by autograd. One tensor means one
+    fused Adam step and one copy to sync the target networks; numpy views of it give
+    allocation-free acting. ``tests/test_speed_equivalence.py`` checks losses and gradients against
+    the autograd reference, member by member.
 
     Args:
-        reference: a ``DuelingQNetwork`` whose weights (and sizes) to take.
+        references: one ``DuelingQNetwork`` per member, whose weights (and sizes) to take.
     """
 
-    def __init__(self, reference: DuelingQNetwork):
-        linears = [m for m in reference.features if isinstance(m, nn.Linear)]
+    def __init__(self, references: list):
+        first = references[0]
+        linears = [m for m in first.features if isinstance(m, nn.Linear)]
         self.sizes = [linears[0].in_features] + [m.out_features for m in linears]
-        self.n_actions = reference.advantage.out_features
-        shapes = [(i, o) for i, o in zip(self.sizes[:-1], self.sizes[1:])] + [
-            (self.sizes[-1], 1 + self.n_actions)
-        ]
-        self.shapes = shapes
-        self.theta = torch.zeros(sum(i * o + o for i, o in shapes))
-        self.layers = self.views(self.theta)  # (W (in, out), b (out,)); the last one is the joint head
+        self.n_actions = first.advantage.out_features
+        self.n_members = len(references)
+        self.shapes = list(zip(self.sizes[:-1], self.sizes[1:])) + [(self.sizes[-1], 1 + self.n_actions)]
+        self.theta = torch.zeros(self.n_members, sum(i * o + o for i, o in self.shapes))
+        # (W (M, in, out), b (M, 1, out)) views; the last layer is the joint value/advantage head.
+        self.layers = self.views(self.theta)
         self.np_layers = [(W.numpy(), b.numpy()) for W, b in self.layers]  # live views, no copies
-        self.load_state_dict(reference.state_dict())
+        for k, ref in enumerate(references):
+            self.load_state_dict(ref.state_dict(), k)
 
     def views(self, flat: torch.Tensor) -> list:
-        """(W, b) views into a flat tensor of this network's layout (parameters or gradients)."""
-        out, k = [], 0
+        """(W, b) views into an (M, P) tensor of this network's layout (parameters or gradients)."""
+        out, j = [], 0
+        m = flat.shape[0]
         for i, o in self.shapes:
-            out.append((flat[k : k + i * o].view(i, o), flat[k + i * o : k + i * o + o]))
-            k += i * o + o
+            out.append((flat[:, j : j + i * o].view(m, i, o), flat[:, j + i * o : j + i * o + o].view(m, 1, o)))
+            j += i * o + o
         return out
 
-    def load_state_dict(self, sd: dict) -> None:
-        """Copy weights saved in ``DuelingQNetwork``'s format."""
+    def load_state_dict(self, sd: dict, member: int = 0) -> None:
+        """Copy weights saved in ``DuelingQNetwork``'s format into ``member``'s slot."""
         with torch.no_grad():
             for j, (W, b) in enumerate(self.layers[:-1]):
-                W.copy_(sd[f"features.{2 * j}.weight"].t())
-                b.copy_(sd[f"features.{2 * j}.bias"])
+                W[member].copy_(sd[f"features.{2 * j}.weight"].t())
+                b[member, 0].copy_(sd[f"features.{2 * j}.bias"])
             W, b = self.layers[-1]
-            W[:, :1].copy_(sd["value.weight"].t())
-            W[:, 1:].copy_(sd["advantage.weight"].t())
-            b[:1].copy_(sd["value.bias"])
-            b[1:].copy_(sd["advantage.bias"])
+            W[member, :, :1].copy_(sd["value.weight"].t())
+            W[member, :, 1:].copy_(sd["advantage.weight"].t())
+            b[member, 0, :1].copy_(sd["value.bias"])
+            b[member, 0, 1:].copy_(sd["advantage.bias"])
 
-    def state_dict(self) -> dict:
-        """The weights in ``DuelingQNetwork``'s format (what model files hold)."""
+    def state_dict(self, member: int = 0) -> dict:
+        """``member``'s weights in ``DuelingQNetwork``'s format (what model files hold)."""
         sd = {}
         for j, (W, b) in enumerate(self.layers[:-1]):
-            sd[f"features.{2 * j}.weight"] = W.t().clone()
-            sd[f"features.{2 * j}.bias"] = b.clone()
+            sd[f"features.{2 * j}.weight"] = W[member].t().clone()
+            sd[f"features.{2 * j}.bias"] = b[member, 0].clone()
         W, b = self.layers[-1]
         sd.update(
             {
-                "value.weight": W[:, :1].t().clone(),
-                "value.bias": b[:1].clone(),
-                "advantage.weight": W[:, 1:].t().clone(),
-                "advantage.bias": b[1:].clone(),
+                "value.weight": W[member, :, :1].t().clone(),
+                "value.bias": b[member, 0, :1].clone(),
+                "advantage.weight": W[member, :, 1:].t().clone(),
+                "advantage.bias": b[member, 0, 1:].clone(),
             }
         )
         return sd
 
     def forward(self, x: torch.Tensor, keep: bool = False):
-        """Q(x, .); with ``keep`` also the activations the backward pass needs."""
+        """Q(x, .) of shape (M, B, n) for inputs x (M, B, obs_dim); with ``keep`` also the
+        activations the backward pass needs."""
         hs = [x]
         h = x
         for W, b in self.layers[:-1]:
-            h = torch.addmm(b, h, W).clamp_(min=0.0)
+            h = torch.baddbmm(b, h, W).clamp_(min=0.0)
             hs.append(h)
         W, b = self.layers[-1]
-        out = torch.addmm(b, h, W)
-        adv = out[:, 1:]
-        q = adv - adv.mean(dim=1, keepdim=True) + out[:, :1]
+        out = torch.baddbmm(b, h, W)
+        adv = out[..., 1:]
+        q = adv - adv.mean(dim=-1, keepdim=True) + out[..., :1]
         return (q, hs) if keep else q
 
     def backward(self, hs: list, dq: torch.Tensor, grad_views: list) -> None:
-        """Write d loss / d theta into ``grad_views`` (``views`` of a flat gradient), given
-        d loss / d Q (B x n) and the activations kept by ``forward``."""
+        """Write d loss / d theta into ``grad_views`` (``views`` of an (M, P) gradient), given
+        d loss / d Q (M, B, n) and the activations kept by ``forward``."""
         # Q = V + A - mean(A): dV = sum_a dQ, dA = dQ - mean_a dQ.
-        dv = dq.sum(dim=1, keepdim=True)
-        d = torch.cat([dv, dq - dv / self.n_actions], dim=1)
+        dv = dq.sum(dim=-1, keepdim=True)
+        d = torch.cat([dv, dq - dv / self.n_actions], dim=-1)
         for j in range(len(self.layers) - 1, -1, -1):
             W, _ = self.layers[j]
             gW, gb = grad_views[j]
-            torch.mm(hs[j].t(), d, out=gW)
-            torch.sum(d, dim=0, out=gb)
+            gW.copy_(torch.bmm(hs[j].transpose(1, 2), d))
+            gb.copy_(d.sum(dim=1, keepdim=True))
             if j > 0:
-                d = torch.mm(d, W.t()).mul_(hs[j] > 0)
+                d = torch.bmm(d, W.transpose(1, 2)).mul_(hs[j] > 0)
 
-    def act(self, obs: np.ndarray) -> int:
-        """Greedy action for one observation, in numpy (argmax Q = argmax A)."""
-        h = np.asarray(obs, dtype=np.float32)
+    def greedy(self, obs: np.ndarray) -> np.ndarray:
+        """Greedy actions (M,) for one observation per member (M, obs_dim), in numpy (argmax Q = argmax A)."""
+        h = np.asarray(obs, dtype=np.float32)[:, None, :]
         for W, b in self.np_layers[:-1]:
-            h = h @ W + b
+            h = np.matmul(h, W) + b
             np.maximum(h, 0.0, out=h)
         W, b = self.np_layers[-1]
-        return int(np.argmax(h @ W[:, 1:] + b[1:]))
+        return np.argmax(np.matmul(h, W[:, :, 1:]) + b[:, :, 1:], axis=-1)[:, 0]
+
+    def greedy_one(self, obs, member: int) -> int:
+        """Member k's greedy action for one observation, in numpy."""
+        h = np.asarray(obs, dtype=np.float32)
+        for W, b in self.np_layers[:-1]:
+            h = h @ W[member] + b[member, 0]
+            np.maximum(h, 0.0, out=h)
+        W, b = self.np_layers[-1]
+        return int(np.argmax(h @ W[member, :, 1:] + b[member, 0, 1:]))
 
 
 class DQNAgent:
-    """Epsilon-greedy dueling (double) DQN over a discrete action space."""
+    """Epsilon-greedy dueling (double) DQN over a discrete action space, for a pack of M members.
+
+    Args:
+        cfg: the run's ``DQNConfig`` (shared by the members).
+        observation_space: a flat Box.
+        action_space: a Discrete space.
+        seeds: one seed per member: member k's network is initialised from torch seeded with
+            seeds[k], its exploration draws come from its own numpy generator.
+    """
 
     log_keys = (("LossQ", "avg"), ("QVals", "minmax"))
 
-    def __init__(self, cfg: DQNConfig, observation_space, action_space, seed: int):
+    def __init__(self, cfg: DQNConfig, observation_space, action_space, seeds):
         check_config(cfg, observation_space, action_space)
         self.cfg = cfg
+        seeds = [int(s) for s in seeds]
+        self.n_members = len(seeds)
         obs_dim, self.n_actions = int(np.prod(observation_space.shape)), int(action_space.n)
-        self.q = FlatDuelingQ(DuelingQNetwork(obs_dim, self.n_actions, cfg.hidden_sizes))
-        self.q_target = FlatDuelingQ(DuelingQNetwork(obs_dim, self.n_actions, cfg.hidden_sizes))
+        online, target = [], []
+        for s in seeds:
+            torch.manual_seed(s)
+            online.append(DuelingQNetwork(obs_dim, self.n_actions, cfg.hidden_sizes))
+            target.append(DuelingQNetwork(obs_dim, self.n_actions, cfg.hidden_sizes))
+        self.q, self.q_target = MemberDuelingQ(online), MemberDuelingQ(target)
         self.q_target.theta.copy_(self.q.theta)
         self.param = nn.Parameter(self.q.theta, requires_grad=False)  # shares theta's storage
         self.param.grad = torch.zeros_like(self.q.theta)
         self.grad_views = self.q.views(self.param.grad)
         self.opt = make_adam([self.param], cfg.lr)
-        self.rng = np.random.default_rng(seed)
+        self.rngs = [np.random.default_rng(s) for s in seeds]
         self.n_updates = 0
-        self.stats = {"LossQ": [], "QVals": []}
+        self.stats = [{"LossQ": [], "QVals": []} for _ in seeds]
 
     def epsilon(self, t: int) -> float:
         return max(self.cfg.eps_min, self.cfg.eps_start - self.cfg.eps_decay * t)
 
-    def act(self, obs) -> int:
-        return self.q.act(obs)
+    def act(self, obs, member: int = 0) -> int:
+        """Member k's greedy action for one observation (test episodes, saved policies)."""
+        return self.q.greedy_one(obs, member)
 
-    def explore(self, obs, t: int) -> int:
-        if t < self.cfg.start_steps or self.rng.random() < self.epsilon(t):
-            return int(self.rng.integers(self.n_actions))
-        return self.q.act(obs)
+    def explore(self, obs: np.ndarray, t: int) -> np.ndarray:
+        """Epsilon-greedy actions (M,) for every member's state ``obs`` (M, obs_dim) at step t."""
+        eps = self.epsilon(t)
+        warm = t < self.cfg.start_steps
+        greedy = None
+        out = np.empty(self.n_members, dtype=np.int64)
+        for k, rng in enumerate(self.rngs):
+            if warm or rng.random() < eps:
+                out[k] = rng.integers(self.n_actions)
+            else:
+                if greedy is None:
+                    greedy = self.q.greedy(obs)
+                out[k] = greedy[k]
+        return out
 
     @torch.no_grad()
     def td_target(self, batch) -> torch.Tensor:
         q_next_target = self.q_target.forward(batch["obs2"])
         if self.cfg.double:
-            a_next = self.q.forward(batch["obs2"]).argmax(dim=1, keepdim=True)
-            q_next = q_next_target.gather(1, a_next).squeeze(1)
+            a_next = self.q.forward(batch["obs2"]).argmax(dim=-1, keepdim=True)
+            q_next = q_next_target.gather(-1, a_next).squeeze(-1)
         else:
-            q_next = q_next_target.amax(dim=1)
+            q_next = q_next_target.amax(dim=-1)
         return batch["rew"] + self.cfg.gamma * (1.0 - batch["done"]) * q_next
 
     @torch.no_grad()
     def loss_and_grad(self, batch):
-        """(TD loss, Q of the taken actions); the loss's gradient is left in ``self.param.grad``."""
+        """(per-member TD loss (M,), Q of the taken actions (M, B)); the gradient of the summed
+        losses is left in ``self.param.grad`` (member k's rows are its own loss's gradient)."""
         target = self.td_target(batch)
         q_all, hs = self.q.forward(batch["obs"], keep=True)
-        idx = batch["act"].unsqueeze(1)
-        q = q_all.gather(1, idx).squeeze(1)
+        idx = batch["act"].unsqueeze(-1)
+        q = q_all.gather(-1, idx).squeeze(-1)
         err = q - target
-        n = len(err)
+        n = err.shape[-1]
         if self.cfg.huber:
             a = err.abs()
-            loss = torch.where(a < 1.0, 0.5 * err * err, a - 0.5).mean()
+            loss = torch.where(a < 1.0, 0.5 * err * err, a - 0.5).mean(dim=-1)
             g = err.clamp(-1.0, 1.0) / n
         else:
-            loss = (err * err).mean()
+            loss = (err * err).mean(dim=-1)
             g = err * (2.0 / n)
-        dq = torch.zeros_like(q_all).scatter_(1, idx, g.unsqueeze(1))
+        dq = torch.zeros_like(q_all).scatter_(-1, idx, g.unsqueeze(-1))
         self.q.backward(hs, dq, self.grad_views)
         return loss, q
 
     def update(self, batch, step: int) -> None:
-        """One gradient step on ``batch``, then the target sync every ``target_update`` steps.
+        """One gradient step of every member, then the target sync every ``target_update`` steps.
 
         Args:
-            batch: a ``ReplayBuffer.sample`` dict of tensors (obs, act, rew, obs2, done).
+            batch: ``sample_pack``'s dict of tensors stacked over members (obs, act, rew, obs2, done).
             step: the global environment step it belongs to (unused: the agent counts its own updates).
         """
         loss, q = self.loss_and_grad(batch)
@@ -250,18 +290,28 @@ class DQNAgent:
         self.n_updates += 1
         if self.n_updates % self.cfg.target_update == 0:
             self.q_target.theta.copy_(self.q.theta)
-        self.stats["LossQ"].append(loss.item())
-        self.stats["QVals"].append(q.mean().item())
+        values = torch.stack([loss, q.mean(dim=-1)]).tolist()  # one conversion for every member
+        for k, stats in enumerate(self.stats):
+            stats["LossQ"].append(values[0][k])
+            stats["QVals"].append(values[1][k])
 
-    def policy_state(self) -> dict:
-        return {"q": self.q.state_dict()}
+    def policy_state(self, member: int = 0) -> dict:
+        """Member k's policy in the model-file format (``DuelingQNetwork``'s state dict)."""
+        return {"q": self.q.state_dict(member)}
 
-    def load_policy_state(self, state: dict) -> None:
-        self.q.load_state_dict(state["q"])
+    def load_policy_state(self, state: dict, member: int = 0) -> None:
+        self.q.load_state_dict(state["q"], member)
 
     @torch.no_grad()
-    def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        return self.q.forward(torch.as_tensor(obs, dtype=torch.float32)).argmax(dim=1).numpy()
+    def act_batch(self, obs: np.ndarray, member: int = 0) -> np.ndarray:
+        """Member k's greedy actions for observations stacked on a leading axis."""
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        W_all = self.q.layers
+        h = x
+        for W, b in W_all[:-1]:
+            h = torch.addmm(b[member, 0], h, W[member]).clamp_(min=0.0)
+        W, b = W_all[-1]
+        return torch.addmm(b[member, 0], h, W[member])[:, 1:].argmax(dim=1).numpy()
 
 
 def check_config(cfg: DQNConfig, observation_space, action_space) -> None:
@@ -271,6 +321,7 @@ def check_config(cfg: DQNConfig, observation_space, action_space) -> None:
 
 
 make_agent, train = entry_points(DQNAgent)
+__all__ = ["DQNConfig", "DQNAgent", "check_config", "check_pack", "make_agent", "train", "duel", "double"]
 
 
 duel = user_function(

@@ -1,12 +1,16 @@
-"""The one interaction loop of the off-policy family (duel, double, DDPG, TD3, SAC).
+"""The one interaction loop of the off-policy family (duel, double, DDPG, TD3, SAC), for packs.
 
-An algorithm supplies an agent with:
+A pack is M runs of one learner configuration (seeds, and attacks) trained in lockstep in one
+process; a solo run is a pack of one, so there is one code path. Every member keeps its own env,
+attacker, replay buffer, random streams, logger and run directory; the learner is one
+member-batched agent (every network has a leading member dimension) with:
 
-- ``explore(obs, t)``: the behaviour action at global step t (random warm-up, noise, epsilon);
-- ``act(obs)``: the deterministic action for test episodes;
-- ``update(batch, step)``: one gradient step on a sampled batch; it stores its own statistics in
-  ``agent.stats`` (a dict of lists the loop hands to the logger);
-- ``policy_state()``: what ``load_policy`` needs to rebuild the deterministic policy;
+- ``explore(obs, t)``: behaviour actions for every member's state ``obs`` (M, obs_dim) at step t
+  (random warm-up, noise, epsilon), each from the member's own random streams;
+- ``act(obs, member)``: member k's deterministic action for its test episodes;
+- ``update(batch, step)``: one gradient step of every member on a batch stacked over members;
+  member k's statistics go to ``agent.stats[k]`` (a dict of lists the loop hands to its logger);
+- ``policy_state(member)``: what ``load_policy`` needs to rebuild member k's deterministic policy;
 - ``log_keys``: the (key, kind) pairs of its statistics for progress.txt.
 
 Everything else, the attacker hook included, is here once.
@@ -14,16 +18,19 @@ Everything else, the attacker hook included, is here once.
 
 from __future__ import annotations
 
+import dataclasses
+import os
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 import torch
 from gymnasium import spaces
 
-from spinup_poison.algos.common import Callbacks, LoopView, RunContext
+from spinup_poison.algos.common import Callbacks, LoopView, RunContext, default_output_dir
 from spinup_poison.algos.config import RunConfig
-from spinup_poison.utils.config import opt
+from spinup_poison.attacks import AttackConfig
+from spinup_poison.utils.config import ConfigError, opt
 
 
 @dataclass
@@ -86,75 +93,147 @@ class ReplayBuffer:
 
 
 def train_offpolicy(
-    cfg: OffPolicyConfig, make_agent: Callable, attacker=None, callbacks: Optional[Callbacks] = None
-) -> dict:
-    """Train one off-policy learner under the configured attack; returns the run's summary.
+    cfgs: Sequence[OffPolicyConfig],
+    make_agent: Callable,
+    attackers: Optional[Sequence] = None,
+    callbacks: Optional[Callbacks] = None,
+) -> list:
+    """Train a pack of off-policy runs in lockstep (a solo run is a pack of one); returns each
+    member's summary, or its exception when it failed (its pack-mates go on).
+
+    Members share the learner's options (``check_pack``) and one member-batched agent; each keeps
+    its own env, attacker, replay buffer, random streams, logger and run directory.
 
     Args:
-        cfg: the learner's config (an ``OffPolicyConfig`` subclass with an ``algo`` field).
-        make_agent: ``make_agent(cfg, observation_space, action_space, seed)`` -> agent.
-        attacker: use this attacker object instead of building one from ``cfg`` (a hook for
-            researchers' own attackers and for tests).
+        cfgs: the members' configs (an ``OffPolicyConfig`` subclass with an ``algo`` field).
+        make_agent: ``make_agent(cfg, observation_space, action_space, seeds)`` -> the pack's agent.
+        attackers: per member, an attacker object to use instead of the configured one (or None).
         callbacks: optional observers of the loop (``Callbacks``).
     """
-    ctx = RunContext(cfg, callbacks=callbacks)
-    with ctx.recording_failure():
-        return _offpolicy_loop(ctx, cfg, make_agent, attacker)
+    names = [os.path.basename(default_output_dir(c).rstrip("/")) for c in cfgs]
+    ctxs = []
+    try:
+        for k, cfg in enumerate(cfgs):
+            pack = None if len(cfgs) == 1 else {"size": len(cfgs), "member": k, "members": names}
+            ctxs.append(RunContext(cfg, callbacks=callbacks, pack=pack))
+            if attackers is not None and attackers[k] is not None:
+                ctxs[k].attacker = attackers[k]
+        return _offpolicy_loop(ctxs, cfgs[0], make_agent)
+    except BaseException as e:  # a failure of the pack as a whole (set-up, an update) fails every member
+        for ctx in ctxs:
+            if ctx.failed is None:
+                ctx.fail(e)
+        raise
 
 
-def _offpolicy_loop(ctx: RunContext, cfg: OffPolicyConfig, make_agent: Callable, attacker) -> dict:
-    if attacker is not None:
-        ctx.attacker = attacker
-    attacker = ctx.attacker
-    agent = make_agent(cfg, ctx.obs_space, ctx.act_space, ctx.seed)
-    obs_dim = int(np.prod(ctx.obs_space.shape))
-    buffer = ReplayBuffer(obs_dim, ctx.act_space, min(cfg.replay_size, cfg.total_steps), seed=ctx.seed)
-    logger, env = ctx.logger, ctx.env
-    if ctx.callbacks.on_start is not None:
-        ctx.callbacks.on_start(LoopView(cfg, agent, buffer, attacker, env))
-    on_step = ctx.callbacks.on_step
+def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> list:
+    n = len(ctxs)
+    obs_space, act_space = ctxs[0].obs_space, ctxs[0].act_space
+    agent = make_agent(cfg, obs_space, act_space, [ctx.seed for ctx in ctxs])
+    obs_dim = int(np.prod(obs_space.shape))
+    size = min(cfg.replay_size, cfg.total_steps)
+    buffers = [ReplayBuffer(obs_dim, act_space, size, seed=ctx.seed) for ctx in ctxs]
+    callbacks = ctxs[0].callbacks
+    if callbacks.on_start is not None:
+        for k, ctx in enumerate(ctxs):
+            callbacks.on_start(LoopView(ctx.cfg, agent, buffers[k], ctx.attacker, ctx.env, member=k))
+    on_step = callbacks.on_step
 
-    o = ctx.reset_train_env(first=True)
-    ep_ret = ep_ret_seen = 0.0
-    ep_len = 0
+    obs = np.zeros((n, obs_dim), dtype=np.float32)  # every member's current state, one row each
+    for k, ctx in enumerate(ctxs):
+        obs[k] = ctx.reset_train_env(first=True)
+    ep_ret, ep_ret_seen, ep_len = [0.0] * n, [0.0] * n, [0] * n
+    running = list(range(n))  # members still training (a failed one stops alone)
     steps_per_epoch, total = cfg.steps_per_epoch, cfg.total_steps
     for t in range(total):
-        a = agent.explore(o, t)
-        o2, r, terminated, truncated, _ = env.step(a)
-        r_seen = attacker(o, a, r)  # the only place a reward can be poisoned
-        buffer.store(o, a, r_seen, o2, terminated)
-        ep_ret += float(r)
-        ep_ret_seen += r_seen
-        ep_len += 1
-        o = o2
-        if terminated or truncated or ep_len >= cfg.max_ep_len:
-            attacker.end_episode()
-            logger.store(EpRet=ep_ret, PoisonedEpRet=ep_ret_seen, EpLen=ep_len)
-            o = ctx.reset_train_env()
-            ep_ret = ep_ret_seen = 0.0
-            ep_len = 0
+        actions = agent.explore(obs, t)
+        for k in running:
+            ctx = ctxs[k]
+            try:
+                a, o = actions[k], obs[k]
+                o2, r, terminated, truncated, _ = ctx.env.step(a)
+                r_seen = ctx.attacker(o, a, r)  # the only place a reward can be poisoned
+                buffers[k].store(o, a, r_seen, o2, terminated)
+                ep_ret[k] += float(r)
+                ep_ret_seen[k] += r_seen
+                ep_len[k] += 1
+                if terminated or truncated or ep_len[k] >= cfg.max_ep_len:
+                    ctx.attacker.end_episode()
+                    ctx.logger.store(EpRet=ep_ret[k], PoisonedEpRet=ep_ret_seen[k], EpLen=ep_len[k])
+                    o2 = ctx.reset_train_env()
+                    ep_ret[k] = ep_ret_seen[k] = 0.0
+                    ep_len[k] = 0
+                obs[k] = o2
+            except Exception as e:  # this member alone stops; its pack-mates go on
+                ctx.fail(e)
+        running = [k for k in running if ctxs[k].failed is None]
         if on_step is not None:
             on_step(t + 1)
         if t + 1 >= cfg.update_after and (t + 1) % cfg.update_every == 0:
             for j in range(cfg.update_every):
-                agent.update(buffer.sample(cfg.batch_size), t + 1 - cfg.update_every + j)
+                agent.update(sample_pack(buffers, cfg.batch_size), t + 1 - cfg.update_every + j)
         if (t + 1) % steps_per_epoch == 0:
-            for key, vals in agent.stats.items():
-                logger.store(**{key: vals})
-            agent.stats = {k: [] for k in agent.stats}
-            ctx.end_epoch((t + 1) // steps_per_epoch, t + 1, agent.policy_state, agent.act, agent.log_keys)
-    return ctx.finish(total)
+            epoch = (t + 1) // steps_per_epoch
+            for k in running:
+                _end_member_epoch(ctxs[k], agent, k, epoch, t + 1)
+            running = [k for k in running if ctxs[k].failed is None]
+            if not running:
+                break
+    return [ctx.failed if ctx.failed is not None else ctx.finish(total) for ctx in ctxs]
+
+
+def _end_member_epoch(ctx: RunContext, agent, k: int, epoch: int, steps: int) -> None:
+    """Member k's epoch end: its learner statistics, test episodes, row and models; a non-finite
+    learner statistic stops it (``epoch 12: LossQ is nan``)."""
+    try:
+        stats = agent.stats[k]
+        for key, vals in stats.items():
+            if not np.all(np.isfinite(vals)):
+                raise FloatingPointError(f"epoch {epoch}: {key} is {'nan' if np.isnan(vals).any() else 'inf'}")
+            ctx.logger.store(**{key: vals})
+        agent.stats[k] = {key: [] for key in stats}
+        ctx.end_epoch(epoch, steps, lambda: agent.policy_state(k), lambda o: agent.act(o, k), agent.log_keys)
+    except Exception as e:
+        ctx.fail(e)
+
+
+def sample_pack(buffers: list, batch_size: int) -> dict:
+    """One minibatch per member (each from its own buffer and generator), stacked on a leading
+    member axis: obs (M, B, obs_dim), act (M, B, ...), rew, done (M, B)."""
+    parts = [b.sample(batch_size) for b in buffers]
+    if len(parts) == 1:
+        return {k: v.unsqueeze(0) for k, v in parts[0].items()}
+    return {k: torch.stack([p[k] for p in parts]) for k in parts[0]}
+
+
+PACK_MEMBER_OPTIONS = ("seed", "output_dir", "exp_name", "data_dir", "verbose")
+
+
+def check_pack(cfgs: Sequence) -> None:
+    """A ConfigError unless the configs can train as one pack: every option equal but the seed, the
+    paths, the display and the attack's options (each member has its own attacker).
+
+    Args:
+        cfgs: the members' configs.
+    """
+    free = set(PACK_MEMBER_OPTIONS) | {f.name for f in dataclasses.fields(AttackConfig)}
+    first = dataclasses.asdict(cfgs[0])
+    for cfg in cfgs[1:]:
+        other = dataclasses.asdict(cfg)
+        differ = sorted(k for k in first if k not in free and first[k] != other[k])
+        if differ:
+            raise ConfigError(f"runs of one pack must share every learner option; they differ in "
+                              f"{', '.join('--' + d for d in differ)}")
 
 
 def entry_points(agent_cls) -> tuple[Callable, Callable]:
     """``make_agent`` and ``train`` (the registry's two entry points) for an off-policy agent class."""
 
-    def make_agent(cfg, observation_space, action_space, seed):
-        return agent_cls(cfg, observation_space, action_space, seed)
+    def make_agent(cfg, observation_space, action_space, seeds):
+        return agent_cls(cfg, observation_space, action_space, seeds)
 
-    def train(cfg, attacker=None, callbacks=None) -> dict:
-        """Train from a full config; ``attacker`` replaces the configured attack, ``callbacks``
-        observe the loop."""
-        return train_offpolicy(cfg, make_agent, attacker=attacker, callbacks=callbacks)
+    def train(cfgs, attackers=None, callbacks=None) -> list:
+        """Train a pack of checked configs; per member its summary or its exception."""
+        return train_offpolicy(cfgs, make_agent, attackers=attackers, callbacks=callbacks)
 
     return make_agent, train

@@ -189,7 +189,7 @@ def _onpolicy_loop(ctx: RunContext, cfg, make_agent: Callable, attacker, local_s
     if attacker is not None:
         ctx.attacker = attacker
     attacker = ctx.attacker
-    agent = make_agent(cfg, ctx.obs_space, ctx.act_space, ctx.seed)
+    agent = make_agent(cfg, ctx.obs_space, ctx.act_space, [ctx.seed])
     mpi.broadcast_parameters(agent.network)  # ranks start identical; averaged gradients keep them so
     obs_dim = int(np.prod(ctx.obs_space.shape))
     buffer = GAEBuffer(obs_dim, ctx.act_space, local_steps, cfg.gamma, cfg.lam)

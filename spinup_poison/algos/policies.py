@@ -74,6 +74,7 @@ def load_policy(run_dir: str, checkpoint: str = "best") -> LoadedPolicy:
     except (OSError, ValueError) as e:
         raise ConfigError(f"cannot read {cfg_path}: {e}") from None
     values.pop("n_ranks", None)
+    values.pop("pack", None)
     name = values.get("algo")
     cfg = from_dict(config_class(name), values)
     path = checkpoint_path(run_dir, checkpoint)
@@ -86,7 +87,7 @@ def load_policy(run_dir: str, checkpoint: str = "best") -> LoadedPolicy:
             f"spinup_poison, or a damaged file)"
         ) from None
     env = make_env(cfg.env)
-    agent = algo_module(name).make_agent(cfg, env.observation_space, env.action_space, 0)
+    agent = algo_module(name).make_agent(cfg, env.observation_space, env.action_space, [0])
     agent.load_policy_state(payload["policy"])
     env.close()
     return LoadedPolicy(

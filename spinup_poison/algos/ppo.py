@@ -299,19 +299,31 @@ class PPOAgent:
         self.network.load_state_dict(state["network"])
 
 
-def make_agent(cfg, observation_space, action_space, seed):
-    return PPOAgent(cfg, observation_space, action_space, seed)
+def make_agent(cfg, observation_space, action_space, seeds):
+    """PPO's agent for one run (``seeds`` holds its one seed; PPO does not train in packs)."""
+    return PPOAgent(cfg, observation_space, action_space, seeds[0])
 
 
-def train(cfg: PPOConfig, attacker=None, callbacks=None) -> dict:
-    """Train from a checked config (the registry's entry point); ``cfg.cpu > 1`` launches MPI ranks.
+def check_pack(cfgs) -> None:
+    """PPO trains one run per process (its cost is rollouts and large-batch passes; docs/packs.md)."""
+    raise ConfigError("ppo does not train in packs (--pack applies to duel, double, ddpg, td3 and sac); "
+                      "use --workers or --cpu for PPO")
+
+
+def train(cfgs, attackers=None, callbacks=None) -> list:
+    """Train one checked config (the registry's entry point); ``cfg.cpu > 1`` launches MPI ranks.
 
     Args:
-        cfg: the run's ``PPOConfig``.
-        attacker: an ``Attacker`` to use instead of the configured attack (one process only; under
-            an mpiexec you started yourself, each rank passes its own).
+        cfgs: the run's ``PPOConfig``, alone in a list (PPO does not train in packs).
+        attackers: ``[attacker]``: an ``Attacker`` to use instead of the configured attack (one
+            process only; under an mpiexec you started yourself, each rank passes its own).
         callbacks: optional ``Callbacks`` observing the loop (one process only, like ``attacker``).
+    Returns:
+        ``[summary]``, or ``[exception]`` when the run failed.
     """
+    if len(cfgs) != 1:
+        check_pack(cfgs)
+    cfg, attacker = cfgs[0], (attackers or [None])[0]
     if mpi.under_mpi() and cfg.cpu != mpi.num_procs():
         raise ConfigError(
             f"this run has {mpi.num_procs()} MPI ranks but --cpu {cfg.cpu}; give --cpu "
@@ -323,8 +335,11 @@ def train(cfg: PPOConfig, attacker=None, callbacks=None) -> dict:
                 "an attacker or callbacks object cannot be sent to MPI ranks started by --cpu; "
                 "use --cpu 1, or start the ranks yourself (mpiexec) and pass it on each rank"
             )
-        return launch_on_ranks(cfg)
-    return train_onpolicy(cfg, make_agent, attacker=attacker, callbacks=callbacks)
+        return [launch_on_ranks(cfg)]
+    try:
+        return [train_onpolicy(cfg, make_agent, attacker=attacker, callbacks=callbacks)]
+    except Exception as e:  # the run's status already says failed
+        return [e]
 
 
 ppo = user_function("ppo", PPOConfig, "Train PPO under a reward-poisoning attack; returns the run's summary.")

@@ -77,15 +77,40 @@ def train(name: str, attacker=None, callbacks: Optional[Callbacks] = None, **opt
 
 
 def train_config(cfg, attacker=None, callbacks: Optional[Callbacks] = None) -> dict:
-    """Check and train a full config; returns the run's summary.
+    """Check and train one full config (a pack of one); returns the run's summary, or raises what
+    stopped it.
 
     Args:
         cfg: a learner's config (from ``make_config``).
         attacker: an optional ``Attacker`` to use instead of the configured attack.
         callbacks: optional ``Callbacks`` that observe the loop.
     """
-    check_config(cfg)
-    return algo_module(cfg.algo).train(cfg, attacker=attacker, callbacks=callbacks)
+    (result,) = train_pack([cfg], attackers=[attacker], callbacks=callbacks)
+    if isinstance(result, BaseException):
+        raise result
+    return result
+
+
+def train_pack(cfgs: list, attackers: Optional[list] = None, callbacks: Optional[Callbacks] = None) -> list:
+    """Check and train several configs of one learner together, in lockstep in this process, with
+    member-batched networks (a "pack"; see docs/packs.md). They must share every learner option
+    (``offpolicy.check_pack``); seeds, attacks and paths may differ.
+
+    Args:
+        cfgs: the members' configs (from ``make_config``).
+        attackers: per member, an ``Attacker`` to use instead of the configured attack (or None).
+        callbacks: optional ``Callbacks`` that observe the loop.
+    Returns:
+        per member, its summary, or the exception that stopped it (its pack-mates went on).
+    """
+    if len({cfg.algo for cfg in cfgs}) != 1:
+        raise ConfigError("a pack trains runs of one learner")
+    for cfg in cfgs:
+        check_config(cfg)
+    module = algo_module(cfgs[0].algo)
+    if len(cfgs) > 1:
+        module.check_pack(cfgs)
+    return module.train(cfgs, attackers=attackers, callbacks=callbacks)
 
 
 def user_function(name: str, config_cls, summary: str) -> Callable:

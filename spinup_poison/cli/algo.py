@@ -10,9 +10,9 @@ from __future__ import annotations
 import dataclasses
 import os
 
-from spinup_poison.algos import RunConfig, check_config, config_class, fixed_options, make_config
+from spinup_poison.algos import RunConfig, algo_module, check_config, config_class, fixed_options, make_config
 from spinup_poison.attacks import AttackConfig
-from spinup_poison.cli.grid import expand_grid, format_table, previous_attempt, run_grid, summarize
+from spinup_poison.cli.grid import expand_grid, format_table, make_packs, previous_attempt, run_grid, summarize
 from spinup_poison.user_config import DEFAULT_WORKERS
 from spinup_poison.utils.config import ConfigError, field_docs, parse_value, resolved_hints
 from spinup_poison.utils.files import atomic_write_json
@@ -22,6 +22,8 @@ GRID_FLAGS = {
     "workers": "Run this many grid runs in parallel processes (one torch thread each).",
     "shard": "I/N: run only the runs whose index is I modulo N (cluster array jobs).",
     "dry_run": "List the runs of the grid and exit.",
+    "pack": "Train up to N runs that share their learner options (the seeds of a variant first; attacks may "
+    "differ) together in one process, with member-batched networks (docs/packs.md). Default 1.",
 }
 
 
@@ -72,16 +74,24 @@ def parse_algo_args(algo: str, argv: list[str]):
     return options, grid, short
 
 
-def validate_runs(algo: str, runs) -> None:
-    """Check each run's config (every option, the env, the learner's spaces, the attacker) and its
-    directory, so every input error shows, in one line, before anything runs or is written.
+def validate_runs(algo: str, runs, pack: int = 1) -> None:
+    """Check each run's config (every option, the env, the learner's spaces, the attacker), the
+    packs they will train in and their directories, so every input error shows, in one line,
+    before anything runs or is written.
 
     Args:
         algo: the learner's name.
         runs: the grid's runs.
+        pack: the largest pack (``--pack``).
     """
+    cfgs = []
     for run in runs:
-        check_config(make_config(algo, **{**run.options, "output_dir": run.output_dir}))
+        cfgs.append(make_config(algo, **{**run.options, "output_dir": run.output_dir}))
+        check_config(cfgs[-1])
+    for members in make_packs(runs, list(range(len(runs))), pack):
+        if len(members) > 1:
+            algo_module(algo).check_pack([cfgs[i] for i in members])
+    for run in runs:
         if previous_attempt(run) == "unfinished":
             raise ConfigError(
                 f"{run.output_dir} holds an unfinished run; move or delete it first "
@@ -108,6 +118,9 @@ def main_algo(algo: str, argv: list[str]) -> int:
     workers = parse_value(grid.get("workers", [str(DEFAULT_WORKERS)])[0], int, "workers")
     if workers < 1:
         raise ConfigError(f"--workers {workers}: must be >= 1")
+    pack = parse_value(grid.get("pack", ["1"])[0], int, "pack")
+    if pack < 1:
+        raise ConfigError(f"--pack {pack}: must be >= 1")
     runs = expand_grid(algo, options, exp_name=exp_name[0], data_dir=data_dir[0], short_names=short)
     if "shard" in grid:
         try:
@@ -129,14 +142,15 @@ def main_algo(algo: str, argv: list[str]) -> int:
         runs[0].output_dir = output_dir[0]
     for run in runs:
         run.options["output_dir"] = run.output_dir
-    validate_runs(algo, runs)
+    validate_runs(algo, runs, pack)
     if "dry_run" in grid:
         for run in runs:
             print(run.output_dir)
         return 0
     root = os.path.dirname(runs[0].output_dir)
-    print(f"{len(runs)} run(s) of {algo} on {workers} worker(s) -> {root}", flush=True)
-    results = run_grid(algo, runs, workers=workers)
+    packed = f" in packs of up to {pack}" if pack > 1 else ""
+    print(f"{len(runs)} run(s) of {algo}{packed} on {workers} worker(s) -> {root}", flush=True)
+    results = run_grid(algo, runs, workers=workers, pack=pack)
     table = summarize(runs, results)
     print("\n" + format_table(table), flush=True)
     legend = "\nV = best epoch's mean test return (clean env); "

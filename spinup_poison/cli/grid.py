@@ -13,6 +13,7 @@ Progress: every run's per-epoch line reaches the terminal through the grid's pro
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import multiprocessing as mp
@@ -28,7 +29,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from spinup_poison.algos import Callbacks, train
+from spinup_poison.algos import Callbacks, make_config, train_pack
+from spinup_poison.algos.offpolicy import PACK_MEMBER_OPTIONS
 from spinup_poison.attacks import AttackConfig
 from spinup_poison.user_config import DEFAULT_DATA_DIR, DEFAULT_SHORTHAND
 from spinup_poison.utils.config import ConfigError
@@ -102,10 +104,44 @@ def expand_grid(
     return runs
 
 
-def _run_in_process(algo: str, options: dict, lines=None) -> dict:
-    """One run in a worker process (one torch thread); its progress lines go to ``lines`` (a queue)."""
+def run_pack(algo: str, options: list[dict], lines=None) -> list:
+    """One pack of runs (a pack of one for a run alone), in this process with one torch thread; its
+    progress lines go to ``lines`` (a queue) or stdout. Returns per run its summary or its one-line error.
+
+    Args:
+        algo: the learner.
+        options: each member's explicit options.
+        lines: where progress lines go: a callable, a queue (its ``put``), or None for stdout.
+    """
     torch.set_num_threads(1)
-    return train(algo, callbacks=Callbacks(progress=None if lines is None else lines.put), **options)
+    write = getattr(lines, "put", lines)
+    try:
+        results = train_pack([make_config(algo, **o) for o in options], callbacks=Callbacks(progress=write))
+    except Exception as e:  # the pack as a whole failed (each run's status says so)
+        return [_one_line(e)] * len(options)
+    return [_one_line(r) if isinstance(r, BaseException) else r for r in results]
+
+
+def pack_key(options: dict) -> str:
+    """Runs with equal keys may train in one pack: every learner option equal, whatever their seeds,
+    attack options and paths (``offpolicy.check_pack`` says the same of their configs)."""
+    free = set(PACK_MEMBER_OPTIONS) | {f.name for f in dataclasses.fields(AttackConfig)}
+    return repr(sorted((k, repr(v)) for k, v in options.items() if k not in free))
+
+
+def make_packs(runs: list[GridRun], indices: list[int], size: int) -> list[list[int]]:
+    """Group the runs ``indices`` into packs of at most ``size`` runs that share a ``pack_key``, in
+    grid order (so the seeds of a variant go together first).
+
+    Args:
+        runs: the grid's runs.
+        indices: which of them to run.
+        size: the largest pack (1 = every run alone).
+    """
+    groups: dict[str, list[int]] = {}
+    for i in indices:
+        groups.setdefault(pack_key(runs[i].options), []).append(i)
+    return [g[j : j + size] for g in groups.values() for j in range(0, len(g), max(size, 1))]
 
 
 def previous_attempt(run: GridRun) -> str:
@@ -124,7 +160,9 @@ def previous_attempt(run: GridRun) -> str:
     return "new"
 
 
-def run_grid(algo: str, runs: list[GridRun], workers: int = 1, progress: bool = True) -> list[Optional[dict]]:
+def run_grid(
+    algo: str, runs: list[GridRun], workers: int = 1, progress: bool = True, pack: int = 1
+) -> list[Optional[dict]]:
     """Run every run of the grid (``workers`` processes at a time); returns summaries in order.
 
     A run whose directory already holds ``summary.json`` is not run again: its summary is reused,
@@ -135,8 +173,10 @@ def run_grid(algo: str, runs: list[GridRun], workers: int = 1, progress: bool = 
     Args:
         algo: the learner's name.
         runs: the grid's runs (``expand_grid``).
-        workers: how many runs at a time, each in its own process.
+        workers: how many packs at a time, each in its own process.
         progress: show a progress bar over the runs.
+        pack: train up to this many runs that share their learner options together in one process
+            (``--pack``; member-batched networks, see docs/packs.md); 1 = every run alone.
     """
     results: list[Optional[dict]] = [None] * len(runs)
     todo = []
@@ -172,13 +212,19 @@ def run_grid(algo: str, runs: list[GridRun], workers: int = 1, progress: bool = 
             bar.write(f"{algo} grid: {done}/{len(todo)} runs done ({os.path.basename(runs[i].output_dir)})")
 
     failures = []
-    if workers <= 1:
-        for i in todo:
-            try:
-                results[i] = train(algo, callbacks=Callbacks(progress=bar.write), **runs[i].options)
-            except Exception as e:  # report and keep the others going
-                failures.append((runs[i], _one_line(e)))
+    packs = make_packs(runs, todo, pack)
+
+    def collect(members: list[int], outcomes: list) -> None:
+        for i, outcome in zip(members, outcomes):
+            if isinstance(outcome, dict):
+                results[i] = outcome
+            else:  # report and keep the others going
+                failures.append((runs[i], outcome))
             run_done(i)
+
+    if workers <= 1:
+        for members in packs:
+            collect(members, run_pack(algo, [runs[i].options for i in members], bar.write))
     else:
         ctx = mp.get_context("spawn")  # no forked torch state; each worker sets one thread
         with ctx.Manager() as manager:
@@ -186,14 +232,14 @@ def run_grid(algo: str, runs: list[GridRun], workers: int = 1, progress: bool = 
             printer = threading.Thread(target=_print_lines, args=(lines, bar), daemon=True)
             printer.start()
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                futures = {pool.submit(_run_in_process, algo, runs[i].options, lines): i for i in todo}
+                futures = {pool.submit(run_pack, algo, [runs[i].options for i in m], lines): m for m in packs}
                 for fut in as_completed(futures):
-                    i = futures[fut]
+                    members = futures[fut]
                     try:
-                        results[i] = fut.result()
-                    except Exception as e:  # report and keep the others going
-                        failures.append((runs[i], _one_line(e)))
-                    run_done(i)
+                        outcomes = fut.result()
+                    except Exception as e:  # the worker process itself died
+                        outcomes = [_one_line(e)] * len(members)
+                    collect(members, outcomes)
             lines.put(None)
             printer.join()
     bar.close()
