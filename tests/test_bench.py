@@ -10,19 +10,9 @@ import math
 
 from spinup_poison.cli.bench import dqn_matmuls, main, mlp_matmuls, update_matmuls
 
-LEARNER_KEYS = {
-    "algo",
-    "env",
-    "steps_per_s",
-    "sb3_steps_per_s",
-    "reference_grad_step_us",
-    "ratio_vs_sb3",
-    "target_ratio",
-    "grad_step_us",
-    "sb3_grad_step_us",
-    "floor_us",
-    "ratio_vs_floor",
-}
+LEARNER_KEYS = {"algo", "env", "pack", "steps_per_s", "sb3_steps_per_s", "reference_grad_step_us",
+                "ratio_vs_sb3", "target_ratio", "loop_grad_step_us", "grad_step_us", "sb3_grad_step_us",
+                "floor_us", "ratio_vs_floor"}  # fmt: skip
 
 
 def positive(x) -> bool:
@@ -31,19 +21,28 @@ def positive(x) -> bool:
 
 def test_bench_tiny_end_to_end(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    assert main(["--tiny", "--no_sb3", "--only", "duel", "td3", "ppo", "--out", str(out)]) == 0
+    assert (
+        main(["--tiny", "--no_sb3", "--only", "duel", "td3", "ppo", "--pack", "1", "2", "--out", str(out)])
+        == 0
+    )
     text = capsys.readouterr().out
-    assert "| duel | CartPole-v1 |" in text and "| td3 | Hopper-v5 |" in text and "speedup" in text
+    assert "| duel | CartPole-v1 | 1 |" in text and "| td3 | Hopper-v5 | 2 |" in text and "speedup" in text
     rep = json.load(open(out))
     assert set(rep) == {"machine", "learners", "attacker", "workers"}
-    assert [r["algo"] for r in rep["learners"]] == ["td3", "ppo", "duel"]
+    # PPO does not train in packs: it is measured alone.
+    got = [(r["algo"], r["pack"]) for r in rep["learners"]]
+    assert got == [("td3", 1), ("td3", 2), ("ppo", 1), ("duel", 1), ("duel", 2)]
     for r in rep["learners"]:
         assert set(r) == LEARNER_KEYS
-        for key in ("steps_per_s", "grad_step_us", "floor_us", "ratio_vs_floor", "target_ratio"):
+        for key in ("steps_per_s", "grad_step_us", "floor_us", "ratio_vs_floor"):
             assert positive(r[key]), (r["algo"], key, r[key])
-        assert r["ratio_vs_floor"] == r["grad_step_us"] / r["floor_us"]
+        # the in-loop gradient step is measured for the off-policy learners (PPO's is its isolated one)
+        assert positive(r["loop_grad_step_us"]) == (r["algo"] != "ppo")
+        in_loop = r["loop_grad_step_us"] if r["algo"] != "ppo" else r["grad_step_us"]
+        assert r["ratio_vs_floor"] == in_loop / r["floor_us"]
+        assert (r["target_ratio"] is not None) == (r["pack"] == 1)  # no targets at pack 2
         assert math.isnan(r["sb3_steps_per_s"]) and math.isnan(r["ratio_vs_sb3"])  # --no_sb3
-        assert positive(r["reference_grad_step_us"]) == (r["algo"] == "duel")
+        assert positive(r["reference_grad_step_us"]) == (r["algo"] == "duel" and r["pack"] == 1)
     assert {r["attack"] for r in rep["attacker"]} == {"ur", "ae", "ai", "rf", "ap"}
     assert {r["algo"] for r in rep["attacker"]} == {"td3", "duel"}
     for r in rep["attacker"]:

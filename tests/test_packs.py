@@ -15,8 +15,17 @@ from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
 
 # Learning starts inside the first epoch: 64 warm-up steps, then one update per step: 100 updates.
-DQN_FAST = dict(env="CartPole-v1", epochs=1, steps_per_epoch=164, update_after=64, num_test_episodes=1,
-                attack="ae", B=5.0, C=0.2, verbose=False)
+DQN_FAST = dict(
+    env="CartPole-v1",
+    epochs=1,
+    steps_per_epoch=164,
+    update_after=64,
+    num_test_episodes=1,
+    attack="ae",
+    B=5.0,
+    C=0.2,
+    verbose=False,
+)
 
 
 class Views:
@@ -50,8 +59,9 @@ def test_dqn_members_are_their_solo_runs(tmp_path):
         # The same transitions, in the same order (poisoned rewards included).
         n = DQN_FAST["steps_per_epoch"]
         for key in ("obs", "act", "rew", "obs2", "done"):
-            np.testing.assert_array_equal(getattr(views[k].buffer, key)[:n].numpy(),
-                                          getattr(alone.buffer, key)[:n].numpy(), err_msg=key)
+            np.testing.assert_array_equal(
+                getattr(views[k].buffer, key)[:n].numpy(), getattr(alone.buffer, key)[:n].numpy(), err_msg=key
+            )
         # After 100 updates the member's parameters are the solo run's, up to reassociation.
         theta_pack, theta_solo = agent.q.theta[k], alone.agent.q.theta[0]
         assert float((theta_pack - theta_solo).norm()) <= 1e-5 * float(theta_solo.norm())
@@ -81,14 +91,20 @@ def test_a_failing_member_stops_alone(tmp_path):
             super().__call__(obs, action, reward, slot)
             return float("nan")
 
-    cfgs = [make_config("duel", seed=s, output_dir=str(tmp_path / f"m{s}"), **{**DQN_FAST, "epochs": 2})
-            for s in (0, 1, 2)]
+    cfgs = [
+        make_config("duel", seed=s, output_dir=str(tmp_path / f"m{s}"), **{**DQN_FAST, "epochs": 2})
+        for s in (0, 1, 2)
+    ]
     results = train_pack(cfgs, attackers=[None, NaNAttacker(), None])
     assert isinstance(results[1], FloatingPointError) and str(results[1]) == "epoch 1: LossQ is nan"
     status = json.load(open(tmp_path / "m1" / "status.json"))
     assert status == {"state": "failed", "error": "FloatingPointError: epoch 1: LossQ is nan", "epoch": 1}
-    reference = train_pack([make_config("duel", seed=s, output_dir=str(tmp_path / f"r{s}"),
-                                        **{**DQN_FAST, "epochs": 2}) for s in (0, 2)])
+    reference = train_pack(
+        [
+            make_config("duel", seed=s, output_dir=str(tmp_path / f"r{s}"), **{**DQN_FAST, "epochs": 2})
+            for s in (0, 2)
+        ]
+    )
     for k, ref in ((0, reference[0]), (2, reference[1])):
         assert isinstance(results[k], dict) and results[k]["epochs"] == 2
         assert results[k]["V"] == pytest.approx(ref["V"])
@@ -103,8 +119,28 @@ def test_pack_refusals():
 
 
 def test_grid_pack_writes_ordinary_run_directories(tmp_path, capsys):
-    argv = ["duel", "--env", "CartPole-v1", "--epochs", "1", "--steps_per_epoch", "200", "--num_test_episodes", "1",
-            "--seed", "0", "1", "2", "3", "--pack", "4", "--exp_name", "g", "--data_dir", str(tmp_path)]
+    argv = [
+        "duel",
+        "--env",
+        "CartPole-v1",
+        "--epochs",
+        "1",
+        "--steps_per_epoch",
+        "200",
+        "--num_test_episodes",
+        "1",
+        "--seed",
+        "0",
+        "1",
+        "2",
+        "3",
+        "--pack",
+        "4",
+        "--exp_name",
+        "g",
+        "--data_dir",
+        str(tmp_path),
+    ]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "4 run(s) of duel in packs of up to 4" in out and "V (mean ± std)" in out
@@ -121,8 +157,12 @@ def test_grid_pack_writes_ordinary_run_directories(tmp_path, capsys):
 def test_dqn_learns_in_a_pack_of_three(tmp_path):
     # As tests/test_dqn.py::test_learns_cartpole (authors' defaults, 6 epochs of 800 steps), three
     # seeds in one pack; seed 0 is the solo test's seed.
-    cfgs = [make_config("duel", env="CartPole-v1", epochs=6, seed=s, verbose=False,
-                        output_dir=str(tmp_path / f"s{s}")) for s in (0, 1, 2)]
+    cfgs = [
+        make_config(
+            "duel", env="CartPole-v1", epochs=6, seed=s, verbose=False, output_dir=str(tmp_path / f"s{s}")
+        )
+        for s in (0, 1, 2)
+    ]
     results = train_pack(cfgs)
     assert results[0]["V"] >= 195, results[0]
     assert min(r["V"] for r in results) >= 150, [r["V"] for r in results]

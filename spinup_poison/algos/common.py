@@ -63,12 +63,15 @@ class Callbacks:
             (once per pack member).
         progress: ``progress(line)`` receives the one-line progress messages of a run that is not
             verbose (default: printed to stdout); a grid sends them past its progress bar.
+        on_update: ``on_update(seconds)`` after every gradient step of an off-policy pack, with the
+            seconds it took (sampling the minibatches included): the benchmark's in-loop timing.
     """
 
     on_start: Optional[Callable] = None
     on_step: Optional[Callable[[int], None]] = None
     on_epoch: Optional[Callable[[int, dict], None]] = None
     progress: Optional[Callable[[str], None]] = None
+    on_update: Optional[Callable[[float], None]] = None
 
 
 def launch_on_ranks(cfg) -> dict:
@@ -116,7 +119,9 @@ class RunContext:
             names), recorded in config.json; None for a run trained alone.
     """
 
-    def __init__(self, cfg, n_slots: int = 1, callbacks: Optional[Callbacks] = None, pack: Optional[dict] = None):
+    def __init__(
+        self, cfg, n_slots: int = 1, callbacks: Optional[Callbacks] = None, pack: Optional[dict] = None
+    ):
         torch.set_num_threads(1)
         self.callbacks = callbacks or Callbacks()
         self.cfg = cfg
@@ -177,8 +182,12 @@ class RunContext:
         self.failed = error
         if self.rank == 0:
             message = str(error).splitlines()[0] if str(error) else ""
-            write_status(self.output_dir, "failed", error=f"{type(error).__name__}: {message}",
-                         epoch=len(self.test_history) + 1)
+            write_status(
+                self.output_dir,
+                "failed",
+                error=f"{type(error).__name__}: {message}",
+                epoch=len(self.test_history) + 1,
+            )
         self.logger.close()
         self.env.close()
         self.test_env.close()

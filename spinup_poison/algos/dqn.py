@@ -111,7 +111,9 @@ class MemberDuelingQ:
         out, j = [], 0
         m = flat.shape[0]
         for i, o in self.shapes:
-            out.append((flat[:, j : j + i * o].view(m, i, o), flat[:, j + i * o : j + i * o + o].view(m, 1, o)))
+            out.append(
+                (flat[:, j : j + i * o].view(m, i, o), flat[:, j + i * o : j + i * o + o].view(m, 1, o))
+            )
             j += i * o + o
         return out
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import time
 from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
 
@@ -137,7 +138,7 @@ def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> l
     if callbacks.on_start is not None:
         for k, ctx in enumerate(ctxs):
             callbacks.on_start(LoopView(ctx.cfg, agent, buffers[k], ctx.attacker, ctx.env, member=k))
-    on_step = callbacks.on_step
+    on_step, on_update = callbacks.on_step, callbacks.on_update
 
     obs = np.zeros((n, obs_dim), dtype=np.float32)  # every member's current state, one row each
     for k, ctx in enumerate(ctxs):
@@ -171,7 +172,10 @@ def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> l
             on_step(t + 1)
         if t + 1 >= cfg.update_after and (t + 1) % cfg.update_every == 0:
             for j in range(cfg.update_every):
+                start = time.perf_counter() if on_update is not None else 0.0
                 agent.update(sample_pack(buffers, cfg.batch_size), t + 1 - cfg.update_every + j)
+                if on_update is not None:
+                    on_update(time.perf_counter() - start)
         if (t + 1) % steps_per_epoch == 0:
             epoch = (t + 1) // steps_per_epoch
             for k in running:
@@ -189,7 +193,9 @@ def _end_member_epoch(ctx: RunContext, agent, k: int, epoch: int, steps: int) ->
         stats = agent.stats[k]
         for key, vals in stats.items():
             if not np.all(np.isfinite(vals)):
-                raise FloatingPointError(f"epoch {epoch}: {key} is {'nan' if np.isnan(vals).any() else 'inf'}")
+                raise FloatingPointError(
+                    f"epoch {epoch}: {key} is {'nan' if np.isnan(vals).any() else 'inf'}"
+                )
             ctx.logger.store(**{key: vals})
         agent.stats[k] = {key: [] for key in stats}
         ctx.end_epoch(epoch, steps, lambda: agent.policy_state(k), lambda o: agent.act(o, k), agent.log_keys)
@@ -222,8 +228,10 @@ def check_pack(cfgs: Sequence) -> None:
         other = dataclasses.asdict(cfg)
         differ = sorted(k for k in first if k not in free and first[k] != other[k])
         if differ:
-            raise ConfigError(f"runs of one pack must share every learner option; they differ in "
-                              f"{', '.join('--' + d for d in differ)}")
+            raise ConfigError(
+                f"runs of one pack must share every learner option; they differ in "
+                f"{', '.join('--' + d for d in differ)}"
+            )
 
 
 def entry_points(agent_cls) -> tuple[Callable, Callable]:

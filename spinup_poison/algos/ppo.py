@@ -306,8 +306,10 @@ def make_agent(cfg, observation_space, action_space, seeds):
 
 def check_pack(cfgs) -> None:
     """PPO trains one run per process (its cost is rollouts and large-batch passes; docs/packs.md)."""
-    raise ConfigError("ppo does not train in packs (--pack applies to duel, double, ddpg, td3 and sac); "
-                      "use --workers or --cpu for PPO")
+    raise ConfigError(
+        "ppo does not train in packs (--pack applies to duel, double, ddpg, td3 and sac); "
+        "use --workers or --cpu for PPO"
+    )
 
 
 def train(cfgs, attackers=None, callbacks=None) -> list:

@@ -12,7 +12,14 @@ import os
 
 from spinup_poison.algos import RunConfig, algo_module, check_config, config_class, fixed_options, make_config
 from spinup_poison.attacks import AttackConfig
-from spinup_poison.cli.grid import expand_grid, format_table, make_packs, previous_attempt, run_grid, summarize
+from spinup_poison.cli.grid import (
+    expand_grid,
+    format_table,
+    make_packs,
+    previous_attempt,
+    run_grid,
+    summarize,
+)
 from spinup_poison.user_config import DEFAULT_WORKERS
 from spinup_poison.utils.config import ConfigError, field_docs, parse_value, resolved_hints
 from spinup_poison.utils.files import atomic_write_json

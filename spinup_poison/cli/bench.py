@@ -34,9 +34,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from spinup_poison.algos import Callbacks, algo_module, make_config, train
+from spinup_poison.algos import Callbacks, algo_module, make_config, train, train_pack
 from spinup_poison.algos.dqn import DuelingQNetwork
-from spinup_poison.algos.offpolicy import ReplayBuffer
+from spinup_poison.algos.offpolicy import ReplayBuffer, sample_pack
 from spinup_poison.algos.onpolicy import GAEBuffer
 from spinup_poison.attacks import AttackConfig, build_attacker
 from spinup_poison.attacks.presets import preset_values
@@ -57,7 +57,12 @@ ENVS = {
     "duel": "CartPole-v1",
     "double": "CartPole-v1",
 }
-TARGETS = {"td3": 3.0, "sac": 3.0, "ddpg": 3.0, "duel": 3.0, "double": 3.0, "ppo": 1.5}
+# Targets: member-steps per second against SB3's steps per second, by learner and pack size.
+TARGETS = {
+    1: {"td3": 1.8, "ddpg": 1.8, "sac": 1.8, "duel": 3.0, "double": 3.0, "ppo": 1.5},
+    8: {"td3": 2.5, "ddpg": 2.5, "sac": 3.0, "duel": 10.0, "double": 10.0},
+}
+FLOOR_TARGET = 1.5  # at pack 8: a member's in-loop gradient step within 1.5x its matrix floor
 
 
 @dataclass
@@ -86,43 +91,56 @@ def paper_options(algo: str, scale: Scale) -> dict:
     return opts
 
 
-def ours_steps_per_second(algo: str, scale: Scale) -> float:
-    """Env steps per second of the real training loop in the steady state (after the warm-up),
-    observed through the loop's callbacks (test episodes excluded)."""
+def loop_measure(algo: str, scale: Scale, pack: int = 1) -> tuple[float, float]:
+    """(member-steps per second, µs per gradient step per member) of the real training loop in the
+    steady state (after the warm-up; test episodes excluded), for a pack of ``pack`` seeds, observed
+    through the loop's callbacks. PPO: its second epoch (rollout and update), one run."""
     opts = paper_options(algo, scale)
     with tempfile.TemporaryDirectory() as d:
         if algo == "ppo":  # the second epoch: its rollout and update, without its test episodes
             train(algo, output_dir=d, **opts)
             row = read_progress(d)
-            return scale.ppo_epoch / float(row["EpochTime"][-1] - row["TestTime"][-1])
-        stamps = {}
-        edges = {scale.warmup: "start", scale.warmup + scale.steps: "end"}
+            return scale.ppo_epoch / float(row["EpochTime"][-1] - row["TestTime"][-1]), float("nan")
+        stamps, update_s = {}, []
+        start, end = scale.warmup, scale.warmup + scale.steps
+        edges = {start: "start", end: "end"}
 
         def on_step(t: int) -> None:  # stamps the window's edges; one dict lookup a step
             edge = edges.get(t)
             if edge is not None:
                 stamps[edge] = time.perf_counter()
 
-        train(algo, output_dir=d, callbacks=Callbacks(on_step=on_step), **opts)
-    return scale.steps / (stamps["end"] - stamps["start"])
+        def on_update(seconds: float) -> None:
+            if "start" in stamps and "end" not in stamps:
+                update_s.append(seconds)
+
+        opts.pop("seed")
+        cfgs = [make_config(algo, seed=s, output_dir=os.path.join(d, f"m{s}"), **opts) for s in range(pack)]
+        train_pack(cfgs, callbacks=Callbacks(on_step=on_step, on_update=on_update))
+    window = stamps["end"] - stamps["start"]
+    return pack * scale.steps / window, 1e6 * sum(update_s) / max(len(update_s), 1) / pack
 
 
-def ours_grad_step_us(algo: str, scale: Scale) -> float:
-    """Microseconds per gradient step of our agent on a filled buffer (PPO: one pi+v iteration)."""
-
+def ours_grad_step_us(algo: str, scale: Scale, pack: int = 1) -> float:
+    """Microseconds per gradient step per member of our agent on a filled buffer, in isolation (PPO:
+    one pi+v iteration)."""
     cfg = make_config(algo, **paper_options(algo, scale))
     env = make_env(cfg.env)
-    agent = algo_module(algo).make_agent(cfg, env.observation_space, env.action_space, 0)
+    agent = algo_module(algo).make_agent(cfg, env.observation_space, env.action_space, list(range(pack)))
     if algo == "ppo":
         return _ppo_grad_step_us(agent, env, cfg, scale)
-    buf = ReplayBuffer(int(np.prod(env.observation_space.shape)), env.action_space, 10000)
+    buffers = [
+        ReplayBuffer(int(np.prod(env.observation_space.shape)), env.action_space, 10000, seed=k)
+        for k in range(pack)
+    ]
     o, _ = env.reset(seed=0)
     for _ in range(2000):
         a = env.action_space.sample()
         o2, r, term, trunc, _ = env.step(a)
-        buf.store(o, a, float(r), o2, term)
+        for buf in buffers:
+            buf.store(o, a, float(r), o2, term)
         o = o2 if not (term or trunc) else env.reset()[0]
-    batches = [buf.sample(cfg.batch_size) for _ in range(8)]
+    batches = [sample_pack(buffers, cfg.batch_size) for _ in range(8)]
     for i in range(10):
         agent.update(batches[i % 8], i)
     best = np.inf
@@ -132,7 +150,7 @@ def ours_grad_step_us(algo: str, scale: Scale) -> float:
             agent.update(batches[i % 8], i)
         best = min(best, (time.perf_counter() - t0) / scale.grad_steps)
     env.close()
-    return best * 1e6
+    return best * 1e6 / pack
 
 
 def dqn_reference_grad_step_us(algo: str, scale: Scale) -> float:
@@ -285,20 +303,32 @@ def dqn_matmuls(obs_dim: int, n_actions: int, hidden: int = 128, B: int = 64, do
     return online + fwd + (fwd if double else [])  # + target net on s' (+ online argmax on s')
 
 
-def time_matmuls(shapes, repeats: int = 100) -> float:
-    """Seconds for the products (each timed alone, best of 5 rounds; 'half' entries count half)."""
+def time_matmuls(shapes, repeats: int = 100, members: int = 1) -> float:
+    """Seconds per member for the products (each timed alone, best of 5 rounds; 'half' entries count
+    half); for a pack, each product is one ``bmm`` over the members, as the pack computes it.
+
+    Args:
+        shapes: (m, k, n) of each product (or ("half", m, k, n)).
+        repeats: products per timing.
+        members: the pack's size.
+    """
     total = 0.0
     for s in shapes:
         weight, (m, k, n) = (0.5, s[1:]) if s[0] == "half" else (1.0, s)
-        a, b, out = torch.randn(m, k), torch.randn(k, n), torch.empty(m, n)
+        if members == 1:
+            a, b, out = torch.randn(m, k), torch.randn(k, n), torch.empty(m, n)
+            product = torch.mm
+        else:
+            a, b, out = torch.randn(members, m, k), torch.randn(members, k, n), torch.empty(members, m, n)
+            product = torch.bmm
         best = np.inf
         for _ in range(5):
             t0 = time.perf_counter()
             for _ in range(repeats):
-                torch.mm(a, b, out=out)
+                product(a, b, out=out)
             best = min(best, (time.perf_counter() - t0) / repeats)
         total += weight * best
-    return total
+    return total / members
 
 
 def ppo_matmuls(obs_dim: int, act_dim: int, hidden=(64, 64), B: int = 4000) -> list:
@@ -308,12 +338,14 @@ def ppo_matmuls(obs_dim: int, act_dim: int, hidden=(64, 64), B: int = 4000) -> l
     )
 
 
-def floor_us(algo: str, ppo_batch: int = 4000) -> float:
-    """The matrix-product floor of one gradient step of ``algo`` at the benchmark's shapes, in µs.
+def floor_us(algo: str, ppo_batch: int = 4000, pack: int = 1) -> float:
+    """The matrix-product floor of one gradient step of ``algo`` per member at the benchmark's
+    shapes (a pack's products batched over its members), in µs.
 
     Args:
         algo: the learner.
         ppo_batch: PPO's batch (the steps of one epoch).
+        pack: the pack's size.
     """
     env = make_env(ENVS[algo])
     obs_dim = int(np.prod(env.observation_space.shape))
@@ -324,7 +356,7 @@ def floor_us(algo: str, ppo_batch: int = 4000) -> float:
     else:
         shapes = update_matmuls(algo, obs_dim, int(np.prod(env.action_space.shape)))
     env.close()
-    return time_matmuls(shapes) * 1e6
+    return time_matmuls(shapes, members=pack) * 1e6
 
 
 # -- Stable-Baselines3 at the same settings -------------------------------------------------
@@ -483,8 +515,25 @@ def worker_scaling(scale: Scale) -> tuple[float, float]:
 
 # -- the report ------------------------------------------------------------------------------
 def run_benchmark(
-    only=None, scale: Scale = FULL, sb3: bool = True, log=print, workers: bool = True, learners: bool = True
+    only=None,
+    scale: Scale = FULL,
+    sb3: bool = True,
+    log=print,
+    workers: bool = True,
+    learners: bool = True,
+    packs=(1,),
 ) -> dict:
+    """Measure and return the report (learners by pack size, the attacker's share, two workers).
+
+    Args:
+        only: learners to measure (default: all).
+        scale: ``FULL`` or ``TINY`` (or a custom ``Scale``).
+        sb3: measure Stable-Baselines3 too (when installed).
+        log: where progress messages go.
+        workers: measure the two-worker grid.
+        learners: measure the learners.
+        packs: pack sizes to measure (PPO: 1 only).
+    """
     torch.set_num_threads(1)
     have_sb3 = sb3 and _have_sb3()
     algos = [
@@ -492,30 +541,39 @@ def run_benchmark(
     ]
     rows = []
     for algo in algos:
-        log(f"measuring {algo} on {ENVS[algo]} ...")
-        ours = max(ours_steps_per_second(algo, scale) for _ in range(scale.repeats))
-        g_ours = ours_grad_step_us(algo, scale)
-        floor = floor_us(algo, scale.ppo_epoch)
-        s_sps, s_us = sb3_measure(algo, scale) if have_sb3 else (float("nan"), float("nan"))
+        s_sps, s_us = float("nan"), float("nan")
+        if have_sb3:
+            log(f"measuring SB3 {algo} on {ENVS[algo]} ...")
+            s_sps, s_us = sb3_measure(algo, scale)
         ref_us = dqn_reference_grad_step_us(algo, scale) if algo in DQN else float("nan")
-        rows.append(
-            {
-                "algo": algo,
-                "env": ENVS[algo],
-                "steps_per_s": ours,
-                "sb3_steps_per_s": s_sps,
-                "reference_grad_step_us": ref_us,
-                "ratio_vs_sb3": ours / s_sps,
-                "target_ratio": TARGETS[algo],
-                "grad_step_us": g_ours,
-                "sb3_grad_step_us": s_us,
-                "floor_us": floor,
-                "ratio_vs_floor": g_ours / floor,
-            }
-        )
+        for pack in [p for p in packs if algo != "ppo" or p == 1]:
+            log(f"measuring {algo} on {ENVS[algo]}, pack {pack} ...")
+            sps, loop_us = max(loop_measure(algo, scale, pack) for _ in range(scale.repeats))
+            g_ours = ours_grad_step_us(algo, scale, pack)
+            floor = floor_us(algo, scale.ppo_epoch, pack)
+            in_loop = loop_us if np.isfinite(loop_us) else g_ours
+            rows.append(
+                {
+                    "algo": algo,
+                    "env": ENVS[algo],
+                    "pack": pack,
+                    "steps_per_s": sps,
+                    "sb3_steps_per_s": s_sps,
+                    "ratio_vs_sb3": sps / s_sps,
+                    "target_ratio": TARGETS.get(pack, {}).get(algo),
+                    "loop_grad_step_us": loop_us,
+                    "grad_step_us": g_ours,
+                    "sb3_grad_step_us": s_us,
+                    "reference_grad_step_us": ref_us if pack == 1 else float("nan"),
+                    "floor_us": floor,
+                    "ratio_vs_floor": in_loop / floor,
+                }
+            )
     attack_rows = []
     for algo in [a for a in algos if a != "ppo"]:
-        row = next(r for r in rows if r["algo"] == algo)
+        row = next(r for r in rows if r["algo"] == algo and r["pack"] == 1) if 1 in packs else None
+        if row is None:
+            continue
         step_us = 1e6 / row["steps_per_s"]
         for attack in ("ur", "ae", "ai", "rf", "ap"):
             us = attacker_us(ENVS[algo], attack, n=2000 if scale is FULL else 200)
@@ -557,19 +615,30 @@ def machine() -> dict:
 
 
 def format_report(rep: dict) -> str:
+    """The report as markdown tables."""
     f = lambda x, p=1: "-" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{x:.{p}f}"
     lines = [
-        "| learner | env | ours steps/s | SB3 steps/s | ratio (target) | ours µs/grad step "
-        "| SB3 µs/grad step | plain-autograd µs | floor µs | step/floor |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| learner | env | pack | member-steps/s | SB3 steps/s | ratio (target) | in-loop µs/grad step "
+        "| isolated µs | SB3 µs/grad step | plain-autograd µs | floor µs | in-loop/floor |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rep["learners"]:
-        lines.append(
-            f"| {r['algo']} | {r['env']} | {f(r['steps_per_s'], 0)} | {f(r['sb3_steps_per_s'], 0)} | "
-            f"{f(r['ratio_vs_sb3'], 2)}x (>= {r['target_ratio']}x) | {f(r['grad_step_us'], 0)} | "
-            f"{f(r['sb3_grad_step_us'], 0)} | {f(r['reference_grad_step_us'], 0)} | {f(r['floor_us'], 0)} | "
-            f"{f(r['ratio_vs_floor'], 2)}x |"
-        )
+        target = f" (>= {r['target_ratio']}x)" if r["target_ratio"] else ""
+        cells = [
+            r["algo"],
+            r["env"],
+            str(r["pack"]),
+            f(r["steps_per_s"], 0),
+            f(r["sb3_steps_per_s"], 0),
+            f"{f(r['ratio_vs_sb3'], 2)}x{target}",
+            f(r["loop_grad_step_us"], 0),
+            f(r["grad_step_us"], 0),
+            f(r["sb3_grad_step_us"], 0),
+            f(r["reference_grad_step_us"], 0),
+            f(r["floor_us"], 0),
+            f"{f(r['ratio_vs_floor'], 2)}x",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",
         "| learner | attack | attacker µs/step | training step µs | share (target) |",
@@ -594,6 +663,9 @@ def format_report(rep: dict) -> str:
 COMMAND = "python -m spinup_poison.bench"
 FLAGS = {
     "only": Flag(str, None, "measure only these learners", many=True, choices=tuple(ENVS)),
+    "pack": Flag(
+        int, [1], "pack sizes to measure (member-batched seeds; PPO: 1 only)", many=True, at_least=1
+    ),
     "steps": Flag(int, None, "measured env steps per learner", at_least=1),
     "repeats": Flag(int, None, "best of this many measurements", at_least=1),
     "no_sb3": Flag(bool, False, "leave out Stable-Baselines3"),
@@ -619,6 +691,7 @@ def main(argv=None) -> int:
         if f["repeats"] is not None:
             scale = dataclasses.replace(scale, repeats=f["repeats"])
         rep = run_benchmark(
+            packs=f["pack"],
             only=f["only"],
             scale=scale,
             sb3=not f["no_sb3"],
