@@ -29,6 +29,9 @@ GRID_FLAGS = {
     "workers": "Run this many grid runs in parallel processes (one torch thread each).",
     "shard": "I/N: run only the runs whose index is I modulo N (cluster array jobs).",
     "dry_run": "List the runs of the grid and exit.",
+    "backend": "local (worker processes on this machine, default) or ray (every pack a Ray task on this "
+    "machine or a cluster; pip install -e '.[ray]'; docs/cluster.md).",
+    "ray_address": "With --backend ray: the cluster to join (auto or HOST:PORT); default: start Ray here.",
     "pack": "Train up to N runs that share their learner options (the seeds of a variant first; attacks may "
     "differ) together in one process, with member-batched networks (docs/packs.md). Default 1.",
 }
@@ -128,6 +131,12 @@ def main_algo(algo: str, argv: list[str]) -> int:
     pack = parse_value(grid.get("pack", ["1"])[0], int, "pack")
     if pack < 1:
         raise ConfigError(f"--pack {pack}: must be >= 1")
+    backend = grid.get("backend", ["local"])[0]
+    if backend not in ("local", "ray"):
+        raise ConfigError(f"--backend {backend}: must be local or ray")
+    ray_address = grid.get("ray_address", [None])[0]
+    if ray_address and backend != "ray":
+        raise ConfigError("--ray_address applies to --backend ray only")
     runs = expand_grid(algo, options, exp_name=exp_name[0], data_dir=data_dir[0], short_names=short)
     if "shard" in grid:
         try:
@@ -156,8 +165,9 @@ def main_algo(algo: str, argv: list[str]) -> int:
         return 0
     root = os.path.dirname(runs[0].output_dir)
     packed = f" in packs of up to {pack}" if pack > 1 else ""
-    print(f"{len(runs)} run(s) of {algo}{packed} on {workers} worker(s) -> {root}", flush=True)
-    results = run_grid(algo, runs, workers=workers, pack=pack)
+    where = "Ray" if backend == "ray" else f"{workers} worker(s)"
+    print(f"{len(runs)} run(s) of {algo}{packed} on {where} -> {root}", flush=True)
+    results = run_grid(algo, runs, workers=workers, pack=pack, backend=backend, ray_address=ray_address)
     table = summarize(runs, results)
     print("\n" + format_table(table), flush=True)
     legend = "\nV = best epoch's mean test return (clean env); "

@@ -32,6 +32,7 @@ from tqdm import tqdm
 from spinup_poison.algos import Callbacks, make_config, train_pack
 from spinup_poison.algos.offpolicy import PACK_MEMBER_OPTIONS
 from spinup_poison.attacks import AttackConfig
+from spinup_poison.cli.ray_backend import run_packs_on_ray
 from spinup_poison.user_config import DEFAULT_DATA_DIR, DEFAULT_SHORTHAND
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import read_json
@@ -161,7 +162,13 @@ def previous_attempt(run: GridRun) -> str:
 
 
 def run_grid(
-    algo: str, runs: list[GridRun], workers: int = 1, progress: bool = True, pack: int = 1
+    algo: str,
+    runs: list[GridRun],
+    workers: int = 1,
+    progress: bool = True,
+    pack: int = 1,
+    backend: str = "local",
+    ray_address: Optional[str] = None,
 ) -> list[Optional[dict]]:
     """Run every run of the grid (``workers`` processes at a time); returns summaries in order.
 
@@ -177,6 +184,8 @@ def run_grid(
         progress: show a progress bar over the runs.
         pack: train up to this many runs that share their learner options together in one process
             (``--pack``; member-batched networks, see docs/packs.md); 1 = every run alone.
+        backend: ``local`` (worker processes here) or ``ray`` (Ray tasks; ``cli.ray_backend``).
+        ray_address: the Ray cluster to join (None: start Ray here).
     """
     results: list[Optional[dict]] = [None] * len(runs)
     todo = []
@@ -222,7 +231,17 @@ def run_grid(
                 failures.append((runs[i], outcome))
             run_done(i)
 
-    if workers <= 1:
+    if backend == "ray":
+        run_packs_on_ray(
+            run_pack,
+            algo,
+            [[runs[i].options for i in m] for m in packs],
+            [max(int(runs[m[0]].options.get("cpu", 1)), 1) for m in packs],
+            bar.write,
+            lambda j, outcomes: collect(packs[j], outcomes),
+            address=ray_address,
+        )
+    elif workers <= 1:
         for members in packs:
             collect(members, run_pack(algo, [runs[i].options for i in members], bar.write))
     else:
