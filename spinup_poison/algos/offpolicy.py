@@ -88,6 +88,24 @@ class ReplayBuffer:
         self.ptr = (i + 1) % self.max_size
         self.size = min(self.size + 1, self.max_size)
 
+    def state(self) -> dict:
+        """Everything that decides the buffer's future: its filled part, write position and sampler."""
+        n = self.size
+        return {
+            "data": {k: getattr(self, k)[:n].clone() for k in ("obs", "obs2", "act", "rew", "done")},
+            "ptr": self.ptr,
+            "size": n,
+            "rng": self.rng.bit_generator.state,
+        }
+
+    def load_state(self, state: dict) -> None:
+        """Restore what ``state`` returned (into a buffer of the same shapes and capacity)."""
+        n = state["size"]
+        for k, v in state["data"].items():
+            getattr(self, k)[:n].copy_(v)
+        self.ptr, self.size = state["ptr"], n
+        self.rng.bit_generator.state = state["rng"]
+
     def sample(self, batch_size: int) -> dict:
         idx = torch.from_numpy(self.rng.integers(0, self.size, size=batch_size))
         return {k: getattr(self, k).index_select(0, idx) for k in ("obs", "obs2", "act", "rew", "done")}

@@ -35,6 +35,11 @@ def atomic_write_json(path: str, obj) -> None:
     )
 
 
+def atomic_write_text(path: str, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (a temporary file, flushed and fsynced, then renamed)."""
+    _atomic(path, lambda f: f.write(text.encode()))
+
+
 def atomic_torch_save(path: str, obj) -> None:
     _atomic(path, lambda f: torch.save(obj, f))
 

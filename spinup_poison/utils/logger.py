@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from spinup_poison.utils import mpi
-from spinup_poison.utils.files import atomic_write_json
+from spinup_poison.utils.files import atomic_write_json, atomic_write_text
 
 # Columns that hold wall-clock time (excluded when comparing runs for determinism).
 TIME_COLUMNS = ("Time", "EpochTime", "TestTime", "StepsPerSecond")
@@ -30,9 +30,14 @@ class EpochLogger:
         output_dir: the run's directory (created if missing).
         verbose: print the epoch table to stdout.
         run_name: a short label for one-line progress messages.
+        keep_rows: resume an existing progress.txt after its first ``keep_rows`` rows (the epochs of
+            a checkpoint; later rows, written after it by a run that was then killed, are dropped);
+            None starts a new file.
     """
 
-    def __init__(self, output_dir: str, verbose: bool = True, run_name: str = ""):
+    def __init__(
+        self, output_dir: str, verbose: bool = True, run_name: str = "", keep_rows: int | None = None
+    ):
         self.output_dir = output_dir
         self.is_writer = mpi.proc_id() == 0
         self.verbose = verbose and self.is_writer
@@ -43,7 +48,20 @@ class EpochLogger:
         self._file = None
         if self.is_writer:
             os.makedirs(output_dir, exist_ok=True)
-            self._file = open(os.path.join(output_dir, "progress.txt"), "w")
+            path = os.path.join(output_dir, "progress.txt")
+            if keep_rows is None:
+                self._file = open(path, "w")
+            else:
+                with open(path) as f:
+                    lines = [ln for ln in f.read().split("\n") if ln.strip()]
+                if len(lines) < keep_rows + 1:
+                    raise RuntimeError(
+                        f"{path} holds {len(lines) - 1} rows, fewer than the checkpoint's {keep_rows}"
+                    )
+                self._header = lines[0].split("\t")
+                # The rows up to the checkpoint (atomically: a kill now loses nothing), then append.
+                atomic_write_text(path, "\n".join(lines[: keep_rows + 1]) + "\n")
+                self._file = open(path, "a")
 
     def save_config(self, config: dict) -> None:
         if self.is_writer:
