@@ -1,7 +1,8 @@
 """DDPG (Lillicrap et al. 2016), with Spinning Up's semantics and defaults.
 
-A deterministic actor mu(s) = act_limit * tanh(MLP(s)) and one critic Q(s, a)
-(``actor_critic.DeterministicAgent`` builds both, their targets and optimizers).
+A deterministic actor mu(s) = act_limit * tanh(MLP(s)) and one critic Q(s, a) per member of a pack
+(``actor_critic.DeterministicAgent`` builds both, their targets and optimizers; every tensor has a
+leading member dimension and each member's loss is its own).
 - Critic: minimise (Q(s, a) - y)^2 with y = r + gamma (1 - d) Q_targ(s', mu_targ(s')), where d is
   1 only on termination (a truncated episode still bootstraps).
 - Actor: maximise Q(s, mu(s)) (the critic's parameters get no gradient from this loss).
@@ -38,36 +39,42 @@ class DDPGConfig(DeterministicConfig):
 
 
 class DDPGAgent(DeterministicAgent):
-    """DDPG's actor, critic, their targets and one gradient step per ``update``.
+    """DDPG's actor, critic, their targets and one gradient step per ``update``, for a pack of
+    M = len(seeds) members.
 
-    Args: as ``ActorCriticAgent`` (cfg, observation_space, action_space, seed).
+    Args: as ``ActorCriticAgent`` (cfg, observation_space, action_space, seeds).
     """
 
     log_keys = (("LossQ", "avg"), ("LossPi", "avg"), ("QVals", "minmax"))
     n_critics = 1
 
     def loss_q(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
-        """The mean squared TD error, and Q(s, a) of shape (1, batch)."""
-        q = self.q(batch["obs"], batch["act"])
-        with torch.no_grad():
-            q_next = self.q_targ(batch["obs2"], self.pi_targ(batch["obs2"]))[0]
-            y = batch["rew"] + self.cfg.gamma * (1.0 - batch["done"]) * q_next
-        return (q - y).pow(2).mean(dim=1).sum(), q
-
-    def update(self, batch, step: int) -> None:
-        """One gradient step: critic, actor, then both targets.
+        """Each member's mean squared TD error, shape (M,), and Q(s, a) of shape (M, 1, batch).
 
         Args:
-            batch: a ``ReplayBuffer.sample`` dict of tensors (obs, act, rew, obs2, done).
+            batch: the pack's batch (see ``update``).
+        """
+        q = self.q(batch["obs"], batch["act"])
+        with torch.no_grad():
+            q_next = self.q_targ(batch["obs2"], self.pi_targ(batch["obs2"]))[:, 0]
+            y = batch["rew"] + self.cfg.gamma * (1.0 - batch["done"]) * q_next
+        return (q - y[:, None]).pow(2).mean(dim=2).sum(dim=1), q
+
+    def update(self, batch, step: int) -> None:
+        """One gradient step for every member: critics, actors, then all targets.
+
+        Args:
+            batch: dict of tensors with a leading member dim: obs (M, B, obs_dim), act (M, B, act_dim),
+                rew (M, B), obs2 (M, B, obs_dim), done (M, B) (1 only on termination).
             step: the global environment step it belongs to (unused: the agent counts its own updates).
         """
         loss_q, q = self.loss_q(batch)
-        gradient_step(self.q_opt, loss_q)
+        gradient_step(self.q_opt, loss_q.sum())  # the sum: each member's gradient is its own
         loss_pi = self.loss_pi(batch)
-        gradient_step(self.pi_opt, loss_pi)
+        gradient_step(self.pi_opt, loss_pi.sum())
         polyak_update(self._targ_params, self._params, self.cfg.polyak)
         self.n_updates += 1
-        self._record(LossQ=loss_q, LossPi=loss_pi, QVals=q[0].mean())
+        self._record(LossQ=loss_q, LossPi=loss_pi, QVals=q[:, 0].mean(dim=1))
 
 
 make_agent, train = entry_points(DDPGAgent)

@@ -1,13 +1,16 @@
 """SAC (Haarnoja et al. 2018), with Spinning Up's semantics and defaults, plus optional automatic alpha.
 
-A tanh-squashed Gaussian actor and twin critics (one batched network, ``EnsembleQ`` with n = 2).
+A tanh-squashed Gaussian actor and twin critics per member of a pack (``PackGaussianActor`` and
+``EnsembleQ`` with n = 2: every tensor has a leading member dimension, each member's loss is its own
+and each member samples from its own torch generator).
 - Critics: both regress to y = r + gamma (1 - d) (min_i Q_targ_i(s', a') - alpha log pi(a'|s')),
   a' ~ pi(.|s') from the current actor, d = 1 only on termination.
 - Actor: minimise alpha log pi(a|s) - min_i Q_i(s, a), a ~ pi(.|s) reparameterised (the critics'
   parameters get no gradient from this loss).
 - ``--alpha auto``: alpha = exp(log_alpha) is learned to keep the policy's entropy near
   ``target_entropy`` (default -dim(A)), minimising -log_alpha (log pi(a|s) + target_entropy)
-  after each actor step (Haarnoja et al. 2018b); otherwise alpha is the fixed number given.
+  after each actor step (Haarnoja et al. 2018b), one log_alpha per member; otherwise alpha is the
+  fixed number given.
 - Every gradient step updates the critics, then the actor (then alpha), then the critic targets
   by Polyak averaging. Exploration samples from pi after ``start_steps`` uniform random steps;
   test episodes use the mean action act_limit * tanh(mu(s)).
@@ -17,7 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 import torch
@@ -27,11 +30,13 @@ from spinup_poison.algos.actor_critic import (
     ActorCriticAgent,
     ActorCriticConfig,
     EnsembleQ,
+    PackGaussianActor,
     SquashedGaussianActor,
     frozen_copy,
     gradient_step,
     make_adam,
     polyak_update,
+    seeded_members,
 )
 from spinup_poison.algos.offpolicy import entry_points
 from spinup_poison.algos.registry import user_function
@@ -66,12 +71,13 @@ def parse_alpha(value) -> Optional[float]:
 
 
 class SACAgent(ActorCriticAgent):
-    """SAC's actor, twin critic and its target (and log alpha); ``update`` is one gradient step.
+    """SAC's actor, twin critic and its target (and log alpha) for a pack of M = len(seeds) members;
+    ``update`` is one gradient step for every member.
 
-    Args: as ``ActorCriticAgent`` (cfg, observation_space, action_space, seed).
+    Args: as ``ActorCriticAgent`` (cfg, observation_space, action_space, seeds).
     """
 
-    def __init__(self, cfg: SACConfig, observation_space, action_space, seed: int):
+    def __init__(self, cfg: SACConfig, observation_space, action_space, seeds: Sequence[int]):
         fixed_alpha = parse_alpha(cfg.alpha)
         self.auto_alpha = fixed_alpha is None
         self.log_keys = (
@@ -81,66 +87,93 @@ class SACAgent(ActorCriticAgent):
             ("Q2Vals", "minmax"),
             ("LogPi", "minmax"),
         ) + ((("Alpha", "avg"), ("LossAlpha", "avg")) if self.auto_alpha else ())
-        super().__init__(cfg, observation_space, action_space, seed)
-        self.pi = SquashedGaussianActor(self.obs_dim, self.act_limit, cfg.hidden_sizes)
-        self.q = EnsembleQ(self.obs_dim, self.act_dim, cfg.hidden_sizes, n=2)
+        super().__init__(cfg, observation_space, action_space, seeds)
+        hid, m = cfg.hidden_sizes, self.n_members
+        members, self.generators = seeded_members(
+            self.seeds,
+            lambda: (
+                SquashedGaussianActor(self.obs_dim, self.act_limit, hid),
+                EnsembleQ(self.obs_dim, self.act_dim, hid, n=2),
+            ),
+        )
+        self.pi = PackGaussianActor(self.obs_dim, self.act_limit, hid, m)
+        self.q = EnsembleQ(self.obs_dim, self.act_dim, hid, n=2, n_members=m, init=False)
+        for k, (pi_k, q_k) in enumerate(members):
+            self.pi.load_member(k, pi_k)
+            self.q.load_member(k, q_k)
+        self._plain_pi = members[0][0]
         self.q_targ = frozen_copy(self.q)
         self.pi_opt = make_adam(self.pi.parameters(), cfg.pi_lr)
         self.q_opt = make_adam(self.q.parameters(), cfg.q_lr)
         self._targ_params, self._params = list(self.q_targ.parameters()), list(self.q.parameters())
+        # alpha: one value per member, shape (M,), float32 like the networks.
         if self.auto_alpha:
             self.target_entropy = (
                 -float(self.act_dim) if cfg.target_entropy is None else float(cfg.target_entropy)
             )
-            self.log_alpha = torch.tensor(math.log(cfg.alpha_init), requires_grad=True)
-            self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)
-            self.alpha = float(cfg.alpha_init)
+            self.log_alpha = torch.full((m,), math.log(cfg.alpha_init), requires_grad=True)
+            self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)  # elementwise: per member
+            self.alpha = torch.full((m,), float(cfg.alpha_init))
         else:
-            self.alpha = fixed_alpha
+            self.alpha = torch.full((m,), fixed_alpha)
 
     # -- acting ------------------------------------------------------------------------------
-    def _deterministic(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.pi(obs, deterministic=True)[0]
+    def _deterministic(self, obs: torch.Tensor, member: Optional[int] = None) -> torch.Tensor:
+        return self.pi(obs, deterministic=True, member=member)[0]
 
     def _explore_action(self, obs: torch.Tensor) -> np.ndarray:
-        return self.pi(obs, with_logp=False)[0].numpy()
+        return self.pi(obs, self.generators, with_logp=False)[0][:, 0].numpy()
 
     # -- losses ------------------------------------------------------------------------------
     def loss_q(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
-        """Sum over the two critics of the mean squared soft TD error, and Q(s, a) of shape (2, batch)."""
+        """Each member's sum over its two critics of the mean squared soft TD error, shape (M,), and
+        Q(s, a) of shape (M, 2, batch).
+
+        Args:
+            batch: the pack's batch (see ``update``).
+        """
         q = self.q(batch["obs"], batch["act"])
+        alpha = self.alpha.to(q.dtype)[:, None]
         with torch.no_grad():
-            a2, logp_a2 = self.pi(batch["obs2"])
-            q_next = self.q_targ(batch["obs2"], a2).min(dim=0).values
-            y = batch["rew"] + self.cfg.gamma * (1.0 - batch["done"]) * (q_next - self.alpha * logp_a2)
-        return (q - y).pow(2).mean(dim=1).sum(), q
+            a2, logp_a2 = self.pi(batch["obs2"], self.generators)
+            q_next = self.q_targ(batch["obs2"], a2).min(dim=1).values
+            y = batch["rew"] + self.cfg.gamma * (1.0 - batch["done"]) * (q_next - alpha * logp_a2)
+        return (q - y[:, None]).pow(2).mean(dim=2).sum(dim=1), q
 
     def loss_pi(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
-        """alpha log pi(a|s) - min_i Q_i(s, a) averaged over the batch, and log pi(a|s)."""
-        a, logp = self.pi(batch["obs"])
-        q_pi = self.q(batch["obs"], a, detach_params=True).min(dim=0).values
-        return (self.alpha * logp - q_pi).mean(), logp
+        """Each member's alpha log pi(a|s) - min_i Q_i(s, a) averaged over its batch, shape (M,),
+        and log pi(a|s) of shape (M, batch).
+
+        Args:
+            batch: the pack's batch (see ``update``).
+        """
+        a, logp = self.pi(batch["obs"], self.generators)
+        q_pi = self.q(batch["obs"], a, detach_params=True).min(dim=1).values
+        return (self.alpha.to(logp.dtype)[:, None] * logp - q_pi).mean(dim=1), logp
 
     # -- one gradient step -------------------------------------------------------------------
     def update(self, batch, step: int) -> None:
-        """One gradient step.
+        """One gradient step for every member: critics, actors (then alphas), then the critic targets.
 
         Args:
-            batch: a ``ReplayBuffer.sample`` dict of tensors (obs, act, rew, obs2, done).
+            batch: dict of tensors with a leading member dim: obs (M, B, obs_dim), act (M, B, act_dim),
+                rew (M, B), obs2 (M, B, obs_dim), done (M, B) (1 only on termination).
             step: the global environment step it belongs to (unused: the agent counts its own updates).
         """
         loss_q, q = self.loss_q(batch)
-        gradient_step(self.q_opt, loss_q)
+        gradient_step(self.q_opt, loss_q.sum())  # the sum: each member's gradient is its own
         loss_pi, logp = self.loss_pi(batch)
-        gradient_step(self.pi_opt, loss_pi)
-        stats = dict(LossQ=loss_q, LossPi=loss_pi, Q1Vals=q[0].mean(), Q2Vals=q[1].mean(), LogPi=logp.mean())
+        gradient_step(self.pi_opt, loss_pi.sum())
+        q_mean, logp = q.detach().mean(dim=2), logp.detach()
+        stats = dict(LossQ=loss_q, LossPi=loss_pi, Q1Vals=q_mean[:, 0], Q2Vals=q_mean[:, 1])
+        stats["LogPi"] = logp.mean(dim=1)
         if self.auto_alpha:
-            loss_alpha = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
-            gradient_step(self.alpha_opt, loss_alpha)
-            self.alpha = float(self.log_alpha.exp())
-            stats.update(Alpha=torch.tensor(self.alpha), LossAlpha=loss_alpha)
+            loss_alpha = -(self.log_alpha[:, None] * (logp + self.target_entropy)).mean(dim=1)
+            gradient_step(self.alpha_opt, loss_alpha.sum())
+            self.alpha = self.log_alpha.detach().exp()
+            stats.update(Alpha=self.alpha, LossAlpha=loss_alpha)
         polyak_update(self._targ_params, self._params, self.cfg.polyak)
-        self._record(**stats)
+        self._record(**stats)  # one conversion to floats per update
 
 
 def check_config(cfg, observation_space, action_space) -> None:
