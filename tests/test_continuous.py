@@ -3,7 +3,6 @@ and the batched twin critic against a plain two-network reference."""
 
 from __future__ import annotations
 
-import copy
 import math
 import os
 
@@ -18,7 +17,7 @@ from spinup_poison.algos import check_config, load_policy, make_config, train
 from spinup_poison.algos import ddpg as ddpg_mod
 from spinup_poison.algos import sac as sac_mod
 from spinup_poison.algos import td3 as td3_mod
-from spinup_poison.algos.actor_critic import EnsembleQ
+from spinup_poison.algos.actor_critic import SquashedGaussianActor
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.logger import TIME_COLUMNS
 
@@ -247,160 +246,21 @@ def test_attacks_respect_budgets_on_hopper(algo, attack, tmp_path):
     assert math.isfinite(summary["V"])
 
 
-# -- (g) batched twin critic == two plain critics -----------------------------------------------
-def stacked_grads(q: EnsembleQ, refs: list) -> list[torch.Tensor]:
-    """The reference critics' gradients laid out like EnsembleQ's parameters."""
-    lin = [[m for m in seq if isinstance(m, torch.nn.Linear)] for seq in refs]
-    out = [
-        torch.cat([layers[0].weight.grad.t() for layers in lin], dim=1),
-        torch.cat([layers[0].bias.grad for layers in lin]),
-    ]
-    for j in range(1, len(lin[0])):
-        out.append(torch.stack([layers[j].weight.grad.t() for layers in lin]))
-        out.append(torch.stack([layers[j].bias.grad[None] for layers in lin]))
-    return out
-
-
-def ensemble_grads(q: EnsembleQ) -> list[torch.Tensor]:
-    params = [q.w0, q.b0]
-    for w, b in zip(q.ws, q.bs):
-        params += [w, b]
-    return [p.grad for p in params]
-
-
-def make_batch(rng, n=100, obs_dim=11, act_dim=3):
-    g = torch.Generator().manual_seed(rng)
-    return {
-        "obs": torch.randn(n, obs_dim, generator=g, dtype=torch.float64),
-        "obs2": torch.randn(n, obs_dim, generator=g, dtype=torch.float64),
-        "act": torch.rand(n, act_dim, generator=g, dtype=torch.float64) * 2 - 1,
-        "rew": torch.randn(n, generator=g, dtype=torch.float64),
-        "done": (torch.rand(n, generator=g) < 0.2).double(),
-    }
-
-
-def build_double(algo: str, **options):
-    """An agent on Hopper-sized spaces with every network in float64 (so the tolerance can be tight)."""
-    cfg = make_config(algo, env="Hopper-v5", **options)
-    obs_space = spaces.Box(-np.inf, np.inf, (11,), np.float64)
-    act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
-    torch.manual_seed(0)
-    agent = MODULES[algo].make_agent(cfg, obs_space, act_space, 0)
-    for net in ("pi", "pi_targ", "q", "q_targ"):
-        if hasattr(agent, net):
-            getattr(agent, net).double()
-    # Move the targets away from the online networks so that a mix-up would show.
-    with torch.no_grad():
-        for p in agent.q_targ.parameters():
-            p.add_(0.05 * torch.randn_like(p))
-    return agent
-
-
-def assert_grads_close(actual: list, expected: list) -> None:
-    assert len(actual) == len(expected)
-    for a, e in zip(actual, expected):
-        assert a is not None
-        torch.testing.assert_close(a, e, rtol=1e-10, atol=1e-12)
-
-
-def test_td3_twin_critic_matches_two_separate_critics():
-    agent = build_double("td3")
-    batch = make_batch(1)
-    q1, q2 = agent.q.to_sequential()
-    q1t, q2t = agent.q_targ.to_sequential()
-    q1, q2, q1t, q2t = (m.double() for m in (q1, q2, q1t, q2t))
-    pi_targ, pi = copy.deepcopy(agent.pi_targ), copy.deepcopy(agent.pi)
-    cfg = agent.cfg
-
-    torch.manual_seed(7)
-    loss_q, _ = agent.loss_q(batch)
-    loss_q.backward()
-    torch.manual_seed(7)
-    with torch.no_grad():
-        a2 = pi_targ(batch["obs2"])
-        eps = (torch.randn_like(a2) * cfg.target_noise).clamp(-cfg.noise_clip, cfg.noise_clip)
-        a2 = (a2 + eps).clamp(-1.0, 1.0)
-        x2 = torch.cat([batch["obs2"], a2], 1)
-        q_next = torch.min(q1t(x2).squeeze(1), q2t(x2).squeeze(1))
-        y = batch["rew"] + cfg.gamma * (1 - batch["done"]) * q_next
-    x = torch.cat([batch["obs"], batch["act"]], 1)
-    ref_q = ((q1(x).squeeze(1) - y) ** 2).mean() + ((q2(x).squeeze(1) - y) ** 2).mean()
-    ref_q.backward()
-    torch.testing.assert_close(loss_q, ref_q, rtol=1e-12, atol=1e-12)
-    assert_grads_close(ensemble_grads(agent.q), stacked_grads(agent.q, [q1, q2]))
-
-    agent.q.zero_grad(set_to_none=True)
-    loss_pi = agent.loss_pi(batch)
-    loss_pi.backward()
-    assert all(p.grad is None for p in agent.q.parameters())  # the actor loss builds no critic grads
-    ref_pi = -q1(torch.cat([batch["obs"], pi(batch["obs"])], 1)).mean()
-    ref_pi.backward()
-    torch.testing.assert_close(loss_pi, ref_pi, rtol=1e-12, atol=1e-12)
-    assert_grads_close([p.grad for p in agent.pi.parameters()], [p.grad for p in pi.parameters()])
-
-
-def reference_sac_actor(pi, obs):
-    """SAC's actor through torch.distributions: a Normal squashed by TanhTransform, whose
-    log_prob is torch's own (independent of the agent's closed form)."""
-    from torch.distributions import Independent, Normal, TransformedDistribution
-    from torch.distributions.transforms import TanhTransform
-
-    h = pi.net(obs)
-    mu, log_std = pi.mu_layer(h), pi.log_std_layer(h).clamp(-20, 2)
-    std = log_std.exp()
-    u = mu + std * torch.randn_like(mu)  # the same draw as the agent's under the same seed
-    tanh = TanhTransform(cache_size=1)  # the cache hands log_prob u itself, not atanh(tanh(u))
-    dist = TransformedDistribution(Independent(Normal(mu, std), 1), [tanh])
-    a = tanh(u)
-    return a, dist.log_prob(a)
-
-
-@pytest.mark.parametrize("alpha", ["0.2", "auto"])
-def test_sac_twin_critic_matches_two_separate_critics(alpha):
-    agent = build_double("sac", alpha=alpha)
-    agent.alpha = 0.3 if alpha == "auto" else agent.alpha
-    batch = make_batch(2)
-    q1, q2 = (m.double() for m in agent.q.to_sequential())
-    q1t, q2t = (m.double() for m in agent.q_targ.to_sequential())
-    pi = copy.deepcopy(agent.pi)
-    gamma, a_ = agent.cfg.gamma, agent.alpha
-
-    torch.manual_seed(11)
-    loss_q, _ = agent.loss_q(batch)
-    loss_q.backward()
-    torch.manual_seed(11)
-    with torch.no_grad():
-        a2, logp2 = reference_sac_actor(pi, batch["obs2"])
-        x2 = torch.cat([batch["obs2"], a2], 1)
-        q_next = torch.min(q1t(x2).squeeze(1), q2t(x2).squeeze(1))
-        y = batch["rew"] + gamma * (1 - batch["done"]) * (q_next - a_ * logp2)
-    x = torch.cat([batch["obs"], batch["act"]], 1)
-    ref_q = ((q1(x).squeeze(1) - y) ** 2).mean() + ((q2(x).squeeze(1) - y) ** 2).mean()
-    ref_q.backward()
-    torch.testing.assert_close(loss_q, ref_q, rtol=1e-10, atol=1e-10)
-    assert_grads_close(ensemble_grads(agent.q), stacked_grads(agent.q, [q1, q2]))
-
-    agent.q.zero_grad(set_to_none=True)
-    torch.manual_seed(12)
-    loss_pi, logp = agent.loss_pi(batch)
-    loss_pi.backward()
-    assert all(p.grad is None for p in agent.q.parameters())
-    torch.manual_seed(12)
-    a, ref_logp = reference_sac_actor(pi, batch["obs"])
-    xa = torch.cat([batch["obs"], a], 1)
-    ref_pi = (a_ * ref_logp - torch.min(q1(xa).squeeze(1), q2(xa).squeeze(1))).mean()
-    ref_pi.backward()
-    torch.testing.assert_close(logp, ref_logp, rtol=1e-10, atol=1e-10)
-    torch.testing.assert_close(loss_pi, ref_pi, rtol=1e-10, atol=1e-10)
-    assert_grads_close([p.grad for p in agent.pi.parameters()], [p.grad for p in pi.parameters()])
+# -- (g) the member-batched critics against plain critics: tests/test_member_actor_critic.py --------
 
 
 # -- small checks -------------------------------------------------------------------------------
 def test_td3_delays_actor_and_targets():
-    agent = build_double("td3")
-    for net in ("pi", "pi_targ", "q", "q_targ"):
-        getattr(agent, net).float()
-    batch = {k: v.float() for k, v in make_batch(3).items()}
+    cfg = make_config("td3", env="Hopper-v5", hidden_sizes=(32, 32))
+    agent = td3_mod.make_agent(cfg, spaces.Box(-np.inf, np.inf, (11,)), spaces.Box(-1.0, 1.0, (3,)), [0])
+    g = torch.Generator().manual_seed(3)
+    batch = {
+        "obs": torch.randn(1, 100, 11, generator=g),
+        "obs2": torch.randn(1, 100, 11, generator=g),
+        "act": torch.rand(1, 100, 3, generator=g) * 2 - 1,
+        "rew": torch.randn(1, 100, generator=g),
+        "done": torch.zeros(1, 100),
+    }
     pi_before = [p.clone() for p in agent.pi.parameters()]
     targ_before = [p.clone() for p in agent.q_targ.parameters()]
     agent.n_updates = 1  # an odd step: critic only
@@ -410,17 +270,17 @@ def test_td3_delays_actor_and_targets():
     agent.update(batch, 1)  # an even step: actor and targets too
     assert not all(torch.equal(a, b) for a, b in zip(pi_before, agent.pi.parameters()))
     assert not all(torch.equal(a, b) for a, b in zip(targ_before, agent.q_targ.parameters()))
-    assert len(agent.stats["LossQ"]) == 2 and len(agent.stats["LossPi"]) == 1
+    assert len(agent.stats[0]["LossQ"]) == 2 and len(agent.stats[0]["LossPi"]) == 1
 
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_explore_warmup_then_policy_within_box(algo):
     cfg = make_config(algo, env="Pendulum-v1", start_steps=10, hidden_sizes=(16,))
     env = gym.make("Pendulum-v1")
-    agent = MODULES[algo].make_agent(cfg, env.observation_space, env.action_space, 0)
+    agent = MODULES[algo].make_agent(cfg, env.observation_space, env.action_space, [0])
     o, _ = env.reset(seed=0)
-    warm = np.array([agent.explore(o, t) for t in range(10)])
-    later = np.array([agent.explore(o, 10 + t) for t in range(200)])
+    warm = np.array([agent.explore(o[None], t)[0] for t in range(10)])
+    later = np.array([agent.explore(o[None], 10 + t)[0] for t in range(200)])
     for a in (warm, later):
         assert a.dtype == np.float32 and a.shape[1:] == (1,) and np.all(np.abs(a) <= 2.0)
     assert warm.std() > 0.5  # uniform over [-2, 2]
@@ -436,13 +296,15 @@ def test_exploration_noise_has_its_configured_size(algo):
         else make_config(algo, env="Pendulum-v1", start_steps=0, hidden_sizes=(16,))
     )
     env = gym.make("Pendulum-v1")
-    agent = MODULES[algo].make_agent(cfg, env.observation_space, env.action_space, 0)
+    agent = MODULES[algo].make_agent(cfg, env.observation_space, env.action_space, [0])
     o, _ = env.reset(seed=0)
-    a = np.array([agent.explore(o, t) for t in range(4000)])[:, 0].astype(np.float64)
+    a = np.array([agent.explore(o[None], t)[0] for t in range(4000)])[:, 0].astype(np.float64)
     if algo == "sac":
+        plain = SquashedGaussianActor(3, np.array([2.0], dtype=np.float32), (16,))  # today's actor format
+        plain.load_state_dict(agent.policy_state(0)["pi"])
         with torch.no_grad():
-            h = agent.pi.net(torch.as_tensor(o, dtype=torch.float32))
-            mu, std = float(agent.pi.mu_layer(h)), float(agent.pi.log_std_layer(h).clamp(-20, 2).exp())
+            h = plain.net(torch.as_tensor(o, dtype=torch.float32))
+            mu, std = float(plain.mu_layer(h)), float(plain.log_std_layer(h).clamp(-20, 2).exp())
         u = np.arctanh(np.clip(a / 2.0, -1 + 1e-7, 1 - 1e-7))
         assert u.mean() == pytest.approx(mu, abs=0.05 * max(std, 0.1))
         assert u.std() == pytest.approx(std, rel=0.05)

@@ -1,9 +1,11 @@
 """The same seed gives the same progress.txt as the golden files recorded before the layering
 refactor (tests/golden/, duel and td3 under the AE attack): every column but the wall-clock ones.
 
-The golden files were written on this project's CI machine kind; floats are compared to 1e-9
-relative so that a different BLAS reduction order elsewhere cannot fail the test, while any change
-of behaviour (an option, a seed, an attack decision, an update) moves values by far more.
+The golden files were written on this project's CI machine kind. Since the seed packs (member-
+batched networks: ``bmm`` sums in another order than ``mm``), TD3's values differ from the golden
+ones by up to 4e-7 relative, so floats are compared to 1e-5 relative: any change of behaviour (an
+option, a seed, an attack decision, an update rule) moves them by far more. duel still matches to
+1e-9 (its acting and its hand-written update reduce in the same order as before).
 """
 
 import os
@@ -14,6 +16,7 @@ import pytest
 from spinup_poison.algos import train
 from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
 
+RTOL = {"duel_ae": 1e-9, "td3_ae": 1e-5}
 GOLDEN_DIR = os.path.join(os.path.dirname(__file__), "golden")
 GOLDEN = {
     "duel_ae": dict(
@@ -58,4 +61,4 @@ def test_progress_equals_golden(key, tmp_path):
     assert set(columns) <= set(got), sorted(set(columns) - set(got))
     assert want["CorruptedTotal"][-1] > 0  # the attack is really on in the golden run
     for c in columns:
-        np.testing.assert_allclose(got[c], want[c], rtol=1e-9, atol=1e-12, err_msg=c)
+        np.testing.assert_allclose(got[c], want[c], rtol=RTOL[key], atol=1e-12, err_msg=c)

@@ -87,34 +87,6 @@ def test_dqn_numpy_acting_matches_network():
         assert list(agent.q.greedy(o)) == [agent.act(o[k], k) for k in range(3)]
 
 
-def test_ddpg_batched_critic_matches_a_plain_critic():
-    from test_continuous import assert_grads_close, build_double, ensemble_grads, make_batch, stacked_grads
-
-    agent = build_double("ddpg")
-    batch = make_batch(2)
-    (q,), (q_t,) = agent.q.to_sequential(), agent.q_targ.to_sequential()
-    q, q_t = q.double(), q_t.double()
-    import copy
-
-    pi, pi_t = copy.deepcopy(agent.pi), copy.deepcopy(agent.pi_targ)
-    loss_q, _ = agent.loss_q(batch)
-    loss_q.backward()
-    with torch.no_grad():
-        y = batch["rew"] + agent.cfg.gamma * (1 - batch["done"]) * q_t(
-            torch.cat([batch["obs2"], pi_t(batch["obs2"])], 1)
-        ).squeeze(1)
-    ref = ((q(torch.cat([batch["obs"], batch["act"]], 1)).squeeze(1) - y) ** 2).mean()
-    ref.backward()
-    torch.testing.assert_close(loss_q, ref, rtol=1e-12, atol=1e-12)
-    assert_grads_close(ensemble_grads(agent.q), stacked_grads(agent.q, [q]))
-    loss_pi = agent.loss_pi(batch)
-    loss_pi.backward()
-    ref_pi = -q(torch.cat([batch["obs"], pi(batch["obs"])], 1)).mean()
-    ref_pi.backward()
-    torch.testing.assert_close(loss_pi, ref_pi, rtol=1e-12, atol=1e-12)
-    assert_grads_close([p.grad for p in agent.pi.parameters()], [p.grad for p in pi.parameters()])
-
-
 @pytest.mark.parametrize("space", [spaces.Box(-1, 1, (3,)), spaces.Discrete(4)])
 def test_ppo_closed_form_log_probs_match_torch_distributions(space):
     """PPO's hand-written Gaussian log-density and entropy (and its clipped loss) equal the

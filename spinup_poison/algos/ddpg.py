@@ -24,7 +24,7 @@ from spinup_poison.algos.actor_critic import (
     gradient_step,
     polyak_update,
 )
-from spinup_poison.algos.offpolicy import entry_points
+from spinup_poison.algos.offpolicy import check_pack, entry_points
 from spinup_poison.algos.registry import user_function
 from spinup_poison.utils.config import opt
 

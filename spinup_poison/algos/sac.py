@@ -38,7 +38,7 @@ from spinup_poison.algos.actor_critic import (
     polyak_update,
     seeded_members,
 )
-from spinup_poison.algos.offpolicy import entry_points
+from spinup_poison.algos.offpolicy import check_pack, entry_points
 from spinup_poison.algos.registry import user_function
 from spinup_poison.utils.config import ConfigError, opt
 

@@ -27,7 +27,7 @@ from spinup_poison.algos.actor_critic import (
     member_normal,
     polyak_update,
 )
-from spinup_poison.algos.offpolicy import entry_points
+from spinup_poison.algos.offpolicy import check_pack, entry_points
 from spinup_poison.algos.registry import user_function
 from spinup_poison.utils.config import opt
 
