@@ -28,7 +28,7 @@ from spinup_poison.algos.offpolicy import check_pack, entry_points
 from spinup_poison.algos.registry import user_function
 from spinup_poison.utils.config import opt
 
-__all__ = ["DDPGConfig", "DDPGAgent", "check_config", "make_agent", "train", "ddpg"]
+__all__ = ["DDPGConfig", "DDPGAgent", "check_config", "check_pack", "make_agent", "train", "ddpg"]
 
 
 @dataclass

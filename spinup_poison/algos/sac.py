@@ -183,6 +183,7 @@ def check_config(cfg, observation_space, action_space) -> None:
 
 
 make_agent, train = entry_points(SACAgent)
+__all__ = ["SACConfig", "SACAgent", "check_config", "check_pack", "make_agent", "train", "sac", "parse_alpha"]
 
 
 sac = user_function("sac", SACConfig, "Train SAC under a reward-poisoning attack; returns the run's summary.")

@@ -31,7 +31,7 @@ from spinup_poison.algos.offpolicy import check_pack, entry_points
 from spinup_poison.algos.registry import user_function
 from spinup_poison.utils.config import opt
 
-__all__ = ["TD3Config", "TD3Agent", "check_config", "make_agent", "train", "td3"]
+__all__ = ["TD3Config", "TD3Agent", "check_config", "check_pack", "make_agent", "train", "td3"]
 
 
 @dataclass
