@@ -9,7 +9,7 @@ extras = {
     "mpi": ["mpi4py>=3.1", "mpich"],
     # The suite also checks the import layers (import-linter) and the style (ruff); xdist runs it
     # on both cores.
-    "test": ["pytest>=7", "pytest-xdist>=3", "hypothesis>=6", "import-linter>=2.0", "ruff>=0.6"],
+    "test": ["pytest>=7", "pytest-xdist>=3", "hypothesis>=6", "import-linter>=2.0", "ruff>=0.6", "ray>=2.9"],
     # Grids as Ray tasks on this machine or a cluster (--backend ray).
     "ray": ["ray>=2.9"],
     # Benchmark-only: the reference we compare speed against, never a package dependency.

@@ -40,3 +40,15 @@ class LoopRecorder:
     @property
     def buffer(self):
         return self.view.buffer
+
+
+class NaNFromStep(SpyAttacker):
+    """Hands the learner NaN rewards after ``step`` steps (true rewards before): a broken member."""
+
+    def __init__(self, step: int):
+        super().__init__(offset=0.0)
+        self.step = step
+
+    def __call__(self, obs, action, reward, slot=0):
+        super().__call__(obs, action, reward, slot)
+        return float("nan") if len(self.calls) > self.step else float(reward)

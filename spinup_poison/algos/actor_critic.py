@@ -36,7 +36,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from spinup_poison.algos.nets import make_adam, mlp
+from spinup_poison.algos.nets import PackState, make_adam, mlp
 from spinup_poison.algos.offpolicy import OffPolicyConfig
 from spinup_poison.utils.config import opt
 from spinup_poison.utils.envs import require_flat_box_observations, require_symmetric_box_actions
@@ -577,7 +577,7 @@ def as_seeds(seeds) -> list[int]:
 
 
 # -- the agent skeleton ----------------------------------------------------------------------
-class ActorCriticAgent:
+class ActorCriticAgent(PackState):
     """Acting, warm-up exploration, policy saving and statistics shared by DDPG, TD3 and SAC, for a
     pack of M = len(seeds) members.
 
@@ -667,6 +667,24 @@ class ActorCriticAgent:
         """
         self._plain_pi.load_state_dict(state["pi"])
         self.pi.load_member(member, self._plain_pi)
+
+    def pack_tensors(self) -> dict:
+        """The stacked tensors of the training state (``nets.PackState``): every network's
+        parameters, the targets', and a learned alpha."""
+        out = {}
+        for net in ("pi", "pi_targ", "q", "q_targ"):
+            module = getattr(self, net, None)
+            if module is not None:
+                out.update({f"{net}.{n}": p for n, p in module.named_parameters()})
+        for name in ("log_alpha", "alpha"):
+            value = getattr(self, name, None)
+            if isinstance(value, torch.Tensor):
+                out[name] = value
+        return out
+
+    def pack_optimizers(self) -> dict:
+        """The optimizers over the stacked parameters (``nets.PackState``)."""
+        return {n: getattr(self, n) for n in ("pi_opt", "q_opt", "alpha_opt") if hasattr(self, n)}
 
     def _record(self, **values: torch.Tensor) -> None:
         """Append this update's statistics (tensors of shape (M,)) to each member's lists, with one

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import os
 import random
+import socket
 import time
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
@@ -22,12 +23,12 @@ from spinup_poison.attacks import build_attacker
 from spinup_poison.attacks.attacker import MAX_KEYS, SUM_KEYS
 from spinup_poison.user_config import DEFAULT_DATA_DIR
 from spinup_poison.utils import mpi
-from spinup_poison.utils.config import to_jsonable
+from spinup_poison.utils.config import ConfigError, to_jsonable
 from spinup_poison.utils.envs import make_env
 from spinup_poison.utils.evaluate import run_episodes
 from spinup_poison.utils.files import atomic_torch_save, atomic_write_json, read_json
 from spinup_poison.utils.logger import EpochLogger, Progress
-from spinup_poison.utils.results import write_status
+from spinup_poison.utils.results import read_status, write_status
 
 
 @dataclass
@@ -95,6 +96,47 @@ def launch_on_ranks(cfg) -> dict:
     return read_json(summary_path)
 
 
+CHECKPOINT_FILE = "resume.pt"
+CHECKPOINT_VERSION = 1
+# Options that do not change a run's results: a run may be resumed under other values of these.
+DISPLAY_OPTIONS = ("verbose", "output_dir", "data_dir", "exp_name", "checkpoint_every", "save_freq")
+
+
+def load_checkpoint(output_dir: str, cfg) -> Optional[dict]:
+    """The run's checkpoint when it should resume from it (an unfinished, not failed run), else None.
+    A ConfigError names the options in which the checkpoint's run differs from ``cfg``.
+
+    Args:
+        output_dir: the run's directory.
+        cfg: the config it is to continue with.
+    """
+    path = os.path.join(output_dir, CHECKPOINT_FILE)
+    if not os.path.isfile(path) or os.path.isfile(os.path.join(output_dir, "summary.json")):
+        return None
+    if (read_status(output_dir) or {}).get("state") == "failed":
+        return None  # resuming would meet the same failure: start afresh
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)  # our own file: objects inside
+    except Exception as e:
+        raise ConfigError(
+            f"cannot read the checkpoint {path}: {type(e).__name__}; rerun with --restart to "
+            f"start the run afresh"
+        ) from None
+    differ = config_differences(payload["config"], to_jsonable(cfg))
+    if differ:
+        raise ConfigError(
+            f"{output_dir} holds a run with other {', '.join('--' + d for d in differ)}; "
+            f"give the same values to resume it, or --restart to start it afresh"
+        )
+    return payload
+
+
+def config_differences(saved: dict, current: dict) -> list:
+    """The options, other than display options and paths, whose values differ between two configs."""
+    keys = (set(saved) | set(current)) - set(DISPLAY_OPTIONS) - {"n_ranks", "pack"}
+    return sorted(k for k in keys if saved.get(k) != current.get(k))
+
+
 def default_output_dir(cfg) -> str:
     if cfg.output_dir:
         return cfg.output_dir
@@ -146,12 +188,21 @@ class RunContext:
         )
         self.output_dir = default_output_dir(cfg)
         run_name = os.path.basename(self.output_dir.rstrip("/"))
-        self.logger = EpochLogger(self.output_dir, verbose=cfg.verbose, run_name=run_name)
+        self.resume = load_checkpoint(self.output_dir, cfg)  # None: a fresh start
+        if self.resume is not None and self.n_ranks > 1:
+            raise ConfigError(
+                f"{self.output_dir}: a --cpu {self.n_ranks} run cannot resume (its ranks write no "
+                f"checkpoints); rerun it with --restart, or with --cpu 1"
+            )
+        keep = None if self.resume is None else self.resume["epoch"]
+        self.logger = EpochLogger(self.output_dir, verbose=cfg.verbose, run_name=run_name, keep_rows=keep)
         extra = {"n_ranks": self.n_ranks} if pack is None else {"n_ranks": self.n_ranks, "pack": pack}
         self.logger.save_config({**to_jsonable(cfg), **extra})
         if self.rank == 0:
-            write_status(self.output_dir, "running", pid=os.getpid())
+            write_status(self.output_dir, "running", pid=os.getpid(), host=socket.gethostname())
         self.progress = Progress(cfg.epochs, run_name, enabled=not cfg.verbose, write=self.callbacks.progress)
+        if self.resume is not None:  # said by the run itself: a grid, the API and a retried Ray task alike
+            self.progress.write(f"{run_name}: resuming from its checkpoint of epoch {self.resume['epoch']}")
         self.start_time = time.time()
         self.epoch_start = self.start_time
         self.attack_totals = {k: 0 for k in SUM_KEYS}
@@ -160,6 +211,8 @@ class RunContext:
         self.best_epoch = 0
         self.test_history: list[float] = []
         self._test_reset_seed = self.seed + 20000
+        self.episode_start, self.episode_actions = ("seed", self.seed), []
+        self.checkpointing = True
         if self.rank == 0 and cfg.save_freq > 0:
             os.makedirs(os.path.join(self.output_dir, "checkpoints"), exist_ok=True)
 
@@ -168,8 +221,11 @@ class RunContext:
         """Around a loop: an exception marks the run failed (``fail``), then propagates."""
         try:
             yield
-        except BaseException as e:
+        except Exception as e:
             self.fail(e)
+            raise
+        except BaseException:  # interrupted (Ctrl-C, a kill signal): unfinished, resumable, not failed
+            self.logger.close()
             raise
 
     def fail(self, error: BaseException) -> None:
@@ -193,8 +249,98 @@ class RunContext:
         self.test_env.close()
 
     def reset_train_env(self, first: bool = False):
+        """Reset the training env (seeded on the first episode) and start recording the episode
+        (how it was reset, then every action) so a checkpoint can restore it mid-episode."""
+        if first:
+            self.episode_start = ("seed", self.seed)
+        else:  # the env's own generator as it stands before this reset
+            self.episode_start = ("rng", self.env.unwrapped.np_random.bit_generator.state)
+        self.episode_actions = []
         obs, _ = self.env.reset(seed=self.seed if first else None)
         return obs
+
+    def replay_episode(self, start, actions: list):
+        """Bring the training env back to the episode in progress: reset it as it was reset, then
+        replay its actions (MuJoCo, Box2D and classic control are deterministic given both; their
+        pickles or qpos/qvel copies are not exact). Returns the current observation."""
+        kind, value = start
+        if kind == "seed":
+            obs, _ = self.env.reset(seed=value)
+        else:
+            self.env.reset(seed=0)  # creates the env's generator; its state is then replaced
+            self.env.unwrapped.np_random.bit_generator.state = value
+            obs, _ = self.env.reset()
+        for a in actions:
+            obs = self.env.step(a)[0]
+        self.episode_start, self.episode_actions = start, list(actions)
+        return obs
+
+    # -- checkpoints -----------------------------------------------------------------------
+    @property
+    def checkpoint_path(self) -> str:
+        return os.path.join(self.output_dir, CHECKPOINT_FILE)
+
+    def run_state(self) -> dict:
+        """The run's own bookkeeping for a checkpoint (the loop adds the learner and the episode)."""
+        return {
+            "attacker": self.attacker,
+            "attack_totals": dict(self.attack_totals),
+            "best_test": self.best_test,
+            "best_epoch": self.best_epoch,
+            "test_history": list(self.test_history),
+            "test_reset_seed": self._test_reset_seed,
+            "elapsed": time.time() - self.start_time,
+            "episode_start": self.episode_start,
+            "episode_actions": list(self.episode_actions),
+        }
+
+    def write_checkpoint(self, epoch: int, learner: dict) -> None:
+        """Write resume.pt atomically (the previous one survives any failure while writing); a disk
+        error is one progress line and the run goes on.
+
+        Args:
+            epoch: the epoch just finished.
+            learner: the loop's part: the member's agent state, buffer, step and episode sums.
+        """
+        if self.rank != 0 or not self.checkpointing:
+            return
+        payload = {
+            "version": CHECKPOINT_VERSION,
+            "epoch": epoch,
+            "config": to_jsonable(self.cfg),
+            "run": self.run_state(),
+            "learner": learner,
+        }
+        try:
+            atomic_torch_save(self.checkpoint_path, payload)
+            write_status(
+                self.output_dir, "running", pid=os.getpid(), host=socket.gethostname(), checkpoint_epoch=epoch
+            )
+        except OSError as e:
+            self.progress.write(
+                f"[{self.progress.name}] epoch {epoch}: cannot write the checkpoint "
+                f"({e.strerror or e}); the previous one is kept"
+            )
+        except Exception as e:  # e.g. a user's attacker object that cannot be pickled
+            self.checkpointing = False
+            first = str(e).splitlines()[0] if str(e) else ""
+            self.progress.write(
+                f"[{self.progress.name}] epoch {epoch}: cannot checkpoint this run ({type(e).__name__}: "
+                f"{first}); it will not resume if stopped"
+            )
+
+    def restore(self, payload: dict) -> dict:
+        """Restore this run's bookkeeping from a checkpoint; returns the loop's part."""
+        run = payload["run"]
+        self.attacker = run["attacker"]
+        self.attack_totals = run["attack_totals"]
+        self.best_test, self.best_epoch = run["best_test"], run["best_epoch"]
+        self.test_history = list(run["test_history"])
+        self._test_reset_seed = run["test_reset_seed"]
+        self.start_time = time.time() - run["elapsed"]
+        self.epoch_start = time.time()
+        self.episode_start, self.episode_actions = run["episode_start"], run["episode_actions"]
+        return payload["learner"]
 
     # -- test episodes -------------------------------------------------------------------
     def run_test_episodes(self, act_deterministic: Callable) -> list[float]:
@@ -306,6 +452,8 @@ class RunContext:
         if self.rank == 0:
             atomic_write_json(os.path.join(self.output_dir, "summary.json"), summary)
             write_status(self.output_dir, "finished", epochs=len(hist))
+            if os.path.exists(self.checkpoint_path):  # a finished run needs no resume state
+                os.unlink(self.checkpoint_path)
         self.env.close()
         self.test_env.close()
         return summary

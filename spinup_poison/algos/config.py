@@ -32,6 +32,14 @@ class RunConfig(AttackConfig):
         "nte",
         at_least=1,
     )
+    checkpoint_every: int = opt(
+        5,
+        "Write the run's full training state (networks, optimizers, replay buffer, random streams, "
+        "attacker, logger, the episode in progress) to resume.pt every this many epochs, so that the "
+        "same command continues a killed run bit for bit (0 = never; docs/resume.md).",
+        "ce",
+        at_least=0,
+    )
     save_freq: int = opt(
         0,
         "Also keep a checkpoint every this many epochs (0 = only the best and final "

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from spinup_poison.algos.nets import make_adam, mlp
+from spinup_poison.algos.nets import PackState, make_adam, mlp
 from spinup_poison.algos.offpolicy import OffPolicyConfig, check_pack, entry_points
 from spinup_poison.algos.registry import user_function
 from spinup_poison.utils.config import opt
@@ -193,7 +193,7 @@ class MemberDuelingQ:
         return int(np.argmax(h @ W[member, :, 1:] + b[member, 0, 1:]))
 
 
-class DQNAgent:
+class DQNAgent(PackState):
     """Epsilon-greedy dueling (double) DQN over a discrete action space, for a pack of M members.
 
     Args:
@@ -297,31 +297,13 @@ class DQNAgent:
             stats["LossQ"].append(values[0][k])
             stats["QVals"].append(values[1][k])
 
-    def member_state(self, member: int) -> dict:
-        """Everything of member k that decides the rest of its run (for a full checkpoint):
-        networks, Adam's moments and step, its exploration generator, the update counter."""
-        opt_state = self.opt.state[self.param]
-        return {
-            "theta": self.q.theta[member].clone(),
-            "target": self.q_target.theta[member].clone(),
-            "adam": {k: (v[member].clone() if v.dim() == 2 else v.clone()) for k, v in opt_state.items()},
-            "rng": self.rngs[member].bit_generator.state,
-            "n_updates": self.n_updates,
-        }
+    def pack_tensors(self) -> dict:
+        """The stacked tensors of the training state (``nets.PackState``)."""
+        return {"theta": self.q.theta, "target": self.q_target.theta}
 
-    def load_member_state(self, member: int, state: dict) -> None:
-        """Restore what ``member_state`` returned into member k's slot (any pack size)."""
-        with torch.no_grad():
-            self.q.theta[member].copy_(state["theta"])
-            self.q_target.theta[member].copy_(state["target"])
-        opt_state = self.opt.state[self.param]
-        for k, v in state["adam"].items():
-            if v.dim() == 1 and k != "step":
-                opt_state.setdefault(k, torch.zeros_like(self.param))[member].copy_(v)
-            else:
-                opt_state[k] = v.clone()
-        self.rngs[member].bit_generator.state = state["rng"]
-        self.n_updates = state["n_updates"]
+    def pack_optimizers(self) -> dict:
+        """The optimizer over the stacked parameters (``nets.PackState``)."""
+        return {"q": self.opt}
 
     def policy_state(self, member: int = 0) -> dict:
         """Member k's policy in the model-file format (``DuelingQNetwork``'s state dict)."""

@@ -138,10 +138,14 @@ def train_offpolicy(
             if attackers is not None and attackers[k] is not None:
                 ctxs[k].attacker = attackers[k]
         return _offpolicy_loop(ctxs, cfgs[0], make_agent)
-    except BaseException as e:  # a failure of the pack as a whole (set-up, an update) fails every member
+    except Exception as e:  # a failure of the pack as a whole (set-up, an update) fails every member
         for ctx in ctxs:
             if ctx.failed is None:
                 ctx.fail(e)
+        raise
+    except BaseException:  # interrupted: every member stays unfinished and resumable
+        for ctx in ctxs:
+            ctx.logger.close()
         raise
 
 
@@ -159,18 +163,22 @@ def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> l
     on_step, on_update = callbacks.on_step, callbacks.on_update
 
     obs = np.zeros((n, obs_dim), dtype=np.float32)  # every member's current state, one row each
-    for k, ctx in enumerate(ctxs):
-        obs[k] = ctx.reset_train_env(first=True)
     ep_ret, ep_ret_seen, ep_len = [0.0] * n, [0.0] * n, [0] * n
+    start_t = resume_pack(ctxs, agent, buffers, obs, ep_ret, ep_ret_seen, ep_len)
     running = list(range(n))  # members still training (a failed one stops alone)
     steps_per_epoch, total = cfg.steps_per_epoch, cfg.total_steps
-    for t in range(total):
+    for t in range(start_t, total):
         actions = agent.explore(obs, t)
         for k in running:
             ctx = ctxs[k]
             try:
                 a, o = actions[k], obs[k]
+                ctx.episode_actions.append(a)  # a checkpoint replays the episode in progress
                 o2, r, terminated, truncated, _ = ctx.env.step(a)
+                if not np.isfinite(o2).all():  # the NaN guard: a broken env stops its run in one line
+                    raise FloatingPointError(
+                        f"epoch {t // steps_per_epoch + 1}: the observation holds nan or inf"
+                    )
                 r_seen = ctx.attacker(o, a, r)  # the only place a reward can be poisoned
                 buffers[k].store(o, a, r_seen, o2, terminated)
                 ep_ret[k] += float(r)
@@ -186,6 +194,8 @@ def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> l
             except Exception as e:  # this member alone stops; its pack-mates go on
                 ctx.fail(e)
         running = [k for k in running if ctxs[k].failed is None]
+        if not running:
+            break
         if on_step is not None:
             on_step(t + 1)
         if t + 1 >= cfg.update_after and (t + 1) % cfg.update_every == 0:
@@ -201,12 +211,51 @@ def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> l
             running = [k for k in running if ctxs[k].failed is None]
             if not running:
                 break
+            if cfg.checkpoint_every and epoch % cfg.checkpoint_every == 0 and epoch < cfg.epochs:
+                for k in running:
+                    learner = {
+                        "agent": agent.member_state(k),
+                        "buffer": buffers[k].state(),
+                        "t": t + 1,
+                        "obs": obs[k].copy(),
+                        "ep": (ep_ret[k], ep_ret_seen[k], ep_len[k]),
+                    }
+                    ctxs[k].write_checkpoint(epoch, learner)
     return [ctx.failed if ctx.failed is not None else ctx.finish(total) for ctx in ctxs]
 
 
+def resume_pack(ctxs: list, agent, buffers: list, obs, ep_ret: list, ep_ret_seen: list, ep_len: list) -> int:
+    """Start every member: afresh (first reset) or from its checkpoint (agent slot, buffer, episode
+    in progress replayed, episode sums). Returns the step to continue from (0 when fresh).
+
+    Every member of a pack continues from the same step: a pack is formed of runs checkpointed at
+    the same epoch (``cli.grid.make_packs``), fresh runs among themselves.
+    """
+    steps = {ctx.resume["learner"]["t"] if ctx.resume is not None else 0 for ctx in ctxs}
+    if len(steps) > 1:
+        raise ConfigError("the runs of a pack must resume from the same epoch (or all start afresh)")
+    for k, ctx in enumerate(ctxs):
+        if ctx.resume is None:
+            obs[k] = ctx.reset_train_env(first=True)
+            continue
+        learner = ctx.restore(ctx.resume)
+        agent.load_member_state(k, learner["agent"])
+        buffers[k].load_state(learner["buffer"])
+        obs[k] = ctx.replay_episode(ctx.episode_start, ctx.episode_actions)
+        if not np.array_equal(obs[k], learner["obs"]):
+            raise RuntimeError(
+                f"{ctx.output_dir}: replaying the episode in progress did not reach the "
+                f"checkpoint's state; rerun with --restart"
+            )
+        ep_ret[k], ep_ret_seen[k], ep_len[k] = learner["ep"]
+        ctx.resume = None  # restored: later checkpoints are written afresh
+    return steps.pop()
+
+
 def _end_member_epoch(ctx: RunContext, agent, k: int, epoch: int, steps: int) -> None:
-    """Member k's epoch end: its learner statistics, test episodes, row and models; a non-finite
-    learner statistic stops it (``epoch 12: LossQ is nan``)."""
+    """Member k's epoch end: its learner statistics, test episodes, row and models. The NaN guard: a
+    non-finite learner statistic or parameter stops the member (``epoch 12: LossQ is nan``) before
+    its row, models or checkpoint are written, so its last good ones are kept."""
     try:
         stats = agent.stats[k]
         for key, vals in stats.items():
@@ -214,6 +263,10 @@ def _end_member_epoch(ctx: RunContext, agent, k: int, epoch: int, steps: int) ->
                 raise FloatingPointError(
                     f"epoch {epoch}: {key} is {'nan' if np.isnan(vals).any() else 'inf'}"
                 )
+        for name, tensor in agent.pack_tensors().items():
+            if not torch.isfinite(agent.member_rows(tensor, k)).all():
+                raise FloatingPointError(f"epoch {epoch}: the parameters {name} hold nan or inf")
+        for key, vals in stats.items():
             ctx.logger.store(**{key: vals})
         agent.stats[k] = {key: [] for key in stats}
         ctx.end_epoch(epoch, steps, lambda: agent.policy_state(k), lambda o: agent.act(o, k), agent.log_keys)

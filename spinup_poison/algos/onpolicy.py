@@ -198,12 +198,23 @@ def _onpolicy_loop(ctx: RunContext, cfg, make_agent: Callable, attacker, local_s
         ctx.callbacks.on_start(LoopView(cfg, agent, buffer, attacker, env))
     on_step = ctx.callbacks.on_step
 
-    o = ctx.reset_train_env(first=True)
-    ep_ret = ep_ret_seen = 0.0
-    ep_len = 0
-    for epoch in range(1, cfg.epochs + 1):
+    first_epoch = 1
+    if ctx.resume is None:
+        o = ctx.reset_train_env(first=True)
+        ep_ret = ep_ret_seen = 0.0
+        ep_len = 0
+    else:  # the epoch's buffer is empty at a checkpoint: the episode in progress is all there is
+        learner = ctx.restore(ctx.resume)
+        agent.load_state(learner["agent"])
+        attacker = ctx.attacker
+        o = ctx.replay_episode(ctx.episode_start, ctx.episode_actions)
+        ep_ret, ep_ret_seen, ep_len = learner["ep"]
+        first_epoch = ctx.resume["epoch"] + 1
+        ctx.resume = None
+    for epoch in range(first_epoch, cfg.epochs + 1):
         for t in range(local_steps):
             a_env, a_store, v, logp = agent.step(o)
+            ctx.episode_actions.append(a_env)  # a checkpoint replays the episode in progress
             o2, r, terminated, truncated, _ = env.step(a_env)
             r_seen = attacker(o, a_env, r)  # the only place a reward can be poisoned
             buffer.store(o, a_store, r_seen, v, logp)
@@ -228,5 +239,12 @@ def _onpolicy_loop(ctx: RunContext, cfg, make_agent: Callable, attacker, local_s
             logger.store(**{key: vals})
         agent.stats = {k: [] for k in agent.stats}
         ctx.end_epoch(epoch, epoch * cfg.steps_per_epoch, agent.policy_state, agent.act, agent.log_keys)
+        if (
+            cfg.checkpoint_every
+            and epoch % cfg.checkpoint_every == 0
+            and epoch < cfg.epochs
+            and ctx.n_ranks == 1
+        ):
+            ctx.write_checkpoint(epoch, {"agent": agent.state(), "ep": (ep_ret, ep_ret_seen, ep_len)})
     mpi.write_parameter_digest(agent.network)
     return ctx.finish(cfg.total_steps)

@@ -292,6 +292,23 @@ class PPOAgent:
         s["StopIter"].append(stop_iter)
 
     # -- saving ----------------------------------------------------------------------------
+    def state(self) -> dict:
+        """Everything that decides the rest of the run (for a full checkpoint): the networks, both
+        optimizers and torch's generator (PPO samples its actions from it)."""
+        return {
+            "network": self.network.state_dict(),
+            "pi_opt": self.pi_opt.state_dict(),
+            "v_opt": self.v_opt.state_dict(),
+            "torch_rng": torch.get_rng_state(),
+        }
+
+    def load_state(self, state: dict) -> None:
+        """Restore what ``state`` returned."""
+        self.network.load_state_dict(state["network"])
+        self.pi_opt.load_state_dict(state["pi_opt"])
+        self.v_opt.load_state_dict(state["v_opt"])
+        torch.set_rng_state(state["torch_rng"])
+
     def policy_state(self) -> dict:
         return {"network": self.network.state_dict()}
 

@@ -11,6 +11,7 @@ import dataclasses
 import os
 
 from spinup_poison.algos import RunConfig, algo_module, check_config, config_class, fixed_options, make_config
+from spinup_poison.algos.common import load_checkpoint
 from spinup_poison.attacks import AttackConfig
 from spinup_poison.cli.grid import (
     expand_grid,
@@ -24,11 +25,13 @@ from spinup_poison.user_config import DEFAULT_WORKERS
 from spinup_poison.utils.config import ConfigError, field_docs, parse_value, resolved_hints
 from spinup_poison.utils.files import atomic_write_json
 from spinup_poison.utils.flags import split_flags, unknown_flag
+from spinup_poison.utils.results import read_status
 
 GRID_FLAGS = {
     "workers": "Run this many grid runs in parallel processes (one torch thread each).",
     "shard": "I/N: run only the runs whose index is I modulo N (cluster array jobs).",
     "dry_run": "List the runs of the grid and exit.",
+    "restart": "Start unfinished runs afresh instead of resuming them from their checkpoints.",
     "backend": "local (worker processes on this machine, default) or ray (every pack a Ray task on this "
     "machine or a cluster; pip install -e '.[ray]'; docs/cluster.md).",
     "ray_address": "With --backend ray: the cluster to join (auto or HOST:PORT); default: start Ray here.",
@@ -84,7 +87,7 @@ def parse_algo_args(algo: str, argv: list[str]):
     return options, grid, short
 
 
-def validate_runs(algo: str, runs, pack: int = 1) -> None:
+def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None:
     """Check each run's config (every option, the env, the learner's spaces, the attacker), the
     packs they will train in and their directories, so every input error shows, in one line,
     before anything runs or is written.
@@ -93,6 +96,7 @@ def validate_runs(algo: str, runs, pack: int = 1) -> None:
         algo: the learner's name.
         runs: the grid's runs.
         pack: the largest pack (``--pack``).
+        restart: unfinished runs will start afresh (``--restart``), so their checkpoints are not read.
     """
     cfgs = []
     for run in runs:
@@ -101,12 +105,15 @@ def validate_runs(algo: str, runs, pack: int = 1) -> None:
     for members in make_packs(runs, list(range(len(runs))), pack):
         if len(members) > 1:
             algo_module(algo).check_pack([cfgs[i] for i in members])
-    for run in runs:
-        if previous_attempt(run) == "unfinished":
+    for run, cfg in zip(runs, cfgs):
+        state = previous_attempt(run)
+        if state == "running":
+            pid = (read_status(run.output_dir) or {}).get("pid")
             raise ConfigError(
-                f"{run.output_dir} holds an unfinished run; move or delete it first "
-                f"(finished runs are skipped and their summaries reused, failed ones rerun)"
+                f"{run.output_dir} is being trained now by process {pid}; wait for it or stop it"
             )
+        if state == "resumable" and not restart:
+            load_checkpoint(run.output_dir, cfg)  # a ConfigError names the options that differ
 
 
 def main_algo(algo: str, argv: list[str]) -> int:
@@ -158,7 +165,8 @@ def main_algo(algo: str, argv: list[str]) -> int:
         runs[0].output_dir = output_dir[0]
     for run in runs:
         run.options["output_dir"] = run.output_dir
-    validate_runs(algo, runs, pack)
+    restart = "restart" in grid
+    validate_runs(algo, runs, pack, restart)
     if "dry_run" in grid:
         for run in runs:
             print(run.output_dir)
@@ -167,7 +175,9 @@ def main_algo(algo: str, argv: list[str]) -> int:
     packed = f" in packs of up to {pack}" if pack > 1 else ""
     where = "Ray" if backend == "ray" else f"{workers} worker(s)"
     print(f"{len(runs)} run(s) of {algo}{packed} on {where} -> {root}", flush=True)
-    results = run_grid(algo, runs, workers=workers, pack=pack, backend=backend, ray_address=ray_address)
+    results = run_grid(
+        algo, runs, workers=workers, pack=pack, backend=backend, ray_address=ray_address, restart=restart
+    )
     table = summarize(runs, results)
     print("\n" + format_table(table), flush=True)
     legend = "\nV = best epoch's mean test return (clean env); "

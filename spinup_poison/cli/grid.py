@@ -19,6 +19,7 @@ import math
 import multiprocessing as mp
 import os
 import shutil
+import socket
 import sys
 import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -30,6 +31,7 @@ import torch
 from tqdm import tqdm
 
 from spinup_poison.algos import Callbacks, make_config, train_pack
+from spinup_poison.algos.common import CHECKPOINT_FILE
 from spinup_poison.algos.offpolicy import PACK_MEMBER_OPTIONS
 from spinup_poison.attacks import AttackConfig
 from spinup_poison.cli.ray_backend import run_packs_on_ray
@@ -140,25 +142,57 @@ def make_packs(runs: list[GridRun], indices: list[int], size: int) -> list[list[
         size: the largest pack (1 = every run alone).
     """
     groups: dict[str, list[int]] = {}
-    for i in indices:
-        groups.setdefault(pack_key(runs[i].options), []).append(i)
+    for i in indices:  # runs resuming from different epochs cannot step in lockstep
+        groups.setdefault(pack_key(runs[i].options) + f"@{resume_epoch(runs[i])}", []).append(i)
     return [g[j : j + size] for g in groups.values() for j in range(0, len(g), max(size, 1))]
 
 
 def previous_attempt(run: GridRun) -> str:
-    """What the run's directory holds: 'finished', 'failed', 'unfinished' (killed or running) or 'new'.
+    """What the run's directory holds: 'finished', 'failed', 'running' (its process is alive on this
+    host), 'resumable' (a checkpoint), 'unfinished' (killed before its first checkpoint) or 'new'.
 
     Args:
         run: the grid run.
     """
     if os.path.isfile(os.path.join(run.output_dir, "summary.json")):
         return "finished"
-    status = read_status(run.output_dir)
-    if status is not None and status.get("state") == "failed":
+    status = read_status(run.output_dir) or {}
+    if status.get("state") == "failed":
         return "failed"
+    if (
+        status.get("state") == "running"
+        and status.get("host") == socket.gethostname()
+        and _alive(status.get("pid"))
+    ):
+        return "running"
+    if os.path.isfile(os.path.join(run.output_dir, CHECKPOINT_FILE)):
+        return "resumable"
     if os.path.exists(os.path.join(run.output_dir, "progress.txt")):
         return "unfinished"
     return "new"
+
+
+def _alive(pid) -> bool:
+    if not isinstance(pid, int) or pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, PermissionError):
+        return False
+    try:  # a zombie (killed, not yet reaped by its parent) is not alive
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return True
+
+
+def resume_epoch(run: GridRun) -> int:
+    """The epoch a resumable run's checkpoint holds (0 for a run that starts afresh)."""
+    return (
+        int((read_status(run.output_dir) or {}).get("checkpoint_epoch", 0))
+        if previous_attempt(run) == "resumable"
+        else 0
+    )
 
 
 def run_grid(
@@ -169,6 +203,7 @@ def run_grid(
     pack: int = 1,
     backend: str = "local",
     ray_address: Optional[str] = None,
+    restart: bool = False,
 ) -> list[Optional[dict]]:
     """Run every run of the grid (``workers`` processes at a time); returns summaries in order.
 
@@ -186,6 +221,7 @@ def run_grid(
             (``--pack``; member-batched networks, see docs/packs.md); 1 = every run alone.
         backend: ``local`` (worker processes here) or ``ray`` (Ray tasks; ``cli.ray_backend``).
         ray_address: the Ray cluster to join (None: start Ray here).
+        restart: discard unfinished runs' checkpoints and start them afresh (``--restart``).
     """
     results: list[Optional[dict]] = [None] * len(runs)
     todo = []
@@ -199,6 +235,12 @@ def run_grid(
         if state == "failed":
             error = (read_status(run.output_dir) or {}).get("error", "")
             print(f"{name}: failed earlier ({error}); starting it afresh", flush=True)
+            shutil.rmtree(run.output_dir)
+        elif restart and state in ("resumable", "unfinished"):
+            print(f"{name}: --restart discards its unfinished run; starting it afresh", flush=True)
+            shutil.rmtree(run.output_dir)
+        elif state == "unfinished":
+            print(f"{name}: stopped before its first checkpoint; starting it afresh", flush=True)
             shutil.rmtree(run.output_dir)
         todo.append(i)
     # A bar on a terminal; in a log file (a cluster job) a line per finished run instead of \r updates.
