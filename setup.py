@@ -7,8 +7,8 @@ extras = {
     "box2d": ["gymnasium[box2d]>=1.0"],
     # mpich from PyPI gives mpiexec and libmpi, so no system MPI is needed.
     "mpi": ["mpi4py>=3.1", "mpich"],
-    # The suite also checks the import layers (import-linter) and the style (ruff); xdist runs it
-    # on both cores.
+    # The suite also checks the import layers (import-linter) and the style (ruff), runs a grid on
+    # a local Ray (loopback only) and runs on both cores (xdist).
     "test": ["pytest>=7", "pytest-xdist>=3", "hypothesis>=6", "import-linter>=2.0", "ruff>=0.6", "ray>=2.9"],
     # Grids as Ray tasks on this machine or a cluster (--backend ray).
     "ray": ["ray>=2.9"],

@@ -33,7 +33,7 @@ class RunConfig(AttackConfig):
         at_least=1,
     )
     checkpoint_every: int = opt(
-        5,
+        2,
         "Write the run's full training state (networks, optimizers, replay buffer, random streams, "
         "attacker, logger, the episode in progress) to resume.pt every this many epochs, so that the "
         "same command continues a killed run bit for bit (0 = never; docs/resume.md).",
