@@ -35,6 +35,7 @@ import numpy as np
 import torch
 
 from spinup_poison.algos import Callbacks, algo_module, make_config, train, train_pack
+from spinup_poison.algos.common import RunContext
 from spinup_poison.algos.dqn import DuelingQNetwork
 from spinup_poison.algos.offpolicy import ReplayBuffer, sample_pack
 from spinup_poison.algos.onpolicy import GAEBuffer
@@ -488,6 +489,43 @@ def attacker_us(env_id: str, attack: str, n: int = 2000) -> float:
     return (time.perf_counter() - t0) / n * 1e6
 
 
+# -- checkpoints ------------------------------------------------------------------------------
+def checkpoint_cost(log=print) -> list[dict]:
+    """Seconds to write the largest checkpoint of a paper-length run (its buffer full) for TD3 on
+    Hopper-v5 (600k transitions) and duel on CartPole-v1 (80k), best of three (docs/resume.md)."""
+    rows = []
+    for algo, env_id in (("td3", "Hopper-v5"), ("duel", "CartPole-v1")):
+        with tempfile.TemporaryDirectory() as d:
+            cfg = make_config(algo, env=env_id, output_dir=d, verbose=False, preset="paper")
+            ctx = RunContext(cfg)
+            agent = algo_module(algo).make_agent(cfg, ctx.obs_space, ctx.act_space, [0])
+            buf = ReplayBuffer(
+                int(np.prod(ctx.obs_space.shape)), ctx.act_space, min(cfg.replay_size, cfg.total_steps)
+            )
+            buf.size = buf.max_size
+            learner = {
+                "agent": agent.member_state(0),
+                "buffer": buf.state(),
+                "t": 0,
+                "obs": None,
+                "ep": (0, 0, 0),
+            }
+            times = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                ctx.write_checkpoint(1, learner)
+                times.append(time.perf_counter() - t0)
+            mb = os.path.getsize(ctx.checkpoint_path) / 1e6
+        rows.append(
+            {"algo": algo, "env": env_id, "transitions": buf.max_size, "mb": mb, "seconds": min(times)}
+        )
+        log(
+            f"{algo} {env_id}: a checkpoint with {buf.max_size} transitions is {mb:.1f} MB, "
+            f"written in {min(times):.3f} s"
+        )
+    return rows
+
+
 # -- two workers against one -----------------------------------------------------------------
 def worker_scaling(scale: Scale) -> tuple[float, float]:
     """Wall seconds of a two-variant grid on one worker and on two."""
@@ -673,6 +711,7 @@ FLAGS = {
     "out": Flag(str, None, "also write the report as JSON here"),
     "skip_workers": Flag(bool, False, "leave out the two-worker grid"),
     "workers_only": Flag(bool, False, "measure only the two-worker grid"),
+    "checkpoint_cost": Flag(bool, False, "measure only what writing a full checkpoint costs"),
 }
 
 
@@ -685,6 +724,9 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         _, f = parse_command(argv, FLAGS, COMMAND)
+        if f["checkpoint_cost"]:
+            checkpoint_cost()
+            return 0
         scale = TINY if f["tiny"] else FULL
         if f["steps"] is not None:
             scale = dataclasses.replace(scale, steps=f["steps"])
