@@ -23,9 +23,26 @@ from spinup_poison.algos import available_algos
 from spinup_poison.cli import medium, plot, test_policy
 from spinup_poison.cli.algo import main_algo
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.flags import HelpRequested
+from spinup_poison.utils.flags import exit_status
 
 COMMANDS = {"plot": plot.main, "test_policy": test_policy.main, "medium": medium.main}
+
+
+def dispatch(argv: list[str]) -> int:
+    """Run the command ``argv`` names (raises ConfigError or HelpRequested for the caller to report)."""
+    if not argv or argv[0] in ("-h", "--help"):
+        print(__doc__)
+        print(f"Learners: {', '.join(available_algos())}. Commands: {', '.join(COMMANDS)}.")
+        return 0
+    cmd, rest = argv[0], argv[1:]
+    if cmd in COMMANDS:
+        return COMMANDS[cmd](rest)
+    if cmd not in available_algos():
+        valid = available_algos() + list(COMMANDS)
+        close = difflib.get_close_matches(cmd, valid, n=2)
+        hint = f" (did you mean {', '.join(close)}?)" if close else ""
+        raise ConfigError(f"unknown algorithm {cmd!r}{hint}; valid: {', '.join(valid)}")
+    return main_algo(cmd, rest)
 
 
 def main(argv=None) -> int:
@@ -36,27 +53,12 @@ def main(argv=None) -> int:
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        if not argv or argv[0] in ("-h", "--help"):
-            print(__doc__)
-            print(f"Learners: {', '.join(available_algos())}. Commands: {', '.join(COMMANDS)}.")
-            return 0
-        cmd, rest = argv[0], argv[1:]
-        if cmd in COMMANDS:
-            return COMMANDS[cmd](rest)
-        if cmd not in available_algos():
-            valid = available_algos() + list(COMMANDS)
-            close = difflib.get_close_matches(cmd, valid, n=2)
-            hint = f" (did you mean {', '.join(close)}?)" if close else ""
-            raise ConfigError(f"unknown algorithm {cmd!r}{hint}; valid: {', '.join(valid)}")
-        return main_algo(cmd, rest)
-    except HelpRequested as h:
-        print(h)
-        return 0
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return exit_status(lambda: dispatch(argv))
     except KeyboardInterrupt:
-        print("interrupted: finished epochs are in each run's progress.txt", file=sys.stderr)
+        print(
+            "interrupted: run the same command again to resume the unfinished runs from their checkpoints",
+            file=sys.stderr,
+        )
         return 130
 
 

@@ -219,51 +219,29 @@ def _interrupt_after(epoch):
     return Callbacks(on_epoch=on_epoch)
 
 
-def test_resume_refuses_other_options_but_not_display_ones(tmp_path, capsys):
-    out = tmp_path / "r"
+def interrupted_run(out) -> list:
+    """A duel run (FAST) interrupted in its second epoch (its checkpoint: epoch 1), and the CLI
+    flags of the same run."""
     with pytest.raises(KeyboardInterrupt):
         train("duel", output_dir=str(out), callbacks=_interrupt_after(2), **FAST)
-    base = [
-        "duel",
-        "--env",
-        "CartPole-v1",
-        "--epochs",
-        "3",
-        "--steps_per_epoch",
-        "200",
-        "--num_test_episodes",
-        "1",
-        "--output_dir",
-        str(out),
-    ]
-    assert main(base + ["--lr", "0.001"]) == 2
+    cli = "duel --env CartPole-v1 --epochs 3 --steps_per_epoch 200 --num_test_episodes 1 --checkpoint_every 1"
+    return cli.split() + ["--output_dir", str(out)]
+
+
+def test_resume_refuses_other_options_but_not_display_ones(tmp_path, capsys):
+    out = tmp_path / "r"
+    argv = interrupted_run(out)
+    assert main(argv + ["--lr", "0.001"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "holds a run with other --lr; give the same values to resume it" in err
-    assert main(base + ["--verbose", "false", "--checkpoint_every", "2"]) == 0  # display options do not count
+    assert main(argv + ["--verbose", "false", "--save_freq", "1"]) == 0  # display options do not count
     assert "resuming from its checkpoint of epoch 1" in capsys.readouterr().out  # epoch 2 was interrupted
     assert rows(out) == 3
 
 
 def test_restart_discards_the_checkpoint(tmp_path, capsys):
     out = tmp_path / "r"
-    with pytest.raises(KeyboardInterrupt):
-        train("duel", output_dir=str(out), callbacks=_interrupt_after(2), **FAST)
-    base = [
-        "duel",
-        "--env",
-        "CartPole-v1",
-        "--epochs",
-        "3",
-        "--steps_per_epoch",
-        "200",
-        "--num_test_episodes",
-        "1",
-        "--output_dir",
-        str(out),
-        "--checkpoint_every",
-        "1",
-    ]
-    assert main(base + ["--restart"]) == 0
+    assert main(interrupted_run(out) + ["--restart"]) == 0
     assert "--restart discards its unfinished run; starting it afresh" in capsys.readouterr().out
     assert json.load(open(out / "summary.json"))["epochs"] == 3
 

@@ -18,8 +18,7 @@ import torch
 from gymnasium import spaces
 
 from spinup_poison.attacks import AttackConfig, build_attacker
-from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.flags import Flag, HelpRequested, parse_command
+from spinup_poison.utils.flags import Flag, exit_status, parse_command
 
 TARGET_US = 50.0  # the most an attacker decision may cost per env step (far below any learner's step)
 
@@ -140,14 +139,12 @@ def main(argv=None) -> int:
         argv: the flags (default: ``sys.argv[1:]``).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
-    try:
-        _, opts = parse_command(argv, FLAGS, "python -m spinup_poison.cli.attacker_bench")
-    except HelpRequested as h:
-        print(h)
-        return 0
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    return exit_status(
+        lambda: _report(parse_command(argv, FLAGS, "python -m spinup_poison.cli.attacker_bench")[1])
+    )
+
+
+def _report(opts: dict) -> int:
     rows = bench_rows(**opts)
     print(f"attacker decision time, one thread, 2x256 pi_dagger, target <= {TARGET_US:g} us per env step")
     print(format_rows(rows))

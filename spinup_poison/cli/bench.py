@@ -42,10 +42,9 @@ from spinup_poison.algos.onpolicy import GAEBuffer
 from spinup_poison.attacks import AttackConfig, build_attacker
 from spinup_poison.attacks.presets import preset_values
 from spinup_poison.cli.grid import expand_grid, run_grid
-from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.envs import make_env
 from spinup_poison.utils.files import atomic_write_json
-from spinup_poison.utils.flags import Flag, HelpRequested, parse_command
+from spinup_poison.utils.flags import Flag, exit_status, parse_command
 from spinup_poison.utils.logger import read_progress
 
 OFF_POLICY = ("td3", "sac", "ddpg")
@@ -642,6 +641,12 @@ def _have_sb3() -> bool:
         return False
 
 
+def flushing_denormals() -> bool:
+    """Whether this process flushes denormal floats to zero (torch has no getter: a denormal
+    product tells)."""
+    return float(torch.tensor([1e-39]) * torch.tensor([1.0])) == 0.0
+
+
 def machine() -> dict:
     return {
         "cpu": platform.processor() or platform.machine(),
@@ -649,6 +654,7 @@ def machine() -> dict:
         "python": platform.python_version(),
         "torch": torch.__version__,
         "threads": torch.get_num_threads(),
+        "flush_denormal": flushing_denormals(),
     }
 
 
@@ -712,6 +718,7 @@ FLAGS = {
     "skip_workers": Flag(bool, False, "leave out the two-worker grid"),
     "workers_only": Flag(bool, False, "measure only the two-worker grid"),
     "checkpoint_cost": Flag(bool, False, "measure only what writing a full checkpoint costs"),
+    "flush_denormal": Flag(bool, False, "flush denormal floats to zero in this process (ours and SB3 alike)"),
 }
 
 
@@ -722,32 +729,30 @@ def main(argv=None) -> int:
         argv: the flags in ``FLAGS`` (default: ``sys.argv[1:]``).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
-    try:
-        _, f = parse_command(argv, FLAGS, COMMAND)
-        if f["checkpoint_cost"]:
-            checkpoint_cost()
-            return 0
-        scale = TINY if f["tiny"] else FULL
-        if f["steps"] is not None:
-            scale = dataclasses.replace(scale, steps=f["steps"])
-        if f["repeats"] is not None:
-            scale = dataclasses.replace(scale, repeats=f["repeats"])
-        rep = run_benchmark(
-            packs=f["pack"],
-            only=f["only"],
-            scale=scale,
-            sb3=not f["no_sb3"],
-            log=lambda m: print(m, flush=True),
-            workers=not f["skip_workers"],
-            learners=not f["workers_only"],
-        )
-    except HelpRequested as h:
+    if "--help" in argv or "-h" in argv:
         print(__doc__)
-        print(h)
+    return exit_status(lambda: _bench(parse_command(argv, FLAGS, COMMAND)[1]))
+
+
+def _bench(f: dict) -> int:
+    torch.set_flush_denormal(f["flush_denormal"])  # process-wide: both sides of every ratio
+    if f["checkpoint_cost"]:
+        checkpoint_cost()
         return 0
-    except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    scale = TINY if f["tiny"] else FULL
+    if f["steps"] is not None:
+        scale = dataclasses.replace(scale, steps=f["steps"])
+    if f["repeats"] is not None:
+        scale = dataclasses.replace(scale, repeats=f["repeats"])
+    rep = run_benchmark(
+        packs=f["pack"],
+        only=f["only"],
+        scale=scale,
+        sb3=not f["no_sb3"],
+        log=lambda m: print(m, flush=True),
+        workers=not f["skip_workers"],
+        learners=not f["workers_only"],
+    )
     print(format_report(rep))
     if f["out"]:
         atomic_write_json(f["out"], rep)

@@ -10,6 +10,7 @@ mean", values are parsed by the flag's type, never evaluated, and every mistake 
 from __future__ import annotations
 
 import difflib
+import sys
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -148,3 +149,20 @@ def usage(command: str, flags: dict[str, Flag], positional: str = "") -> str:
     for k, f in flags.items():
         lines.append(f"  --{k} (default {f.default!r}): {f.help}")
     return "\n".join(lines)
+
+
+def exit_status(body) -> int:
+    """Run a command's ``body()`` and turn what users may cause into an exit status: ``--help``
+    prints the usage (0), a ``ConfigError`` prints one ``error: ...`` line to stderr (2).
+
+    Args:
+        body: the command, returning its exit status.
+    """
+    try:
+        return body()
+    except HelpRequested as h:
+        print(h)
+        return 0
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
