@@ -165,6 +165,7 @@ class RunContext:
         self, cfg, n_slots: int = 1, callbacks: Optional[Callbacks] = None, pack: Optional[dict] = None
     ):
         torch.set_num_threads(1)
+        torch.set_flush_denormal(bool(cfg.flush_denormal))  # process-wide: see the option's help
         self.callbacks = callbacks or Callbacks()
         self.cfg = cfg
         self.failed: Optional[BaseException] = None

@@ -55,6 +55,13 @@ class RunConfig(AttackConfig):
         "", "Exact output directory of this run (set by the grid; overrides the naming).", "out"
     )
     verbose: bool = opt(True, "Print the epoch table to stdout.", "v")
+    flush_denormal: bool = opt(
+        True,
+        "Flush denormal floats to zero in the training process (a process-wide torch setting). On this "
+        "project's CPUs denormals in gradients and optimizer state made TD3's in-loop gradient step 1.5x "
+        "slower (docs/benchmarks.md); flushing changes results only where values fall below 1e-38.",
+        "fd",
+    )
 
     @property
     def total_steps(self) -> int:

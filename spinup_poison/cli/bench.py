@@ -82,7 +82,10 @@ TINY = Scale(steps=100, warmup=100, ppo_epoch=200, grad_steps=10, repeats=1)
 def paper_options(algo: str, scale: Scale) -> dict:
     """The paper's settings with a short warm-up: one epoch of ``warmup + steps`` env steps (PPO: two
     epochs of ``ppo_epoch``); random actions and no updates during the warm-up."""
-    opts = dict(env=ENVS[algo], verbose=False, num_test_episodes=1, seed=0)
+    # The process's denormal setting (``--flush_denormal``) is every run's too: SB3 and ours alike.
+    opts = dict(
+        env=ENVS[algo], verbose=False, num_test_episodes=1, seed=0, flush_denormal=flushing_denormals()
+    )
     if algo == "ppo":
         return {**opts, "epochs": 2, "steps_per_epoch": scale.ppo_epoch}
     opts.update(epochs=1, steps_per_epoch=scale.warmup + scale.steps)
@@ -718,7 +721,9 @@ FLAGS = {
     "skip_workers": Flag(bool, False, "leave out the two-worker grid"),
     "workers_only": Flag(bool, False, "measure only the two-worker grid"),
     "checkpoint_cost": Flag(bool, False, "measure only what writing a full checkpoint costs"),
-    "flush_denormal": Flag(bool, False, "flush denormal floats to zero in this process (ours and SB3 alike)"),
+    "flush_denormal": Flag(
+        bool, True, "flush denormal floats to zero (ours and SB3 alike; our runs' default); false keeps them"
+    ),
 }
 
 
