@@ -154,13 +154,30 @@ def test_grid_runs_prints_table_and_resumes(tmp_path, capsys):
     assert os.path.getmtime(tmp_path / "t" / "t_atk-ae_s0" / "progress.txt") == mtime
 
 
-def test_unfinished_run_is_not_overwritten(tmp_path, capsys):
+def test_run_killed_before_its_first_checkpoint_starts_afresh(tmp_path, capsys):
     run = tmp_path / "u" / "u_s0"
     run.mkdir(parents=True)
-    (run / "progress.txt").write_text("Epoch\n1\n")
-    assert main(["duel", *FAST, "--exp_name", "u", "--data_dir", str(tmp_path)]) == 2
-    assert "holds an unfinished run" in capsys.readouterr().err
-    assert (run / "progress.txt").read_text() == "Epoch\n1\n"
+    (run / "progress.txt").write_text("Epoch\n1\n")  # a run killed in its first epochs: no resume.pt
+    assert main(["duel", *FAST, "--exp_name", "u", "--data_dir", str(tmp_path)]) == 0
+    assert "u_s0: stopped before its first checkpoint; starting it afresh" in capsys.readouterr().out
+    assert (run / "summary.json").exists() and (run / "progress.txt").read_text().startswith("Epoch\tTotal")
+
+
+def test_flush_denormal_is_restored_after_a_run(tmp_path):
+    from spinup_poison.algos import train
+    from spinup_poison.algos.nets import flushing_denormals
+
+    assert not flushing_denormals()
+    train(
+        "duel",
+        output_dir=str(tmp_path / "r"),
+        env="CartPole-v1",
+        epochs=1,
+        steps_per_epoch=100,
+        num_test_episodes=1,
+        verbose=False,
+    )
+    assert not flushing_denormals()  # the run flushed them; the caller's setting came back
 
 
 def test_dry_run_and_shard(tmp_path, capsys):

@@ -37,6 +37,12 @@ def make_adam(params, lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, foreach=True)
 
 
+def flushing_denormals() -> bool:
+    """Whether this process flushes denormal floats to zero (torch has no getter: a denormal
+    product tells)."""
+    return float(torch.tensor([1e-39]) * torch.tensor([1.0])) == 0.0
+
+
 class PackState:
     """Member k's slice of a pack agent's training state, for full checkpoints (a mixin).
 

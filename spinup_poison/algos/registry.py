@@ -12,8 +12,11 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable, Optional
 
+import torch
+
 from spinup_poison.algos.common import Callbacks
 from spinup_poison.algos.names import algo_module, config_class, fixed_options
+from spinup_poison.algos.nets import flushing_denormals
 from spinup_poison.algos.policies import load_target
 from spinup_poison.attacks import build_attacker
 from spinup_poison.attacks.presets import preset_values
@@ -110,7 +113,11 @@ def train_pack(cfgs: list, attackers: Optional[list] = None, callbacks: Optional
     module = algo_module(cfgs[0].algo)
     if len(cfgs) > 1:
         module.check_pack(cfgs)
-    return module.train(cfgs, attackers=attackers, callbacks=callbacks)
+    previous = flushing_denormals()  # runs set it process-wide (--flush_denormal); the caller's comes back
+    try:
+        return module.train(cfgs, attackers=attackers, callbacks=callbacks)
+    finally:
+        torch.set_flush_denormal(previous)
 
 
 def user_function(name: str, config_cls, summary: str) -> Callable:

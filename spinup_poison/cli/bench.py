@@ -37,6 +37,7 @@ import torch
 from spinup_poison.algos import Callbacks, algo_module, make_config, train, train_pack
 from spinup_poison.algos.common import RunContext
 from spinup_poison.algos.dqn import DuelingQNetwork
+from spinup_poison.algos.nets import flushing_denormals
 from spinup_poison.algos.offpolicy import ReplayBuffer, sample_pack
 from spinup_poison.algos.onpolicy import GAEBuffer
 from spinup_poison.attacks import AttackConfig, build_attacker
@@ -642,12 +643,6 @@ def _have_sb3() -> bool:
         return True
     except ImportError:
         return False
-
-
-def flushing_denormals() -> bool:
-    """Whether this process flushes denormal floats to zero (torch has no getter: a denormal
-    product tells)."""
-    return float(torch.tensor([1e-39]) * torch.tensor([1.0])) == 0.0
 
 
 def machine() -> dict:
