@@ -1,10 +1,11 @@
 """The learners: their configs, the two interaction loops, saving and loading policies.
 
-``train(name, **options)`` is the one entry point the CLI, the grid and users share. Each learner
-module (dqn, ddpg, td3, sac, ppo) provides a config dataclass, ``check_config(cfg,
-observation_space, action_space)``, ``make_agent(cfg, observation_space, action_space, seed)`` and
-``train(cfg, attacker=None, callbacks=None)``, which runs the loop of its family
-(``offpolicy.train_offpolicy`` or ``onpolicy.train_onpolicy``).
+``train(name, **options)`` (one run) and ``train_pack(cfgs)`` (several runs in lockstep, a "seed
+pack") are the entry points the CLI, the grid and users share. Each learner module (dqn, ddpg,
+td3, sac, ppo) provides a config dataclass, ``check_config(cfg, observation_space, action_space)``,
+``check_pack(cfgs)``, ``make_agent(cfg, observation_space, action_space, seeds)`` and
+``train(cfgs, attackers=None, callbacks=None)``, which runs the loop of its family
+(``offpolicy.train_offpolicy`` for packs, ``onpolicy.train_onpolicy`` for one run).
 """
 
 from spinup_poison.algos.common import Callbacks, LoopView

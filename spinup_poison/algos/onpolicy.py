@@ -167,7 +167,7 @@ def train_onpolicy(cfg, make_agent: Callable, attacker=None, callbacks: Optional
 
     Args:
         cfg: the learner's config (an ``OnPolicyConfig`` subclass with an ``algo`` field).
-        make_agent: ``make_agent(cfg, observation_space, action_space, seed)`` -> agent.
+        make_agent: ``make_agent(cfg, observation_space, action_space, seeds)`` -> agent (one seed).
         attacker: use this attacker object instead of building one from ``cfg`` (a hook for
             researchers' own attackers and for tests). Under MPI each rank needs its own.
         callbacks: optional observers of the loop (``Callbacks``); ``on_start`` sees the GAE buffer.
