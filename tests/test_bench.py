@@ -26,6 +26,9 @@ def test_bench_tiny_end_to_end(tmp_path, capsys):
         == 0
     )
     text = capsys.readouterr().out
+    from spinup_poison.algos.nets import flushing_denormals
+
+    assert not flushing_denormals()  # the bench flushed denormals while it measured, then restored them
     assert "| duel | CartPole-v1 | 1 |" in text and "| td3 | Hopper-v5 | 2 |" in text and "speedup" in text
     rep = json.load(open(out))
     assert set(rep) == {"machine", "learners", "attacker", "workers"}

@@ -735,7 +735,15 @@ def main(argv=None) -> int:
 
 
 def _bench(f: dict) -> int:
+    previous = flushing_denormals()
     torch.set_flush_denormal(f["flush_denormal"])  # process-wide: both sides of every ratio
+    try:
+        return _measure(f)
+    finally:
+        torch.set_flush_denormal(previous)
+
+
+def _measure(f: dict) -> int:
     if f["checkpoint_cost"]:
         checkpoint_cost()
         return 0
