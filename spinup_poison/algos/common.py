@@ -124,11 +124,34 @@ def load_checkpoint(output_dir: str, cfg) -> Optional[dict]:
         ) from None
     differ = config_differences(payload["config"], to_jsonable(cfg))
     if differ:
-        raise ConfigError(
-            f"{output_dir} holds a run with other {', '.join('--' + d for d in differ)}; "
-            f"give the same values to resume it, or --restart to start it afresh"
-        )
+        raise ConfigError(resume_mismatch(output_dir, differ))
     return payload
+
+
+def check_resume_options(output_dir: str, cfg) -> None:
+    """The cheap form of ``load_checkpoint``'s check, for a grid's validation: the run's config.json
+    (written by every attempt, which resumed only with equal result-changing options) against
+    ``cfg``, without reading the checkpoint itself (up to tens of MB).
+
+    Args:
+        output_dir: the run's directory.
+        cfg: the config it is to continue with.
+    """
+    try:
+        saved = read_json(os.path.join(output_dir, "config.json"))
+    except (OSError, ValueError):
+        return  # load_checkpoint reads the checkpoint's own copy when the run starts
+    differ = config_differences(saved, to_jsonable(cfg))
+    if differ:
+        raise ConfigError(resume_mismatch(output_dir, differ))
+
+
+def resume_mismatch(output_dir: str, differ: list) -> str:
+    """The one-line refusal to resume a run under other result-changing options."""
+    return (
+        f"{output_dir} holds a run with other {', '.join('--' + d for d in differ)}; "
+        f"give the same values to resume it, or --restart to start it afresh"
+    )
 
 
 def config_differences(saved: dict, current: dict) -> list:

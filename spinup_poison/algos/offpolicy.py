@@ -167,6 +167,7 @@ def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> l
     start_t = resume_pack(ctxs, agent, buffers, obs, ep_ret, ep_ret_seen, ep_len)
     running = list(range(n))  # members still training (a failed one stops alone)
     steps_per_epoch, total = cfg.steps_per_epoch, cfg.total_steps
+    failed_now = False
     for t in range(start_t, total):
         actions = agent.explore(obs, t)
         for k in running:
@@ -193,9 +194,12 @@ def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> l
                 obs[k] = o2
             except Exception as e:  # this member alone stops; its pack-mates go on
                 ctx.fail(e)
-        running = [k for k in running if ctxs[k].failed is None]
-        if not running:
-            break
+                failed_now = True
+        if failed_now:  # rare: the hot path only pays a flag test
+            running = [k for k in running if ctxs[k].failed is None]
+            failed_now = False
+            if not running:
+                break
         if on_step is not None:
             on_step(t + 1)
         if t + 1 >= cfg.update_after and (t + 1) % cfg.update_every == 0:

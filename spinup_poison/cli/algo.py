@@ -11,7 +11,7 @@ import dataclasses
 import os
 
 from spinup_poison.algos import RunConfig, algo_module, check_config, config_class, fixed_options, make_config
-from spinup_poison.algos.common import load_checkpoint
+from spinup_poison.algos.common import check_resume_options
 from spinup_poison.attacks import AttackConfig
 from spinup_poison.cli.grid import (
     expand_grid,
@@ -113,7 +113,7 @@ def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None
                 f"{run.output_dir} is being trained now by process {pid}; wait for it or stop it"
             )
         if state == "resumable" and not restart:
-            load_checkpoint(run.output_dir, cfg)  # a ConfigError names the options that differ
+            check_resume_options(run.output_dir, cfg)  # a ConfigError names the options that differ
 
 
 def main_algo(algo: str, argv: list[str]) -> int:
