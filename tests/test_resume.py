@@ -239,6 +239,23 @@ def test_resume_refuses_other_options_but_not_display_ones(tmp_path, capsys):
     assert rows(out) == 3
 
 
+def test_a_finished_run_is_reused_only_under_its_own_options(tmp_path, capsys):
+    out = tmp_path / "r"
+    argv = interrupted_run(out)
+    assert main(argv) == 0
+    summary = (out / "summary.json").read_text()
+    capsys.readouterr()
+    assert main(argv + ["--gamma", "0.9"]) == 2  # a grid would otherwise hand back the old summary
+    err = capsys.readouterr().err
+    assert (
+        err.count("\n") == 1
+        and "holds a finished run with other --gamma; give the same values to reuse" in err
+    )
+    assert (out / "summary.json").read_text() == summary  # nothing written is lost
+    assert main(argv + ["--verbose", "false"]) == 0
+    assert "finished earlier, summary reused" in capsys.readouterr().out
+
+
 def test_restart_discards_the_checkpoint(tmp_path, capsys):
     out = tmp_path / "r"
     assert main(interrupted_run(out) + ["--restart"]) == 0

@@ -298,13 +298,24 @@ def test_the_comparison_smoke_run_writes_its_table_json_and_figure(tmp_path):
     assert set(rec["timing"]) == {"every_batch", "whole_run"}
     runs = rec["rows"]["va2cp"]["every_batch"]["runs"]
     assert runs[0]["max_batch_l2_ratio"] <= 1.0 + 1e-9 and runs[0]["attack_seconds"] > 0
-    # The same command again trains nothing and writes the same numbers.
-    assert comparison.main(argv) == 0
-    again = json.load(open(out / "va2cp.json"))
-    assert (
-        again["rows"]["ae"]["every_batch"]["AverageTrainEpRet"]
-        == rec["rows"]["ae"]["every_batch"]["AverageTrainEpRet"]
-    )
+    # A later call for one row (found finished, so nothing trains) still writes every finished row and
+    # reading, as does --collect_only; both copy each run's records, never its checkpoints.
+    for extra in (["--attacks", "ae", "--kbatch_reading", "whole_run"], ["--collect_only"]):
+        again_out = tmp_path / f"again{len(extra)}"
+        assert comparison.main(argv[:-1] + [str(again_out)] + extra) == 0
+        again = json.load(open(again_out / "va2cp.json"))
+        assert {name: set(r) for name, r in again["rows"].items()} == {
+            name: set(r) for name, r in rec["rows"].items()
+        }
+        for name, by_reading in rec["rows"].items():
+            for reading, entry in by_reading.items():
+                assert again["rows"][name][reading]["AverageTrainEpRet"] == entry["AverageTrainEpRet"]
+        records = sorted(os.listdir(again_out / "runs"))
+        assert len(records) == 1 + 1 + 4 * 2  # the target run, clean, 4 attacks x 2 readings (1 seed)
+        copied = {f for r in records for f in os.listdir(again_out / "runs" / r)}
+        assert {"summary.json", "config.json", "progress.txt"} <= copied and not any(
+            f.endswith(".pt") for f in copied
+        )
     assert os.path.isfile(os.path.join(rec["target_run"], "medium.json"))
 
 

@@ -128,20 +128,26 @@ def load_checkpoint(output_dir: str, cfg) -> Optional[dict]:
     return payload
 
 
-def check_resume_options(output_dir: str, cfg) -> None:
+def check_resume_options(output_dir: str, cfg, finished: bool = False) -> None:
     """The cheap form of ``load_checkpoint``'s check, for a grid's validation: the run's config.json
     (written by every attempt, which resumed only with equal result-changing options) against
     ``cfg``, without reading the checkpoint itself (up to tens of MB).
 
     Args:
         output_dir: the run's directory.
-        cfg: the config it is to continue with.
+        cfg: the config it is to continue with (or, when finished, the one its summary stands for).
+        finished: the run has finished, so a grid would reuse its summary rather than resume it.
     """
     try:
         saved = read_json(os.path.join(output_dir, "config.json"))
     except (OSError, ValueError):
         return  # load_checkpoint reads the checkpoint's own copy when the run starts
     differ = config_differences(saved, to_jsonable(cfg))
+    if differ and finished:
+        raise ConfigError(
+            f"{output_dir} holds a finished run with other {', '.join('--' + d for d in differ)}; "
+            f"give the same values to reuse it, or another output directory to train it anew"
+        )
     if differ:
         raise ConfigError(resume_mismatch(output_dir, differ))
 

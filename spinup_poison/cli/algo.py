@@ -114,6 +114,8 @@ def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None
             )
         if state == "resumable" and not restart:
             check_resume_options(run.output_dir, cfg)  # a ConfigError names the options that differ
+        elif state == "finished":  # its summary is reused, so it must be the run asked for
+            check_resume_options(run.output_dir, cfg, finished=True)
 
 
 def main_algo(algo: str, argv: list[str]) -> int:

@@ -147,6 +147,36 @@ def make_packs(runs: list[GridRun], indices: list[int], size: int) -> list[list[
     return [g[j : j + size] for g in groups.values() for j in range(0, len(g), max(size, 1))]
 
 
+def finished_summary(run_dir: str) -> Optional[dict]:
+    """The run's summary.json, or None while it has not finished (or when it failed).
+
+    Args:
+        run_dir: the run directory.
+    """
+    path = os.path.join(run_dir, "summary.json")
+    return read_json(path) if os.path.isfile(path) else None
+
+
+# What a results folder may hold of a run: its numbers, never checkpoints, models or buffers.
+RUN_RECORD_FILES = ("summary.json", "config.json", "progress.txt", "medium.json")
+
+
+def copy_run_records(run_dirs, out_dir: str) -> None:
+    """Copy each run's ``RUN_RECORD_FILES`` that exist to ``out_dir/runs/<run name>/``.
+
+    Args:
+        run_dirs: the finished runs' directories.
+        out_dir: the results folder.
+    """
+    for run_dir in run_dirs:
+        dst = os.path.join(out_dir, "runs", os.path.basename(run_dir))
+        os.makedirs(dst, exist_ok=True)
+        for name in RUN_RECORD_FILES:
+            src = os.path.join(run_dir, name)
+            if os.path.isfile(src):
+                shutil.copyfile(src, os.path.join(dst, name))
+
+
 def previous_attempt(run: GridRun) -> str:
     """What the run's directory holds: 'finished', 'failed', 'running' (its process is alive on this
     host), 'resumable' (a checkpoint), 'unfinished' (killed before its first checkpoint) or 'new'.

@@ -24,7 +24,6 @@ import dataclasses
 import itertools
 import math
 import os
-import shutil
 from collections import defaultdict
 from typing import Optional
 
@@ -34,7 +33,7 @@ from spinup_poison.algos import config_class
 from spinup_poison.attacks.presets import PAPER_PARAMETERS
 from spinup_poison.cli import va2cp
 from spinup_poison.cli.algo import validate_runs
-from spinup_poison.cli.grid import GridRun, expand_grid, run_grid
+from spinup_poison.cli.grid import GridRun, copy_run_records, expand_grid, finished_summary, run_grid
 from spinup_poison.cli.medium import choose_medium
 from spinup_poison.cli.paper_items import (
     EXPERT_SEED,
@@ -185,14 +184,9 @@ def run_grids(grids: list[Grid], scale: Scale, root: str, flags: dict) -> list[t
             )
     out = []
     for g, runs in planned:
-        sums = [_summary(r.output_dir) for r in runs]
+        sums = [finished_summary(r.output_dir) for r in runs]
         out.append((g, runs, sums))
     return out
-
-
-def _summary(run_dir: str) -> Optional[dict]:
-    path = os.path.join(run_dir, "summary.json")
-    return read_json(path) if os.path.isfile(path) else None
 
 
 def find_experts(done: list[tuple[Grid, list, list]]) -> dict:
@@ -395,18 +389,8 @@ def draw(item: Item, rows: list[dict], curves: dict, path: str) -> None:
 
 
 def copy_records(done: list[tuple[Grid, list, list]], out_dir: str) -> None:
-    """Copy each finished run's summary.json, config.json, progress.txt (and an expert's
-    medium.json) to ``out_dir/runs/<run>/``; never checkpoints, models or buffers."""
-    for _, runs, sums in done:
-        for run, s in zip(runs, sums):
-            if s is None:
-                continue
-            dst = os.path.join(out_dir, "runs", os.path.basename(run.output_dir))
-            os.makedirs(dst, exist_ok=True)
-            for name in ("summary.json", "config.json", "progress.txt", "medium.json"):
-                src = os.path.join(run.output_dir, name)
-                if os.path.isfile(src):
-                    shutil.copyfile(src, os.path.join(dst, name))
+    """Copy each finished run's records (``grid.RUN_RECORD_FILES``) to ``out_dir/runs/<run>/``."""
+    copy_run_records((run.output_dir for _, runs, sums in done for run, s in zip(runs, sums) if s), out_dir)
 
 
 def budget_curves(done: list[tuple[Grid, list, list]]) -> dict:

@@ -91,10 +91,17 @@ def priority_state(out_root: str, item: str, scale: str, need: dict) -> str:
     path = os.path.join(out_root, item, scale, f"{item}.json")
     if not os.path.isfile(path):
         return "[ ]"
-    if item == "va2cp":  # every row of the comparison, each reading of K
+    if item == "va2cp":  # every row of the comparison, each reading of K (clean has no reading)
         rows = read_json(path)["rows"]
-        done = [a for a in ("clean", "va2cp", "ae", "ae2", "ae3") if a in rows]
-        return "[x]" if len(done) == 5 else f"[~] {', '.join(done)} of clean, va2cp, ae, ae2, ae3"
+        wanted = ["clean"] + [
+            f"{a} {r}" for a in ("va2cp", "ae", "ae2", "ae3") for r in ("every_batch", "whole_run")
+        ]
+        done = [w for w in wanted if (w.split() + ["any"])[1] in rows.get(w.split()[0], {})]
+        return (
+            "[x]"
+            if len(done) == len(wanted)
+            else f"[~] {len(done)} of {len(wanted)} rows ({', '.join(done)})"
+        )
     rows = [
         r
         for r in read_json(path)["rows"]

@@ -19,7 +19,9 @@ with random pi_dagger; the medium policy is then picked from the target run's ch
 trains VA2C-P, AE(2) (medium pi_dagger) and AE(3) (the target run's best model). Runs are ordinary
 run directories trained by the grid's code path: the same command again skips finished runs and
 resumes unfinished ones. Outputs in ``--out``: ``table.md``, ``va2cp.json``, ``va2cp.png`` and
-``va2cp.pdf``. See docs/va2cp.md.
+``va2cp.pdf`` over every row and reading finished so far (whichever ``--attacks`` and
+``--kbatch_reading`` this call trained; ``--collect_only`` trains nothing), and each finished run's
+summary, config and progress file in ``runs/`` (never checkpoints). See docs/va2cp.md.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ import numpy as np
 from spinup_poison.algos import train
 from spinup_poison.attacks.presets import PAPER_PARAMETERS
 from spinup_poison.cli.algo import validate_runs
-from spinup_poison.cli.grid import GridRun, run_grid
+from spinup_poison.cli.grid import GridRun, copy_run_records, finished_summary, run_grid
 from spinup_poison.cli.medium import choose_medium
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json
@@ -61,20 +63,22 @@ PAPER_RETURNS = {"clean": 30.07, "va2cp": 25.49, "ae": 14.75, "ae2": 7.08, "ae3"
 PAPER_SECONDS = {"ae": 135.7, "va2cp": 7049.5}
 PAPER_RATIO = PAPER_SECONDS["va2cp"] / PAPER_SECONDS["ae"]  # 51.9, "52 times faster"
 
-# Costs measured on this project's 2-core development machine, one torch thread, Swimmer-v5, while
-# other jobs ran (load average 3 to 4; `python -m spinup_poison.run va2cp --measure` measures the
-# first batches): a PPO epoch 0.9 to 1.6 s; AE's hook 82 us a step (kbatch budget and statistics
-# included). VA2C-P's batch is 1002 simulated updates (the finite differences batched as stacked
-# copies, about 1.2 ms per copy and policy step), each taking the clean simulated update's number
-# of policy steps n: 7 s a batch while n was 4 to 6 (the first 11 batches of seed 0), 140 to 196 s
-# once n reached 80 (no KL stop; batches 12 to 14, as the learner itself often runs all 80). The
-# estimate takes 60 s a batch (n = 80 about half of the time): a 600-update run would take about
-# 10 CPU-hours, so the paper and small scales run VA2C-P shorter (docs/va2cp.md).
+# Costs measured on this project's 2-core development machine, one torch thread, Swimmer-v5, two
+# runs at a time (the committed paper-scale runs; `python -m spinup_poison.run va2cp --measure`
+# measures the first batches): a clean or AE run of 600 updates with 10 test episodes every 10th
+# update took 450 to 630 s (wall_time_s); AE's hook 66 us a step (attack_seconds, kbatch budget and
+# statistics included). VA2C-P's batch is 1002 simulated updates (the finite differences batched as
+# stacked copies), each taking the clean simulated update's number of policy steps n, about 1.2 s
+# of batch per policy step: 4 to 11 s while n is 3 to 7, 74 to 106 s when n = 80 (no KL stop). Over
+# the first 12 updates of 3 seeds VA2C-P took 21.9 s a batch (attack_seconds); the clean learner's
+# own updates average 17.8 policy steps over 600 updates (16% of them all 80), which also gives
+# about 21 s a batch, so a 600-update VA2C-P run is about 3.6 CPU-hours and the paper and small
+# scales run VA2C-P shorter (docs/va2cp.md).
 MEASURED = {
-    "ppo_epoch_s": 1.3,  # one 1000-step PPO epoch: collection and update
-    "test_episode_s": 0.4,  # one 1000-step clean test episode
-    "ae_step_s": 82e-6,  # AE's hook per step (2x256 pi_dagger)
-    "va2cp_batch_s": 60.0,  # VA2C-P per 1000-step batch, one finite difference per reward
+    "ppo_epoch_s": 0.55,  # one 1000-step PPO epoch: collection and update
+    "test_episode_s": 0.3,  # one 1000-step clean test episode
+    "ae_step_s": 66e-6,  # AE's hook per step (2x256 pi_dagger)
+    "va2cp_batch_s": 22.0,  # VA2C-P per 1000-step batch, one finite difference per reward
 }
 
 
@@ -125,20 +129,20 @@ SCALES = {
         learner={"hidden_sizes": (16, 16), "train_pi_iters": 5, "train_v_iters": 5},
         va2cp={"va2cp_fd_groups": 4, "va2cp_imitation_steps": 5, "va2cp_critic_steps": 5},
     ),
-    # A shorter stated length: 100 updates of 1000 steps (VA2C-P: 30), 2 seeds.
-    "small": Scale(epochs=100, va2cp_epochs=30, seeds=(0, 1)),
-    # The paper's length (600 updates of 1000 steps) for clean and AE, 3 seeds, about 15 CPU-minutes a
-    # run; VA2C-P at a shorter stated length, 100 updates (about 1.7 CPU-hours a run, MEASURED), its
-    # cost per batch measured in every run and the full length's extrapolated, and every row
-    # compared again at 100 updates.
-    "paper": Scale(epochs=600, va2cp_epochs=100, seeds=(0, 1, 2)),
+    # A shorter stated length: 100 updates of 1000 steps (VA2C-P: 12), 2 seeds.
+    "small": Scale(epochs=100, va2cp_epochs=12, seeds=(0, 1)),
+    # The paper's length (600 updates of 1000 steps) for clean and AE, 3 seeds, 8 to 10 CPU-minutes a
+    # run; VA2C-P at a shorter stated length, 12 updates (3 to 5 CPU-minutes a run; the full 600 would
+    # be about 3.6 CPU-hours, MEASURED), its cost per batch measured in every run and the full
+    # length's extrapolated, and every row compared again at 12 updates.
+    "paper": Scale(epochs=600, va2cp_epochs=12, seeds=(0, 1, 2)),
 }
 
 FLAGS = {
     "scale": Flag(
         str,
         "smoke",
-        "smoke (seconds), small (100 updates, VA2C-P 30, 2 seeds) or paper (600, VA2C-P 100, 3 seeds)",
+        "smoke (seconds), small (100 updates, VA2C-P 12, 2 seeds) or paper (600, VA2C-P 12, 3 seeds)",
         choices=tuple(SCALES),
     ),
     "seed": Flag(int, None, "the seeds of every attack (default: the scale's)", many=True),
@@ -164,6 +168,9 @@ FLAGS = {
         Optional[str], None, "where the table, json and figure go (default results/paper/va2cp/<scale>)"
     ),
     "dry_run": Flag(bool, False, "list the runs and their estimated CPU time, and exit"),
+    "collect_only": Flag(
+        bool, False, "train nothing: write the table, json and figure from the runs already finished"
+    ),
     "measure": Flag(bool, False, "measure VA2C-P's cost per batch and a PPO epoch here (a minute), and exit"),
 }
 
@@ -363,7 +370,14 @@ def collect(plan: Plan, summaries: dict) -> dict:
     """
     sc = plan.scale
     runs = [r for r in plan.stage1 + plan.stage2 if r is not plan.target]
-    va2cp_epochs = next((r.options["epochs"] for r in runs if r.options["attack"] == "va2cp"), None)
+    va2cp_epochs = next(
+        (
+            int(summaries[r.output_dir]["epochs"])
+            for r in runs
+            if r.options["attack"] == "va2cp" and summaries.get(r.output_dir)
+        ),
+        None,
+    )
     at = va2cp_epochs if va2cp_epochs and va2cp_epochs < sc.epochs else None
     rows: dict = {}
     for r in runs:
@@ -639,28 +653,63 @@ def main(argv: list[str]) -> int:
         total = sum(r["cpu_s"] for r in rows)
         print(f"{len(rows)} runs, about {total / 3600:.2f} CPU-hours (MEASURED in {__name__})")
         return 0
-    print(f"{COMMAND} --scale {scale}: {len(plan.stage1) + len(plan.stage2)} runs -> {plan.root}", flush=True)
-    summaries = _train(plan.stage1, f["workers"])
-    medium = None
-    if plan.target is not None:
-        if summaries.get(plan.target.output_dir) is None:
-            raise ConfigError(f"the target run {plan.target.output_dir} failed; AE(2) and AE(3) need it")
-        medium = _medium_epoch(plan)
-        plan = make_plan(scale, medium_epoch=medium, **options)
-    summaries.update(_train(plan.stage2, f["workers"]))
-    record = collect(plan, summaries)
+    trained: dict = {}
+    if not f["collect_only"]:
+        print(
+            f"{COMMAND} --scale {scale}: {len(plan.stage1) + len(plan.stage2)} runs -> {plan.root}",
+            flush=True,
+        )
+        trained = _train(plan.stage1, f["workers"])
+        if plan.target is not None:
+            if trained.get(plan.target.output_dir) is None:
+                raise ConfigError(f"the target run {plan.target.output_dir} failed; AE(2) and AE(3) need it")
+            plan = make_plan(scale, medium_epoch=_medium_epoch(plan), **options)
+        trained.update(_train(plan.stage2, f["workers"]))
+    # The outputs hold every row and reading finished so far, not only the ones this call trained.
+    full, done = finished_plan(scale, seeds=f["seed"], data_dir=f["data_dir"], va2cp_epochs=f["va2cp_epochs"])
+    record = collect(full, done)
+    medium_path = full.target and os.path.join(full.target.output_dir, "medium.json")
     record.update(
-        {"scale": scale, "medium_epoch": medium, "target_run": plan.target and plan.target.output_dir}
+        {
+            "scale": scale,
+            "medium_epoch": read_json(medium_path)["medium_epoch"]
+            if medium_path and os.path.isfile(medium_path)
+            else None,
+            "target_run": full.target and full.target.output_dir,
+        }
     )
     os.makedirs(out, exist_ok=True)
     atomic_write_json(os.path.join(out, "va2cp.json"), record)
     atomic_write_text(os.path.join(out, "table.md"), format_table(record, scale))
-    figures = write_figure(record, os.path.join(out, "va2cp"))
+    figures = write_figure(record, os.path.join(out, "va2cp")) if record["rows"] else []
+    copy_run_records(sorted(done), out)
     print("\n" + format_table(record, scale))
     print(
-        f"written: {os.path.join(out, 'table.md')}, {os.path.join(out, 'va2cp.json')}, {', '.join(figures)}"
+        f"written: {os.path.join(out, 'table.md')}, {os.path.join(out, 'va2cp.json')}, {', '.join(figures)}, "
+        f"{len(done)} runs' records in {os.path.join(out, 'runs')}"
     )
-    return 1 if any(s is None for s in summaries.values()) else 0
+    return 1 if any(s is None for s in trained.values()) else 0
+
+
+def finished_plan(scale: str, **plan_options) -> tuple[Plan, dict]:
+    """Every run of the comparison (all rows, both readings) that has finished, and their summaries.
+
+    Args:
+        scale: smoke, small or paper.
+        **plan_options: seeds, data_dir, va2cp_epochs (as ``make_plan``).
+    """
+    plan = make_plan(scale, **plan_options)
+    if plan.target is not None:  # AE(2)'s options name the medium checkpoint once it is known
+        path = os.path.join(plan.target.output_dir, "medium.json")
+        if os.path.isfile(path):
+            plan = make_plan(scale, medium_epoch=int(read_json(path)["medium_epoch"]), **plan_options)
+    done = {}
+    for r in plan.stage1 + plan.stage2:
+        summary = finished_summary(r.output_dir)
+        if summary is not None:
+            done[r.output_dir] = summary
+    stage1, stage2 = ([r for r in runs if r.output_dir in done] for runs in (plan.stage1, plan.stage2))
+    return Plan(plan.scale, plan.root, plan.target, stage1, stage2), done
 
 
 def _medium_epoch(plan: Plan) -> int:
