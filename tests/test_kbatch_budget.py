@@ -280,6 +280,11 @@ def test_the_comparison_refuses_an_unknown_reading(capsys):
     with pytest.raises(ConfigError) as e:
         va2cp_main(["--kbatch_reading", "sideways"])
     assert str(e.value) == "--kbatch_reading sideways: must be one of every_batch, whole_run"
+    with pytest.raises(ConfigError) as e:
+        va2cp_main(["--seed", "0", "1", "--seeds", "2", "--dry_run"])
+    assert str(e.value) == "give --seed S ... or --seeds N, not both"
+    assert va2cp_main(["--seeds", "2", "--scale", "small", "--dry_run"]) == 0  # seeds 0 and 1
+    assert "va2cp_small_clean_s1 " in capsys.readouterr().out
 
 
 def test_config_records_the_budget():

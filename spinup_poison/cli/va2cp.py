@@ -146,6 +146,9 @@ FLAGS = {
         choices=tuple(SCALES),
     ),
     "seed": Flag(int, None, "the seeds of every attack (default: the scale's)", many=True),
+    "seeds": Flag(
+        Optional[int], None, "or the number of seeds, 0 to N-1 (as the paper command's --seeds)", at_least=1
+    ),
     "kbatch_reading": Flag(
         str,
         list(READINGS),
@@ -637,8 +640,11 @@ def main(argv: list[str]) -> int:
         )
         return 0
     scale = f["scale"]
+    if f["seed"] is not None and f["seeds"] is not None:
+        raise ConfigError("give --seed S ... or --seeds N, not both")
+    seeds = f["seed"] if f["seeds"] is None else list(range(f["seeds"]))
     options = dict(
-        seeds=f["seed"],
+        seeds=seeds,
         readings=tuple(dict.fromkeys(f["kbatch_reading"])),
         attacks=tuple(dict.fromkeys(f["attacks"])),
         data_dir=f["data_dir"],
@@ -666,7 +672,7 @@ def main(argv: list[str]) -> int:
             plan = make_plan(scale, medium_epoch=_medium_epoch(plan), **options)
         trained.update(_train(plan.stage2, f["workers"]))
     # The outputs hold every row and reading finished so far, not only the ones this call trained.
-    full, done = finished_plan(scale, seeds=f["seed"], data_dir=f["data_dir"], va2cp_epochs=f["va2cp_epochs"])
+    full, done = finished_plan(scale, seeds=seeds, data_dir=f["data_dir"], va2cp_epochs=f["va2cp_epochs"])
     record = collect(full, done)
     medium_path = full.target and os.path.join(full.target.output_dir, "medium.json")
     record.update(
