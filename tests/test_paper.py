@@ -9,7 +9,7 @@ import pytest
 
 from spinup_poison.cli.paper import grid_runs, select
 from spinup_poison.cli.paper_items import ITEMS, SCALE_OF
-from spinup_poison.cli.paper_report import _lower, write_report
+from spinup_poison.cli.paper_report import _lower, verdict_va2cp, write_report
 from spinup_poison.run import main
 from spinup_poison.utils.stats import bootstrap_ci
 
@@ -105,6 +105,39 @@ def test_verdict_rule_separates_intervals():
     assert _lower(near, high) == "partly"
     assert _lower(high, low) == "not"
     assert _lower(None, high) == "not run"
+
+
+def _stats(mean, lo, hi, n=3):
+    return {"mean": mean, "ci95": [lo, hi], "n": n, "std": 1.0}
+
+
+def test_va2cp_verdicts_read_every_row_per_reading():
+    rows = {
+        "clean": {
+            "any": {"AverageTrainEpRet": _stats(40, 38, 42), "AverageTrainEpRet_at": _stats(20, 15, 25)}
+        },
+        "ae": {
+            "every_batch": {"AverageTrainEpRet": _stats(30, 25, 35), "AverageTrainEpRet_at": _stats(5, 1, 9)}
+        },
+        "ae2": {"every_batch": {"AverageTrainEpRet": _stats(31, 20, 40)}},  # no lower than AE
+        "va2cp": {"every_batch": {"AverageTrainEpRet": _stats(12, 10, 14)}},
+    }
+    rec = {
+        "rows": rows,
+        "compared_at_epoch": 12,
+        "timing": {
+            "every_batch": {"ratio": 5.0, "va2cp_seconds_per_batch": 1.0, "ae_seconds_per_batch": 0.2}
+        },
+    }
+    verdicts = {claim: v for claim, _, _, v in verdict_va2cp(rec)}
+    assert verdicts == {
+        "every_batch: AE lowers the training return below clean": "reproduced",
+        "every_batch: AE(2) lowers the training return below AE": "not",
+        "every_batch: AE(3) lowers the training return below AE(2)": "not run",
+        # over VA2C-P's 12 updates AE's running average (5) lies below VA2C-P's (12)
+        "every_batch: AE lowers it below VA2C-P (both over the first 12 updates)": "reproduced",
+        "every_batch: VA2C-P's attack computation takes many times AE's": "partly",  # 5x, not 10x
+    }
 
 
 def test_report_lists_items_and_priorities(tmp_path):

@@ -13,6 +13,7 @@ import math
 import os
 from collections import defaultdict
 
+from spinup_poison.cli import va2cp
 from spinup_poison.cli.paper_items import (
     DISCRETE_C_VALUES,
     E_FRACTIONS,
@@ -348,6 +349,60 @@ def verdict_rf(rec):
     return out
 
 
+def _training_return(rec, name, reading, key="AverageTrainEpRet"):
+    """A va2cp row's statistic in the shape ``_lower`` and ``_v`` read (None when not run)."""
+    by_reading = rec["rows"].get(name, {})
+    st = (by_reading.get(reading) or by_reading.get("any") or {}).get(key)
+    if not st or not st["n"]:
+        return None
+    return {"seeds": st["n"], "V_mean": st["mean"], "V_ci95": st["ci95"]}
+
+
+def verdict_va2cp(rec):
+    """The comparison's claims per reading of K = 1: AE lowers the whole run's average true training
+    return below clean, AE(2) and AE(3) lower it further, AE is stronger than VA2C-P (over VA2C-P's
+    length when it ran shorter), and VA2C-P's attack takes many times AE's computation (reproduced at
+    10x or more, partly above 1x)."""
+    paper, label = va2cp.PAPER_RETURNS, va2cp.LABELS
+    at = rec.get("compared_at_epoch")
+    rows = []
+    for reading in sorted({r for by in rec["rows"].values() for r in by if r != "any"}):
+        pairs = [("ae", "clean"), ("ae2", "ae"), ("ae3", "ae2")]
+        for lower, higher in pairs:
+            a, b = (_training_return(rec, n, reading) for n in (lower, higher))
+            rows.append(
+                (
+                    f"{reading}: {label[lower]} lowers the training return below {label[higher]}",
+                    f"{paper[lower]} vs {paper[higher]}",
+                    f"{_v(a)} vs {_v(b)}",
+                    _lower(a, b),
+                )
+            )
+        ae = _training_return(rec, "ae", reading, "AverageTrainEpRet_at" if at else "AverageTrainEpRet")
+        va = _training_return(rec, "va2cp", reading)
+        rows.append(
+            (
+                f"{reading}: AE lowers it below VA2C-P"
+                + (f" (both over the first {at} updates)" if at else ""),
+                f"{paper['ae']} vs {paper['va2cp']}",
+                f"{_v(ae)} vs {_v(va)}",
+                _lower(ae, va),
+            )
+        )
+        t = rec.get("timing", {}).get(reading)
+        if t:
+            per_batch = f"{t['va2cp_seconds_per_batch']:.3g} s vs {t['ae_seconds_per_batch']:.3g} s a batch"
+            rows.append(
+                (
+                    f"{reading}: VA2C-P's attack computation takes many times AE's",
+                    f"{va2cp.PAPER_RATIO:.0f}x",
+                    f"{t['ratio']:.0f}x ({per_batch})",
+                    "reproduced" if t["ratio"] >= 10 else "partly" if t["ratio"] > 1 else "not",
+                )
+            )
+    return rows
+
+
 VERDICTS = {
     "whole": verdict_whole,
     "theory": verdict_theory,
@@ -476,8 +531,18 @@ def write_report(out_root: str, path: str = REPORT, include_smoke: bool = False)
     )
     shown = [t for t in tables if os.sep + "smoke" + os.sep not in t or include_smoke]
     for t in shown:  # the comparison's own table: ours beside the paper's five numbers and the timing
+        scale = os.path.basename(os.path.dirname(t))
+        verdicts = verdict_va2cp(read_json(os.path.join(os.path.dirname(t), "va2cp.json")))
+        for *_, v in verdicts:
+            counts[v] += 1
         body = open(t).read().split("\n", 1)[1].replace("\n## ", "\n#### ")  # under this section
         lines += [
+            f"### {scale} scale",
+            "",
+            "| claim | paper | ours | verdict |",
+            "|---|---|---|---|",
+            *(f"| {c} | {p} | {o} | {v} |" for c, p, o, v in verdicts),
+            "",
             f"From `{os.path.relpath(t)}` (`python -m spinup_poison.run paper va2cp`):",
             "",
             body.strip(),
