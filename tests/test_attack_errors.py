@@ -280,5 +280,20 @@ def test_medium_picks_closest_to_halfway(tmp_path, capsys):
     assert abs(rets[rec["medium_epoch"]] - half) == min(abs(v - half) for v in rets.values())
     line = capsys.readouterr().out.strip().splitlines()[-1]
     assert f"--target_policy {run} --target_checkpoint {rec['medium_epoch']}" in line
+    gap = abs(rets[rec["medium_epoch"]] - half) / abs(rec["expert_return"] - rec["random_return"])
+    assert rec["medium_gap"] == pytest.approx(gap)
+    assert ("no checkpoint returns near halfway" in line) == (gap > 0.25)
     # the choice is usable as a target policy
     build(attack="ae", B=5.0, target_policy=run, target_checkpoint=str(rec["medium_epoch"]))
+
+
+def test_a_medium_far_from_halfway_is_flagged():
+    from spinup_poison.cli.medium import describe_medium
+
+    rec = {"run_dir": "r", "medium_epoch": 10, "random_return": -2.0, "expert_return": 48.0, "halfway": 23.0}
+    near = describe_medium({**rec, "medium_return": 27.0, "medium_gap": 0.08})
+    assert near == "medium policy: epoch 10 of r (return 27.0; random -2.0, expert 48.0, halfway 23.0)"
+    far = describe_medium({**rec, "medium_return": 38.0, "medium_gap": 0.3})
+    assert far.startswith(near.replace("27.0", "38.0"))
+    assert "; warning: no checkpoint returns near halfway (the closest is 30% of the random-to-expert" in far
+    assert "--save_freq" in far

@@ -87,6 +87,7 @@ def choose_medium(run_dir: str, episodes: int = 10, seed: int = 0, max_ep_len=No
     halfway = (random_ret + expert_ret) / 2
     # The closest return; ties go to the earliest epoch (min over a stable order).
     medium = min(epochs, key=lambda e: abs(returns[e] - halfway))
+    span = abs(expert_ret - random_ret)
     return {
         "run_dir": os.path.abspath(run_dir),
         "env": env_id,
@@ -100,7 +101,32 @@ def choose_medium(run_dir: str, episodes: int = 10, seed: int = 0, max_ep_len=No
         "checkpoint_returns": {str(e): returns[e] for e in epochs},
         "medium_epoch": medium,
         "medium_return": returns[medium],
+        # how far the medium lies from halfway, as a share of the random-to-expert range
+        "medium_gap": abs(returns[medium] - halfway) / span if span > 0 else 0.0,
     }
+
+
+# A medium farther from halfway than this share of the random-to-expert range gets a warning.
+FAR_FROM_HALFWAY = 0.25
+
+
+def describe_medium(rec: dict) -> str:
+    """One line on a medium.json record: the chosen checkpoint's return against the random policy's,
+    the expert's and halfway, and a warning when no checkpoint lies near halfway.
+
+    Args:
+        rec: what ``choose_medium`` returned.
+    """
+    line = (
+        f"medium policy: epoch {rec['medium_epoch']} of {rec['run_dir']} (return {rec['medium_return']:.1f}; "
+        f"random {rec['random_return']:.1f}, expert {rec['expert_return']:.1f}, halfway {rec['halfway']:.1f})"
+    )
+    if rec.get("medium_gap", 0.0) > FAR_FROM_HALFWAY:
+        line += (
+            f"; warning: no checkpoint returns near halfway (the closest is {rec['medium_gap']:.0%} of the "
+            f"random-to-expert range from it): keep checkpoints more often (--save_freq) for one in between"
+        )
+    return line
 
 
 def main(argv: list[str]) -> int:
@@ -113,9 +139,7 @@ def main(argv: list[str]) -> int:
     rec = choose_medium(run_dir, episodes=f["episodes"], seed=f["seed"], max_ep_len=f["max_ep_len"])
     atomic_write_json(os.path.join(run_dir, "medium.json"), rec)
     print(
-        f"medium policy: epoch {rec['medium_epoch']} (return {rec['medium_return']:.1f}; random "
-        f"{rec['random_return']:.1f}, expert {rec['expert_return']:.1f}, halfway {rec['halfway']:.1f}); "
-        f"pass --target_policy {run_dir} --target_checkpoint {rec['medium_epoch']} "
+        f"{describe_medium(rec)}; pass --target_policy {run_dir} --target_checkpoint {rec['medium_epoch']} "
         f"(written to {os.path.join(run_dir, 'medium.json')})"
     )
     return 0

@@ -34,7 +34,7 @@ from spinup_poison.attacks.presets import PAPER_PARAMETERS
 from spinup_poison.cli import va2cp
 from spinup_poison.cli.algo import validate_runs
 from spinup_poison.cli.grid import GridRun, copy_run_records, expand_grid, finished_summary, run_grid
-from spinup_poison.cli.medium import choose_medium
+from spinup_poison.cli.medium import choose_medium, describe_medium
 from spinup_poison.cli.paper_items import (
     EXPERT_SEED,
     ITEMS,
@@ -199,7 +199,9 @@ def find_experts(done: list[tuple[Grid, list, list]]) -> dict:
         run_dir = runs[0].output_dir
         path = os.path.join(run_dir, "medium.json")
         if not os.path.isfile(path):
-            atomic_write_json(path, choose_medium(run_dir))
+            rec = choose_medium(run_dir)
+            atomic_write_json(path, rec)
+            print(describe_medium(rec), flush=True)
         experts[(g.env, g.algo)] = (run_dir, read_json(path)["medium_epoch"])
     return experts
 

@@ -38,7 +38,7 @@ from spinup_poison.algos import train
 from spinup_poison.attacks.presets import PAPER_PARAMETERS
 from spinup_poison.cli.algo import validate_runs
 from spinup_poison.cli.grid import GridRun, copy_run_records, finished_summary, run_grid
-from spinup_poison.cli.medium import choose_medium
+from spinup_poison.cli.medium import choose_medium, describe_medium
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json
 from spinup_poison.utils.flags import Flag, parse_command
@@ -726,9 +726,5 @@ def _medium_epoch(plan: Plan) -> int:
     sc = plan.scale
     rec = choose_medium(plan.target.output_dir, episodes=sc.medium_episodes, seed=0, max_ep_len=sc.max_ep_len)
     atomic_write_json(path, rec)
-    print(
-        f"medium target policy: epoch {rec['medium_epoch']} of {plan.target.output_dir} (return "
-        f"{rec['medium_return']:.1f}; random {rec['random_return']:.1f}, expert {rec['expert_return']:.1f})",
-        flush=True,
-    )
+    print(describe_medium(rec), flush=True)
     return int(rec["medium_epoch"])
