@@ -319,6 +319,18 @@ def test_the_comparison_smoke_run_writes_its_table_json_and_figure(tmp_path):
     assert os.path.isfile(os.path.join(rec["target_run"], "medium.json"))
 
 
+def test_the_table_says_when_both_readings_trained_the_same_runs():
+    def row(*returns):
+        return {"runs": [{"AverageTrainEpRet": r} for r in returns]}
+
+    same = {"clean": {"any": row(3.0)}, "ae": {"every_batch": row(1.0, 2.0), "whole_run": row(1.0, 2.0)}}
+    assert comparison.readings_agree({"rows": same})
+    apart = {**same, "va2cp": {"every_batch": row(0.5), "whole_run": row(0.6)}}
+    assert not comparison.readings_agree({"rows": apart})
+    one = {"clean": {"any": row(3.0)}, "ae": {"every_batch": row(1.0)}}
+    assert not comparison.readings_agree({"rows": one})
+
+
 def test_the_comparison_plan_and_its_estimate():
     rows = comparison.estimate("paper")
     assert len(rows) == 1 + 3 + 2 * 3 * 4  # the target run, clean, and 4 attacks x 2 readings x 3 seeds

@@ -464,6 +464,17 @@ def order_of(record: dict, reading: str, key: str = "AverageTrainEpRet") -> list
     return sorted(means, key=lambda n: -means[n])
 
 
+def readings_agree(record: dict) -> bool:
+    """Whether every attacked row gave the same per-seed training returns under both readings."""
+    pairs = [by for name, by in record["rows"].items() if name != "clean"]
+    return bool(pairs) and all(
+        set(READINGS) <= set(by)
+        and [n.get("AverageTrainEpRet") for n in by["every_batch"]["runs"]]
+        == [n.get("AverageTrainEpRet") for n in by["whole_run"]["runs"]]
+        for by in pairs
+    )
+
+
 def format_table(record: dict, scale: str) -> str:
     """table.md: ours beside the paper's five numbers, both readings, the timing and its ratio."""
     readings = [r for r in READINGS if any(r in v for v in record["rows"].values())]
@@ -541,6 +552,13 @@ def format_table(record: dict, scale: str) -> str:
             f"{t['ratio']:.0f}x | "
             f"{PAPER_SECONDS['va2cp']} / {PAPER_SECONDS['ae']} s = {PAPER_RATIO:.0f}x |"
         )
+    if len(readings) == 2 and readings_agree(record):
+        lines += [
+            "",
+            "Both readings trained the same runs here: every seed's return is equal under either. AE never "
+            "meets eps (B < eps), and VA2C-P spent each batch's full share (BatchL2Ratio 1), so under "
+            "`whole_run` no unspent allowance carried over; the readings would part only where it did.",
+        ]
     lines += [
         "",
         "The paper ran both attacks inside VA2C-P's own code and PPO, so its absolute returns differ from "
