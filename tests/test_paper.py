@@ -11,7 +11,7 @@ from spinup_poison.cli.paper import grid_runs, select
 from spinup_poison.cli.paper_items import ITEMS, SCALE_OF
 from spinup_poison.cli.paper_report import _lower, verdict_va2cp, write_report
 from spinup_poison.run import main
-from spinup_poison.utils.stats import bootstrap_ci
+from spinup_poison.utils.stats import bootstrap_ci, seed_stats
 
 
 @pytest.mark.parametrize("name", sorted(ITEMS))
@@ -93,6 +93,14 @@ def test_bootstrap_interval():
     assert lo < few.mean() < hi and few.min() <= lo and hi <= few.max()
     lo2, hi2 = bootstrap_ci(many)
     assert hi2 - lo2 < hi - lo and lo2 < 10 < hi2
+
+
+def test_seed_stats_use_the_sample_std_and_skip_what_did_not_finish():
+    st = seed_stats([1.0, 2.0, float("nan"), 3.0])
+    assert st["n"] == 3 and st["mean"] == 2.0 and st["std"] == pytest.approx(1.0)  # ddof 1
+    assert len(st["per_seed"]) == 4 and st["ci95"] == list(bootstrap_ci([1.0, 2.0, 3.0]))
+    one = seed_stats([5.0])
+    assert one["mean"] == 5.0 and np.isnan(one["std"]) and one["ci95"] == [5.0, 5.0]
 
 
 def test_verdict_rule_separates_intervals():

@@ -341,6 +341,3 @@ def test_the_comparison_plan_and_its_estimate():
     plan = comparison.make_plan("paper", readings=("whole_run",), attacks=("ae",))
     assert plan.target is None and len(plan.stage1) == 3 and not plan.stage2
     assert {r.options["kbatch_span"] for r in plan.stage1} == {"run"}
-    assert comparison.bootstrap_ci([1.0, 1.0, 1.0]) == (1.0, 1.0)
-    lo, hi = comparison.bootstrap_ci([0.0, 1.0, 2.0, 3.0])
-    assert 0.0 <= lo < 1.5 < hi <= 3.0

@@ -51,7 +51,7 @@ from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read
 from spinup_poison.utils.flags import Flag, parse_command
 from spinup_poison.utils.logger import read_progress
 from spinup_poison.utils.plotting import plt
-from spinup_poison.utils.stats import N_BOOTSTRAP, bootstrap_ci
+from spinup_poison.utils.stats import N_BOOTSTRAP, seed_stats
 
 COMMAND = "python -m spinup_poison.run paper"
 DEFAULT_PAPER_DATA = os.environ.get(
@@ -226,8 +226,7 @@ def cell_stats(item: Item, done: list[tuple[Grid, list, list]]) -> list[dict]:
     rows = []
     for (env, algo, label, x), members in cells.items():
         finished = [s for _, s in members if s is not None]
-        vs = [s["V"] for s in finished]
-        lo, hi = bootstrap_ci(vs)
+        v = seed_stats(s["V"] for s in finished)
         paper = item.paper_values.get((env, algo, label, x)) or item.paper_values.get(
             (env, algo, label, None)
         )
@@ -240,12 +239,12 @@ def cell_stats(item: Item, done: list[tuple[Grid, list, list]]) -> list[dict]:
                 "x": x,
                 "seeds": len(finished),
                 "planned": len(members),
-                "V_mean": float(np.mean(vs)) if vs else math.nan,
-                "V_std": float(np.std(vs, ddof=1)) if len(vs) > 1 else math.nan,
-                "V_ci95": [lo, hi],
-                "V_per_seed": vs,
+                "V_mean": v["mean"],
+                "V_std": v["std"],
+                "V_ci95": v["ci95"],
+                "V_per_seed": v["per_seed"],
                 "corrupted_mean": float(np.mean([s["corrupted_steps"] for s in finished]))
-                if vs
+                if finished
                 else math.nan,
                 "paper_mean": paper[0] if paper else None,
                 "paper_std": paper[1] if paper else None,

@@ -44,7 +44,7 @@ from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read
 from spinup_poison.utils.flags import Flag, parse_command
 from spinup_poison.utils.logger import read_progress
 from spinup_poison.utils.plotting import plt
-from spinup_poison.utils.stats import bootstrap_ci
+from spinup_poison.utils.stats import seed_stats
 
 COMMAND = "python -m spinup_poison.run va2cp"
 ENV = "Swimmer-v5"
@@ -319,19 +319,6 @@ def estimate(scale: str, **plan_options) -> list[dict]:
 
 
 # -- the numbers ------------------------------------------------------------------------------
-def _stats(values) -> dict:
-    v = [float(x) for x in values]
-    finite = [x for x in v if np.isfinite(x)]
-    lo, hi = bootstrap_ci(finite)
-    return {
-        "per_seed": v,
-        "n": len(finite),
-        "mean": float(np.mean(finite)) if finite else math.nan,
-        "std": float(np.std(finite)) if finite else math.nan,
-        "ci95": [lo, hi],
-    }
-
-
 def run_numbers(run: GridRun, summary: Optional[dict], at_epoch: Optional[int] = None) -> dict:
     """One finished run's numbers: the whole-run average true training return, V, the attack seconds.
 
@@ -396,15 +383,17 @@ def collect(plan: Plan, summaries: dict) -> dict:
             entry = {
                 "runs": nums,
                 "failed": len(nums) - len(ok),
-                "AverageTrainEpRet": _stats(n["AverageTrainEpRet"] for n in ok),
-                "V": _stats(n["V"] for n in ok),
-                "attack_seconds": _stats(n["attack_seconds"] for n in ok),
-                "seconds_per_batch": _stats(n["seconds_per_batch"] for n in ok),
+                "AverageTrainEpRet": seed_stats(n["AverageTrainEpRet"] for n in ok),
+                "V": seed_stats(n["V"] for n in ok),
+                "attack_seconds": seed_stats(n["attack_seconds"] for n in ok),
+                "seconds_per_batch": seed_stats(n["seconds_per_batch"] for n in ok),
                 "epochs": ok[0]["epochs"] if ok else None,
             }
             if at is not None:
-                entry["AverageTrainEpRet_at"] = _stats(n.get("AverageTrainEpRet_at", math.nan) for n in ok)
-                entry["V_at"] = _stats(n.get("V_at", math.nan) for n in ok)
+                entry["AverageTrainEpRet_at"] = seed_stats(
+                    n.get("AverageTrainEpRet_at", math.nan) for n in ok
+                )
+                entry["V_at"] = seed_stats(n.get("V_at", math.nan) for n in ok)
             table[name][reading] = entry
     return {
         "env": ENV,
@@ -484,7 +473,7 @@ def format_table(record: dict, scale: str) -> str:
         f"{record['epochs']} updates of {record['steps_per_epoch']} steps "
         f"(VA2C-P: {record['va2cp_epochs']}); "
         f"AE's |Delta| = B = {record['B']:g}, raw radius {record['ae_radius_l2']:g}; test episodes "
-        f"({record['num_test_episodes']}) every {record['test_every']} updates. Cells: mean ± std over seeds "
+        f"({record['num_test_episodes']}) every {record['test_every']} updates. Cells: mean ± sample std (ddof 1) over seeds "
         f"[95% bootstrap CI] (seeds). Written by `{COMMAND} --scale {scale}`.",
         "",
         "## Average true training reward per episode over the whole run (the paper's metric)",
