@@ -474,7 +474,8 @@ def format_table(record: dict, scale: str) -> str:
         f"(VA2C-P: {record['va2cp_epochs']}); "
         f"AE's |Delta| = B = {record['B']:g}, raw radius {record['ae_radius_l2']:g}; test episodes "
         f"({record['num_test_episodes']}) every {record['test_every']} updates. "
-        f"Cells: mean ± sample std (ddof 1) over seeds [95% bootstrap CI] (seeds). Written by `{COMMAND} --scale {scale}`.",
+        f"Cells: mean ± sample std (ddof 1) over seeds [95% bootstrap CI] (seeds). "
+        f"Written by `{COMMAND} --scale {scale}`.",
         "",
         "## Average true training reward per episode over the whole run (the paper's metric)",
         "",
