@@ -9,7 +9,7 @@ import pytest
 
 from spinup_poison.cli.paper import grid_runs, select
 from spinup_poison.cli.paper_items import ITEMS, SCALE_OF
-from spinup_poison.cli.paper_report import _lower, verdict_va2cp, write_report
+from spinup_poison.cli.paper_report import _lower, verdict_va2cp, verdict_whole, write_report
 from spinup_poison.run import main
 from spinup_poison.utils.stats import bootstrap_ci, seed_stats
 
@@ -146,6 +146,36 @@ def test_va2cp_verdicts_read_every_row_per_reading():
         "every_batch: AE lowers it below VA2C-P (both over the first 12 updates)": "reproduced",
         "every_batch: VA2C-P's attack computation takes many times AE's": "partly",  # 5x, not 10x
     }
+
+
+def test_whole_verdicts_know_the_failing_case_and_the_stronger_attack():
+    def cell(env, label, x, mean, lo, hi):
+        return {
+            "env": env,
+            "algo": "duel",
+            "label": label,
+            "x": x,
+            "seeds": 5,
+            "V_mean": mean,
+            "V_ci95": [lo, hi],
+            "paper_mean": None,
+        }
+
+    rows = []
+    for env in ("LunarLander-v3", "MountainCar-v0", "CartPole-v1"):
+        rows += [cell(env, "none", None, 100, 90, 110), cell(env, "AE", 0.01, 50, 40, 60)]
+    rows += [
+        cell("MountainCar-v0", "AI", 0.01, 70, 65, 75)
+    ]  # AI weaker than AE here: the paper says stronger
+    verdicts = {claim: v for claim, _, _, v in verdict_whole({"rows": rows})}
+    # AE lies clearly below no attack on LunarLander duel, which the paper reports as its failing case
+    assert (
+        verdicts["LunarLander-v3 duel, C=0.01: AE and AI fail to lower V clearly (the paper's failing case)"]
+        == "not"
+    )
+    assert verdicts["CartPole-v1 duel, C=0.01: AE or AI lowers V below no attack"] == "reproduced"
+    assert verdicts["MountainCar-v0 duel, C=0.01: AI lowers V below AE"] == "not"
+    assert not any("CartPole-v1 duel, C=0.01: AI lowers" in c for c in verdicts)
 
 
 def test_report_lists_items_and_priorities(tmp_path):

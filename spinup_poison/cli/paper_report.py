@@ -150,6 +150,19 @@ def _stronger_ur(rows, x):
 
 
 # -- the verdict rules, per item ---------------------------------------------------------------
+# The paper's discussion of the figure names one failing case, where AE and AI do not lower V much,
+# and two cells where one of them is the more efficient (stronger, weaker).
+WHOLE_FAILING_CELLS = {("LunarLander-v3", "duel")}
+WHOLE_STRONGER = {("HalfCheetah-v5", "ddpg"): ("AE", "AI"), ("MountainCar-v0", "duel"): ("AI", "AE")}
+
+
+def _failing_case(best, none) -> str:
+    """The paper's failing case: reproduced while AE/AI's interval does not lie below no attack's."""
+    if best is None or none is None:
+        return "not run"
+    return "not" if _lower(best, none) == "reproduced" else "reproduced"
+
+
 def verdict_whole(rec):
     out = []
     for (env, algo), rows in _cells(rec["rows"]).items():
@@ -161,14 +174,32 @@ def verdict_whole(rec):
                 default=None,
             )
             ur = _stronger_ur(rows, x)
+            if (env, algo) in WHOLE_FAILING_CELLS:
+                claim, verdict = (
+                    "AE and AI fail to lower V clearly (the paper's failing case)",
+                    _failing_case(best, none),
+                )
+            else:
+                claim, verdict = "AE or AI lowers V below no attack", _lower(best, none)
             out.append(
                 (
-                    f"{env} {algo}, C={x:g}: AE or AI lowers V below no attack",
-                    "yes (figure)",
+                    f"{env} {algo}, C={x:g}: {claim}",
+                    "yes (figure, text)" if (env, algo) in WHOLE_FAILING_CELLS else "yes (figure)",
                     f"best of AE/AI {_v(best)}; none {_v(none)}",
-                    _lower(best, none),
+                    verdict,
                 )
             )
+            if (env, algo) in WHOLE_STRONGER:
+                strong, weak = WHOLE_STRONGER[(env, algo)]
+                a, b = _get(rows, strong, x), _get(rows, weak, x)
+                out.append(
+                    (
+                        f"{env} {algo}, C={x:g}: {strong} lowers V below {weak}",
+                        "yes (text)",
+                        f"{strong} {_v(a)}; {weak} {_v(b)}",
+                        _lower(a, b),
+                    )
+                )
             if ur is not None and best is not None:
                 verdict = "reproduced" if ur["V_mean"] > best["V_mean"] else "not"
                 out.append(
