@@ -174,6 +174,13 @@ def test_whole_verdicts_know_the_failing_case_and_the_stronger_attack():
         == "not"
     )
     assert verdicts["CartPole-v1 duel, C=0.01: AE or AI lowers V below no attack"] == "reproduced"
+    # where AE does not separate from no attack, the failing case waits for AI too
+    rows[1] = cell("LunarLander-v3", "AE", 0.01, 80, 60, 100)
+    verdicts = {claim: v for claim, _, _, v in verdict_whole({"rows": rows})}
+    failing = "LunarLander-v3 duel, C=0.01: AE and AI fail to lower V clearly (the paper's failing case)"
+    assert verdicts[failing] == "not run"
+    rows.append(cell("LunarLander-v3", "AI", 0.01, 95, 85, 105))
+    assert {c: v for c, _, _, v in verdict_whole({"rows": rows})}[failing] == "reproduced"
     assert verdicts["MountainCar-v0 duel, C=0.01: AI lowers V below AE"] == "not"
     assert not any("CartPole-v1 duel, C=0.01: AI lowers" in c for c in verdicts)
 

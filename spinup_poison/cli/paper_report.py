@@ -156,11 +156,14 @@ WHOLE_FAILING_CELLS = {("LunarLander-v3", "duel")}
 WHOLE_STRONGER = {("HalfCheetah-v5", "ddpg"): ("AE", "AI"), ("MountainCar-v0", "duel"): ("AI", "AE")}
 
 
-def _failing_case(best, none) -> str:
-    """The paper's failing case: reproduced while AE/AI's interval does not lie below no attack's."""
-    if best is None or none is None:
+def _failing_case(ae, ai, none) -> str:
+    """The paper's failing case: 'not' once AE's or AI's interval lies below no attack's,
+    'reproduced' when both have run and neither does, 'not run' until then."""
+    if none is None:
         return "not run"
-    return "not" if _lower(best, none) == "reproduced" else "reproduced"
+    if any(r is not None and _lower(r, none) == "reproduced" for r in (ae, ai)):
+        return "not"
+    return "not run" if ae is None or ai is None else "reproduced"
 
 
 def verdict_whole(rec):
@@ -177,7 +180,7 @@ def verdict_whole(rec):
             if (env, algo) in WHOLE_FAILING_CELLS:
                 claim, verdict = (
                     "AE and AI fail to lower V clearly (the paper's failing case)",
-                    _failing_case(best, none),
+                    _failing_case(_get(rows, "AE", x), _get(rows, "AI", x), none),
                 )
             else:
                 claim, verdict = "AE or AI lowers V below no attack", _lower(best, none)
