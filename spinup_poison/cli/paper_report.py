@@ -461,6 +461,9 @@ DIFFERENCES = """## Why ours may differ from the paper
   values.
 - The random pi_dagger is drawn per seed; on some tasks a fresh network acts almost constantly
   (docs/paper_notes.md), which makes AE forbid one action and AI force it.
+- A cell whose clean learner does not learn the task within T (V near the task's floor for most
+  seeds without any attack; MountainCar-v0 with dueling DQN at the paper's 80k steps here) cannot
+  show an attack lowering V, so its claims read "partly" or "not" for want of room, not of effect.
 """
 
 
