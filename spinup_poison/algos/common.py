@@ -143,19 +143,21 @@ def check_resume_options(output_dir: str, cfg, finished: bool = False) -> None:
     except (OSError, ValueError):
         return  # load_checkpoint reads the checkpoint's own copy when the run starts
     differ = config_differences(saved, to_jsonable(cfg))
-    if differ and finished:
-        raise ConfigError(
-            f"{output_dir} holds a finished run with other {', '.join('--' + d for d in differ)}; "
+    if differ:
+        raise ConfigError(resume_mismatch(output_dir, differ, finished))
+
+
+def resume_mismatch(output_dir: str, differ: list, finished: bool = False) -> str:
+    """The one-line refusal to resume (or, when finished, to reuse) a run under other
+    result-changing options."""
+    options = ", ".join("--" + d for d in differ)
+    if finished:
+        return (
+            f"{output_dir} holds a finished run with other {options}; "
             f"give the same values to reuse it, or another output directory to train it anew"
         )
-    if differ:
-        raise ConfigError(resume_mismatch(output_dir, differ))
-
-
-def resume_mismatch(output_dir: str, differ: list) -> str:
-    """The one-line refusal to resume a run under other result-changing options."""
     return (
-        f"{output_dir} holds a run with other {', '.join('--' + d for d in differ)}; "
+        f"{output_dir} holds a run with other {options}; "
         f"give the same values to resume it, or --restart to start it afresh"
     )
 

@@ -259,7 +259,7 @@ def run_grid(
         state = previous_attempt(run)
         name = os.path.basename(run.output_dir)
         if state == "finished":
-            results[i] = read_json(os.path.join(run.output_dir, "summary.json"))
+            results[i] = finished_summary(run.output_dir)
             print(f"{name}: finished earlier, summary reused", flush=True)
             continue
         if state == "failed":

@@ -94,15 +94,13 @@ def priority_state(out_root: str, item: str, scale: str, need: dict) -> str:
         return "[ ]"
     if item == "va2cp":  # every row of the comparison, each reading of K (clean has no reading)
         rows = read_json(path)["rows"]
-        wanted = ["clean"] + [
-            f"{a} {r}" for a in ("va2cp", "ae", "ae2", "ae3") for r in ("every_batch", "whole_run")
+        wanted = [("clean", "any")] + [
+            (a, r) for a in ("va2cp", "ae", "ae2", "ae3") for r in ("every_batch", "whole_run")
         ]
-        done = [w for w in wanted if (w.split() + ["any"])[1] in rows.get(w.split()[0], {})]
-        return (
-            "[x]"
-            if len(done) == len(wanted)
-            else f"[~] {len(done)} of {len(wanted)} rows ({', '.join(done)})"
-        )
+        done = [f"{a} {r}".replace(" any", "") for a, r in wanted if r in rows.get(a, {})]
+        if len(done) == len(wanted):
+            return "[x]"
+        return f"[~] {len(done)} of {len(wanted)} rows ({', '.join(done)})"
     rows = [
         r
         for r in read_json(path)["rows"]

@@ -319,16 +319,14 @@ def estimate(scale: str, **plan_options) -> list[dict]:
 
 
 # -- the numbers ------------------------------------------------------------------------------
-def run_numbers(run: GridRun, summary: Optional[dict], at_epoch: Optional[int] = None) -> dict:
+def run_numbers(run: GridRun, summary: dict, at_epoch: Optional[int] = None) -> dict:
     """One finished run's numbers: the whole-run average true training return, V, the attack seconds.
 
     Args:
         run: the run.
-        summary: its summary.json (None when it failed).
+        summary: its summary.json.
         at_epoch: also the running average of the training return at this update (progress.txt).
     """
-    if summary is None:
-        return {"failed": True}
     prog = read_progress(run.output_dir)
     avg = summary.get("AverageTrainEpRet")
     if avg is None:  # a summary written before the key existed: progress.txt's last row holds it
@@ -355,17 +353,13 @@ def collect(plan: Plan, summaries: dict) -> dict:
     """Every number of the comparison, by row and reading (what va2cp.json holds).
 
     Args:
-        plan: the runs.
-        summaries: output_dir -> summary (None for a failed run).
+        plan: the finished runs (``finished_plan``).
+        summaries: output_dir -> summary, for every run of ``plan``.
     """
     sc = plan.scale
     runs = [r for r in plan.stage1 + plan.stage2 if r is not plan.target]
     va2cp_epochs = next(
-        (
-            int(summaries[r.output_dir]["epochs"])
-            for r in runs
-            if r.options["attack"] == "va2cp" and summaries.get(r.output_dir)
-        ),
+        (int(summaries[r.output_dir]["epochs"]) for r in runs if r.options["attack"] == "va2cp"),
         None,
     )
     at = va2cp_epochs if va2cp_epochs and va2cp_epochs < sc.epochs else None
@@ -373,27 +367,25 @@ def collect(plan: Plan, summaries: dict) -> dict:
     for r in runs:
         name, _, reading = r.variant.partition("_")
         rows.setdefault(name, {}).setdefault(reading or "any", []).append(
-            run_numbers(r, summaries.get(r.output_dir), at)
+            run_numbers(r, summaries[r.output_dir], at)
         )
     table: dict = {}
     for name, by_reading in rows.items():
         table[name] = {}
         for reading, nums in by_reading.items():
-            ok = [n for n in nums if not n.get("failed")]
             entry = {
                 "runs": nums,
-                "failed": len(nums) - len(ok),
-                "AverageTrainEpRet": seed_stats(n["AverageTrainEpRet"] for n in ok),
-                "V": seed_stats(n["V"] for n in ok),
-                "attack_seconds": seed_stats(n["attack_seconds"] for n in ok),
-                "seconds_per_batch": seed_stats(n["seconds_per_batch"] for n in ok),
-                "epochs": ok[0]["epochs"] if ok else None,
+                "AverageTrainEpRet": seed_stats(n["AverageTrainEpRet"] for n in nums),
+                "V": seed_stats(n["V"] for n in nums),
+                "attack_seconds": seed_stats(n["attack_seconds"] for n in nums),
+                "seconds_per_batch": seed_stats(n["seconds_per_batch"] for n in nums),
+                "epochs": nums[0]["epochs"],
             }
             if at is not None:
                 entry["AverageTrainEpRet_at"] = seed_stats(
-                    n.get("AverageTrainEpRet_at", math.nan) for n in ok
+                    n.get("AverageTrainEpRet_at", math.nan) for n in nums
                 )
-                entry["V_at"] = seed_stats(n.get("V_at", math.nan) for n in ok)
+                entry["V_at"] = seed_stats(n.get("V_at", math.nan) for n in nums)
             table[name][reading] = entry
     return {
         "env": ENV,
@@ -682,13 +674,10 @@ def main(argv: list[str]) -> int:
     # The outputs hold every row and reading finished so far, not only the ones this call trained.
     full, done = finished_plan(scale, seeds=seeds, data_dir=f["data_dir"], va2cp_epochs=f["va2cp_epochs"])
     record = collect(full, done)
-    medium_path = full.target and os.path.join(full.target.output_dir, "medium.json")
     record.update(
         {
             "scale": scale,
-            "medium_epoch": read_json(medium_path)["medium_epoch"]
-            if medium_path and os.path.isfile(medium_path)
-            else None,
+            "medium_epoch": stored_medium_epoch(full),
             "target_run": full.target and full.target.output_dir,
         }
     )
@@ -713,10 +702,9 @@ def finished_plan(scale: str, **plan_options) -> tuple[Plan, dict]:
         **plan_options: seeds, data_dir, va2cp_epochs (as ``make_plan``).
     """
     plan = make_plan(scale, **plan_options)
-    if plan.target is not None:  # AE(2)'s options name the medium checkpoint once it is known
-        path = os.path.join(plan.target.output_dir, "medium.json")
-        if os.path.isfile(path):
-            plan = make_plan(scale, medium_epoch=int(read_json(path)["medium_epoch"]), **plan_options)
+    medium = stored_medium_epoch(plan)
+    if medium is not None:  # AE(2)'s options name the medium checkpoint once it is known
+        plan = make_plan(scale, medium_epoch=medium, **plan_options)
     done = {}
     for r in plan.stage1 + plan.stage2:
         summary = finished_summary(r.output_dir)
@@ -726,12 +714,19 @@ def finished_plan(scale: str, **plan_options) -> tuple[Plan, dict]:
     return Plan(plan.scale, plan.root, plan.target, stage1, stage2), done
 
 
+def stored_medium_epoch(plan: Plan) -> Optional[int]:
+    """The medium checkpoint chosen earlier for the plan's target run (its medium.json), if any."""
+    path = plan.target and os.path.join(plan.target.output_dir, "medium.json")
+    return int(read_json(path)["medium_epoch"]) if path and os.path.isfile(path) else None
+
+
 def _medium_epoch(plan: Plan) -> int:
     """The medium checkpoint of the target run (``medium.json``, chosen once as the medium command does)."""
-    path = os.path.join(plan.target.output_dir, "medium.json")
-    if os.path.isfile(path):
-        return int(read_json(path)["medium_epoch"])
+    stored = stored_medium_epoch(plan)
+    if stored is not None:
+        return stored
     sc = plan.scale
+    path = os.path.join(plan.target.output_dir, "medium.json")
     rec = choose_medium(plan.target.output_dir, episodes=sc.medium_episodes, seed=0, max_ep_len=sc.max_ep_len)
     atomic_write_json(path, rec)
     print(describe_medium(rec), flush=True)
