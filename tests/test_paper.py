@@ -185,6 +185,30 @@ def test_whole_verdicts_know_the_failing_case_and_the_stronger_attack():
     assert not any("CartPole-v1 duel, C=0.01: AI lowers" in c for c in verdicts)
 
 
+def test_ur_weaker_claim_follows_the_interval_rule():
+    def cell(label, mean, lo, hi):
+        return {
+            "env": "Acrobot-v1",
+            "algo": "duel",
+            "label": label,
+            "x": 0.01,
+            "seeds": 5,
+            "V_mean": mean,
+            "V_ci95": [lo, hi],
+            "paper_mean": None,
+        }
+
+    claim = "Acrobot-v1 duel, C=0.01: UR is weaker than AE/AI"
+
+    def verdict(ur_interval):
+        rows = [cell("none", -75, -76, -74), cell("AE", -150, -280, -80), cell("UR+", *ur_interval)]
+        return {c: v for c, _, _, v in verdict_whole({"rows": rows})}[claim]
+
+    assert verdict((-76, -78, -74)) == "reproduced"  # UR's interval lies above AE's
+    assert verdict((-100, -140, -60)) == "partly"  # only UR's mean is higher
+    assert verdict((-180, -200, -160)) == "not"
+
+
 def test_report_lists_items_and_priorities(tmp_path):
     path = tmp_path / "REPRODUCTION.md"
     assert write_report(str(tmp_path / "empty"), str(path)) == 0

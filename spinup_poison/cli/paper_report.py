@@ -202,13 +202,12 @@ def verdict_whole(rec):
                     )
                 )
             if ur is not None and best is not None:
-                verdict = "reproduced" if ur["V_mean"] > best["V_mean"] else "not"
                 out.append(
                     (
                         f"{env} {algo}, C={x:g}: UR is weaker than AE/AI",
                         "yes (figure)",
-                        f"stronger UR {_v(ur)}",
-                        verdict,
+                        f"stronger UR {_v(ur)}; best of AE/AI {_v(best)}",
+                        _lower(best, ur),  # the same interval rule as every other claim
                     )
                 )
             for label in ("UR", "AE", "AI"):
