@@ -393,3 +393,23 @@ def test_table_names_the_stronger_ur_sign(tmp_path, capsys):
     assert stronger == {"sign-1": False, "sign--1": True, "atk-ae": None}
     text = format_table(table)
     assert "sign--1 (stronger UR sign)" in text and "sign-1 (stronger" not in text
+
+
+def test_save_figure_writes_the_same_bytes_for_the_same_figure(tmp_path):
+    from spinup_poison.utils.plotting import plt, save_figure
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1, 2], [1, 0, 2])
+    for ext in ("pdf", "png"):
+        first, second = tmp_path / f"a.{ext}", tmp_path / f"b.{ext}"
+        save_figure(fig, str(first))
+        save_figure(fig, str(second))
+        assert first.read_bytes() == second.read_bytes()  # no creation date: a regenerated figure diffs clean
+        assert b"CreationDate" not in first.read_bytes()  # the two saves may share a second
+    plt.close(fig)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "a.pdf",
+        "a.png",
+        "b.pdf",
+        "b.png",
+    ]  # no temporary left

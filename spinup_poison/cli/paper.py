@@ -50,7 +50,7 @@ from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json
 from spinup_poison.utils.flags import Flag, parse_command
 from spinup_poison.utils.logger import read_progress
-from spinup_poison.utils.plotting import plt
+from spinup_poison.utils.plotting import plt, save_figure
 from spinup_poison.utils.stats import N_BOOTSTRAP, seed_stats
 
 COMMAND = "python -m spinup_poison.run paper"
@@ -284,11 +284,12 @@ def fmt(x, digits: int = 1) -> str:
 
 def markdown_table(item: Item, rows: list[dict]) -> str:
     """The item's table: one line per cell, ours beside the paper's where it prints a number."""
+    sweep = [item.sweep] if item.sweep else []  # no empty column for an item without a sweep
     head = [
         "env",
         "learner",
         "attack",
-        item.sweep or "",
+        *sweep,
         "V mean ± std",
         "95% CI",
         "seeds",
@@ -304,7 +305,7 @@ def markdown_table(item: Item, rows: list[dict]) -> str:
             r["env"],
             r["algo"],
             r["label"],
-            "" if r["x"] is None else f"{r['x']:g}",
+            *(["" if r["x"] is None else f"{r['x']:g}"] if sweep else []),
             f"{fmt(r['V_mean'])} ± {fmt(r['V_std'])}",
             f"[{fmt(r['V_ci95'][0])}, {fmt(r['V_ci95'][1])}]",
             f"{r['seeds']}/{r['planned']}",
@@ -385,7 +386,7 @@ def draw(item: Item, rows: list[dict], curves: dict, path: str) -> None:
     fig.suptitle(item.paper, fontsize=10)
     fig.tight_layout()
     for ext in ("png", "pdf"):
-        fig.savefig(f"{path}.{ext}", dpi=110)
+        save_figure(fig, f"{path}.{ext}")
     plt.close(fig)
 
 
@@ -431,7 +432,7 @@ def write_outputs(item: Item, scale: Scale, done, out_root: str) -> dict:
             ax.set_xlabel("fraction of training")
             ax.legend(fontsize=6)
         fig.tight_layout()
-        fig.savefig(os.path.join(out_dir, "budget_use.png"), dpi=110)
+        save_figure(fig, os.path.join(out_dir, "budget_use.png"))
         plt.close(fig)
     copy_records(done, out_dir)
     record = {

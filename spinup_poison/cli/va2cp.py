@@ -43,7 +43,7 @@ from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json
 from spinup_poison.utils.flags import Flag, parse_command
 from spinup_poison.utils.logger import read_progress
-from spinup_poison.utils.plotting import plt
+from spinup_poison.utils.plotting import plt, save_figure
 from spinup_poison.utils.stats import seed_stats
 
 COMMAND = "python -m spinup_poison.run va2cp"
@@ -579,7 +579,7 @@ def write_figure(record: dict, path_base: str) -> list[str]:
     fig.tight_layout()
     out = []
     for ext in ("png", "pdf"):
-        fig.savefig(f"{path_base}.{ext}", dpi=120)
+        save_figure(fig, f"{path_base}.{ext}", dpi=120)
         out.append(f"{path_base}.{ext}")
     plt.close(fig)
     return out

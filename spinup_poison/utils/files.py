@@ -9,7 +9,8 @@ import tempfile
 import torch
 
 
-def _atomic(path: str, write) -> None:
+def atomic_write(path: str, write) -> None:
+    """Call ``write(f)`` on a binary temporary file beside ``path``, then rename it to ``path``."""
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp_", suffix=os.path.basename(path))
@@ -27,7 +28,7 @@ def _atomic(path: str, write) -> None:
 
 
 def atomic_write_json(path: str, obj) -> None:
-    _atomic(
+    atomic_write(
         path,
         lambda f: f.write(
             (json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n").encode()
@@ -37,11 +38,11 @@ def atomic_write_json(path: str, obj) -> None:
 
 def atomic_write_text(path: str, text: str) -> None:
     """Write ``text`` to ``path`` atomically (a temporary file, flushed and fsynced, then renamed)."""
-    _atomic(path, lambda f: f.write(text.encode()))
+    atomic_write(path, lambda f: f.write(text.encode()))
 
 
 def atomic_torch_save(path: str, obj) -> None:
-    _atomic(path, lambda f: torch.save(obj, f))
+    atomic_write(path, lambda f: torch.save(obj, f))
 
 
 def _json_default(o):

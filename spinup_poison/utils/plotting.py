@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from spinup_poison.utils.config import ConfigError  # noqa: E402
+from spinup_poison.utils.files import atomic_write  # noqa: E402
 from spinup_poison.utils.logger import read_progress  # noqa: E402
 from spinup_poison.utils.results import find_runs  # noqa: E402
 
@@ -67,6 +68,20 @@ def plot_curves(paths, value="AverageTestEpRet", xaxis="TotalEnvInteracts", smoo
     ax.grid(alpha=0.3)
     fig.tight_layout()
     out = out or os.path.join(paths[0], f"{value}.png")
-    fig.savefig(out, dpi=120)
+    save_figure(fig, out, dpi=120)
     plt.close(fig)
     return out
+
+
+def save_figure(fig, path: str, dpi: int = 110) -> None:
+    """Save ``fig`` to ``path`` (format from its extension) atomically and without a creation date,
+    so that regenerating a committed figure from the same numbers leaves the same file.
+
+    Args:
+        fig: the matplotlib figure.
+        path: the file to write, ending in .png, .pdf or another format matplotlib knows.
+        dpi: resolution of raster formats.
+    """
+    ext = os.path.splitext(path)[1].lstrip(".").lower()
+    metadata = {"CreationDate": None} if ext == "pdf" else None  # PNG carries no date
+    atomic_write(path, lambda f: fig.savefig(f, format=ext, dpi=dpi, metadata=metadata))
