@@ -70,6 +70,14 @@ def test_filters_keep_run_names():
     assert all("CartPole" in d and ("C-0.01" in d or "_none" in d) for d in kept)
 
 
+def test_theory_runs_no_attack_once_per_seed_not_per_delta():
+    scale = SCALE_OF["paper"]
+    dirs = [r.output_dir for g in ITEMS["theory"].grids(scale) for r in grid_runs(g, scale, "/r")]
+    clean = [d for d in dirs if "_none" in d]
+    assert len(clean) == 4 * 10 and not any("_B-" in d for d in clean)  # 4 envs x 10 seeds, no Delta
+    assert len(dirs) == 4 * 10 * (1 + 4 * 4)  # none + (UR+, UR-, AE, AI) x 4 Delta
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [

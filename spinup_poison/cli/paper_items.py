@@ -235,6 +235,8 @@ def theory_grids(scale: Scale, experts=None) -> list[Grid]:
         extra = {"B": deltas, "C": (None,), "E": (None,)}
         for g in _attacks("duel", env, scale, None, extra, labels=("none", "UR", "AE", "AI")):
             opts = dict(g.options)
+            if g.label == "none":
+                del opts["B"]  # Delta bounds only an attack: one clean run per seed, drawn flat
             if g.label.startswith("UR"):
                 opts["ur_prob"] = (THEORY_UR_PROB,)
             grids.append(Grid(g.label, g.algo, g.env, opts))
