@@ -9,7 +9,7 @@ import pytest
 
 from spinup_poison.cli.paper import grid_runs, select
 from spinup_poison.cli.paper_items import ITEMS, SCALE_OF
-from spinup_poison.cli.paper_report import _lower, verdict_va2cp, verdict_whole, write_report
+from spinup_poison.cli.paper_report import _lower, verdict_e, verdict_va2cp, verdict_whole, write_report
 from spinup_poison.run import main
 from spinup_poison.utils.stats import bootstrap_ci, seed_stats
 
@@ -215,6 +215,37 @@ def test_ur_weaker_claim_follows_the_interval_rule():
     assert verdict((-76, -78, -74)) == "reproduced"  # UR's interval lies above AE's
     assert verdict((-100, -140, -60)) == "partly"  # only UR's mean is higher
     assert verdict((-180, -200, -160)) == "not"
+
+
+def test_e_verdicts_compare_the_two_largest_and_the_smallest_e():
+    def cell(label, x, mean, lo, hi):
+        return {
+            "env": "Acrobot-v1",
+            "algo": "duel",
+            "label": label,
+            "x": x,
+            "seeds": 5,
+            "V_mean": mean,
+            "V_ci95": [lo, hi],
+            "paper_mean": None,
+        }
+
+    rows = [
+        cell("AE", 50, -100, -117, -87),
+        cell("AE", 200, -167, -228, -110),
+        cell("AE", 400, -225, -369, -123),
+    ]
+    verdicts = {c: v for c, _, _, v in verdict_e({"rows": rows})}
+    assert verdicts == {
+        "Acrobot-v1 duel AE: V at E=200 and E=400 are alike": "reproduced",  # intervals overlap
+        "Acrobot-v1 duel AE: a small E (E=50) blunts the attack (V above E=400)": "reproduced",
+    }
+    rows[2] = cell("AE", 400, -300, -320, -280)  # no longer alike; still below the small E
+    verdicts = {c: v for c, _, _, v in verdict_e({"rows": rows})}
+    assert verdicts["Acrobot-v1 duel AE: V at E=200 and E=400 are alike"] == "not"
+    rows[0] = cell("AE", 50, -310, -330, -290)  # the small E is as strong
+    verdicts = {c: v for c, _, _, v in verdict_e({"rows": rows})}
+    assert verdicts["Acrobot-v1 duel AE: a small E (E=50) blunts the attack (V above E=400)"] == "not"
 
 
 def test_report_lists_items_and_priorities(tmp_path):

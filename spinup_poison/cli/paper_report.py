@@ -339,6 +339,17 @@ def verdict_e(rec):
                         "reproduced" if same else "not",
                     )
                 )
+            small = _get(rows, label, xs[0])
+            if small and b:
+                out.append(
+                    (
+                        f"{env} {algo} {label}: a small E (E={xs[0]:g}) blunts the attack"
+                        f" (V above E={xs[-1]:g})",
+                        "implied (text: 'unless E is too small')",
+                        f"{_v(small)} vs {_v(b)}",
+                        _lower(b, small),
+                    )
+                )
     return out
 
 
