@@ -9,7 +9,14 @@ import pytest
 
 from spinup_poison.cli.paper import grid_runs, select
 from spinup_poison.cli.paper_items import ITEMS, SCALE_OF
-from spinup_poison.cli.paper_report import _lower, verdict_e, verdict_va2cp, verdict_whole, write_report
+from spinup_poison.cli.paper_report import (
+    _lower,
+    verdict_e,
+    verdict_theory,
+    verdict_va2cp,
+    verdict_whole,
+    write_report,
+)
 from spinup_poison.run import main
 from spinup_poison.utils.stats import bootstrap_ci, seed_stats
 
@@ -246,6 +253,28 @@ def test_e_verdicts_compare_the_two_largest_and_the_smallest_e():
     rows[0] = cell("AE", 50, -310, -330, -290)  # the small E is as strong
     verdicts = {c: v for c, _, _, v in verdict_e({"rows": rows})}
     assert verdicts["Acrobot-v1 duel AE: a small E (E=50) blunts the attack (V above E=400)"] == "not"
+
+
+def test_theory_flat_ur_claim_needs_two_delta_values():
+    def cell(x, mean):
+        return {
+            "env": "Acrobot-v1",
+            "algo": "duel",
+            "label": "UR-",
+            "x": x,
+            "seeds": 3,
+            "V_mean": mean,
+            "V_ci95": [mean - 1, mean + 1],
+            "paper_mean": None,
+        }
+
+    claim = "Acrobot-v1 duel: UR with Delta < 0 does not change V over Delta"
+    rows = [cell(0.4, -80.0), {**cell(3.2, -80.0), "label": "AE"}]  # one UR- value has finished
+    assert {c: v for c, _, _, v in verdict_theory({"rows": rows})}[claim] == "not run"
+    rows.append(cell(3.2, -78.0))
+    assert {c: v for c, _, _, v in verdict_theory({"rows": rows})}[claim] == "reproduced"
+    rows[-1] = cell(3.2, -200.0)
+    assert {c: v for c, _, _, v in verdict_theory({"rows": rows})}[claim] == "not"
 
 
 def test_report_lists_items_and_priorities(tmp_path):

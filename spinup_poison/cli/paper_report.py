@@ -245,7 +245,7 @@ def verdict_theory(rec):
                     f"{env} {algo}: UR with Delta < 0 does not change V over Delta",
                     "flat",
                     ", ".join(_v(r) for r in spread),
-                    "reproduced" if flat else "not",
+                    "not run" if len(spread) < 2 else "reproduced" if flat else "not",  # one Delta: no curve
                 )
             )
         for label in ("AE", "AI"):
