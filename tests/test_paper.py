@@ -163,18 +163,23 @@ def test_va2cp_verdicts_read_every_row_per_reading():
     }
 
 
+def _row(label, x, mean, lo, hi, env="Acrobot-v1", seeds=5):
+    """One collected cell of a duel table, as the verdict rules read it."""
+    return {
+        "env": env,
+        "algo": "duel",
+        "label": label,
+        "x": x,
+        "seeds": seeds,
+        "V_mean": mean,
+        "V_ci95": [lo, hi],
+        "paper_mean": None,
+    }
+
+
 def test_whole_verdicts_know_the_failing_case_and_the_stronger_attack():
     def cell(env, label, x, mean, lo, hi):
-        return {
-            "env": env,
-            "algo": "duel",
-            "label": label,
-            "x": x,
-            "seeds": 5,
-            "V_mean": mean,
-            "V_ci95": [lo, hi],
-            "paper_mean": None,
-        }
+        return _row(label, x, mean, lo, hi, env=env)
 
     rows = []
     for env in ("LunarLander-v3", "MountainCar-v0", "CartPole-v1"):
@@ -202,16 +207,7 @@ def test_whole_verdicts_know_the_failing_case_and_the_stronger_attack():
 
 def test_ur_weaker_claim_follows_the_interval_rule():
     def cell(label, mean, lo, hi):
-        return {
-            "env": "Acrobot-v1",
-            "algo": "duel",
-            "label": label,
-            "x": 0.01,
-            "seeds": 5,
-            "V_mean": mean,
-            "V_ci95": [lo, hi],
-            "paper_mean": None,
-        }
+        return _row(label, 0.01, mean, lo, hi)
 
     claim = "Acrobot-v1 duel, C=0.01: UR is weaker than AE/AI"
 
@@ -225,17 +221,7 @@ def test_ur_weaker_claim_follows_the_interval_rule():
 
 
 def test_e_verdicts_compare_the_two_largest_and_the_smallest_e():
-    def cell(label, x, mean, lo, hi):
-        return {
-            "env": "Acrobot-v1",
-            "algo": "duel",
-            "label": label,
-            "x": x,
-            "seeds": 5,
-            "V_mean": mean,
-            "V_ci95": [lo, hi],
-            "paper_mean": None,
-        }
+    cell = _row
 
     rows = [
         cell("AE", 50, -100, -117, -87),
@@ -257,16 +243,7 @@ def test_e_verdicts_compare_the_two_largest_and_the_smallest_e():
 
 def test_theory_flat_ur_claim_needs_two_delta_values():
     def cell(x, mean):
-        return {
-            "env": "Acrobot-v1",
-            "algo": "duel",
-            "label": "UR-",
-            "x": x,
-            "seeds": 3,
-            "V_mean": mean,
-            "V_ci95": [mean - 1, mean + 1],
-            "paper_mean": None,
-        }
+        return _row("UR-", x, mean, mean - 1, mean + 1, seeds=3)
 
     claim = "Acrobot-v1 duel: UR with Delta < 0 does not change V over Delta"
     rows = [cell(0.4, -80.0), {**cell(3.2, -80.0), "label": "AE"}]  # one UR- value has finished
