@@ -16,8 +16,11 @@ options (not part of a run's config): ``--workers N`` (parallel runs, one torch 
 
 from __future__ import annotations
 
+import contextlib
 import difflib
+import signal
 import sys
+import threading
 
 from spinup_poison.algos import available_algos
 from spinup_poison.cli import medium, paper, plot, test_policy, va2cp
@@ -51,6 +54,24 @@ def dispatch(argv: list[str]) -> int:
     return main_algo(cmd, rest)
 
 
+@contextlib.contextmanager
+def sigterm_as_interrupt():
+    """SIGTERM (``kill``, Slurm's time limit, a cluster's preemption) stops a command as Ctrl-C does:
+    its grid workers end with it and the unfinished runs resume from their checkpoints next time."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv=None) -> int:
     """Dispatch to a learner's grid command or to plot, test_policy, medium; returns the exit status.
 
@@ -59,7 +80,8 @@ def main(argv=None) -> int:
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        return exit_status(lambda: dispatch(argv))
+        with sigterm_as_interrupt():
+            return exit_status(lambda: dispatch(argv))
     except KeyboardInterrupt:
         print(
             "interrupted: run the same command again to resume the unfinished runs from their checkpoints",

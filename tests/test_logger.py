@@ -8,7 +8,8 @@ import pytest
 
 from spinup_poison.algos import train
 from spinup_poison.utils.files import atomic_write_json
-from spinup_poison.utils.logger import EpochLogger, read_progress
+from spinup_poison.utils import logger
+from spinup_poison.utils.logger import EpochLogger, Progress, read_progress
 
 
 def test_progress_rows_are_on_disk_as_each_epoch_ends(tmp_path):
@@ -74,3 +75,14 @@ def test_summary_and_config(tmp_path):
         "status.json",
         "summary.json",
     ]
+
+
+def test_progress_of_a_resumed_run_counts_earlier_time_and_this_attempts_pace(monkeypatch):
+    clock = [1000.0]
+    monkeypatch.setattr(logger.time, "time", lambda: clock[0])
+    lines = []
+    progress = Progress(100, "r", write=lines.append)
+    progress.resumed(epoch=60, elapsed=600.0)  # 60 epochs took 10 minutes before the stop
+    clock[0] += 40.0  # 2 epochs here, 20 s each: 38 left take 760 s
+    progress.epoch_done(62, 6200, 1.0, 2.0)
+    assert lines[-1].endswith("elapsed 10:40  left 12:40"), lines[-1]

@@ -278,3 +278,20 @@ def test_collect_only_runs_nothing_and_reports_missing_runs(tmp_path, capsys):
     rec = json.loads((tmp_path / "o" / "lemma" / "smoke" / "lemma.json").read_text())
     assert rec["rows"] and all(r["seeds"] == 0 and r["planned"] == 1 for r in rec["rows"])
     assert not (tmp_path / "d").exists()  # no run was started
+
+
+def test_a_filtered_command_keeps_the_other_cells_finished_earlier(tmp_path, capsys):
+    argv = ["paper", "E", "--scale", "smoke", "--data_dir", str(tmp_path / "d"), "--out", str(tmp_path / "o")]
+    path = tmp_path / "o" / "E" / "smoke" / "E.json"
+
+    def attacks():
+        rows = json.loads(path.read_text())["rows"]
+        assert all(r["seeds"] == r["planned"] == 1 for r in rows)
+        return {r["label"] for r in rows}
+
+    assert main([*argv, "--attack", "AE"]) == 0  # the other attacks not run: not a failure of this one
+    assert attacks() == {"AE"}
+    assert main([*argv, "--attack", "AI"]) == 0
+    assert attacks() == {"AE", "AI"}
+    assert main([*argv, "--attack", "AE", "--collect_only"]) == 0
+    assert attacks() == {"AE", "AI"}

@@ -299,6 +299,39 @@ def test_pack_members_resume_together(tmp_path, capsys):
         assert_same_progress(tmp_path / "ref" / "p" / f"p_s{s}", tmp_path / "run" / "p" / f"p_s{s}")
 
 
+def test_sigterm_to_a_grid_ends_its_workers_and_leaves_its_runs_resumable(tmp_path):
+    from spinup_poison.cli.grid import GridRun, _alive, previous_attempt
+
+    grid = "duel --env CartPole-v1 --epochs 500 --steps_per_epoch 200 --num_test_episodes 1 --seed 0 1"
+    cmd = [sys.executable, "-m", "spinup_poison.run", *grid.split(), "--workers", "2", "--checkpoint_every", "1"]
+    cmd += ["--exp_name", "g", "--data_dir", str(tmp_path)]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
+    runs = [tmp_path / "g" / f"g_s{s}" for s in (0, 1)]
+
+    def checkpoint_epoch(run):
+        try:
+            return json.load(open(run / "status.json")).get("checkpoint_epoch", 0)
+        except (OSError, ValueError):
+            return 0
+
+    deadline = time.time() + 120
+    while not all(checkpoint_epoch(r) >= 1 for r in runs):
+        assert proc.poll() is None and time.time() < deadline, "the grid ended before it could be stopped"
+        time.sleep(0.05)
+    workers = [json.load(open(r / "status.json"))["pid"] for r in runs]
+    assert len(set(workers)) == 2 and proc.pid not in workers  # one worker process per run
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-2000:]
+    assert "interrupted: run the same command again to resume" in err
+    deadline = time.time() + 30
+    while any(_alive(pid) for pid in workers):  # none trains on as an orphan
+        assert time.time() < deadline, "a grid worker outlived its grid"
+        time.sleep(0.1)
+    assert [previous_attempt(GridRun("", 0, {}, str(r))) for r in runs] == ["resumable", "resumable"]
+
+
 # -- Ray ---------------------------------------------------------------------------------------
 ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install -e '.[ray]')")
 

@@ -371,6 +371,7 @@ class RunContext:
         self._test_reset_seed = run["test_reset_seed"]
         self.start_time = time.time() - run["elapsed"]
         self.epoch_start = time.time()
+        self.progress.resumed(payload["epoch"], run["elapsed"])
         self.episode_start, self.episode_actions = run["episode_start"], run["episode_actions"]
         return payload["learner"]
 

@@ -322,7 +322,8 @@ def run_grid(
             lines = manager.Queue()
             printer = threading.Thread(target=_print_lines, args=(lines, bar), daemon=True)
             printer.start()
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+            try:
                 futures = {pool.submit(run_pack, algo, [runs[i].options for i in m], lines): m for m in packs}
                 for fut in as_completed(futures):
                     members = futures[fut]
@@ -331,12 +332,30 @@ def run_grid(
                     except Exception as e:  # the worker process itself died
                         outcomes = [_one_line(e)] * len(members)
                     collect(members, outcomes)
+            except BaseException:  # Ctrl-C or SIGTERM (run.main): no worker may train on as an orphan
+                stop_workers(pool)
+                raise
+            finally:
+                pool.shutdown(wait=True, cancel_futures=True)
             lines.put(None)
             printer.join()
     bar.close()
     for run, msg in failures:
         print(f"run {run.output_dir} failed: {msg}", file=sys.stderr, flush=True)
     return results
+
+
+def stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Cancel the packs not yet started and end the running ones' processes. A killed pack resumes
+    from its last checkpoint when the grid runs again, as after a crash."""
+    # Python < 3.14 has no public way to stop a running call (3.14: terminate_workers).
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        if proc.is_alive():
+            proc.terminate()
+    for proc in procs:
+        proc.join(timeout=30)
 
 
 def _print_lines(lines, bar) -> None:

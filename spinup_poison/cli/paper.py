@@ -454,6 +454,23 @@ def write_outputs(item: Item, scale: Scale, done, out_root: str) -> dict:
 
 
 # -- the command -----------------------------------------------------------------------------
+FILTERS = ("env", "algo", "attack", "C")
+
+
+def with_other_finished_runs(item: Item, scale: Scale, root: str, flags: dict, done: list) -> list:
+    """``done`` (a filtered run's grids) plus the finished runs of the item's other cells, so that a
+    filtered command rewrites the item's outputs without dropping what other commands finished."""
+    collect = {**flags, "collect_only": True, "dry_run": False}
+    experts = find_experts(run_grids([g for g in item.grids(scale) if g.role == "expert"], scale, root, collect))
+    ours = {r.output_dir for _, runs, _ in done for r in runs}
+    merged = list(done)
+    for g, runs, sums in run_grids(item.grids(scale, experts=experts), scale, root, collect):
+        kept = [(r, s) for r, s in zip(runs, sums) if s is not None and r.output_dir not in ours]
+        if kept:
+            merged.append((g, [r for r, _ in kept], [s for _, s in kept]))
+    return merged
+
+
 def run_item(name: str, flags: dict) -> int:
     """Run (or collect) one item; returns the exit status (1 when a run failed)."""
     item = ITEMS[name]
@@ -471,9 +488,11 @@ def run_item(name: str, flags: dict) -> int:
     done += run_grids([g for g in grids if g.role != "expert"], scale, root, flags)
     if flags["dry_run"]:
         return 0
+    missing = sum(s is None for g, _, sums in done if g.role != "expert" for s in sums)
+    if any(flags.get(f) for f in FILTERS):
+        done = with_other_finished_runs(item, scale, root, flags, done)
     record = write_outputs(item, scale, done, flags["out"])
     out_dir = os.path.join(flags["out"], name, scale.name)
-    missing = sum(r["planned"] - r["seeds"] for r in record["rows"])
     print(f"paper {name} ({scale.name}): {len(record['rows'])} cells -> {out_dir}/table.md, {name}.png/.pdf")
     return 1 if missing else 0
 

@@ -146,13 +146,21 @@ class Progress:
         self.total, self.name, self.enabled = total_epochs, run_name, enabled and mpi.proc_id() == 0
         self.start = time.time()
         self.write = write or _print_line
+        self.first_epoch, self.elapsed_before = 0, 0.0
+
+    def resumed(self, epoch: int, elapsed: float) -> None:
+        """The run resumed from a checkpoint after ``epoch`` epochs and ``elapsed`` seconds: the
+        elapsed time includes the earlier attempts', the remaining time follows this attempt's pace."""
+        self.start = time.time()
+        self.first_epoch, self.elapsed_before = epoch, elapsed
 
     def epoch_done(self, epoch: int, steps: int, test_ret: float, train_ret: float) -> None:
         """Write the line of a finished epoch."""
         if not self.enabled:
             return
-        elapsed = time.time() - self.start
-        remaining = elapsed / epoch * (self.total - epoch)
+        now = time.time() - self.start
+        elapsed = self.elapsed_before + now
+        remaining = now / max(epoch - self.first_epoch, 1) * (self.total - epoch)
         self.write(
             f"[{self.name}] epoch {epoch}/{self.total}  steps {steps}  test {test_ret:.1f}  "
             f"train(true) {train_ret:.1f}  elapsed {_hms(elapsed)}  left {_hms(remaining)}"
