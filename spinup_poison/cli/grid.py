@@ -37,7 +37,7 @@ from spinup_poison.attacks import AttackConfig
 from spinup_poison.cli.ray_backend import run_packs_on_ray
 from spinup_poison.user_config import DEFAULT_DATA_DIR, DEFAULT_SHORTHAND
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.files import read_json
+from spinup_poison.utils.files import atomic_write, read_json
 from spinup_poison.utils.results import read_status
 
 
@@ -173,8 +173,9 @@ def copy_run_records(run_dirs, out_dir: str) -> None:
         os.makedirs(dst, exist_ok=True)
         for name in RUN_RECORD_FILES:
             src = os.path.join(run_dir, name)
-            if os.path.isfile(src):
-                shutil.copyfile(src, os.path.join(dst, name))
+            if os.path.isfile(src):  # atomic: a reader (or a second command) never sees half a file
+                with open(src, "rb") as f:
+                    atomic_write(os.path.join(dst, name), lambda out: shutil.copyfileobj(f, out))
 
 
 def previous_attempt(run: GridRun) -> str:

@@ -16,6 +16,8 @@ files are copied to ``--out/<item>/<scale>/runs/``, with the item's figure (PNG 
 table (mean ± std over seeds and a 95% bootstrap interval, the paper's number beside ours where it
 prints one) and a JSON of every number. The same command again reuses finished runs and only
 redraws, so it also collects the results of runs made elsewhere (a cluster) into the same place.
+The filters (``--env``, ``--algo``, ``--attack``, ``--C``) choose what runs; the outputs still hold
+every cell of the item with a finished run, so commands for one env after another add up.
 """
 
 from __future__ import annotations
