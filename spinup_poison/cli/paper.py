@@ -83,6 +83,20 @@ FLAGS = {
 # packs of 8, denormals flushed), for `paper list`'s CPU-hours; test episodes add TEST_OVERHEAD.
 SPEED = {"duel": 3234, "double": 2955, "td3": 214, "sac": 155, "ddpg": 248, "ppo": 1270}
 TEST_OVERHEAD = 1.15
+# Member-steps per second of the paper-scale runs themselves, test episodes included (median over
+# results/paper/*/paper/runs of steps_per_second x pack size, packs of 8, two workers on two cores);
+# they replace SPEED x TEST_OVERHEAD where known. LunarLander is 3-4x slower than CartPole: its
+# hovering landers make 1000-step test episodes, 10 per 800-step epoch, each env-bound.
+MEASURED_SPEED = {
+    ("duel", "CartPole-v1"): 3633,
+    ("duel", "LunarLander-v3"): 879,
+    ("duel", "MountainCar-v0"): 3449,
+    ("duel", "Acrobot-v1"): 2095,
+    ("double", "CartPole-v1"): 2989,
+    ("double", "LunarLander-v3"): 1022,
+    ("double", "MountainCar-v0"): 2578,
+    ("double", "Acrobot-v1"): 2023,
+}
 
 
 # -- from declarations to runs ---------------------------------------------------------------
@@ -149,7 +163,8 @@ def estimate(item: Item, scale: Scale, flags: Optional[dict] = None) -> tuple[in
         steps = length.get("epochs", round(PAPER_PARAMETERS[g.env][0] / STEPS_PER_EPOCH[g.algo]))
         steps *= length.get("steps_per_epoch", STEPS_PER_EPOCH[g.algo])
         n_runs += len(runs)
-        seconds += len(runs) * steps / SPEED[g.algo] * TEST_OVERHEAD
+        speed = MEASURED_SPEED.get((g.algo, g.env)) or SPEED[g.algo] / TEST_OVERHEAD
+        seconds += len(runs) * steps / speed
     return n_runs, seconds / 3600
 
 
@@ -514,7 +529,8 @@ def list_items(flags: dict) -> int:
         cells.append(f"{len(runs):>8} / {sum(r['cpu_s'] for r in runs) / 3600:>9.2f}")
     print(f"{'va2cp':9} {'Table comparison to VA2C-P (appendix)':45} " + " ".join(f"{c:>20}" for c in cells))
     print(
-        "\nCPU-hours at the member-steps/s of docs/benchmarks.md (packs of 8, one core each) plus "
+        "\nCPU-hours at the member-steps/s measured by our paper-scale runs of the discrete tasks, and for the "
+        "others at those of docs/benchmarks.md (packs of 8, one core each)\nplus "
         f"{TEST_OVERHEAD - 1:.0%} for test episodes; filters (--env, --algo, --attack, --C, --seeds) apply."
     )
     return 0
