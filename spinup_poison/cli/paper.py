@@ -16,8 +16,9 @@ files are copied to ``--out/<item>/<scale>/runs/``, with the item's figure (PNG 
 table (mean ± std over seeds and a 95% bootstrap interval, the paper's number beside ours where it
 prints one) and a JSON of every number. The same command again reuses finished runs and only
 redraws, so it also collects the results of runs made elsewhere (a cluster) into the same place.
-The filters (``--env``, ``--algo``, ``--attack``, ``--C``) choose what runs; the outputs still hold
-every cell of the item with a finished run, so commands for one env after another add up.
+The filters (``--env``, ``--algo``, ``--attack``, ``--C``) and ``--seeds`` choose what runs; the
+outputs hold every finished run of the item at that scale all the same (other cells, more seeds),
+so commands for one env after another add up and none drops what an earlier one finished.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import dataclasses
 import itertools
 import math
 import os
+import re
 from collections import defaultdict
 from typing import Optional
 
@@ -457,7 +459,7 @@ def write_outputs(item: Item, scale: Scale, done, out_root: str) -> dict:
         "paper": item.paper,
         "claim": item.claim,
         "scale": scale.name,
-        "seeds": scale.seeds,
+        "seeds": max((r["planned"] for r in rows), default=scale.seeds),  # the most of any cell
         "sweep": item.sweep,
         "rows": rows,
         "wanted_share": {"|".join(k): [x.tolist(), y.tolist()] for k, (x, y) in curves.items()},
@@ -471,12 +473,31 @@ def write_outputs(item: Item, scale: Scale, done, out_root: str) -> dict:
 
 
 # -- the command -----------------------------------------------------------------------------
-FILTERS = ("env", "algo", "attack", "C")
+def seeds_on_disk(root: str) -> int:
+    """1 + the largest seed of any attacked or clean run directory under ``root``
+    (``<grid>/<run>_s<seed>``; experts, at ``EXPERT_SEED``, do not count), 0 if none."""
+    seeds = [
+        int(m.group(1))
+        for grid in (os.listdir(root) if os.path.isdir(root) else [])
+        if os.path.isdir(os.path.join(root, grid)) and not grid.endswith("_expert")
+        for run in os.listdir(os.path.join(root, grid))
+        if (m := re.search(r"_s(\d+)$", run))
+    ]
+    return max(seeds, default=-1) + 1
 
 
-def with_other_finished_runs(item: Item, scale: Scale, root: str, flags: dict, done: list) -> list:
-    """``done`` (a filtered run's grids) plus the finished runs of the item's other cells, so that a
-    filtered command rewrites the item's outputs without dropping what other commands finished."""
+def with_every_finished_run(item: Item, scale: Scale, root: str, flags: dict, done: list) -> list:
+    """``done`` (this command's runs) plus every other finished run of the item at this scale: the
+    cells the filters left out and seeds beyond ``--seeds``, so a command for one env after another,
+    or with fewer seeds than an earlier one, never drops finished results from the outputs.
+
+    Args:
+        item: the item.
+        scale: the scale, its seeds as many as any run directory under ``root`` has.
+        root: the item's data directory for this scale.
+        flags: the command's flags (their filters are ignored here).
+        done: (grid, runs, summaries) of this command's grids.
+    """
     collect = {**flags, "collect_only": True, "dry_run": False}
     experts = find_experts(run_grids([g for g in item.grids(scale) if g.role == "expert"], scale, root, collect))
     ours = {r.output_dir for _, runs, _ in done for r in runs}
@@ -506,8 +527,7 @@ def run_item(name: str, flags: dict) -> int:
     if flags["dry_run"]:
         return 0
     missing = sum(s is None for g, _, sums in done if g.role != "expert" for s in sums)
-    if any(flags.get(f) for f in FILTERS):
-        done = with_other_finished_runs(item, scale, root, flags, done)
+    done = with_every_finished_run(item, Scale(scale.name, max(scale.seeds, seeds_on_disk(root))), root, flags, done)
     record = write_outputs(item, scale, done, flags["out"])
     out_dir = os.path.join(flags["out"], name, scale.name)
     print(f"paper {name} ({scale.name}): {len(record['rows'])} cells -> {out_dir}/table.md, {name}.png/.pdf")
