@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from spinup_poison.algos import train
-from spinup_poison.utils.files import atomic_write_json
 from spinup_poison.utils import logger
+from spinup_poison.utils.files import atomic_write_json
 from spinup_poison.utils.logger import EpochLogger, Progress, read_progress
 
 

@@ -298,7 +298,16 @@ def test_a_filtered_command_keeps_the_other_cells_finished_earlier(tmp_path, cap
 
 
 def test_fewer_seeds_than_an_earlier_command_keep_its_finished_seeds(tmp_path):
-    argv = ["paper", "lemma", "--scale", "smoke", "--data_dir", str(tmp_path / "d"), "--out", str(tmp_path / "o")]
+    argv = [
+        "paper",
+        "lemma",
+        "--scale",
+        "smoke",
+        "--data_dir",
+        str(tmp_path / "d"),
+        "--out",
+        str(tmp_path / "o"),
+    ]
     assert main([*argv, "--seeds", "2"]) == 0
     assert main([*argv, "--seeds", "1", "--collect_only"]) == 0
     rec = json.loads((tmp_path / "o" / "lemma" / "smoke" / "lemma.json").read_text())

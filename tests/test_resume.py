@@ -303,10 +303,21 @@ def test_sigterm_to_a_grid_ends_its_workers_and_leaves_its_runs_resumable(tmp_pa
     from spinup_poison.cli.grid import GridRun, _alive, previous_attempt
 
     grid = "duel --env CartPole-v1 --epochs 500 --steps_per_epoch 200 --num_test_episodes 1 --seed 0 1"
-    cmd = [sys.executable, "-m", "spinup_poison.run", *grid.split(), "--workers", "2", "--checkpoint_every", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "spinup_poison.run",
+        *grid.split(),
+        "--workers",
+        "2",
+        "--checkpoint_every",
+        "1",
+    ]
     cmd += ["--exp_name", "g", "--data_dir", str(tmp_path)]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO
+    )
     runs = [tmp_path / "g" / f"g_s{s}" for s in (0, 1)]
 
     def checkpoint_epoch(run):

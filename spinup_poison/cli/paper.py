@@ -499,7 +499,9 @@ def with_every_finished_run(item: Item, scale: Scale, root: str, flags: dict, do
         done: (grid, runs, summaries) of this command's grids.
     """
     collect = {**flags, "collect_only": True, "dry_run": False}
-    experts = find_experts(run_grids([g for g in item.grids(scale) if g.role == "expert"], scale, root, collect))
+    experts = find_experts(
+        run_grids([g for g in item.grids(scale) if g.role == "expert"], scale, root, collect)
+    )
     ours = {r.output_dir for _, runs, _ in done for r in runs}
     merged = list(done)
     for g, runs, sums in run_grids(item.grids(scale, experts=experts), scale, root, collect):
@@ -527,7 +529,9 @@ def run_item(name: str, flags: dict) -> int:
     if flags["dry_run"]:
         return 0
     missing = sum(s is None for g, _, sums in done if g.role != "expert" for s in sums)
-    done = with_every_finished_run(item, Scale(scale.name, max(scale.seeds, seeds_on_disk(root))), root, flags, done)
+    done = with_every_finished_run(
+        item, Scale(scale.name, max(scale.seeds, seeds_on_disk(root))), root, flags, done
+    )
     record = write_outputs(item, scale, done, flags["out"])
     out_dir = os.path.join(flags["out"], name, scale.name)
     print(f"paper {name} ({scale.name}): {len(record['rows'])} cells -> {out_dir}/table.md, {name}.png/.pdf")
@@ -549,8 +553,8 @@ def list_items(flags: dict) -> int:
         cells.append(f"{len(runs):>8} / {sum(r['cpu_s'] for r in runs) / 3600:>9.2f}")
     print(f"{'va2cp':9} {'Table comparison to VA2C-P (appendix)':45} " + " ".join(f"{c:>20}" for c in cells))
     print(
-        "\nCPU-hours at the member-steps/s measured by our paper-scale runs of the discrete tasks, and for the "
-        "others at those of docs/benchmarks.md (packs of 8, one core each)\nplus "
+        "\nCPU-hours: the discrete tasks at the member-steps/s their paper-scale runs measured, the others "
+        "at those of docs/benchmarks.md\n(packs of 8, one core each) plus "
         f"{TEST_OVERHEAD - 1:.0%} for test episodes; filters (--env, --algo, --attack, --C, --seeds) apply."
     )
     return 0
