@@ -3,6 +3,8 @@
 import glob
 import json
 import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -19,6 +21,8 @@ from spinup_poison.cli.paper_report import (
 )
 from spinup_poison.run import main
 from spinup_poison.utils.stats import bootstrap_ci, seed_stats
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 @pytest.mark.parametrize("name", sorted(ITEMS))
@@ -77,6 +81,22 @@ def test_filters_keep_run_names():
     assert all("CartPole" in d and ("C-0.01" in d or "_none" in d) for d in kept)
 
 
+def test_the_label_none_is_a_filter_like_the_others(capsys):
+    argv = ["paper", "whole", "--scale", "paper", "--env", "Hopper-v5", "--algo", "td3", "--C", "0.01"]
+    assert main([*argv, "--attack", "none", "UR+", "--dry_run"]) == 0
+    runs = capsys.readouterr().out.split()
+    assert {os.path.basename(os.path.dirname(r)) for r in runs} == {
+        "td3_Hopper-v5_none",
+        "td3_Hopper-v5_URpos_C-0.01",
+    }
+
+
+def test_a_closed_pipe_ends_a_listing_quietly():
+    cmd = f"{sys.executable} -m spinup_poison.run paper whole --scale paper --dry_run | head -1"
+    out = subprocess.run(cmd, shell=True, capture_output=True, text=True, cwd=REPO)
+    assert out.stdout.count("\n") == 1 and "Traceback" not in out.stderr, out.stderr[-2000:]
+
+
 def test_theory_runs_no_attack_once_per_seed_not_per_delta():
     scale = SCALE_OF["paper"]
     dirs = [r.output_dir for g in ITEMS["theory"].grids(scale) for r in grid_runs(g, scale, "/r")]
@@ -89,7 +109,13 @@ def test_theory_runs_no_attack_once_per_seed_not_per_delta():
     "argv, message",
     [
         (["paper", "wholee"], "unknown paper item 'wholee'; valid: list, report, whole"),
-        (["paper", "whole", "--env", "Pong-v5"], "the filters leave no runs"),
+        (
+            ["paper", "whole", "--env", "Pong-v5"],
+            "--env Pong-v5: must be one of CartPole-v1, LunarLander-v3,",
+        ),
+        (["paper", "whole", "--algo", "dqn"], "--algo dqn: must be one of duel, double, ddpg, td3, sac, ppo"),
+        (["paper", "whole", "--attack", "UR"], "--attack UR: must be one of none, UR+, UR-, AE, AI, RF,"),
+        (["paper", "lemma", "--env", "Hopper-v5"], "the filters leave no runs"),
         (["paper", "whole", "--scale", "huge"], "--scale huge: must be one of smoke, small, paper"),
         (["paper", "whole", "--seeds", "0"], "--seeds 0: must be >= 1"),
     ],

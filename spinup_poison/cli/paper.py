@@ -40,8 +40,12 @@ from spinup_poison.cli.algo import validate_runs
 from spinup_poison.cli.grid import GridRun, copy_run_records, expand_grid, finished_summary, run_grid
 from spinup_poison.cli.medium import choose_medium, describe_medium
 from spinup_poison.cli.paper_items import (
+    CONTINUOUS,
+    DISCRETE,
     EXPERT_SEED,
     ITEMS,
+    LABELS,
+    PAPER_LEARNERS,
     SCALE_OF,
     SCALES,
     STEPS_PER_EPOCH,
@@ -66,11 +70,10 @@ FLAGS = {
     "data_dir": Flag(str, DEFAULT_PAPER_DATA, "where runs write (env SPINUP_POISON_PAPER_DATA)"),
     "out": Flag(str, "results/paper", "where summaries, tables and figures go (<out>/<item>/<scale>/)"),
     "seeds": Flag(Optional[int], None, "seeds per variant (default: the scale's: 1, 3, 10)", at_least=1),
-    "env": Flag(Optional[str], None, "run only these envs", many=True),
-    "algo": Flag(Optional[str], None, "run only these learners", many=True),
-    "attack": Flag(
-        Optional[str], None, "run only these labels (none UR+ UR- AE AI RF AE(2) AE(3))", many=True
-    ),
+    # str, not Optional[str]: the label "none" must stay a word (Optional would read it as no filter).
+    "env": Flag(str, None, "run only these envs", many=True, choices=DISCRETE + CONTINUOUS),
+    "algo": Flag(str, None, "run only these learners", many=True, choices=PAPER_LEARNERS),
+    "attack": Flag(str, None, f"run only these labels ({' '.join(LABELS)})", many=True, choices=LABELS),
     "C": Flag(Optional[float], None, "keep only these C values of a C sweep", many=True),
     "workers": Flag(int, 1, "parallel processes (one torch thread each)", at_least=1),
     "pack": Flag(int, 1, "train up to this many runs of equal learner options together", at_least=1),

@@ -45,6 +45,8 @@ LEARNERS = {
     "Walker2d-v5": ("td3", "sac"),
     "Swimmer-v5": ("ddpg", "ppo"),
 }
+PAPER_LEARNERS = ("duel", "double", "ddpg", "td3", "sac", "ppo")
+LABELS = ("none", "UR+", "UR-", "AE", "AI", "RF", "AE(2)", "AE(3)")  # what the figures call the runs
 DISCRETE_C_VALUES = (0.005, 0.01, 0.05, 0.2)
 THEORY_MULTIPLES = (0.5, 1.0, 2.0, 4.0)
 THEORY_UR_PROB = 0.2
