@@ -43,3 +43,14 @@ def test_unknown_preset_and_env_without_parameters():
         make_config("duel", env="CartPole-v1", preset="papr")
     with pytest.raises(ConfigError, match="--preset paper has no parameters for Pendulum-v1"):
         make_config("duel", env="Pendulum-v1", preset="paper")
+
+
+def test_halfcheetah_keeps_the_total_mass_its_model_declares():
+    pytest.importorskip("mujoco", reason="the mujoco extra is not installed")
+    from spinup_poison.utils.envs import make_env
+
+    env = make_env("HalfCheetah-v5")  # its XML: settotalmass="14", deprecated since MuJoCo 4
+    try:
+        assert env.unwrapped.model.body_mass.sum() == pytest.approx(14.0)
+    finally:
+        env.close()
