@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
+import re
 import subprocess
 import sys
 
@@ -84,6 +86,21 @@ def test_missing_mpi_is_one_clear_error(tmp_path, monkeypatch):
     with pytest.raises(ConfigError) as e:
         train("ppo", cpu=2, env="CartPole-v1", epochs=1, steps_per_epoch=400, output_dir=str(tmp_path / "r"))
     assert str(e.value) == "--cpu 2 needs mpi4py and an MPI: pip install -e '.[mpi]'"
+
+
+@pytest.mark.mpi
+@pytest.mark.skipif(not HAVE_MPI, reason="needs mpi4py and an mpiexec (pip install -e '.[mpi]')")
+def test_the_command_line_launches_two_ranks(tmp_path):
+    out = tmp_path / "cli"
+    cmd = [sys.executable, "-m", "spinup_poison.run", "ppo", "--env", "CartPole-v1", "--cpu", "2"]
+    cmd += ["--epochs", "2", "--steps_per_epoch", "400", "--num_test_episodes", "1", "--output_dir", str(out)]
+    run = subprocess.run(
+        cmd, capture_output=True, text=True, cwd=REPO, env={**os.environ, "OMP_NUM_THREADS": "1"}
+    )
+    assert run.returncode == 0, (run.stdout + run.stderr)[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["n_ranks"] == 2 and summary["total_steps"] == 800
+    assert re.findall(r"\|\s+Epoch \|\s+(\d+) \|", run.stdout) == ["1", "2"]  # rank 0 alone prints
 
 
 def test_cpu_1_never_imports_mpi4py(tmp_path):

@@ -22,6 +22,7 @@ learned policy, so we use its mean (docs/paper_notes.md, "Where the authors' cod
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Tuple
@@ -494,7 +495,13 @@ def train(cfgs, attackers=None, callbacks=None) -> list:
             f"{mpi.num_procs()} (or start it without mpiexec and let --cpu launch the ranks)"
         )
     if cfg.cpu > 1 and not mpi.under_mpi():
-        if attacker is not None or callbacks is not None:
+        # A progress writer stays behind (rank 0 prints its lines): the grid always passes one.
+        observers = callbacks is not None and any(
+            getattr(callbacks, f.name) is not None
+            for f in dataclasses.fields(callbacks)
+            if f.name != "progress"
+        )
+        if attacker is not None or observers:
             raise ConfigError(
                 "an attacker or callbacks object cannot be sent to MPI ranks started by --cpu; "
                 "use --cpu 1, or start the ranks yourself (mpiexec) and pass it on each rank"
