@@ -299,22 +299,15 @@ def test_pack_members_resume_together(tmp_path, capsys):
         assert_same_progress(tmp_path / "ref" / "p" / f"p_s{s}", tmp_path / "run" / "p" / f"p_s{s}")
 
 
-def test_sigterm_to_a_grid_ends_its_workers_and_leaves_its_runs_resumable(tmp_path):
+def sigterm_a_grid(tmp_path, backend_args: list) -> None:
+    """Start a 2-run grid, SIGTERM its command once both runs have a checkpoint, and check that it
+    stops as Ctrl-C does: status 130, its line, no worker left training, both runs resumable."""
     from spinup_poison.cli.grid import GridRun, _alive, previous_attempt
 
     grid = "duel --env CartPole-v1 --epochs 500 --steps_per_epoch 200 --num_test_episodes 1 --seed 0 1"
-    cmd = [
-        sys.executable,
-        "-m",
-        "spinup_poison.run",
-        *grid.split(),
-        "--workers",
-        "2",
-        "--checkpoint_every",
-        "1",
-    ]
+    cmd = [sys.executable, "-m", "spinup_poison.run", *grid.split(), *backend_args, "--checkpoint_every", "1"]
     cmd += ["--exp_name", "g", "--data_dir", str(tmp_path)]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "RAY_USAGE_STATS_ENABLED": "0"}
     proc = subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO
     )
@@ -326,7 +319,7 @@ def test_sigterm_to_a_grid_ends_its_workers_and_leaves_its_runs_resumable(tmp_pa
         except (OSError, ValueError):
             return 0
 
-    deadline = time.time() + 120
+    deadline = time.time() + 180
     while not all(checkpoint_epoch(r) >= 1 for r in runs):
         assert proc.poll() is None and time.time() < deadline, "the grid ended before it could be stopped"
         time.sleep(0.05)
@@ -336,11 +329,16 @@ def test_sigterm_to_a_grid_ends_its_workers_and_leaves_its_runs_resumable(tmp_pa
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err[-2000:]
     assert "interrupted: run the same command again to resume" in err
+    assert "SIGTERM received" not in err  # Ray's own handler would dump a stack instead
     deadline = time.time() + 30
     while any(_alive(pid) for pid in workers):  # none trains on as an orphan
         assert time.time() < deadline, "a grid worker outlived its grid"
         time.sleep(0.1)
     assert [previous_attempt(GridRun("", 0, {}, str(r))) for r in runs] == ["resumable", "resumable"]
+
+
+def test_sigterm_to_a_grid_ends_its_workers_and_leaves_its_runs_resumable(tmp_path):
+    sigterm_a_grid(tmp_path, ["--workers", "2"])
 
 
 # -- Ray ---------------------------------------------------------------------------------------
@@ -407,3 +405,7 @@ def test_ray_grid_survives_a_killed_worker(tmp_path):
     for s in range(4):
         assert_same_progress(tmp_path / "local" / "g" / f"g_s{s}", tmp_path / "ray" / "g" / f"g_s{s}")
     assert "g_s2: resuming from its checkpoint of epoch" in out  # the retried task continued the run
+
+
+def test_sigterm_to_a_ray_grid_stops_it_as_the_local_one(tmp_path):
+    sigterm_a_grid(tmp_path, ["--backend", "ray"])

@@ -15,6 +15,7 @@ nodes must all see ``--data_dir`` (shared storage; see docs/cluster.md).
 from __future__ import annotations
 
 import os
+import signal
 import threading
 from typing import Callable, Optional
 
@@ -39,10 +40,14 @@ def start_ray(address: Optional[str], num_cpus: Optional[int] = None):
     if ray.is_initialized():
         return ray
     kwargs = dict(include_dashboard=False, configure_logging=False, log_to_driver=True)
+    main = threading.current_thread() is threading.main_thread()
+    ours = signal.getsignal(signal.SIGTERM) if main else None
     if address:
         ray.init(address=address, **kwargs)
     else:
         ray.init(num_cpus=num_cpus or os.cpu_count(), _node_ip_address="127.0.0.1", **kwargs)
+    if callable(ours):  # run.main's clean stop, not Ray's stack dump; Ray ends its tasks at exit
+        signal.signal(signal.SIGTERM, ours)
     return ray
 
 
