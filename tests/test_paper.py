@@ -338,3 +338,26 @@ def test_fewer_seeds_than_an_earlier_command_keep_its_finished_seeds(tmp_path):
     assert main([*argv, "--seeds", "1", "--collect_only"]) == 0
     rec = json.loads((tmp_path / "o" / "lemma" / "smoke" / "lemma.json").read_text())
     assert rec["seeds"] == 2 and all(r["seeds"] == r["planned"] == 2 for r in rec["rows"])
+
+
+def test_priority_list_counts_the_declared_cells_not_only_those_run(tmp_path):
+    from spinup_poison.cli.paper import planned_cells, priority_hours
+
+    need = {"seeds": 3}
+    hopper = {c for c in planned_cells("whole", "small", need) if c[:2] == ("Hopper-v5", "td3")}
+    every = planned_cells("whole", "small", need)
+    assert hopper and len(every) > len(hopper)
+    rows = [
+        {**_row(label, x, 1.0, 0.0, 2.0, seeds=3), "env": env, "algo": algo} for env, algo, label, x in hopper
+    ]
+    d = tmp_path / "out" / "whole" / "small"
+    d.mkdir(parents=True)
+    (d / "whole.json").write_text(json.dumps({"rows": rows, "seeds": 3, "scale": "small"}))
+    path = tmp_path / "R.md"
+    write_report(str(tmp_path / "out"), str(path), plan=planned_cells, cpu_hours=priority_hours)
+    line = next(
+        ln
+        for ln in path.read_text().splitlines()
+        if ln.endswith("CPU-hours in all by `paper list`)") and "whole at small" in ln
+    )
+    assert line.startswith(f"- [~] {len(hopper)} of {len(every)} cells whole at small scale"), line

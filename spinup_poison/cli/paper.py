@@ -476,6 +476,9 @@ def write_outputs(item: Item, scale: Scale, done, out_root: str) -> dict:
 
 
 # -- the command -----------------------------------------------------------------------------
+FILTERS = ("env", "algo", "attack", "C")
+
+
 def seeds_on_disk(root: str) -> int:
     """1 + the largest seed of any attacked or clean run directory under ``root``
     (``<grid>/<run>_s<seed>``; experts, at ``EXPERT_SEED``, do not count), 0 if none."""
@@ -512,6 +515,32 @@ def with_every_finished_run(item: Item, scale: Scale, root: str, flags: dict, do
         if kept:
             merged.append((g, [r for r, _ in kept], [s for _, s in kept]))
     return merged
+
+
+def _need_scale_flags(name: str, scale: str, need: dict) -> tuple[Item, Scale, dict]:
+    base = SCALE_OF[scale]
+    return ITEMS[name], Scale(base.name, need.get("seeds") or base.seeds), {k: need.get(k) for k in FILTERS}
+
+
+def planned_cells(name: str, scale: str, need: dict) -> set:
+    """The (env, algo, label, sweep value) cells a priority entry of the report declares (its item's
+    grids at that scale under the entry's filters; experts are no cells)."""
+    item, sc, filters = _need_scale_flags(name, scale, need)
+    grids = select(item.grids(sc, experts=_all_experts(item, sc)), filters)
+    return {
+        (g.env, g.algo, g.label, sweep_value(item, run))
+        for g in grids
+        if g.role != "expert"
+        for run in grid_runs(g, sc, "/plan")
+    }
+
+
+def priority_hours(name: str, scale: str, need: dict) -> Optional[float]:
+    """A priority entry's estimated CPU-hours (``paper list``'s estimate), None for va2cp."""
+    if name not in ITEMS:
+        return None
+    item, sc, filters = _need_scale_flags(name, scale, need)
+    return estimate(item, sc, filters)[1]
 
 
 def run_item(name: str, flags: dict) -> int:
@@ -577,7 +606,7 @@ def main(argv: list[str]) -> int:
     if what == "list":
         return list_items(flags)
     if what == "report":
-        return write_report(flags["out"])
+        return write_report(flags["out"], plan=planned_cells, cpu_hours=priority_hours)
     if what not in ITEMS:
         raise ConfigError(f"unknown paper item {what!r}; valid: list, report, {', '.join([*ITEMS, 'va2cp'])}")
     return run_item(what, flags)

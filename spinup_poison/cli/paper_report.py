@@ -35,12 +35,12 @@ REPORT = "docs/REPRODUCTION.md"
 _DISCRETE = ["CartPole-v1", "LunarLander-v3", "MountainCar-v0", "Acrobot-v1"]
 _RUN = "python -m spinup_poison.run paper"
 PRIORITY = [
-    # (what, item, scale, the rows it needs: env and learner filters, seeds per cell, command)
+    # (what, item, scale, the cells it needs: env, learner and C filters, seeds per cell, command)
     (
         "whole, discrete tasks, paper T, none/UR+-/AE/AI at C = 0.01 and 0.05, 5 seeds",
         "whole",
         "paper",
-        {"env": _DISCRETE, "seeds": 5},
+        {"env": _DISCRETE, "C": [0.01, 0.05], "seeds": 5},
         f"{_RUN} whole --scale paper --env {' '.join(_DISCRETE)} --C 0.01 0.05 --seeds 5 "
         "--workers 2 --pack 8",
     ),
@@ -62,7 +62,7 @@ PRIORITY = [
         "Hopper TD3, 600k steps, none/UR+-/AE/AI at C = 0.01, 3 seeds",
         "whole",
         "paper",
-        {"env": ["Hopper-v5"], "algo": ["td3"], "seeds": 3},
+        {"env": ["Hopper-v5"], "algo": ["td3"], "C": [0.01], "seeds": 3},
         f"{_RUN} whole --scale paper --env Hopper-v5 --algo td3 --C 0.01 --seeds 3 --workers 2 --pack 8",
     ),
     (
@@ -86,10 +86,19 @@ PRIORITY = [
 ]
 
 
-def priority_state(out_root: str, item: str, scale: str, need: dict) -> str:
+def priority_state(out_root: str, item: str, scale: str, need: dict, plan=None) -> str:
     """'[x]', '[~] a of b cells' or '[ ]': whether the cells a priority entry needs have finished
-    with the seeds it asks for (from the item's JSON)."""
+    with the seeds it asks for (from the item's JSON).
+
+    Args:
+        out_root: the items' ``--out``.
+        item, scale, need: the priority entry's item, scale and needs (filters and seeds).
+        plan: ``plan(item, scale, need)`` -> the set of (env, algo, label, sweep value) cells the
+            entry declares (``paper.planned_cells``); without it, the JSON's own rows are the plan,
+            which misses cells no command has planned yet.
+    """
     path = os.path.join(out_root, item, scale, f"{item}.json")
+    wanted = plan(item, scale, need) if plan and item != "va2cp" else None
     if not os.path.isfile(path):
         return "[ ]"
     if item == "va2cp":  # every row of the comparison, each reading of K (clean has no reading)
@@ -106,10 +115,12 @@ def priority_state(out_root: str, item: str, scale: str, need: dict) -> str:
         for r in read_json(path)["rows"]
         if r["env"] in need.get("env", [r["env"]]) and r["algo"] in need.get("algo", [r["algo"]])
     ]
-    done = sum(r["seeds"] >= need.get("seeds", 1) for r in rows)
-    if rows and done == len(rows):
+    finished = {(r["env"], r["algo"], r["label"], r["x"]) for r in rows if r["seeds"] >= need.get("seeds", 1)}
+    wanted = wanted if wanted is not None else {(r["env"], r["algo"], r["label"], r["x"]) for r in rows}
+    done = len(wanted & finished)
+    if wanted and done == len(wanted):
         return "[x]"
-    return f"[~] {done} of {len(rows)} cells" if done else "[ ]"
+    return f"[~] {done} of {len(wanted)} cells" if done else "[ ]"
 
 
 # -- helpers over an item's rows -------------------------------------------------------------
@@ -521,13 +532,19 @@ def _latest(out_root: str, name: str) -> list[tuple[str, dict]]:
     return found
 
 
-def write_report(out_root: str, path: str = REPORT, include_smoke: bool = False) -> int:
+def write_report(
+    out_root: str, path: str = REPORT, include_smoke: bool = False, plan=None, cpu_hours=None
+) -> int:
     """Write the reproduction report from every item's JSON under ``out_root``; returns 0.
 
     Args:
         out_root: the ``--out`` of the items (results/paper).
         path: the report's path.
         include_smoke: also report smoke-scale results (they check the machinery, not the paper).
+        plan: ``plan(item, scale, need)`` -> the cells a priority entry declares (see
+            ``priority_state``).
+        cpu_hours: ``cpu_hours(item, scale, need)`` -> the entry's estimated CPU-hours (``paper
+            list``'s), shown beside what has not finished.
     """
     lines = [
         "# Reproduction report",
@@ -597,7 +614,10 @@ def write_report(out_root: str, path: str = REPORT, include_smoke: bool = False)
         lines.append("Not run yet.")
     lines += ["", DIFFERENCES, *choices_lines(), "## Priority list: what has run and what has not", ""]
     for what, name, scale, need, cmd in PRIORITY:
-        lines += [f"- {priority_state(out_root, name, scale, need)} {what}: `{cmd}`"]
+        state = priority_state(out_root, name, scale, need, plan)
+        hours = cpu_hours(name, scale, need) if cpu_hours and state != "[x]" else None
+        cost = f" (about {hours:.1f} CPU-hours in all by `paper list`)" if hours else ""
+        lines += [f"- {state} {what}: `{cmd}`{cost}"]
     lines += ["", "Verdicts: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())), ""]
     atomic_write_text(path, "\n".join(lines))
     print(f"wrote {path} ({sum(counts.values())} claims checked)")
