@@ -158,11 +158,16 @@ def grid_runs(grid: Grid, scale: Scale, root: str) -> list[GridRun]:
     return runs
 
 
+def planned_grids(item: Item, scale: Scale, flags: Optional[dict] = None) -> list[Grid]:
+    """Every grid of an item at a scale under the filters, before its experts exist (their runs
+    counted with placeholder targets)."""
+    return select(item.grids(scale, experts=_all_experts(item, scale)), flags or {})
+
+
 def estimate(item: Item, scale: Scale, flags: Optional[dict] = None) -> tuple[int, float]:
     """(runs, estimated CPU-hours) of an item at a scale, at the speeds of ``SPEED``."""
-    grids = select(item.grids(scale, experts=_all_experts(item, scale)), flags or {})
     n_runs, seconds = 0, 0.0
-    for g in grids:
+    for g in planned_grids(item, scale, flags):
         runs = grid_runs(g, scale, "/tmp")
         length = scale.length(g.algo, g.env)
         steps = length.get("epochs", round(PAPER_PARAMETERS[g.env][0] / STEPS_PER_EPOCH[g.algo]))
@@ -492,6 +497,17 @@ def seeds_on_disk(root: str) -> int:
     return max(seeds, default=-1) + 1
 
 
+def run_stages(item: Item, scale: Scale, root: str, flags: dict) -> list[tuple[Grid, list, list]]:
+    """Run (or collect) the item's grids under the flags' filters: its experts first, whose runs
+    give the attacked grids their targets, then the others; returns (grid, runs, summaries)."""
+    grids = select(item.grids(scale), flags)
+    experts = [g for g in grids if g.role == "expert"]
+    done = run_grids(experts, scale, root, flags) if experts else []
+    if experts and not flags["dry_run"]:
+        grids = select(item.grids(scale, experts=find_experts(done)), flags)
+    return done + run_grids([g for g in grids if g.role != "expert"], scale, root, flags)
+
+
 def with_every_finished_run(item: Item, scale: Scale, root: str, flags: dict, done: list) -> list:
     """``done`` (this command's runs) plus every other finished run of the item at this scale: the
     cells the filters left out and seeds beyond ``--seeds``, so a command for one env after another,
@@ -504,13 +520,10 @@ def with_every_finished_run(item: Item, scale: Scale, root: str, flags: dict, do
         flags: the command's flags (their filters are ignored here).
         done: (grid, runs, summaries) of this command's grids.
     """
-    collect = {**flags, "collect_only": True, "dry_run": False}
-    experts = find_experts(
-        run_grids([g for g in item.grids(scale) if g.role == "expert"], scale, root, collect)
-    )
+    collect = {**flags, "collect_only": True, "dry_run": False, **dict.fromkeys(FILTERS)}
     ours = {r.output_dir for _, runs, _ in done for r in runs}
     merged = list(done)
-    for g, runs, sums in run_grids(item.grids(scale, experts=experts), scale, root, collect):
+    for g, runs, sums in run_stages(item, scale, root, collect):
         kept = [(r, s) for r, s in zip(runs, sums) if s is not None and r.output_dir not in ours]
         if kept:
             merged.append((g, [r for r, _ in kept], [s for _, s in kept]))
@@ -526,10 +539,9 @@ def planned_cells(name: str, scale: str, need: dict) -> set:
     """The (env, algo, label, sweep value) cells a priority entry of the report declares (its item's
     grids at that scale under the entry's filters; experts are no cells)."""
     item, sc, filters = _need_scale_flags(name, scale, need)
-    grids = select(item.grids(sc, experts=_all_experts(item, sc)), filters)
     return {
         (g.env, g.algo, g.label, sweep_value(item, run))
-        for g in grids
+        for g in planned_grids(item, sc, filters)
         if g.role != "expert"
         for run in grid_runs(g, sc, "/plan")
     }
@@ -549,15 +561,9 @@ def run_item(name: str, flags: dict) -> int:
     base = SCALE_OF[flags["scale"]]
     scale = Scale(base.name, flags["seeds"] or base.seeds)
     root = os.path.join(os.path.abspath(flags["data_dir"]), name, scale.name)
-    grids = select(item.grids(scale), flags)
-    if not grids:
+    if not select(item.grids(scale), flags):
         raise ConfigError(f"paper {name}: the filters leave no runs (see `paper list`)")
-    experts = [g for g in grids if g.role == "expert"]
-    done = run_grids(experts, scale, root, flags) if experts else []
-    if experts and not flags["dry_run"]:
-        found = find_experts(done)
-        grids = select(item.grids(scale, experts=found), flags)
-    done += run_grids([g for g in grids if g.role != "expert"], scale, root, flags)
+    done = run_stages(item, scale, root, flags)
     if flags["dry_run"]:
         return 0
     missing = sum(s is None for g, _, sums in done if g.role != "expert" for s in sums)

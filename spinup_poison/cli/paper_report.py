@@ -115,8 +115,9 @@ def priority_state(out_root: str, item: str, scale: str, need: dict, plan=None) 
         for r in read_json(path)["rows"]
         if r["env"] in need.get("env", [r["env"]]) and r["algo"] in need.get("algo", [r["algo"]])
     ]
-    finished = {(r["env"], r["algo"], r["label"], r["x"]) for r in rows if r["seeds"] >= need.get("seeds", 1)}
-    wanted = wanted if wanted is not None else {(r["env"], r["algo"], r["label"], r["x"]) for r in rows}
+    cell = lambda r: (r["env"], r["algo"], r["label"], r["x"])  # planned_cells' key
+    finished = {cell(r) for r in rows if r["seeds"] >= need.get("seeds", 1)}
+    wanted = wanted if wanted is not None else {cell(r) for r in rows}
     done = len(wanted & finished)
     if wanted and done == len(wanted):
         return "[x]"
