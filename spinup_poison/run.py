@@ -27,6 +27,7 @@ from spinup_poison.algos import available_algos
 from spinup_poison.cli import medium, paper, plot, test_policy, va2cp
 from spinup_poison.cli.algo import main_algo
 from spinup_poison.utils.config import ConfigError
+from spinup_poison.utils.files import DiskWriteError, OutputClosed
 from spinup_poison.utils.flags import exit_status
 
 COMMANDS = {
@@ -84,14 +85,27 @@ def main(argv=None) -> int:
         with sigterm_as_interrupt():
             return exit_status(lambda: dispatch(argv))
     except KeyboardInterrupt:
-        print(
-            "interrupted: run the same command again to resume the unfinished runs from their checkpoints",
-            file=sys.stderr,
-        )
+        _say(f"interrupted: {RESUME}")
         return 130
-    except BrokenPipeError:  # the reader went away (``... --dry_run | head``): no traceback
+    except DiskWriteError as e:  # the runs stay resumable from their last checkpoints
+        _say(f"error: {e}; free space (or make it writable), then {RESUME}")
+        return EXIT_DISK
+    except (BrokenPipeError, OutputClosed):  # the reader went away (``... | head``): no traceback
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so exit's flush cannot fail
+        _say(f"stdout was closed: stopped; {RESUME}")
         return 141
+
+
+RESUME = "run the same command again to resume the unfinished runs from their checkpoints"
+EXIT_DISK = 75  # EX_TEMPFAIL: try again later (after freeing space); docs/resume.md
+
+
+def _say(message: str) -> None:
+    """One line to stderr, if stderr is still open."""
+    try:
+        print(message, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -44,7 +44,7 @@ def test_bench_tiny_end_to_end(tmp_path, capsys):
         in_loop = r["loop_grad_step_us"] if r["algo"] != "ppo" else r["grad_step_us"]
         assert r["ratio_vs_floor"] == in_loop / r["floor_us"]
         assert (r["target_ratio"] is not None) == (r["pack"] == 1)  # no targets at pack 2
-        assert math.isnan(r["sb3_steps_per_s"]) and math.isnan(r["ratio_vs_sb3"])  # --no_sb3
+        assert r["sb3_steps_per_s"] is None and r["ratio_vs_sb3"] is None  # --no_sb3: null, JSON's nan
         assert positive(r["reference_grad_step_us"]) == (r["algo"] == "duel" and r["pack"] == 1)
     assert {r["attack"] for r in rep["attacker"]} == {"ur", "ae", "ai", "rf", "ap"}
     assert {r["algo"] for r in rep["attacker"]} == {"td3", "duel"}

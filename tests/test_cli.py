@@ -155,10 +155,35 @@ def test_grid_runs_prints_table_and_resumes(tmp_path, capsys):
 
 
 def test_run_killed_before_its_first_checkpoint_starts_afresh(tmp_path, capsys):
+    from spinup_poison.algos import Callbacks, train
+
+    def stop(epoch, row):
+        raise KeyboardInterrupt
+
     run = tmp_path / "u" / "u_s0"
-    run.mkdir(parents=True)
-    (run / "progress.txt").write_text("Epoch\n1\n")  # a run killed in its first epochs: no resume.pt
-    assert main(["duel", *FAST, "--exp_name", "u", "--data_dir", str(tmp_path)]) == 0
+    with pytest.raises(KeyboardInterrupt):  # killed in its first epochs: a progress row, no resume.pt
+        train(
+            "duel",
+            output_dir=str(run),
+            env="CartPole-v1",
+            epochs=2,
+            steps_per_epoch=200,
+            num_test_episodes=1,
+            verbose=False,
+            callbacks=Callbacks(on_epoch=stop),
+        )
+    assert (run / "progress.txt").is_file() and not (run / "resume.pt").exists()
+    argv = [
+        "duel",
+        "--env",
+        "CartPole-v1",
+        "--epochs",
+        "2",
+        "--steps_per_epoch",
+        "200",
+        "--num_test_episodes",
+    ]
+    assert main(argv + ["1", "--exp_name", "u", "--data_dir", str(tmp_path)]) == 0
     assert "u_s0: stopped before its first checkpoint; starting it afresh" in capsys.readouterr().out
     assert (run / "summary.json").exists() and (run / "progress.txt").read_text().startswith("Epoch\tTotal")
 
@@ -296,7 +321,7 @@ def test_help_shows_ranges(capsys):
 
 
 # -- a failed run never blocks a rerun -----------------------------------------------------------
-def test_failed_run_is_marked_and_rerun_by_the_same_command(tmp_path, capsys, monkeypatch):
+def test_failed_run_is_marked_kept_and_retrained_with_restart(tmp_path, capsys, monkeypatch):
     from spinup_poison.algos import dqn
 
     argv = ["duel", *FAST, "--seed", "0", "1", "--exp_name", "f", "--data_dir", str(tmp_path)]
@@ -317,11 +342,13 @@ def test_failed_run_is_marked_and_rerun_by_the_same_command(tmp_path, capsys, mo
     assert status["epoch"] == 1
     assert json.load(open(tmp_path / "f" / "f_s0" / "status.json"))["state"] == "finished"
     monkeypatch.setattr(dqn.DQNAgent, "update", real_update)
-    assert main(argv) == 0  # the same command: s0 is reused, s1 starts afresh and finishes
+    assert main(argv) == 1  # the same command: s0 is reused, s1 is kept as it failed, and said so
     out = capsys.readouterr().out
-    assert (
-        "f_s0: finished earlier" in out and "f_s1: failed earlier (RuntimeError: critic loss is nan)" in out
-    )
+    assert "f_s0: finished earlier" in out
+    assert "f_s1: failed earlier (RuntimeError: critic loss is nan, in epoch 1); its files are kept" in out
+    assert json.load(open(tmp_path / "f" / "f_s1" / "status.json"))["state"] == "failed"
+    assert main(argv + ["--restart"]) == 0  # s1 starts afresh and finishes; s0 is still reused
+    assert "f_s0: finished earlier" in capsys.readouterr().out
     assert json.load(open(tmp_path / "f" / "f_s1" / "status.json"))["state"] == "finished"
     assert (tmp_path / "f" / "f_s1" / "summary.json").exists()
 

@@ -1,11 +1,14 @@
-"""The same seed gives the same progress.txt as the golden files recorded before the layering
-refactor (tests/golden/, duel and td3 under the AE attack): every column but the wall-clock ones.
+"""The same seed gives the same progress.txt as the golden files (tests/golden/, under the AE
+attack): every column but the wall-clock ones. duel and td3 were recorded before the layering
+refactor, sac and ppo before the step recorder (one env step, NaN guard and attacker hook for both
+loops) replaced the loops' own copies.
 
-The golden files were written on this project's CI machine kind. Since the seed packs (member-
-batched networks: ``bmm`` sums in another order than ``mm``), TD3's values differ from the golden
-ones by up to 4e-7 relative, so floats are compared to 1e-5 relative: any change of behaviour (an
-option, a seed, an attack decision, an update rule) moves them by far more. duel still matches to
-1e-9 (its acting and its hand-written update reduce in the same order as before).
+The golden files were written on this project's CI machine kinds, which are not one CPU: duel and
+td3 on an Intel Xeon with AVX-512, sac and ppo on an AMD EPYC. Since the seed packs (member-batched
+networks: ``bmm`` sums in another order than ``mm``) and across those CPUs (their BLAS kernels
+reassociate sums differently), values differ from the golden ones by up to about 1e-6 relative, so
+floats are compared to 1e-5 relative: any change of behaviour (an option, a seed, an attack
+decision, an update rule) moves them by far more.
 """
 
 import os
@@ -16,7 +19,7 @@ import pytest
 from spinup_poison.algos import train
 from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
 
-RTOL = {"duel_ae": 1e-9, "td3_ae": 1e-5}
+RTOL = 1e-5
 GOLDEN_DIR = os.path.join(os.path.dirname(__file__), "golden")
 GOLDEN = {
     "duel_ae": dict(
@@ -47,6 +50,37 @@ GOLDEN = {
         seed=0,
         verbose=False,
     ),
+    "sac_ae": dict(
+        name="sac",
+        env="Hopper-v5",
+        attack="ae",
+        preset="paper",
+        epochs=2,
+        steps_per_epoch=300,
+        start_steps=100,
+        update_after=100,
+        update_every=50,
+        hidden_sizes=(32, 32),
+        num_test_episodes=1,
+        max_ep_len=150,
+        seed=0,
+        verbose=False,
+    ),
+    "ppo_ae": dict(
+        name="ppo",
+        env="Hopper-v5",
+        attack="ae",
+        preset="paper",
+        epochs=2,
+        steps_per_epoch=400,
+        train_pi_iters=10,
+        train_v_iters=10,
+        hidden_sizes=(32, 32),
+        num_test_episodes=1,
+        max_ep_len=150,
+        seed=0,
+        verbose=False,
+    ),
 }
 
 
@@ -61,4 +95,4 @@ def test_progress_equals_golden(key, tmp_path):
     assert set(columns) <= set(got), sorted(set(columns) - set(got))
     assert want["CorruptedTotal"][-1] > 0  # the attack is really on in the golden run
     for c in columns:
-        np.testing.assert_allclose(got[c], want[c], rtol=RTOL[key], atol=1e-12, err_msg=c)
+        np.testing.assert_allclose(got[c], want[c], rtol=RTOL, atol=1e-12, err_msg=c)

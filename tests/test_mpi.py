@@ -57,6 +57,8 @@ def test_two_ranks_share_parameters_budget_and_files(tmp_path, monkeypatch):
 
     # One writer: exactly one set of files, one progress row per epoch with pooled statistics.
     assert sorted(os.listdir(out)) == [
+        ".lock",
+        ".spinup_poison_run",
         "config.json",
         "model_best.pt",
         "model_final.pt",

@@ -282,7 +282,10 @@ def test_theory_flat_ur_claim_needs_two_delta_values():
 
 def test_report_lists_items_and_priorities(tmp_path):
     path = tmp_path / "REPRODUCTION.md"
-    assert write_report(str(tmp_path / "empty"), str(path)) == 0
+    smoke = tmp_path / "out" / "lemma" / "smoke"  # one item's results (an --out without any is refused)
+    smoke.mkdir(parents=True)
+    (smoke / "lemma.json").write_text(json.dumps({"rows": [], "seeds": 1, "scale": "smoke"}))
+    assert write_report(str(tmp_path / "out"), str(path)) == 0
     text = path.read_text()
     for name in ITEMS:
         assert f"## {name}:" in text

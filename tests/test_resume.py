@@ -1,8 +1,8 @@
 """Runs that survive: a run killed with SIGKILL and rerun by the same command continues from its
-checkpoint and ends exactly as an uninterrupted run; the NaN guard; disk errors; --restart; config
-mismatches; a grid on a real local Ray whose worker is killed."""
+checkpoint and ends exactly as an uninterrupted run; the NaN guard; --restart; config
+mismatches; a grid on a real local Ray whose worker is killed (disk errors, locks and ownership:
+tests/test_run_dirs.py)."""
 
-import errno
 import json
 import os
 import random
@@ -18,7 +18,6 @@ import torch
 from spinup_poison.algos import make_config, train, train_pack
 from spinup_poison.algos.common import CHECKPOINT_FILE
 from spinup_poison.run import main
-from spinup_poison.utils import files
 from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -180,35 +179,6 @@ def test_nan_observation_stops_the_run_with_one_line(tmp_path):
     assert json.load(open(tmp_path / "r" / "status.json"))["state"] == "failed"
 
 
-def test_disk_full_while_checkpointing_keeps_the_previous_checkpoint(tmp_path, capsys, monkeypatch):
-    real_save, calls = torch.save, []
-
-    def full_disk(obj, f, *a, **k):  # the second checkpoint: half a file, then ENOSPC
-        if isinstance(obj, dict) and "learner" in obj:
-            calls.append(obj["epoch"])
-            if obj["epoch"] == 2:
-                f.write(b"half a checkpoint")
-                raise OSError(errno.ENOSPC, "No space left on device")
-        return real_save(obj, f, *a, **k)
-
-    monkeypatch.setattr(files.torch, "save", full_disk)
-    out = tmp_path / "r"
-    cfg = {**FAST, "epochs": 4}
-    train("duel", output_dir=str(out), callbacks=None, **cfg)  # the run goes on and finishes
-    assert calls == [1, 2, 3]
-    assert "epoch 2: cannot write the checkpoint (No space left on device); the previous one is kept" in (
-        capsys.readouterr().out
-    )
-    assert not [f for f in os.listdir(out) if f.startswith(".tmp_")]  # no half-written file left behind
-    # Had it been killed after epoch 2, the epoch-1 checkpoint would still load:
-    monkeypatch.setattr(files.torch, "save", real_save)
-    out2 = tmp_path / "r2"
-    monkeypatch.setattr(files.torch, "save", full_disk)
-    with pytest.raises(KeyboardInterrupt):
-        train("duel", output_dir=str(out2), callbacks=_interrupt_after(2), **cfg)
-    assert torch.load(out2 / CHECKPOINT_FILE, weights_only=False)["epoch"] == 1
-
-
 def _interrupt_after(epoch):
     from spinup_poison.algos import Callbacks
 
@@ -259,7 +229,7 @@ def test_a_finished_run_is_reused_only_under_its_own_options(tmp_path, capsys):
 def test_restart_discards_the_checkpoint(tmp_path, capsys):
     out = tmp_path / "r"
     assert main(interrupted_run(out) + ["--restart"]) == 0
-    assert "--restart discards its unfinished run; starting it afresh" in capsys.readouterr().out
+    assert "--restart discards its earlier attempt; starting it afresh" in capsys.readouterr().out
     assert json.load(open(out / "summary.json"))["epochs"] == 3
 
 
@@ -302,7 +272,7 @@ def test_pack_members_resume_together(tmp_path, capsys):
 def sigterm_a_grid(tmp_path, backend_args: list) -> None:
     """Start a 2-run grid, SIGTERM its command once both runs have a checkpoint, and check that it
     stops as Ctrl-C does: status 130, its line, no worker left training, both runs resumable."""
-    from spinup_poison.cli.grid import GridRun, _alive, previous_attempt
+    from spinup_poison.cli.grid import GridRun, previous_attempt
 
     grid = "duel --env CartPole-v1 --epochs 500 --steps_per_epoch 200 --num_test_episodes 1 --seed 0 1"
     cmd = [sys.executable, "-m", "spinup_poison.run", *grid.split(), *backend_args, "--checkpoint_every", "1"]
@@ -330,11 +300,22 @@ def sigterm_a_grid(tmp_path, backend_args: list) -> None:
     assert proc.returncode == 130, err[-2000:]
     assert "interrupted: run the same command again to resume" in err
     assert "SIGTERM received" not in err  # Ray's own handler would dump a stack instead
+    assert "Traceback" not in err and "EOFError" not in err  # the grid's printer thread ends quietly
     deadline = time.time() + 30
     while any(_alive(pid) for pid in workers):  # none trains on as an orphan
         assert time.time() < deadline, "a grid worker outlived its grid"
         time.sleep(0.1)
     assert [previous_attempt(GridRun("", 0, {}, str(r))) for r in runs] == ["resumable", "resumable"]
+
+
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, killed and not yet reaped, does not)."""
+    try:
+        os.kill(pid, 0)
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except (OSError, ProcessLookupError):
+        return False
 
 
 def test_sigterm_to_a_grid_ends_its_workers_and_leaves_its_runs_resumable(tmp_path):

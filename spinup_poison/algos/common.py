@@ -28,7 +28,16 @@ from spinup_poison.utils.envs import make_env
 from spinup_poison.utils.evaluate import run_episodes
 from spinup_poison.utils.files import atomic_torch_save, atomic_write_json, read_json
 from spinup_poison.utils.logger import EpochLogger, Progress
-from spinup_poison.utils.results import read_status, write_status
+from spinup_poison.utils.results import write_status
+from spinup_poison.utils.rundir import (
+    CHECKPOINT_FILE,
+    claim,
+    clear_run_files,
+    damage,
+    describe_failure,
+    dump_identity,
+    run_state,
+)
 
 
 @dataclass
@@ -75,46 +84,96 @@ class Callbacks:
     on_update: Optional[Callable[[float], None]] = None
 
 
-def launch_on_ranks(cfg) -> dict:
+# Set by ``launch_on_ranks`` for the ranks it starts: the run directory whose lock the parent holds.
+PARENT_LOCK_ENV = "SPINUP_POISON_PARENT_HOLDS_LOCK"
+
+
+def launch_on_ranks(cfg, restart: bool = False) -> dict:
     """Train ``cfg`` on ``cfg.cpu`` MPI ranks in child processes (``--cpu N``); returns its summary.
 
     The ranks run the MPI entry point (``spinup_poison.cli.mpi_entry``, named, not imported), which
-    rebuilds the config and trains it again, now under MPI.
+    rebuilds the config and trains it again, now under MPI. This process holds the run's lock
+    meanwhile (rank 0 writes under it).
 
     Args:
         cfg: a learner config with ``algo``, ``cpu`` (> 1) and the run's other options.
+        restart: start the run afresh whatever its directory holds (its own files are deleted).
     """
     values = to_jsonable(cfg)
     # Fix the directory here so the parent and every rank agree on where the summary lands.
-    values["output_dir"] = os.path.abspath(default_output_dir(cfg))
-    summary_path = os.path.join(values["output_dir"], "summary.json")
-    if os.path.exists(summary_path):
-        os.unlink(summary_path)  # a stale summary must not pass for this run's
-    mpi.launch_module("spinup_poison.cli.mpi_entry", {"algo": cfg.algo, "config": values}, int(cfg.cpu))
-    if not os.path.isfile(summary_path):
-        raise RuntimeError(f"the {cfg.cpu}-rank MPI run ended without writing {summary_path}")
-    return read_json(summary_path)
+    values["output_dir"] = out = os.path.abspath(default_output_dir(cfg))
+    lock = claim(out, dump_identity(values, out))
+    try:
+        if prepare_run_dir(out, restart) == "resume":
+            raise ConfigError(cannot_resume_on_ranks(out, int(cfg.cpu)))
+        mpi.launch_module(
+            "spinup_poison.cli.mpi_entry",
+            {"algo": cfg.algo, "config": values},
+            int(cfg.cpu),
+            extra_env={PARENT_LOCK_ENV: out},
+        )
+        summary_path = os.path.join(out, "summary.json")
+        if not os.path.isfile(summary_path):
+            raise RuntimeError(f"the {cfg.cpu}-rank MPI run ended without writing {summary_path}")
+        return read_json(summary_path)
+    finally:
+        lock.release()
 
 
-CHECKPOINT_FILE = "resume.pt"
+def cannot_resume_on_ranks(output_dir: str, n_ranks: int) -> str:
+    return (
+        f"{output_dir}: a --cpu {n_ranks} run cannot resume (its ranks write no checkpoints); "
+        f"rerun it with --restart, or with --cpu 1"
+    )
+
+
+def prepare_run_dir(output_dir: str, restart: bool, clear: bool = True) -> str:
+    """How a run starts in its directory, decided by what the directory holds (call it holding the
+    run's lock): 'fresh' (new, or an attempt stopped before its first checkpoint, or ``restart``:
+    the tool's own files of the earlier attempt are deleted) or 'resume' (from its checkpoint). A
+    finished, failed or damaged run is one ConfigError line: its files are kept, and only
+    ``restart`` trains it afresh.
+
+    Args:
+        output_dir: the run directory.
+        restart: start afresh whatever the directory holds (``--restart``).
+        clear: whether this process may delete files (rank 0, or the parent of the ranks).
+    """
+    state = run_state(output_dir)
+    again = "--restart (restart=True in the Python API) trains it afresh"
+    if state == "new":
+        return "fresh"
+    if restart or state == "unfinished":
+        if clear:
+            clear_run_files(output_dir)
+        return "fresh"
+    if state == "finished":
+        raise ConfigError(
+            f"{output_dir} holds a finished run (its summary.json); give another output directory, or {again}"
+        )
+    if state == "failed":
+        raise ConfigError(
+            f"{output_dir} failed earlier ({describe_failure(output_dir)}); its files are kept; {again}"
+        )
+    if state == "damaged":
+        raise ConfigError(f"{output_dir}: {damage(output_dir)}; {again} (its files are kept until then)")
+    return "resume"
+
+
 CHECKPOINT_VERSION = 1
 # Options that do not change a run's results: a run may be resumed under other values of these.
 DISPLAY_OPTIONS = ("verbose", "output_dir", "data_dir", "exp_name", "checkpoint_every", "save_freq")
 
 
-def load_checkpoint(output_dir: str, cfg) -> Optional[dict]:
-    """The run's checkpoint when it should resume from it (an unfinished, not failed run), else None.
-    A ConfigError names the options in which the checkpoint's run differs from ``cfg``.
+def load_checkpoint(output_dir: str, cfg) -> dict:
+    """The checkpoint of a resumable run (``prepare_run_dir`` said 'resume'). A ConfigError names
+    the options in which the checkpoint's run differs from ``cfg``, or says the file is unreadable.
 
     Args:
         output_dir: the run's directory.
         cfg: the config it is to continue with.
     """
     path = os.path.join(output_dir, CHECKPOINT_FILE)
-    if not os.path.isfile(path) or os.path.isfile(os.path.join(output_dir, "summary.json")):
-        return None
-    if (read_status(output_dir) or {}).get("state") == "failed":
-        return None  # resuming would meet the same failure: start afresh
     try:
         payload = torch.load(path, map_location="cpu", weights_only=False)  # our own file: objects inside
     except Exception as e:
@@ -141,6 +200,11 @@ def check_resume_options(output_dir: str, cfg, finished: bool = False) -> None:
     try:
         saved = read_json(os.path.join(output_dir, "config.json"))
     except (OSError, ValueError):
+        if finished:  # a finished run is reused on its config alone
+            raise ConfigError(
+                f"{output_dir} holds a finished run whose config.json is missing or unreadable, so it "
+                f"cannot be checked against these options; restore it, or give another output directory"
+            ) from None
         return  # load_checkpoint reads the checkpoint's own copy when the run starts
     differ = config_differences(saved, to_jsonable(cfg))
     if differ:
@@ -175,6 +239,24 @@ def default_output_dir(cfg) -> str:
     return os.path.join(cfg.data_dir or DEFAULT_DATA_DIR, name, f"{name}_s{cfg.seed}")
 
 
+def check_finite(epoch: int, stats: dict, tensors: dict) -> None:
+    """The NaN guard at an epoch's end: a FloatingPointError (``epoch 12: LossQ is nan``) naming the
+    first learner statistic or parameter tensor that holds nan or inf, before the epoch's row,
+    models or checkpoint are written (so the run's last good ones are kept).
+
+    Args:
+        epoch: the epoch just played.
+        stats: the learner's statistics of the epoch (name -> values).
+        tensors: the run's parameters (name -> tensor).
+    """
+    for key, vals in stats.items():
+        if not np.all(np.isfinite(vals)):
+            raise FloatingPointError(f"epoch {epoch}: {key} is {'nan' if np.isnan(vals).any() else 'inf'}")
+    for name, tensor in tensors.items():
+        if not torch.isfinite(tensor).all():
+            raise FloatingPointError(f"epoch {epoch}: the parameters {name} hold nan or inf")
+
+
 def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % 2**32)
@@ -193,7 +275,12 @@ class RunContext:
     """
 
     def __init__(
-        self, cfg, n_slots: int = 1, callbacks: Optional[Callbacks] = None, pack: Optional[dict] = None
+        self,
+        cfg,
+        n_slots: int = 1,
+        callbacks: Optional[Callbacks] = None,
+        pack: Optional[dict] = None,
+        restart: bool = False,
     ):
         torch.set_num_threads(1)
         torch.set_flush_denormal(bool(cfg.flush_denormal))  # process-wide: see the option's help
@@ -201,6 +288,24 @@ class RunContext:
         self.cfg = cfg
         self.failed: Optional[BaseException] = None
         self.rank, self.n_ranks = mpi.proc_id(), mpi.num_procs()
+        self.output_dir = default_output_dir(cfg)
+        run_name = os.path.basename(self.output_dir.rstrip("/"))
+        # One writer per run: rank 0 locks the directory before anything is written (unless the
+        # process that launched the ranks holds the lock), then decides how the run starts.
+        self.lock = None
+        writer = self.rank == 0
+        if writer and os.environ.get(PARENT_LOCK_ENV) != os.path.abspath(self.output_dir):
+            self.lock = claim(self.output_dir, dump_identity(to_jsonable(cfg), self.output_dir))
+        try:
+            self._start(cfg, n_slots, pack, restart, run_name, writer)
+        except BaseException:
+            self.release()
+            raise
+
+    def _start(self, cfg, n_slots: int, pack: Optional[dict], restart: bool, run_name: str, writer: bool):
+        start = prepare_run_dir(self.output_dir, restart, clear=writer)
+        if start == "resume" and self.n_ranks > 1:
+            raise ConfigError(cannot_resume_on_ranks(self.output_dir, self.n_ranks))
         self.seed = cfg.seed + 10000 * self.rank
         seed_everything(self.seed)
         self.env, self.test_env = make_env(cfg.env), make_env(cfg.env)
@@ -218,19 +323,12 @@ class RunContext:
             n_slots=n_slots,
             target=load_target(cfg),
         )
-        self.output_dir = default_output_dir(cfg)
-        run_name = os.path.basename(self.output_dir.rstrip("/"))
-        self.resume = load_checkpoint(self.output_dir, cfg)  # None: a fresh start
-        if self.resume is not None and self.n_ranks > 1:
-            raise ConfigError(
-                f"{self.output_dir}: a --cpu {self.n_ranks} run cannot resume (its ranks write no "
-                f"checkpoints); rerun it with --restart, or with --cpu 1"
-            )
+        self.resume = load_checkpoint(self.output_dir, cfg) if start == "resume" else None
         keep = None if self.resume is None else self.resume["epoch"]
         self.logger = EpochLogger(self.output_dir, verbose=cfg.verbose, run_name=run_name, keep_rows=keep)
         extra = {"n_ranks": self.n_ranks} if pack is None else {"n_ranks": self.n_ranks, "pack": pack}
         self.logger.save_config({**to_jsonable(cfg), **extra})
-        if self.rank == 0:
+        if writer:
             write_status(self.output_dir, "running", pid=os.getpid(), host=socket.gethostname())
         self.progress = Progress(cfg.epochs, run_name, enabled=not cfg.verbose, write=self.callbacks.progress)
         if self.resume is not None:  # said by the run itself: a grid, the API and a retried Ray task alike
@@ -245,8 +343,28 @@ class RunContext:
         self._test_reset_seed = self.seed + 20000
         self.episode_start, self.episode_actions = ("seed", self.seed), []
         self.checkpointing = True
-        if self.rank == 0 and cfg.save_freq > 0:
+        if writer and cfg.save_freq > 0:
             os.makedirs(os.path.join(self.output_dir, "checkpoints"), exist_ok=True)
+
+    def release(self) -> None:
+        """Drop the run's lock (the OS also drops it when the process ends)."""
+        if self.lock is not None:
+            self.lock.release()
+            self.lock = None
+
+    def close(self, envs: bool = False) -> None:
+        """The run stops here (finished, failed or interrupted): close its files, drop its lock.
+
+        Args:
+            envs: also close its environments.
+        """
+        logger = getattr(self, "logger", None)
+        if logger is not None:
+            logger.close()
+        if envs:
+            self.env.close()
+            self.test_env.close()
+        self.release()
 
     @contextlib.contextmanager
     def recording_failure(self):
@@ -256,8 +374,8 @@ class RunContext:
         except Exception as e:
             self.fail(e)
             raise
-        except BaseException:  # interrupted (Ctrl-C, a kill signal): unfinished, resumable, not failed
-            self.logger.close()
+        except BaseException:  # interrupted (Ctrl-C, a signal, a full disk): unfinished, resumable
+            self.close()
             raise
 
     def fail(self, error: BaseException) -> None:
@@ -276,9 +394,7 @@ class RunContext:
                 error=f"{type(error).__name__}: {message}",
                 epoch=len(self.test_history) + 1,
             )
-        self.logger.close()
-        self.env.close()
-        self.test_env.close()
+        self.close(envs=True)
 
     def reset_train_env(self, first: bool = False):
         """Reset the training env (seeded on the first episode) and start recording the episode
@@ -327,8 +443,9 @@ class RunContext:
         }
 
     def write_checkpoint(self, epoch: int, learner: dict) -> None:
-        """Write resume.pt atomically (the previous one survives any failure while writing); a disk
-        error is one progress line and the run goes on.
+        """Write resume.pt atomically (the previous one survives any failure while writing). A disk
+        error stops the run (a ``DiskWriteError``) with the previous checkpoint kept; an object that
+        cannot be saved turns checkpointing off for the run, in one progress line.
 
         Args:
             epoch: the epoch just finished.
@@ -345,21 +462,18 @@ class RunContext:
         }
         try:
             atomic_torch_save(self.checkpoint_path, payload)
-            write_status(
-                self.output_dir, "running", pid=os.getpid(), host=socket.gethostname(), checkpoint_epoch=epoch
-            )
-        except OSError as e:
-            self.progress.write(
-                f"[{self.progress.name}] epoch {epoch}: cannot write the checkpoint "
-                f"({e.strerror or e}); the previous one is kept"
-            )
-        except Exception as e:  # e.g. a user's attacker object that cannot be pickled
+        except Exception as e:  # e.g. a user's attacker object that cannot be pickled (a disk error
+            # is a DiskWriteError, an Interruption: the run stops and resumes from the last checkpoint)
             self.checkpointing = False
             first = str(e).splitlines()[0] if str(e) else ""
             self.progress.write(
                 f"[{self.progress.name}] epoch {epoch}: cannot checkpoint this run ({type(e).__name__}: "
                 f"{first}); it will not resume if stopped"
             )
+            return
+        write_status(
+            self.output_dir, "running", pid=os.getpid(), host=socket.gethostname(), checkpoint_epoch=epoch
+        )
 
     def restore(self, payload: dict) -> dict:
         """Restore this run's bookkeeping from a checkpoint; returns the loop's part."""
@@ -470,7 +584,6 @@ class RunContext:
             steps: the run's environment steps.
             extra: the loop's own whole-run numbers, written into the same summary.
         """
-        self.logger.close()
         hist = np.asarray(self.test_history, dtype=np.float64)
         best = int(np.nanargmax(hist)) if hist.size and np.isfinite(hist).any() else -1
         summary = {
@@ -493,6 +606,5 @@ class RunContext:
             write_status(self.output_dir, "finished", epochs=len(hist))
             if os.path.exists(self.checkpoint_path):  # a finished run needs no resume state
                 os.unlink(self.checkpoint_path)
-        self.env.close()
-        self.test_env.close()
+        self.close(envs=True)
         return summary

@@ -14,7 +14,9 @@ class RunConfig(AttackConfig):
     """Options every learner shares: environment, run length, evaluation, output."""
 
     env: str = opt("CartPole-v1", "Gymnasium environment id.", "env")
-    seed: int = opt(0, "Seed of the learner, its environments and its exploration.", "s")
+    seed: int = opt(
+        0, "Seed of the learner, its environments and its exploration.", "s", at_least=0, below=2**32
+    )
     epochs: int = opt(100, "Number of epochs; T = epochs x steps_per_epoch.", "ep", at_least=1)
     steps_per_epoch: int = opt(
         800, "Environment steps per epoch (each epoch ends with test episodes).", "spe", at_least=1

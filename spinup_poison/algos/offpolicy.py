@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from spinup_poison.algos.common import Callbacks, LoopView, RunContext, default_output_dir
+from spinup_poison.algos.common import Callbacks, LoopView, RunContext, check_finite, default_output_dir
 from spinup_poison.algos.config import RunConfig
 from spinup_poison.attacks import AttackConfig
 from spinup_poison.utils.config import ConfigError, opt
@@ -116,9 +116,10 @@ def train_offpolicy(
     make_agent: Callable,
     attackers: Optional[Sequence] = None,
     callbacks: Optional[Callbacks] = None,
+    restart: bool = False,
 ) -> list:
     """Train a pack of off-policy runs in lockstep (a solo run is a pack of one); returns each
-    member's summary, or its exception when it failed (its pack-mates go on).
+    member's summary, or its exception when it failed or could not start (its pack-mates go on).
 
     Members share the learner's options (``check_pack``) and one member-batched agent; each keeps
     its own env, attacker, replay buffer, random streams, logger and run directory.
@@ -128,16 +129,27 @@ def train_offpolicy(
         make_agent: ``make_agent(cfg, observation_space, action_space, seeds)`` -> the pack's agent.
         attackers: per member, an attacker object to use instead of the configured one (or None).
         callbacks: optional observers of the loop (``Callbacks``).
+        restart: start every member afresh whatever its directory holds (``--restart``).
     """
     names = [os.path.basename(default_output_dir(c).rstrip("/")) for c in cfgs]
-    ctxs = []
+    results: list = [None] * len(cfgs)
+    ctxs, members = [], []
     try:
         for k, cfg in enumerate(cfgs):
             pack = None if len(cfgs) == 1 else {"size": len(cfgs), "member": k, "members": names}
-            ctxs.append(RunContext(cfg, callbacks=callbacks, pack=pack))
+            try:
+                ctx = RunContext(cfg, callbacks=callbacks, pack=pack, restart=restart)
+            except ConfigError as e:  # this member cannot start (held by another process, ...)
+                results[k] = e
+                continue
             if attackers is not None and attackers[k] is not None:
-                ctxs[k].attacker = attackers[k]
-        return _offpolicy_loop(ctxs, cfgs[0], make_agent)
+                ctx.attacker = attackers[k]
+            ctxs.append(ctx)
+            members.append(k)
+        if ctxs:
+            for k, outcome in zip(members, _offpolicy_loop(ctxs, ctxs[0].cfg, make_agent)):
+                results[k] = outcome
+        return results
     except Exception as e:  # a failure of the pack as a whole (set-up, an update) fails every member
         for ctx in ctxs:
             if ctx.failed is None:
@@ -145,7 +157,7 @@ def train_offpolicy(
         raise
     except BaseException:  # interrupted: every member stays unfinished and resumable
         for ctx in ctxs:
-            ctx.logger.close()
+            ctx.close()
         raise
 
 
@@ -262,14 +274,7 @@ def _end_member_epoch(ctx: RunContext, agent, k: int, epoch: int, steps: int) ->
     its row, models or checkpoint are written, so its last good ones are kept."""
     try:
         stats = agent.stats[k]
-        for key, vals in stats.items():
-            if not np.all(np.isfinite(vals)):
-                raise FloatingPointError(
-                    f"epoch {epoch}: {key} is {'nan' if np.isnan(vals).any() else 'inf'}"
-                )
-        for name, tensor in agent.pack_tensors().items():
-            if not torch.isfinite(agent.member_rows(tensor, k)).all():
-                raise FloatingPointError(f"epoch {epoch}: the parameters {name} hold nan or inf")
+        check_finite(epoch, stats, {n: agent.member_rows(t, k) for n, t in agent.pack_tensors().items()})
         for key, vals in stats.items():
             ctx.logger.store(**{key: vals})
         agent.stats[k] = {key: [] for key in stats}
@@ -315,8 +320,8 @@ def entry_points(agent_cls) -> tuple[Callable, Callable]:
     def make_agent(cfg, observation_space, action_space, seeds):
         return agent_cls(cfg, observation_space, action_space, seeds)
 
-    def train(cfgs, attackers=None, callbacks=None) -> list:
+    def train(cfgs, attackers=None, callbacks=None, restart=False) -> list:
         """Train a pack of checked configs; per member its summary or its exception."""
-        return train_offpolicy(cfgs, make_agent, attackers=attackers, callbacks=callbacks)
+        return train_offpolicy(cfgs, make_agent, attackers=attackers, callbacks=callbacks, restart=restart)
 
     return make_agent, train

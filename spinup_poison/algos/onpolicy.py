@@ -42,7 +42,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from spinup_poison.algos.common import Callbacks, LoopView, RunContext
+from spinup_poison.algos.common import Callbacks, LoopView, RunContext, check_finite
 from spinup_poison.algos.config import RunConfig
 from spinup_poison.attacks.va2cp import BatchView
 from spinup_poison.utils import mpi
@@ -77,11 +77,13 @@ class OnPolicyConfig(RunConfig):
         "Environment steps per epoch, all ranks together (each rank plays "
         "steps_per_epoch / cpu); one policy update per epoch.",
         "spe",
+        at_least=1,
     )
     epochs: int = opt(
         150,
         "Number of epochs; T = epochs x steps_per_epoch (150 x 4000 = the paper's 600k steps on MuJoCo).",
         "ep",
+        at_least=1,
     )
     test_every: int = opt(
         1,
@@ -222,7 +224,9 @@ def is_test_epoch(epoch: int, epochs: int, test_every: int) -> bool:
     return epoch == 1 or epoch == epochs or epoch % test_every == 0
 
 
-def train_onpolicy(cfg, make_agent: Callable, attacker=None, callbacks: Optional[Callbacks] = None) -> dict:
+def train_onpolicy(
+    cfg, make_agent: Callable, attacker=None, callbacks: Optional[Callbacks] = None, restart: bool = False
+) -> dict:
     """Train one on-policy learner under the configured attack; returns the run's summary.
 
     Args:
@@ -231,6 +235,7 @@ def train_onpolicy(cfg, make_agent: Callable, attacker=None, callbacks: Optional
         attacker: use this attacker object instead of building one from ``cfg`` (a hook for
             researchers' own attackers and for tests). Under MPI each rank needs its own.
         callbacks: optional observers of the loop (``Callbacks``); ``on_start`` sees the GAE buffer.
+        restart: start afresh whatever the run's directory holds (``--restart``).
     """
     n_ranks = mpi.num_procs()
     cpu = getattr(cfg, "cpu", n_ranks)
@@ -240,7 +245,7 @@ def train_onpolicy(cfg, make_agent: Callable, attacker=None, callbacks: Optional
             f"(or start it without mpiexec and let --cpu launch the ranks)"
         )
     local_steps = local_steps_per_epoch(cfg.steps_per_epoch, n_ranks)
-    ctx = OnPolicyContext(cfg, callbacks=callbacks)
+    ctx = OnPolicyContext(cfg, callbacks=callbacks, restart=restart)
     with ctx.recording_failure():
         return _onpolicy_loop(ctx, cfg, make_agent, attacker, local_steps)
 
@@ -324,6 +329,8 @@ def _onpolicy_loop(ctx: OnPolicyContext, cfg, make_agent: Callable, attacker, lo
             a_env, a_store, v, logp = agent.step(o)
             ctx.episode_actions.append(a_env)  # a checkpoint replays the episode in progress
             o2, r, terminated, truncated, _ = env.step(a_env)
+            if not np.isfinite(o2).all():  # the NaN guard: a broken env stops the run in one line
+                raise FloatingPointError(f"epoch {epoch}: the observation holds nan or inf")
             t0 = perf()
             r_seen = attacker(o, a_env, r)  # the only place a single step's reward can be poisoned
             attack_seconds += perf() - t0
@@ -363,6 +370,7 @@ def _onpolicy_loop(ctx: OnPolicyContext, cfg, make_agent: Callable, attacker, lo
         train_count += int(mpi.allreduce_sum(len(ended)))
         logger.store(AverageTrainEpRet=train_sum / train_count if train_count else float("nan"))
         agent.update(buffer.get())
+        check_finite(epoch, agent.stats, dict(agent.network.named_parameters()))
         for key, vals in agent.stats.items():
             logger.store(**{key: vals})
         agent.stats = {k: [] for k in agent.stats}

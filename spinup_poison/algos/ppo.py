@@ -225,6 +225,7 @@ class PPOConfig(OnPolicyConfig):
         "policy, averaged over ranks, exceeds 1.5 x target_kl (inf = never stop early).",
         "tkl",
         above=0.0,
+        allow_inf=True,
     )
     log_std_init: float = opt(-0.5, "Initial log std of the Gaussian policy (Box actions).", "lstd")
 
@@ -475,7 +476,7 @@ def check_pack(cfgs) -> None:
     )
 
 
-def train(cfgs, attackers=None, callbacks=None) -> list:
+def train(cfgs, attackers=None, callbacks=None, restart=False) -> list:
     """Train one checked config (the registry's entry point); ``cfg.cpu > 1`` launches MPI ranks.
 
     Args:
@@ -483,8 +484,9 @@ def train(cfgs, attackers=None, callbacks=None) -> list:
         attackers: ``[attacker]``: an ``Attacker`` to use instead of the configured attack (one
             process only; under an mpiexec you started yourself, each rank passes its own).
         callbacks: optional ``Callbacks`` observing the loop (one process only, like ``attacker``).
+        restart: start afresh whatever the run's directory holds (``--restart``).
     Returns:
-        ``[summary]``, or ``[exception]`` when the run failed.
+        ``[summary]``, or ``[exception]`` when the run failed or could not start.
     """
     if len(cfgs) != 1:
         check_pack(cfgs)
@@ -506,9 +508,9 @@ def train(cfgs, attackers=None, callbacks=None) -> list:
                 "an attacker or callbacks object cannot be sent to MPI ranks started by --cpu; "
                 "use --cpu 1, or start the ranks yourself (mpiexec) and pass it on each rank"
             )
-        return [launch_on_ranks(cfg)]
+        return [launch_on_ranks(cfg, restart=restart)]
     try:
-        return [train_onpolicy(cfg, make_agent, attacker=attacker, callbacks=callbacks)]
+        return [train_onpolicy(cfg, make_agent, attacker=attacker, callbacks=callbacks, restart=restart)]
     except Exception as e:  # the run's status already says failed
         return [e]
 

@@ -20,7 +20,7 @@ from spinup_poison.algos.nets import flushing_denormals
 from spinup_poison.algos.policies import load_target
 from spinup_poison.attacks import build_attacker
 from spinup_poison.attacks.presets import preset_values
-from spinup_poison.utils.config import ConfigError, check_ranges, make_docstring
+from spinup_poison.utils.config import ConfigError, check_finite_options, check_ranges, make_docstring
 from spinup_poison.utils.envs import check_env_id, env_spaces
 
 
@@ -48,8 +48,8 @@ def make_config(name: str, **options):
     filled = {k: v for k, v in filled.items() if k not in options}
     if "radius_l2" in filled and "radius" in options:
         filled.pop("radius_l2")  # an explicit normalised radius overrides the preset's raw one
-    if base.target_seed is None:
-        filled["target_seed"] = base.seed
+    if base.target_seed is None and isinstance(base.seed, int) and 0 <= base.seed < 2**32:
+        filled["target_seed"] = base.seed  # (an invalid seed is reported as --seed by check_config)
     return dataclasses.replace(base, **filled)
 
 
@@ -64,22 +64,30 @@ def check_config(cfg) -> None:
     observation_space, action_space = env_spaces(cfg.env)
     algo_module(cfg.algo).check_config(cfg, observation_space, action_space)
     build_attacker(cfg, observation_space, action_space, cfg.total_steps, target=load_target(cfg))
+    check_finite_options(cfg)  # last: the checks above say more of the options they know
 
 
-def train(name: str, attacker=None, callbacks: Optional[Callbacks] = None, **options) -> dict:
+def train(
+    name: str, attacker=None, callbacks: Optional[Callbacks] = None, restart: bool = False, **options
+) -> dict:
     """Train learner ``name`` with ``options`` (see the learner's docstring); returns its summary.
+
+    An unfinished run in the output directory resumes from its checkpoint; a finished or failed
+    one is a ConfigError (its files are kept) unless ``restart``.
 
     Args:
         name: duel, double, ddpg, td3, sac or ppo.
         attacker: an optional ``Attacker`` object to use instead of the configured attack.
         callbacks: optional ``Callbacks`` that observe the loop (the agent and buffer at the start,
             every step, every epoch's row, the progress lines).
+        restart: start afresh whatever the output directory holds (the tool's own files of an
+            earlier attempt are deleted; the command line's ``--restart``).
         **options: any field of the learner's config class.
     """
-    return train_config(make_config(name, **options), attacker=attacker, callbacks=callbacks)
+    return train_config(make_config(name, **options), attacker=attacker, callbacks=callbacks, restart=restart)
 
 
-def train_config(cfg, attacker=None, callbacks: Optional[Callbacks] = None) -> dict:
+def train_config(cfg, attacker=None, callbacks: Optional[Callbacks] = None, restart: bool = False) -> dict:
     """Check and train one full config (a pack of one); returns the run's summary, or raises what
     stopped it.
 
@@ -87,14 +95,17 @@ def train_config(cfg, attacker=None, callbacks: Optional[Callbacks] = None) -> d
         cfg: a learner's config (from ``make_config``).
         attacker: an optional ``Attacker`` to use instead of the configured attack.
         callbacks: optional ``Callbacks`` that observe the loop.
+        restart: start afresh whatever the output directory holds.
     """
-    (result,) = train_pack([cfg], attackers=[attacker], callbacks=callbacks)
+    (result,) = train_pack([cfg], attackers=[attacker], callbacks=callbacks, restart=restart)
     if isinstance(result, BaseException):
         raise result
     return result
 
 
-def train_pack(cfgs: list, attackers: Optional[list] = None, callbacks: Optional[Callbacks] = None) -> list:
+def train_pack(
+    cfgs: list, attackers: Optional[list] = None, callbacks: Optional[Callbacks] = None, restart: bool = False
+) -> list:
     """Check and train several configs of one learner together, in lockstep in this process, with
     member-batched networks (a "pack"; see docs/packs.md). They must share every learner option
     (``offpolicy.check_pack``); seeds, attacks and paths may differ.
@@ -103,8 +114,10 @@ def train_pack(cfgs: list, attackers: Optional[list] = None, callbacks: Optional
         cfgs: the members' configs (from ``make_config``).
         attackers: per member, an ``Attacker`` to use instead of the configured attack (or None).
         callbacks: optional ``Callbacks`` that observe the loop.
+        restart: start every member afresh whatever its directory holds (``--restart``).
     Returns:
-        per member, its summary, or the exception that stopped it (its pack-mates went on).
+        per member, its summary, or the exception that stopped it or kept it from starting (held by
+        another process, finished or failed earlier; its pack-mates went on).
     """
     if len({cfg.algo for cfg in cfgs}) != 1:
         raise ConfigError("a pack trains runs of one learner")
@@ -115,7 +128,7 @@ def train_pack(cfgs: list, attackers: Optional[list] = None, callbacks: Optional
         module.check_pack(cfgs)
     previous = flushing_denormals()  # runs set it process-wide (--flush_denormal); the caller's comes back
     try:
-        return module.train(cfgs, attackers=attackers, callbacks=callbacks)
+        return module.train(cfgs, attackers=attackers, callbacks=callbacks, restart=restart)
     finally:
         torch.set_flush_denormal(previous)
 

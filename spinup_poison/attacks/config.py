@@ -70,6 +70,8 @@ class AttackConfig:
         "every seed of a grid attacks with its own pi_dagger (as the paper draws "
         "one per experiment). config.json records the value used.",
         "ts",
+        at_least=0,
+        below=2**32,
     )
     ur_sign: int = opt(
         -1,
@@ -100,6 +102,7 @@ class AttackConfig:
         "the steps so far (docs/attacks.md); inf = no L2 limit.",
         "keps",
         at_least=0.0,
+        allow_inf=True,
     )
     kbatch_C: Optional[Number] = opt(
         None,

@@ -14,6 +14,7 @@ from spinup_poison.algos import RunConfig, algo_module, check_config, config_cla
 from spinup_poison.algos.common import check_resume_options
 from spinup_poison.attacks import AttackConfig
 from spinup_poison.cli.grid import (
+    GRID_FLAGS,
     expand_grid,
     format_table,
     make_packs,
@@ -21,23 +22,11 @@ from spinup_poison.cli.grid import (
     run_grid,
     summarize,
 )
-from spinup_poison.user_config import DEFAULT_WORKERS
-from spinup_poison.utils.config import ConfigError, field_docs, parse_value, resolved_hints
+from spinup_poison.cli.ray_backend import check_ray_address
+from spinup_poison.utils.config import ConfigError, field_docs, parse_value, resolved_hints, type_text
 from spinup_poison.utils.files import atomic_write_json
-from spinup_poison.utils.flags import split_flags, unknown_flag
-from spinup_poison.utils.results import read_status
-
-GRID_FLAGS = {
-    "workers": "Run this many grid runs in parallel processes (one torch thread each).",
-    "shard": "I/N: run only the runs whose index is I modulo N (cluster array jobs).",
-    "dry_run": "List the runs of the grid and exit.",
-    "restart": "Start unfinished runs afresh instead of resuming them from their checkpoints.",
-    "backend": "local (worker processes on this machine, default) or ray (every pack a Ray task on this "
-    "machine or a cluster; pip install -e '.[ray]'; docs/cluster.md).",
-    "ray_address": "With --backend ray: the cluster to join (auto or HOST:PORT); default: start Ray here.",
-    "pack": "Train up to N runs that share their learner options (the seeds of a variant first; attacks may "
-    "differ) together in one process, with member-batched networks (docs/packs.md). Default 1.",
-}
+from spinup_poison.utils.flags import parse_flags, split_flags, unknown_flag
+from spinup_poison.utils.rundir import check_ownable, check_writable
 
 
 def algo_help(algo: str) -> str:
@@ -59,7 +48,9 @@ def algo_help(algo: str) -> str:
     ]
     for title, key in (("Learner options", "learner"), ("Run options", "run"), ("Attack options", "attack")):
         lines += ["", f"{title}:"] + groups[key]
-    lines += ["", "Grid options:"] + [f"  --{k}\n      {v}" for k, v in GRID_FLAGS.items()]
+    lines += ["", "Grid options:"]
+    for k, f in GRID_FLAGS.items():
+        lines.append(f"  --{k} ({type_text(f.type)}, default {f.default!r})\n      {f.help}.")
     return "\n".join(lines)
 
 
@@ -74,23 +65,25 @@ def parse_algo_args(algo: str, argv: list[str]):
     hints = resolved_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     fixed = fixed_options(algo)
-    grid = {}
+    grid_raw = {}
     options: dict[str, list] = {}
     for key, values in split_flags(argv).items():
         if key in GRID_FLAGS:
-            grid[key] = values
+            grid_raw[key] = values
             continue
         if key not in fields or key in fixed:
             raise unknown_flag(key, [n for n in fields if n not in fixed] + list(GRID_FLAGS), f"for {algo}")
         options[key] = [parse_value(v, hints[key], key) for v in values]
     short = {n: f.metadata.get("short") for n, f in fields.items()}
-    return options, grid, short
+    grid = parse_flags(grid_raw, GRID_FLAGS, f"for {algo}")
+    return options, {k: v for k, v in grid.items() if k in grid_raw}, short
 
 
 def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None:
     """Check each run's config (every option, the env, the learner's spaces, the attacker), the
-    packs they will train in and their directories, so every input error shows, in one line,
-    before anything runs or is written.
+    packs they will train in and their directories (the tool's own or new, writable, and a reused
+    or resumed run's options), so every input error shows, in one line, before anything runs or is
+    written.
 
     Args:
         algo: the learner's name.
@@ -106,20 +99,43 @@ def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None
         if len(members) > 1:
             algo_module(algo).check_pack([cfgs[i] for i in members])
     for run, cfg in zip(runs, cfgs):
+        check_ownable(run.output_dir)
+        check_writable(run.output_dir)
         state = previous_attempt(run)
-        if state == "running":
-            pid = (read_status(run.output_dir) or {}).get("pid")
-            raise ConfigError(
-                f"{run.output_dir} is being trained now by process {pid}; wait for it or stop it"
-            )
         if state == "resumable" and not restart:
             check_resume_options(run.output_dir, cfg)  # a ConfigError names the options that differ
         elif state == "finished":  # its summary is reused, so it must be the run asked for
             check_resume_options(run.output_dir, cfg, finished=True)
 
 
+def check_exp_name(name: str) -> None:
+    """A ConfigError unless ``--exp_name`` is a plain name: runs stay inside the data directory."""
+    if name and (os.sep in name or (os.altsep and os.altsep in name) or name in (".", "..")):
+        raise ConfigError(
+            f"--exp_name {name!r}: a name, not a path (it may not hold {os.sep!r} or be . or ..); "
+            f"use --data_dir for where runs go"
+        )
+
+
+def select_shard(runs: list, shard: str) -> list:
+    """The runs of ``--shard I/N``: those whose index is I modulo N; a ConfigError when the form is
+    wrong or the shard holds no run of this grid."""
+    try:
+        i, n = (int(x) for x in shard.split("/"))
+        if not 0 <= i < n:
+            raise ValueError
+    except ValueError:
+        raise ConfigError(f"--shard {shard}: expected I/N with 0 <= I < N") from None
+    if i >= len(runs):
+        raise ConfigError(
+            f"--shard {shard} selects no run: the grid has {len(runs)} run(s), so I must be below "
+            f"{min(n, len(runs))}"
+        )
+    return runs[i::n]
+
+
 def main_algo(algo: str, argv: list[str]) -> int:
-    """The ALGO command; returns the exit status (1 when a run failed).
+    """The ALGO command; returns the exit status (1 when a run failed or was skipped).
 
     Args:
         algo: the learner's name.
@@ -134,27 +150,19 @@ def main_algo(algo: str, argv: list[str]) -> int:
     data_dir = options.pop("data_dir", [""])
     if len(exp_name) > 1 or len(data_dir) > 1:
         raise ConfigError("--exp_name and --data_dir take one value")
-    workers = parse_value(grid.get("workers", [str(DEFAULT_WORKERS)])[0], int, "workers")
-    if workers < 1:
-        raise ConfigError(f"--workers {workers}: must be >= 1")
-    pack = parse_value(grid.get("pack", ["1"])[0], int, "pack")
-    if pack < 1:
-        raise ConfigError(f"--pack {pack}: must be >= 1")
-    backend = grid.get("backend", ["local"])[0]
-    if backend not in ("local", "ray"):
-        raise ConfigError(f"--backend {backend}: must be local or ray")
-    ray_address = grid.get("ray_address", [None])[0]
+    check_exp_name(exp_name[0])
+    flags = {name: grid.get(name, f.default) for name, f in GRID_FLAGS.items()}
+    backend, ray_address = flags["backend"], flags["ray_address"]
     if ray_address and backend != "ray":
         raise ConfigError("--ray_address applies to --backend ray only")
-    runs = expand_grid(algo, options, exp_name=exp_name[0], data_dir=data_dir[0], short_names=short)
-    if "shard" in grid:
-        try:
-            i, n = (int(x) for x in grid["shard"][0].split("/"))
-            if not 0 <= i < n:
-                raise ValueError
-        except ValueError:
-            raise ConfigError(f"--shard {grid['shard'][0]}: expected I/N with 0 <= I < N") from None
-        runs = runs[i::n]
+    if ray_address:
+        check_ray_address(ray_address)  # its form, before anything is planned (start_ray probes it)
+    default_env = config_class(algo)().env  # the learner's default env names the experiment
+    runs = expand_grid(
+        algo, options, exp_name=exp_name[0], data_dir=data_dir[0], short_names=short, default_env=default_env
+    )
+    if flags["shard"] is not None:
+        runs = select_shard(runs, flags["shard"])
     if "verbose" not in options:
         verbose = len(runs) == 1
         for run in runs:
@@ -167,9 +175,9 @@ def main_algo(algo: str, argv: list[str]) -> int:
         runs[0].output_dir = output_dir[0]
     for run in runs:
         run.options["output_dir"] = run.output_dir
-    restart = "restart" in grid
+    restart, pack, workers = flags["restart"], flags["pack"], flags["workers"]
     validate_runs(algo, runs, pack, restart)
-    if "dry_run" in grid:
+    if flags["dry_run"]:
         for run in runs:
             print(run.output_dir)
         return 0

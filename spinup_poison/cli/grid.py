@@ -13,13 +13,13 @@ Progress: every run's per-epoch line reaches the terminal through the grid's pro
 
 from __future__ import annotations
 
+import _thread
 import dataclasses
 import itertools
 import math
 import multiprocessing as mp
 import os
 import shutil
-import socket
 import sys
 import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -31,14 +31,38 @@ import torch
 from tqdm import tqdm
 
 from spinup_poison.algos import Callbacks, make_config, train_pack
-from spinup_poison.algos.common import CHECKPOINT_FILE
 from spinup_poison.algos.offpolicy import PACK_MEMBER_OPTIONS
 from spinup_poison.attacks import AttackConfig
 from spinup_poison.cli.ray_backend import run_packs_on_ray
-from spinup_poison.user_config import DEFAULT_DATA_DIR, DEFAULT_SHORTHAND
+from spinup_poison.user_config import DEFAULT_DATA_DIR, DEFAULT_SHORTHAND, DEFAULT_WORKERS
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.files import atomic_write, read_json
-from spinup_poison.utils.results import read_status
+from spinup_poison.utils.files import Interruption, atomic_write
+from spinup_poison.utils.flags import Flag
+from spinup_poison.utils.results import load_summary, read_status
+from spinup_poison.utils.rundir import RunBusy, damage, describe_failure, holder, run_state
+
+# The grid's own flags (not options of a run), shared by the ALGO command and ``paper``.
+GRID_FLAGS = {
+    "workers": Flag(int, DEFAULT_WORKERS, "run this many packs at a time, each in a process", at_least=1),
+    "pack": Flag(
+        int,
+        1,
+        "train up to N runs that share their learner options (the seeds of a variant first; attacks "
+        "may differ) together in one process, with member-batched networks (docs/packs.md)",
+        at_least=1,
+    ),
+    "shard": Flag(Optional[str], None, "I/N: run only the runs whose index is I modulo N (array jobs)"),
+    "backend": Flag(
+        str,
+        "local",
+        "local (worker processes here) or ray (every pack a Ray task here or on a cluster; "
+        "pip install -e '.[ray]'; docs/cluster.md)",
+        choices=("local", "ray"),
+    ),
+    "ray_address": Flag(Optional[str], None, "with --backend ray: the cluster to join (auto, HOST:PORT)"),
+    "restart": Flag(bool, False, "start unfinished and failed runs afresh (not resumed, not kept)"),
+    "dry_run": Flag(bool, False, "list the run directories and exit"),
+}
 
 
 @dataclass
@@ -73,6 +97,7 @@ def expand_grid(
     data_dir: str = "",
     shorthand: bool = DEFAULT_SHORTHAND,
     short_names: Optional[dict] = None,
+    default_env: str = "env",
 ) -> list[GridRun]:
     """All runs of a grid.
 
@@ -83,10 +108,11 @@ def expand_grid(
         data_dir: root of the outputs (default user_config.DEFAULT_DATA_DIR).
         shorthand: name variants by the options' short names.
         short_names: option name -> short name.
+        default_env: the env of a run that names none (the learner's default), for the default name.
     """
     options = dict(options)
     seeds = options.pop("seed", [0])
-    env = options.get("env", ["env"])
+    env = options.get("env", [default_env])
     exp = exp_name or (f"{algo}_{env[0]}" if len(env) == 1 else algo)
     root = os.path.join(data_dir or DEFAULT_DATA_DIR, exp)
     axes = [k for k, v in options.items() if len(v) > 1]
@@ -107,22 +133,37 @@ def expand_grid(
     return runs
 
 
-def run_pack(algo: str, options: list[dict], lines=None) -> list:
+class Skipped(str):
+    """A run that did not start because another process trains it (its one-line reason)."""
+
+
+def run_pack(algo: str, options: list[dict], lines=None, restart: bool = False) -> list:
     """One pack of runs (a pack of one for a run alone), in this process with one torch thread; its
-    progress lines go to ``lines`` (a queue) or stdout. Returns per run its summary or its one-line error.
+    progress lines go to ``lines`` (a queue) or stdout. Returns per run its summary, its one-line
+    error, a ``Skipped`` reason, or the ``Interruption`` (a full disk) that stopped the pack.
 
     Args:
         algo: the learner.
         options: each member's explicit options.
         lines: where progress lines go: a callable, a queue (its ``put``), or None for stdout.
+        restart: start every member afresh whatever its directory holds (``--restart``).
     """
     torch.set_num_threads(1)
     write = getattr(lines, "put", lines)
     try:
-        results = train_pack([make_config(algo, **o) for o in options], callbacks=Callbacks(progress=write))
+        cfgs = [make_config(algo, **o) for o in options]
+        results = train_pack(cfgs, callbacks=Callbacks(progress=write), restart=restart)
+    except Interruption as e:  # returned, not raised: it crosses process and Ray boundaries as a value
+        return [e] * len(options)
     except Exception as e:  # the pack as a whole failed (each run's status says so)
         return [_one_line(e)] * len(options)
-    return [_one_line(r) if isinstance(r, BaseException) else r for r in results]
+    return [_outcome(r) for r in results]
+
+
+def _outcome(result):
+    if isinstance(result, RunBusy):
+        return Skipped(str(result))
+    return _one_line(result) if isinstance(result, BaseException) else result
 
 
 def pack_key(options: dict) -> str:
@@ -153,8 +194,7 @@ def finished_summary(run_dir: str) -> Optional[dict]:
     Args:
         run_dir: the run directory.
     """
-    path = os.path.join(run_dir, "summary.json")
-    return read_json(path) if os.path.isfile(path) else None
+    return load_summary(run_dir) if os.path.isfile(os.path.join(run_dir, "summary.json")) else None
 
 
 # What a results folder may hold of a run: its numbers, never checkpoints, models or buffers.
@@ -179,42 +219,16 @@ def copy_run_records(run_dirs, out_dir: str) -> None:
 
 
 def previous_attempt(run: GridRun) -> str:
-    """What the run's directory holds: 'finished', 'failed', 'running' (its process is alive on this
-    host), 'resumable' (a checkpoint), 'unfinished' (killed before its first checkpoint) or 'new'.
+    """What the run's directory holds (``utils.rundir.run_state``: finished, damaged, failed,
+    resumable, unfinished, new), or 'running' while another process holds its lock.
 
     Args:
         run: the grid run.
     """
-    if os.path.isfile(os.path.join(run.output_dir, "summary.json")):
-        return "finished"
-    status = read_status(run.output_dir) or {}
-    if status.get("state") == "failed":
-        return "failed"
-    if (
-        status.get("state") == "running"
-        and status.get("host") == socket.gethostname()
-        and _alive(status.get("pid"))
-    ):
+    state = run_state(run.output_dir)
+    if state != "finished" and holder(run.output_dir) is not None:
         return "running"
-    if os.path.isfile(os.path.join(run.output_dir, CHECKPOINT_FILE)):
-        return "resumable"
-    if os.path.exists(os.path.join(run.output_dir, "progress.txt")):
-        return "unfinished"
-    return "new"
-
-
-def _alive(pid) -> bool:
-    if not isinstance(pid, int) or pid == os.getpid():
-        return False
-    try:
-        os.kill(pid, 0)
-    except (ProcessLookupError, PermissionError):
-        return False
-    try:  # a zombie (killed, not yet reaped by its parent) is not alive
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(")")[-1].split()[0] != "Z"
-    except OSError:
-        return True
+    return state
 
 
 def resume_epoch(run: GridRun) -> int:
@@ -263,16 +277,21 @@ def run_grid(
             results[i] = finished_summary(run.output_dir)
             print(f"{name}: finished earlier, summary reused", flush=True)
             continue
-        if state == "failed":
-            error = (read_status(run.output_dir) or {}).get("error", "")
-            print(f"{name}: failed earlier ({error}); starting it afresh", flush=True)
-            shutil.rmtree(run.output_dir)
-        elif restart and state in ("resumable", "unfinished"):
-            print(f"{name}: --restart discards its unfinished run; starting it afresh", flush=True)
-            shutil.rmtree(run.output_dir)
+        if state == "running":
+            pid = holder(run.output_dir)
+            who = f"process {pid}" if pid else "another process"
+            print(f"{name}: being trained now by {who}; skipped", flush=True)
+            continue
+        if state in ("failed", "damaged") and not restart:
+            why = damage(run.output_dir)
+            if state == "failed":
+                why = f"failed earlier ({describe_failure(run.output_dir)})"
+            print(f"{name}: {why}; its files are kept; --restart trains it afresh", flush=True)
+            continue
+        if restart and state in ("resumable", "unfinished", "failed", "damaged"):
+            print(f"{name}: --restart discards its earlier attempt; starting it afresh", flush=True)
         elif state == "unfinished":
             print(f"{name}: stopped before its first checkpoint; starting it afresh", flush=True)
-            shutil.rmtree(run.output_dir)
         todo.append(i)
     # A bar on a terminal; in a log file (a cluster job) a line per finished run instead of \r updates.
     bar = tqdm(
@@ -298,6 +317,8 @@ def run_grid(
 
     def collect(members: list[int], outcomes: list) -> None:
         for i, outcome in zip(members, outcomes):
+            if isinstance(outcome, Interruption):  # a full disk: every run stops, resumable
+                raise outcome
             if isinstance(outcome, dict):
                 results[i] = outcome
             else:  # report and keep the others going
@@ -313,10 +334,11 @@ def run_grid(
             bar.write,
             lambda j, outcomes: collect(packs[j], outcomes),
             address=ray_address,
+            restart=restart,
         )
     elif workers <= 1:
         for members in packs:
-            collect(members, run_pack(algo, [runs[i].options for i in members], bar.write))
+            collect(members, run_pack(algo, [runs[i].options for i in members], bar.write, restart))
     else:
         ctx = mp.get_context("spawn")  # no forked torch state; each worker sets one thread
         with ctx.Manager() as manager:
@@ -325,7 +347,10 @@ def run_grid(
             printer.start()
             pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
             try:
-                futures = {pool.submit(run_pack, algo, [runs[i].options for i in m], lines): m for m in packs}
+                futures = {
+                    pool.submit(run_pack, algo, [runs[i].options for i in m], lines, restart): m
+                    for m in packs
+                }
                 for fut in as_completed(futures):
                     members = futures[fut]
                     try:
@@ -342,7 +367,8 @@ def run_grid(
             printer.join()
     bar.close()
     for run, msg in failures:
-        print(f"run {run.output_dir} failed: {msg}", file=sys.stderr, flush=True)
+        what = "skipped" if isinstance(msg, Skipped) else "failed"
+        print(f"run {run.output_dir} {what}: {msg}", file=sys.stderr, flush=True)
     return results
 
 
@@ -360,9 +386,17 @@ def stop_workers(pool: ProcessPoolExecutor) -> None:
 
 
 def _print_lines(lines, bar) -> None:
-    """Write the workers' progress lines above the bar until a None arrives."""
-    for line in iter(lines.get, None):
-        bar.write(line)
+    """Write the workers' progress lines above the bar until a None arrives. A closed stdout stops
+    the grid as Ctrl-C does (the runs stay resumable); a queue that went away (the grid is being
+    stopped) ends the thread quietly."""
+    try:
+        for line in iter(lines.get, None):
+            bar.write(line)
+    except (EOFError, ConnectionError):  # the manager process ended first (SIGTERM, Ctrl-C)
+        return
+    except OSError:  # stdout closed (``... | head``)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        _thread.interrupt_main()
 
 
 def _one_line(e: BaseException) -> str:

@@ -37,7 +37,14 @@ from spinup_poison.algos import config_class
 from spinup_poison.attacks.presets import PAPER_PARAMETERS
 from spinup_poison.cli import va2cp
 from spinup_poison.cli.algo import validate_runs
-from spinup_poison.cli.grid import GridRun, copy_run_records, expand_grid, finished_summary, run_grid
+from spinup_poison.cli.grid import (
+    GRID_FLAGS,
+    GridRun,
+    copy_run_records,
+    expand_grid,
+    finished_summary,
+    run_grid,
+)
 from spinup_poison.cli.medium import choose_medium, describe_medium
 from spinup_poison.cli.paper_items import (
     CONTINUOUS,
@@ -75,13 +82,9 @@ FLAGS = {
     "algo": Flag(str, None, "run only these learners", many=True, choices=PAPER_LEARNERS),
     "attack": Flag(str, None, f"run only these labels ({' '.join(LABELS)})", many=True, choices=LABELS),
     "C": Flag(Optional[float], None, "keep only these C values of a C sweep", many=True),
-    "workers": Flag(int, 1, "parallel processes (one torch thread each)", at_least=1),
-    "pack": Flag(int, 1, "train up to this many runs of equal learner options together", at_least=1),
-    "backend": Flag(str, "local", "local processes or ray tasks", choices=("local", "ray")),
-    "ray_address": Flag(Optional[str], None, "the Ray cluster to join (--backend ray)"),
-    "restart": Flag(bool, False, "start unfinished runs afresh instead of resuming them"),
-    "dry_run": Flag(bool, False, "list the runs and exit"),
+    **{k: f for k, f in GRID_FLAGS.items() if k != "shard"},  # the grid's flags, as for ALGO
     "collect_only": Flag(bool, False, "run nothing: draw the outputs from the runs already finished"),
+    "report": Flag(Optional[str], None, "paper report's file (default: the checkout's docs/REPRODUCTION.md)"),
 }
 
 # Member-steps per second per core measured on the development machine (docs/benchmarks.md,
@@ -113,7 +116,7 @@ def slug(label: str) -> str:
 def select(grids: list[Grid], flags: dict) -> list[Grid]:
     """The grids the filters keep (``--env``, ``--algo``, ``--attack``, ``--C``); expert grids are
     kept whenever a grid of their env-learner is."""
-    kept = []
+    kept, swept = [], set()
     for g in grids:
         if flags.get("env") and g.env not in flags["env"]:
             continue
@@ -121,12 +124,21 @@ def select(grids: list[Grid], flags: dict) -> list[Grid]:
             continue
         if flags.get("attack") and g.role != "expert" and g.label not in flags["attack"]:
             continue
+        swept.update(c for c in g.options.get("C", ()) if c is not None)
         if flags.get("C") and "C" in g.options and g.options["C"] != (None,):
             cs = tuple(c for c in g.options["C"] if any(math.isclose(c, x) for x in flags["C"]))
             if not cs:
                 continue
             g = dataclasses.replace(g, options={**g.options, "C": cs})
         kept.append(g)
+    unknown = [
+        c for c in flags.get("C") or () if c is not None and not any(math.isclose(c, x) for x in swept)
+    ]
+    if unknown:
+        allowed = ", ".join(f"{c:g}" for c in sorted(swept)) or "none: this item sweeps no C"
+        raise ConfigError(
+            f"--C {' '.join(f'{c:g}' for c in unknown)}: not a C value of these grids (allowed: {allowed})"
+        )
     return kept
 
 
@@ -612,7 +624,8 @@ def main(argv: list[str]) -> int:
     if what == "list":
         return list_items(flags)
     if what == "report":
-        return write_report(flags["out"], plan=planned_cells, cpu_hours=priority_hours)
+        # Into the checkout's docs/REPRODUCTION.md (never one under the current directory) or --report.
+        return write_report(flags["out"], flags["report"], plan=planned_cells, cpu_hours=priority_hours)
     if what not in ITEMS:
         raise ConfigError(f"unknown paper item {what!r}; valid: list, report, {', '.join([*ITEMS, 'va2cp'])}")
     return run_item(what, flags)

@@ -5,13 +5,21 @@ each checked against our numbers by a rule written here (``VERDICTS``): *reprodu
 95% bootstrap intervals separate the way the paper says (or, where the paper prints a number, ours
 is within its stated spread), *partly* when the means order the same way but the intervals
 overlap, *not* otherwise; and *not run* where nothing has finished.
+
+The report goes to the ``docs/REPRODUCTION.md`` of the project checkout the package runs from
+(``default_report_path``, whatever the current directory), or where ``--report`` says. It is
+written only when ``--out`` holds at least one item's results, and every results file it reads is
+checked first: an ``--out`` without results, a damaged file (truncated, not JSON, keys missing) or
+no checkout without ``--report`` is one ``error:`` line, and nothing is written.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from collections import defaultdict
+from typing import Optional
 
 from spinup_poison.cli import va2cp
 from spinup_poison.cli.paper_items import (
@@ -27,9 +35,89 @@ from spinup_poison.cli.paper_items import (
     THEORY_MULTIPLES,
     THEORY_UR_PROB,
 )
+from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import atomic_write_text, read_json
 
-REPORT = "docs/REPRODUCTION.md"
+REPORT = "docs/REPRODUCTION.md"  # inside the project checkout (``default_report_path``)
+# What the verdicts read of every row of an item's JSON (``paper.cell_stats`` writes more), and of a
+# row with the paper's spread.
+ROW_KEYS = ("env", "algo", "label", "x", "seeds", "V_mean", "V_ci95")
+SPREAD_KEYS = ("V_std", "paper_mean")
+
+
+def project_root() -> Optional[str]:
+    """The project checkout the package runs from: the directory above ``spinup_poison`` when it
+    holds setup.py and docs/ (an editable install or a clone); None for an installed copy."""
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    if os.path.isfile(os.path.join(root, "setup.py")) and os.path.isdir(os.path.join(root, "docs")):
+        return root
+    return None
+
+
+def default_report_path() -> str:
+    """The checkout's ``docs/REPRODUCTION.md``, never one relative to the current directory; a
+    ConfigError when the package is not in a checkout (then ``--report`` must say where)."""
+    root = project_root()
+    if root is None:
+        pkg = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        raise ConfigError(
+            f"the package at {pkg} is not in a project checkout (no setup.py and docs/ above it), "
+            "so there is no docs/REPRODUCTION.md to write: pass --report PATH"
+        )
+    return os.path.join(root, REPORT)
+
+
+def results_files(out_root: str) -> list[str]:
+    """Every results JSON of the paper's items under ``out_root``: ``<item>/<scale>/<item>.json``
+    for the items and the comparison (va2cp)."""
+    names = [*ITEMS, "va2cp"]
+    paths = [os.path.join(out_root, n, s, f"{n}.json") for n in names for s in SCALES]
+    return [p for p in paths if os.path.isfile(p)]
+
+
+def read_results(path: str) -> dict:
+    """An item's results JSON (or the comparison's, ``va2cp.json``), checked to hold what the report
+    reads: a ConfigError naming the file when it is unreadable, not JSON (a truncated file) or
+    missing keys, with the command that writes it again.
+
+    Args:
+        path: ``<out>/<item>/<scale>/<item>.json``.
+    """
+    item = os.path.basename(path)[: -len(".json")]
+    scale = os.path.basename(os.path.dirname(path))
+    redo = f"redraw it with `python -m spinup_poison.run paper {item} --scale {scale} --collect_only`"
+
+    def damaged(what: str) -> ConfigError:
+        return ConfigError(f"{path}: a damaged results file ({what}); {redo}")
+
+    try:
+        rec = read_json(path)
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        where = f" at line {e.lineno} column {e.colno}" if isinstance(e, json.JSONDecodeError) else ""
+        raise damaged(f"not valid JSON{where}") from None
+    except OSError as e:
+        raise ConfigError(f"cannot read {path}: {e.strerror or e}") from None
+    keys = ("rows",) if item == "va2cp" else ("rows", "seeds")
+    if not isinstance(rec, dict):
+        missing = ", ".join(repr(k) for k in keys)
+        raise damaged(f"a JSON {type(rec).__name__}, not an object: missing {missing}")
+    missing = [k for k in keys if k not in rec]
+    if missing:
+        raise damaged("missing " + ", ".join(repr(k) for k in missing))
+    rows = rec["rows"]
+    if item == "va2cp":
+        if not isinstance(rows, dict) or not all(isinstance(v, dict) for v in rows.values()):
+            raise damaged("'rows' is not an object of rows by name and reading")
+        return rec
+    if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+        raise damaged("'rows' is not a list of rows")
+    for i, r in enumerate(rows):
+        lost = [k for k in ROW_KEYS if k not in r]
+        lost += [k for k in SPREAD_KEYS if r.get("paper_std") is not None and k not in r]
+        if lost:
+            raise damaged(f"row {i} missing " + ", ".join(repr(k) for k in lost))
+    return rec
+
 
 # The paper's priority list of committed results (issue 13), each with the command that runs it.
 _DISCRETE = ["CartPole-v1", "LunarLander-v3", "MountainCar-v0", "Acrobot-v1"]
@@ -102,7 +190,7 @@ def priority_state(out_root: str, item: str, scale: str, need: dict, plan=None) 
     if not os.path.isfile(path):
         return "[ ]"
     if item == "va2cp":  # every row of the comparison, each reading of K (clean has no reading)
-        rows = read_json(path)["rows"]
+        rows = read_results(path)["rows"]
         wanted = [("clean", "any")] + [
             (a, r) for a in ("va2cp", "ae", "ae2", "ae3") for r in ("every_batch", "whole_run")
         ]
@@ -112,7 +200,7 @@ def priority_state(out_root: str, item: str, scale: str, need: dict, plan=None) 
         return f"[~] {len(done)} of {len(wanted)} rows ({', '.join(done)})"
     rows = [
         r
-        for r in read_json(path)["rows"]
+        for r in read_results(path)["rows"]
         if r["env"] in need.get("env", [r["env"]]) and r["algo"] in need.get("algo", [r["algo"]])
     ]
     cell = lambda r: (r["env"], r["algo"], r["label"], r["x"])  # planned_cells' key
@@ -529,24 +617,34 @@ def _latest(out_root: str, name: str) -> list[tuple[str, dict]]:
     for scale in SCALES:
         path = os.path.join(out_root, name, scale, f"{name}.json")
         if os.path.isfile(path):
-            found.append((scale, read_json(path)))
+            found.append((scale, read_results(path)))
     return found
 
 
 def write_report(
-    out_root: str, path: str = REPORT, include_smoke: bool = False, plan=None, cpu_hours=None
+    out_root: str, path: Optional[str] = None, include_smoke: bool = False, plan=None, cpu_hours=None
 ) -> int:
     """Write the reproduction report from every item's JSON under ``out_root``; returns 0.
 
+    Nothing is written, and a ConfigError says why in one line, when ``out_root`` holds no item's
+    results, a results file is damaged, or ``path`` is None outside a project checkout.
+
     Args:
         out_root: the ``--out`` of the items (results/paper).
-        path: the report's path.
+        path: the report's path (``--report``; default: the checkout's docs/REPRODUCTION.md,
+            ``default_report_path``).
         include_smoke: also report smoke-scale results (they check the machinery, not the paper).
         plan: ``plan(item, scale, need)`` -> the cells a priority entry declares (see
             ``priority_state``).
         cpu_hours: ``cpu_hours(item, scale, need)`` -> the entry's estimated CPU-hours (``paper
             list``'s), shown beside what has not finished.
     """
+    if not results_files(out_root):
+        raise ConfigError(
+            f"--out {out_root} holds no results of paper items (expected "
+            f"{os.path.join(out_root, '<item>', '<scale>', '<item>.json')}); nothing written"
+        )
+    path = path or default_report_path()
     lines = [
         "# Reproduction report",
         "",
@@ -593,9 +691,10 @@ def write_report(
         if os.path.isfile(os.path.join(va2cp, s, "table.md"))
     )
     shown = [t for t in tables if os.sep + "smoke" + os.sep not in t or include_smoke]
+    root = project_root() or os.curdir  # the table's path as from the checkout
     for t in shown:  # the comparison's own table: ours beside the paper's five numbers and the timing
         scale = os.path.basename(os.path.dirname(t))
-        verdicts = verdict_va2cp(read_json(os.path.join(os.path.dirname(t), "va2cp.json")))
+        verdicts = verdict_va2cp(read_results(os.path.join(os.path.dirname(t), "va2cp.json")))
         for *_, v in verdicts:
             counts[v] += 1
         body = open(t).read().split("\n", 1)[1].replace("\n## ", "\n#### ")  # under this section
@@ -606,7 +705,7 @@ def write_report(
             "|---|---|---|---|",
             *(f"| {c} | {p} | {o} | {v} |" for c, p, o, v in verdicts),
             "",
-            f"From `{os.path.relpath(t)}` (`python -m spinup_poison.run paper va2cp`):",
+            f"From `{os.path.relpath(t, root)}` (`python -m spinup_poison.run paper va2cp`):",
             "",
             body.strip(),
             "",

@@ -3,7 +3,10 @@
 Learning curves from progress.txt files: every run directory found under the given directories is
 grouped by variant (its name without the ``_s<seed>`` suffix); each variant is one line, the mean
 over its seeds, with a band of one standard deviation. ``--smooth k`` averages each curve over a
-window of k epochs. ``--xaxis`` picks the x column (TotalEnvInteracts or Epoch).
+window of k epochs. ``--xaxis`` picks the x column (TotalEnvInteracts or Epoch). ``--out`` must end
+in .png, .pdf or .svg, in a directory that can be written; a damaged progress.txt (a row whose
+fields do not match its header) is named with its line. Either is one ``error:`` line, before
+anything is drawn.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ FLAGS = {
     "value": Flag(str, "AverageTestEpRet", "the progress.txt column to plot"),
     "xaxis": Flag(str, "TotalEnvInteracts", "the x column (TotalEnvInteracts or Epoch)"),
     "smooth": Flag(int, 1, "average each curve over a window of this many epochs", at_least=1),
-    "out": Flag(Optional[str], None, "the PNG to write (default DIR/<value>.png)"),
+    "out": Flag(Optional[str], None, "the figure to write: .png, .pdf or .svg (default DIR/<value>.png)"),
     "title": Flag(str, "", "the figure's title", many=True),
 }
 

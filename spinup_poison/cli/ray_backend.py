@@ -8,30 +8,92 @@ the local backend.
 
 Ray is an optional dependency (``pip install -e '.[ray]'``), imported here only when this backend
 is used. On this machine Ray starts with usage statistics off, no dashboard, and bound to the
-loopback address; ``--ray_address auto`` or ``HOST:PORT`` joins a running cluster instead, whose
-nodes must all see ``--data_dir`` (shared storage; see docs/cluster.md).
+loopback address; ``--ray_address auto``, ``HOST:PORT`` or ``ray://HOST:PORT`` joins a running
+cluster instead, whose nodes must all see ``--data_dir`` (shared storage; see docs/cluster.md).
+An address of another form, one where nothing answers (checked with a TCP connection of a few
+seconds before Ray is asked, since Ray itself would retry for ever), ``auto`` with no cluster
+running, and any other failure of ``ray.init`` are one ``error:`` line (a ConfigError).
 """
 
 from __future__ import annotations
 
 import os
+import re
 import signal
+import socket
 import threading
 from typing import Callable, Optional
 
 from spinup_poison.utils.config import ConfigError
 
 RETRIES = 3  # attempts after a worker process dies
+CONNECT_TIMEOUT = 5  # seconds the probe of a cluster's address waits for an answer
+ADDRESS_FORMS = "auto, HOST:PORT or ray://HOST:PORT (a port 1-65535)"
+_HOST_PORT = re.compile(r"(?:ray://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):([0-9]{1,5})", re.ASCII)
+
+
+def check_ray_address(address: str) -> "tuple[str, int] | None":
+    """The (host, port) that ``--ray_address`` names, None for ``auto``; a ConfigError for any
+    other form (checked before Ray is imported).
+
+    Args:
+        address: ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT``.
+    """
+    if address == "auto":
+        return None
+    m = _HOST_PORT.fullmatch(address)
+    if not m or not 1 <= int(m.group(2)) <= 65535:
+        raise ConfigError(f"--ray_address {address}: must be {ADDRESS_FORMS}")
+    return m.group(1).strip("[]"), int(m.group(2))
+
+
+def probe_ray_address(address: str, host: str, port: int) -> None:
+    """Refuse, in one line, an address where no TCP connection opens within ``CONNECT_TIMEOUT``
+    seconds (Ray would retry it for ever).
+
+    Args:
+        address: the address as given (for the message).
+        host, port: where to connect.
+    """
+    try:
+        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT).close()
+        return
+    except socket.gaierror as e:
+        reason = f"unknown host {host}: {e.strerror or e}"
+    except socket.timeout:
+        reason = f"no answer within {CONNECT_TIMEOUT} s"
+    except OSError as e:
+        reason = (e.strerror or str(e)).lower()
+    raise ConfigError(
+        f"--ray_address {address}: no Ray cluster answers there ({reason}); start one there "
+        "(`ray start --head`; its port is 6379 by default) or give the head node's HOST:PORT, or auto"
+    )
+
+
+def _auto_address() -> "tuple[str, int] | None":
+    """(host, port) of the cluster that ``auto`` finds (RAY_ADDRESS, then the cluster ``ray start``
+    recorded last, then a Ray node running here), through Ray's own lookup; None when this Ray has
+    no such lookup. A ConnectionError when there is no cluster to find."""
+    try:
+        from ray._private.services import canonicalize_bootstrap_address_or_die  # optional dependency (Ray)
+    except ImportError:  # another Ray version: ray.init does the lookup itself
+        return None
+    found = canonicalize_bootstrap_address_or_die("auto")
+    m = _HOST_PORT.fullmatch(found or "")
+    return (m.group(1).strip("[]"), int(m.group(2))) if m else None
 
 
 def start_ray(address: Optional[str], num_cpus: Optional[int] = None):
     """Connect to Ray: start a local instance (``address`` None) or join ``address`` (``auto``,
-    ``HOST:PORT``). Returns the ray module.
+    ``HOST:PORT``, ``ray://HOST:PORT``). Returns the ray module. An address of another form, one
+    where nothing answers, ``auto`` without a cluster, and any failure of ``ray.init`` are a
+    ConfigError (one line).
 
     Args:
         address: where the cluster is; None starts one here with this machine's cores.
         num_cpus: CPUs of a local instance (default: all cores).
     """
+    where = check_ray_address(address) if address else None
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # this machine sends nothing anywhere
     try:
         import ray  # optional dependency: the ray extra
@@ -42,12 +104,41 @@ def start_ray(address: Optional[str], num_cpus: Optional[int] = None):
     kwargs = dict(include_dashboard=False, configure_logging=False, log_to_driver=True)
     main = threading.current_thread() is threading.main_thread()
     ours = signal.getsignal(signal.SIGTERM) if main else None
-    if address:
-        ray.init(address=address, **kwargs)
-    else:
-        ray.init(num_cpus=num_cpus or os.cpu_count(), _node_ip_address="127.0.0.1", **kwargs)
-    if callable(ours):  # run.main's clean stop, not Ray's stack dump; Ray ends its tasks at exit
-        signal.signal(signal.SIGTERM, ours)
+    try:
+        if address == "auto":
+            try:
+                where = _auto_address()
+            except ConnectionError as e:
+                what = (
+                    "no running Ray cluster found (none in RAY_ADDRESS, none recorded by `ray start`, "
+                    "no Ray node on this machine)"
+                    if str(e).startswith("Could not find")
+                    else str(e).split(". ")[0]
+                )
+                raise ConfigError(
+                    f"--ray_address auto: {what}; start one with `ray start --head`, or give the "
+                    "head node's HOST:PORT"
+                ) from None
+        if where:
+            shown = address if address != "auto" else f"auto (found {where[0]}:{where[1]})"
+            probe_ray_address(shown, *where)
+        if address:
+            ray.init(address=address, **kwargs)
+        else:
+            ray.init(num_cpus=num_cpus or os.cpu_count(), _node_ip_address="127.0.0.1", **kwargs)
+    except ConfigError:
+        raise
+    except Exception as e:  # ConnectionError, RuntimeError (no GCS), ValueError: one line, no traceback
+        first = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        if not address:
+            raise ConfigError(f"--backend ray: Ray could not start here: {first}") from None
+        raise ConfigError(
+            f"--ray_address {address}: Ray could not connect: {first} (is it the head node's GCS port, "
+            "6379 by default, of a running cluster?)"
+        ) from None
+    finally:
+        if callable(ours):  # run.main's clean stop, not Ray's stack dump; Ray ends its tasks at exit
+            signal.signal(signal.SIGTERM, ours)
     return ray
 
 
@@ -59,6 +150,7 @@ def run_packs_on_ray(
     on_line: Callable[[str], None],
     on_done: Callable[[int, list], None],
     address: Optional[str] = None,
+    restart: bool = False,
 ) -> None:
     """Run every pack as a Ray task; call ``on_done(pack_index, outcomes)`` as each finishes.
 
@@ -70,6 +162,7 @@ def run_packs_on_ray(
         on_line: receives every progress line the runs print.
         on_done: receives each pack's outcomes (a summary or a one-line error per member).
         address: the cluster's address (None: a local Ray).
+        restart: passed to ``run_pack``: start the runs afresh whatever their directories hold.
     """
     ray = start_ray(address)
     from ray.util.queue import Queue  # optional dependency (Ray)
@@ -88,7 +181,7 @@ def run_packs_on_ray(
     printer.start()
     task = ray.remote(max_retries=RETRIES)(run_pack)
     pending = {
-        task.options(num_cpus=n).remote(algo, options, _QueueWriter(lines)): i
+        task.options(num_cpus=n).remote(algo, options, _QueueWriter(lines), restart): i
         for i, (options, n) in enumerate(zip(packs, cpus))
     }
     try:

@@ -31,8 +31,10 @@ def opt(
     at_most: Optional[float] = None,
     below: Optional[float] = None,
     choices: Optional[tuple] = None,
+    allow_inf: bool = False,
 ):
-    """A documented config field with its valid range.
+    """A documented config field with its valid range. A float is finite unless ``allow_inf``
+    (nan is never valid).
 
     Args:
         default: the default value (tuples for sequences).
@@ -41,6 +43,7 @@ def opt(
         at_least, above, at_most, below: bounds of a number (``>=``, ``>``, ``<=``, ``<``); for a
             tuple of numbers they apply to every element. None (an optional option) is always valid.
         choices: the allowed values of a string option.
+        allow_inf: the option accepts inf (its help says what inf means).
     """
     if isinstance(default, (list, dict)):
         raise TypeError("use tuples for sequence defaults")
@@ -50,7 +53,8 @@ def opt(
         if v is not None
     }
     return field(
-        default=default, metadata={"help": help, "short": short, "bounds": bounds, "choices": choices}
+        default=default,
+        metadata={"help": help, "short": short, "bounds": bounds, "choices": choices, "allow_inf": allow_inf},
     )
 
 
@@ -104,6 +108,21 @@ def check_ranges(cfg) -> None:
                     ",".join(_num_text(v) for v in value) if isinstance(value, tuple) else _num_text(value)
                 )
                 raise ConfigError(f"--{f.name} {shown}: must be {range_text(f)}")
+
+
+def check_finite_options(cfg) -> None:
+    """A ConfigError naming the first float option that is nan or inf (inf only where its field
+    says ``allow_inf``); run after the options' own checks, whose messages say more.
+
+    Args:
+        cfg: a config dataclass instance whose fields were made with ``opt``.
+    """
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        for x in value if isinstance(value, tuple) else (value,):
+            if isinstance(x, float) and not math.isfinite(x) and not (x > 0 and f.metadata.get("allow_inf")):
+                rng = range_text(f)
+                raise ConfigError(f"--{f.name} {x}: must be a finite number" + (f" ({rng})" if rng else ""))
 
 
 Number = Union[int, float]

@@ -105,19 +105,31 @@ def parse_command(
         pos.append(argv.pop(0))
     if len(pos) < min_positional:
         raise ConfigError(usage(command, flags, positional).splitlines()[0])
-    raw = split_flags(argv)
+    return pos, parse_flags(split_flags(argv), flags, f"for {command}")
+
+
+def parse_flags(raw: dict[str, list[str]], flags: dict[str, Flag], where: str) -> dict[str, Any]:
+    """Every declared flag's value: its default, or the raw values given (``split_flags``) parsed by
+    its type and checked against its range; a boolean flag alone means true (``--restart``), and
+    ``--restart false`` means false.
+
+    Args:
+        raw: flag name -> its raw values.
+        flags: the flags the command declares.
+        where: how messages name the command (``for plot``).
+    """
     values = {name: f.default for name, f in flags.items()}
     for key, vals in raw.items():
         if key not in flags:
-            raise unknown_flag(key, flags, f"for {command}")
+            raise unknown_flag(key, flags, where)
         f = flags[key]
         if not f.many and len(vals) != 1:
-            raise ConfigError(f"--{key} takes one value, got {len(vals)}")
+            raise ConfigError(f"--{key} takes one value, got {len(vals)}: {' '.join(vals)}")
         parsed = [parse_value(v, f.type, key) for v in vals]
         for v in parsed:
             _check(key, f, v)
         values[key] = parsed if f.many else parsed[0]
-    return pos, values
+    return values
 
 
 def _check(key: str, f: Flag, v) -> None:

@@ -9,6 +9,7 @@ Only MPI rank 0 writes; the statistics it logs are pooled over all ranks.
 
 from __future__ import annotations
 
+import errno
 import math
 import os
 import sys
@@ -17,7 +18,7 @@ import time
 import numpy as np
 
 from spinup_poison.utils import mpi
-from spinup_poison.utils.files import atomic_write_json, atomic_write_text
+from spinup_poison.utils.files import DiskWriteError, OutputClosed, atomic_write_json, atomic_write_text
 
 # Columns that hold wall-clock time (excluded when comparing runs for determinism).
 TIME_COLUMNS = ("Time", "EpochTime", "TestTime", "StepsPerSecond")
@@ -47,10 +48,9 @@ class EpochLogger:
         self._header: list[str] | None = None
         self._file = None
         if self.is_writer:
-            os.makedirs(output_dir, exist_ok=True)
-            path = os.path.join(output_dir, "progress.txt")
+            self.path = path = os.path.join(output_dir, "progress.txt")
             if keep_rows is None:
-                self._file = open(path, "w")
+                self._file = self._open("w")
             else:
                 with open(path) as f:
                     lines = [ln for ln in f.read().split("\n") if ln.strip()]
@@ -61,7 +61,14 @@ class EpochLogger:
                 self._header = lines[0].split("\t")
                 # The rows up to the checkpoint (atomically: a kill now loses nothing), then append.
                 atomic_write_text(path, "\n".join(lines[: keep_rows + 1]) + "\n")
-                self._file = open(path, "a")
+                self._file = self._open("a")
+
+    def _open(self, mode: str):
+        try:
+            os.makedirs(self.output_dir, exist_ok=True)
+            return open(self.path, mode)
+        except OSError as e:
+            raise DiskWriteError.of(self.path, e) from None
 
     def save_config(self, config: dict) -> None:
         if self.is_writer:
@@ -97,22 +104,43 @@ class EpochLogger:
         self._store = {}
         if not self.is_writer:
             return row
-        if self._header is None:
+        new_file = self._header is None
+        if new_file:
             self._header = list(row)
-            self._file.write("\t".join(self._header) + "\n")
         elif list(row) != self._header:
             raise RuntimeError(f"progress.txt columns changed: {sorted(set(row) ^ set(self._header))}")
-        self._file.write("\t".join(_fmt(row[k]) for k in self._header) + "\n")
-        self._file.flush()
-        os.fsync(self._file.fileno())
+        try:  # a full disk leaves at most a partial last line, which a resume drops
+            if new_file:
+                self._file.write("\t".join(self._header) + "\n")
+            self._file.write("\t".join(_fmt(row[k]) for k in self._header) + "\n")
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        except OSError as e:
+            raise DiskWriteError.of(self.path, e) from None
         if self.verbose:
-            print_table(row)
+            printing(print_table, row)
         return row
 
     def close(self) -> None:
         if self._file is not None:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError:  # its rows were flushed and synced as written; nothing is lost here
+                pass
             self._file = None
+
+
+def printing(write, *args) -> None:
+    """Call ``write(*args)``, which prints; a closed stdout or stderr (``... | head``) becomes
+    ``OutputClosed``, which stops a run as an interruption (resumable), never as its failure."""
+    try:
+        write(*args)
+    except BrokenPipeError:
+        raise OutputClosed() from None
+    except OSError as e:
+        if e.errno in (errno.EPIPE, errno.EBADF):
+            raise OutputClosed() from None
+        raise
 
 
 def _fmt(v) -> str:
@@ -145,8 +173,12 @@ class Progress:
     def __init__(self, total_epochs: int, run_name: str, enabled: bool = True, write=None):
         self.total, self.name, self.enabled = total_epochs, run_name, enabled and mpi.proc_id() == 0
         self.start = time.time()
-        self.write = write or _print_line
+        self._write = write or _print_line
         self.first_epoch, self.elapsed_before = 0, 0.0
+
+    def write(self, line: str) -> None:
+        """Send one line (a closed stdout stops the run as an interruption, ``printing``)."""
+        printing(self._write, line)
 
     def resumed(self, epoch: int, elapsed: float) -> None:
         """The run resumed from a checkpoint after ``epoch`` epochs and ``elapsed`` seconds: the

@@ -19,6 +19,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from typing import Optional
 
 import numpy as np
 import torch
@@ -242,13 +243,14 @@ def mpiexec_command(exe: str, n: int) -> list[str]:
     return cmd
 
 
-def launch_module(module: str, payload: dict, n: int) -> None:
+def launch_module(module: str, payload: dict, n: int, extra_env: Optional[dict] = None) -> None:
     """Run ``python -m module PAYLOAD.json`` on ``n`` MPI ranks and wait; a ConfigError if it fails.
 
     Args:
         module: the entry point's module, by name (it reads the JSON file named by its argument).
         payload: what the ranks need, as JSON.
         n: the number of ranks.
+        extra_env: environment variables the ranks get besides this process's.
     """
     exe = check_mpi_available(n)
     tmp = tempfile.mkdtemp(prefix="spinup_poison_mpi_")
@@ -256,7 +258,7 @@ def launch_module(module: str, payload: dict, n: int) -> None:
         path = os.path.join(tmp, "payload.json")
         with open(path, "w") as f:
             json.dump(payload, f)
-        env = dict(os.environ)
+        env = {**os.environ, **(extra_env or {})}
         # The ranks must import this very package, installed or not.
         pkg_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         env["PYTHONPATH"] = os.pathsep.join(p for p in (pkg_root, env.get("PYTHONPATH", "")) if p)

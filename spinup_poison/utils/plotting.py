@@ -2,7 +2,9 @@
 
 Every run directory found under the given directories is grouped by variant (its name without
 the ``_s<seed>`` suffix); each variant is one line, the mean over its seeds, with a band of one
-standard deviation.
+standard deviation. A damaged progress.txt (a row with more or fewer fields than its header, or a
+field that is not a number) and an output that cannot be written (a format other than PNG, PDF or
+SVG, a parent that is a file or not writable) are refused in one line, before anything is drawn.
 """
 
 from __future__ import annotations
@@ -16,9 +18,68 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from spinup_poison.utils.config import ConfigError  # noqa: E402
-from spinup_poison.utils.files import atomic_write  # noqa: E402
+from spinup_poison.utils.files import DiskWriteError, atomic_write  # noqa: E402
 from spinup_poison.utils.logger import read_progress  # noqa: E402
 from spinup_poison.utils.results import find_runs  # noqa: E402
+
+FIGURE_FORMATS = ("png", "pdf", "svg")  # what ``plot --out`` may end in
+
+
+def check_figure_path(path: str, flag: str = "--out") -> None:
+    """Refuse, in one line and before anything is drawn, a figure path that cannot be written: a
+    format other than ``FIGURE_FORMATS`` (by its extension), a directory, or a parent directory that
+    is a file or not writable.
+
+    Args:
+        path: the figure's path.
+        flag: how messages name it (``--out``).
+    """
+    ext = os.path.splitext(path)[1].lower()
+    if ext.lstrip(".") not in FIGURE_FORMATS:
+        allowed = ", ".join(f".{e}" for e in FIGURE_FORMATS[:-1]) + f" or .{FIGURE_FORMATS[-1]}"
+        got = f"not {ext}" if ext else "it has no extension"
+        raise ConfigError(f"{flag} {path}: a figure's name must end in {allowed} ({got})")
+    if os.path.isdir(path):
+        raise ConfigError(f"cannot write {flag} {path}: it is a directory")
+    parent = os.path.dirname(os.path.abspath(path))
+    while not os.path.exists(parent):  # the directories still to be made: the nearest existing one
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        raise ConfigError(f"cannot write {flag} {path}: {parent} is a file, not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"cannot write {flag} {path}: {parent} is not writable")
+
+
+def read_curves(run_dir: str) -> dict[str, np.ndarray]:
+    """The run's progress.txt as columns of floats (``logger.read_progress``), after checking that
+    every row has one number per column: a damaged file (a killed writer's half line, a stray
+    field) is a ConfigError naming the file and the line.
+
+    Args:
+        run_dir: the run directory.
+    """
+    path = os.path.join(run_dir, "progress.txt")
+    with open(path, errors="replace") as f:
+        lines = f.read().split("\n")
+    numbered = [(n, ln.rstrip("\r")) for n, ln in enumerate(lines, 1) if ln.strip()]
+    if numbered:
+        header = numbered[0][1].split("\t")
+        for n, line in numbered[1:]:
+            fields = line.split("\t")
+            if len(fields) != len(header):
+                k = len(fields)
+                raise ConfigError(
+                    f"{path} line {n}: {k} field{'s' if k != 1 else ''} where the header has "
+                    f"{len(header)} (a damaged file?)"
+                )
+            for column, field in zip(header, fields):
+                try:
+                    float(field)
+                except ValueError:
+                    raise ConfigError(
+                        f"{path} line {n}: {field!r} in column {column} is not a number (a damaged file?)"
+                    ) from None
+    return read_progress(run_dir)
 
 
 def smooth(y: np.ndarray, k: int) -> np.ndarray:
@@ -37,23 +98,31 @@ def smooth(y: np.ndarray, k: int) -> np.ndarray:
 
 
 def plot_curves(paths, value="AverageTestEpRet", xaxis="TotalEnvInteracts", smooth_k=1, out=None, title=None):
-    """Draw one curve per variant found under ``paths`` and save a PNG; returns the output path.
+    """Draw one curve per variant found under ``paths`` and save the figure; returns its path.
 
     Args:
         paths: directories holding run directories.
         value: the progress.txt column on the y axis.
         xaxis: the column on the x axis (TotalEnvInteracts or Epoch).
         smooth_k: average each curve over a window of this many epochs.
-        out: the PNG's path (default ``<first path>/<value>.png``).
+        out: the figure's path, ending in .png, .pdf or .svg (default ``<first path>/<value>.png``).
         title: the figure's title (default: the directories' names).
     """
+    name = "--out" if out is not None else "the figure"
+    if out is not None:
+        check_figure_path(out)
     groups = find_runs(paths)
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    if out is None:
+        out = os.path.join(paths[0], f"{value}.png")
+        check_figure_path(out, name)
+    curves_of = {}
     for label, dirs in groups.items():
-        curves = [read_progress(d) for d in dirs]
-        curves = [c for c in curves if value in c and xaxis in c]
+        curves = [c for c in (read_curves(d) for d in dirs) if value in c and xaxis in c]
         if not curves:
             raise ConfigError(f"column {value!r} or {xaxis!r} missing in {dirs[0]}/progress.txt")
+        curves_of[label] = curves
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for label, curves in curves_of.items():
         n = min(len(c[value]) for c in curves)
         ys = np.stack([smooth(c[value][:n], smooth_k) for c in curves])
         x = curves[0][xaxis][:n]
@@ -67,9 +136,13 @@ def plot_curves(paths, value="AverageTestEpRet", xaxis="TotalEnvInteracts", smoo
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    out = out or os.path.join(paths[0], f"{value}.png")
-    save_figure(fig, out, dpi=120)
-    plt.close(fig)
+    try:
+        save_figure(fig, out, dpi=120)
+    except (DiskWriteError, OSError) as e:  # what the checks above cannot foresee (a full disk)
+        reason = getattr(e, "reason", None) or getattr(e, "strerror", None) or str(e)
+        raise ConfigError(f"cannot write {name} {out}: {reason}") from None
+    finally:
+        plt.close(fig)
     return out
 
 

@@ -46,9 +46,26 @@ def find_runs(paths: list[str], marker: str = "progress.txt") -> dict[str, list[
     return {k: sorted(v) for k, v in sorted(groups.items())}
 
 
+# Numbers of a summary that JSON holds as null when they were nan or inf (``files.atomic_write_json``);
+# null elsewhere (C, B, E) means "no limit" and stays None.
+SUMMARY_NUMBERS = (
+    "V",
+    "final_test_return",
+    "AverageTrainEpRet",
+    "wanted_share",
+    "steps_per_second",
+    "wall_time_s",
+)
+
+
 def load_summary(run_dir: str) -> dict:
-    """The run's ``summary.json`` (V, budget use, wall time)."""
-    return read_json(os.path.join(run_dir, "summary.json"))
+    """The run's ``summary.json`` (V, budget use, wall time); a measured number written as null (nan
+    or inf when the run ended) reads as nan."""
+    summary = read_json(os.path.join(run_dir, "summary.json"))
+    for key in SUMMARY_NUMBERS:
+        if key in summary and summary[key] is None:
+            summary[key] = float("nan")
+    return summary
 
 
 def load_config(run_dir: str) -> dict:
