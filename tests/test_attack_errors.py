@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from spinup_poison.algos import load_target, make_config
+from spinup_poison.algos.config import attack_context
 from spinup_poison.attacks import build_attacker
 from spinup_poison.utils.config import ConfigError
 
@@ -126,7 +127,7 @@ def build(env_id="CartPole-v1", **options):
     try:
         # A saved pi_dagger is loaded on the learners' side and handed to the attacker.
         return build_attacker(
-            cfg, env.observation_space, env.action_space, cfg.total_steps, target=load_target(cfg)
+            cfg, env.observation_space, env.action_space, attack_context(cfg), target=load_target(cfg)
         )
     finally:
         env.close()

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from spinup_poison.algos import make_config, train
-from spinup_poison.attacks import AttackConfig, Attacker, build_attacker
+from spinup_poison.attacks import AttackConfig, AttackContext, Attacker, build_attacker
 from spinup_poison.attacks.budget import KBATCH_RTOL, KBatchBudget
 from spinup_poison.attacks.strategies import Strategy
 from spinup_poison.cli.va2cp import main as va2cp_main
@@ -270,9 +270,9 @@ def test_a_wrapper_config_needs_the_batch_length():
 
     cfg = AttackConfig(attack="ae", B=1.0, radius=0.5, budget="kbatch")
     with pytest.raises(ConfigError, match="needs --kbatch_steps"):
-        build_attacker(cfg, spaces.Box(-1, 1, (3,)), spaces.Discrete(2), total_steps=1000)
+        build_attacker(cfg, spaces.Box(-1, 1, (3,)), spaces.Discrete(2), AttackContext(total_steps=1000))
     cfg = AttackConfig(attack="ae", B=1.0, radius=0.5, budget="kbatch", kbatch_steps=100, kbatch_C=0.5)
-    att = build_attacker(cfg, spaces.Box(-1, 1, (3,)), spaces.Discrete(2), total_steps=1000)
+    att = build_attacker(cfg, spaces.Box(-1, 1, (3,)), spaces.Discrete(2), AttackContext(total_steps=1000))
     assert att.budget.n_batches == 10 and att.budget.max_batches == 5
 
 

@@ -3,6 +3,7 @@
 import pytest
 
 from spinup_poison.algos import make_config
+from spinup_poison.algos.config import attack_context
 from spinup_poison.attacks import build_attacker, resolve_radius
 from spinup_poison.attacks.presets import PAPER_PARAMETERS, PAPER_VALUES
 from spinup_poison.utils.config import ConfigError
@@ -34,7 +35,7 @@ def test_preset_radius_normalised_by_the_box_diagonal():
     env = gym.make("Hopper-v5")
     cfg = make_config("duel", env="Hopper-v5", attack="ae", preset="paper")
     assert resolve_radius(cfg, env.action_space) == pytest.approx(2.0 / (2 * 3**0.5))
-    att = build_attacker(cfg, env.observation_space, env.action_space, cfg.total_steps)
+    att = build_attacker(cfg, env.observation_space, env.action_space, attack_context(cfg))
     assert att.budget.C == 6000 and att.budget.B == 25.0
 
 

@@ -8,6 +8,7 @@ from gymnasium.vector import AutoresetMode
 
 from spinup_poison.attacks import (
     AttackConfig,
+    AttackContext,
     RewardPoisoning,
     RewardPoisoningVector,
     build_attacker,
@@ -31,7 +32,7 @@ def make_attacker(env_id, attack, n_slots=1, total=10_000, **kw):
     if attack == "ur":
         opts.setdefault("ur_prob", 0.3)
     cfg = AttackConfig(attack=attack, **opts)
-    att = build_attacker(cfg, env.observation_space, env.action_space, total, n_slots=n_slots)
+    att = build_attacker(cfg, env.observation_space, env.action_space, AttackContext(total, n_slots=n_slots))
     env.close()
     return att
 

@@ -18,6 +18,7 @@ from typing import Any, Callable, Optional
 import numpy as np
 import torch
 
+from spinup_poison.algos.config import attack_context
 from spinup_poison.algos.policies import load_target
 from spinup_poison.attacks import build_attacker
 from spinup_poison.attacks.attacker import MAX_KEYS, SUM_KEYS
@@ -313,16 +314,8 @@ class RunContext:
         self.test_env.action_space.seed(self.seed + 1)
         self.obs_space, self.act_space = self.env.observation_space, self.env.action_space
         self.total_steps = cfg.total_steps
-        self.attacker = build_attacker(
-            cfg,
-            self.obs_space,
-            self.act_space,
-            self.total_steps,
-            rank=self.rank,
-            n_ranks=self.n_ranks,
-            n_slots=n_slots,
-            target=load_target(cfg),
-        )
+        context = attack_context(cfg, rank=self.rank, n_ranks=self.n_ranks, n_slots=n_slots)
+        self.attacker = build_attacker(cfg, self.obs_space, self.act_space, context, target=load_target(cfg))
         self.resume = load_checkpoint(self.output_dir, cfg) if start == "resume" else None
         keep = None if self.resume is None else self.resume["epoch"]
         self.logger = EpochLogger(self.output_dir, verbose=cfg.verbose, run_name=run_name, keep_rows=keep)

@@ -4,7 +4,9 @@ on top of the attacker's ``AttackConfig``. Each learner's config class extends i
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
+from spinup_poison.attacks.build import AttackContext
 from spinup_poison.attacks.config import AttackConfig
 from spinup_poison.utils.config import opt
 
@@ -12,6 +14,9 @@ from spinup_poison.utils.config import opt
 @dataclass
 class RunConfig(AttackConfig):
     """Options every learner shares: environment, run length, evaluation, output."""
+
+    # Whether the learner's loop offers the batch seam (the on-policy loop does; batch attacks need it).
+    has_batch_seam: ClassVar[bool] = False
 
     env: str = opt("CartPole-v1", "Gymnasium environment id.", "env")
     seed: int = opt(
@@ -68,3 +73,23 @@ class RunConfig(AttackConfig):
     @property
     def total_steps(self) -> int:
         return self.epochs * self.steps_per_epoch
+
+
+def attack_context(cfg: RunConfig, rank: int = 0, n_ranks: int = 1, n_slots: int = 1) -> AttackContext:
+    """What the attack of a run may know of it (``attacks.AttackContext``), from its config.
+
+    Args:
+        cfg: the run's config.
+        rank: this process's MPI rank.
+        n_ranks: the number of MPI ranks (``--cpu``).
+        n_slots: training environments this process steps side by side.
+    """
+    return AttackContext(
+        total_steps=cfg.total_steps,
+        seed=cfg.seed,
+        steps_per_update=cfg.steps_per_epoch,
+        rank=rank,
+        n_ranks=n_ranks,
+        n_slots=n_slots,
+        has_batch_seam=cfg.has_batch_seam,
+    )

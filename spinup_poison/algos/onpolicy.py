@@ -53,8 +53,7 @@ from spinup_poison.utils.config import ConfigError, opt
 class OnPolicyConfig(RunConfig):
     """Options shared by the on-policy learners."""
 
-    # The on-policy loop offers the batch seam (attacks such as va2cp check for it).
-    has_batch_seam: ClassVar[bool] = True
+    has_batch_seam: ClassVar[bool] = True  # the on-policy loop offers the batch seam
 
     cpu: int = opt(
         1,

@@ -33,6 +33,7 @@ import torch.nn as nn
 from gymnasium import spaces
 
 from spinup_poison.algos.common import launch_on_ranks
+from spinup_poison.algos.config import attack_context
 from spinup_poison.algos.nets import mlp
 from spinup_poison.algos.onpolicy import (
     OnPolicyConfig,
@@ -242,7 +243,7 @@ def check_config(cfg: PPOConfig, observation_space, action_space) -> None:
     split of an epoch (and of a K-batch budget) over MPI ranks and whether MPI is there for ``--cpu N``."""
     check_spaces(cfg, observation_space, action_space)
     local_steps_per_epoch(cfg.steps_per_epoch, cfg.cpu)
-    problem = kbatch_rank_problem(cfg, cfg.total_steps, cfg.cpu)
+    problem = kbatch_rank_problem(cfg, attack_context(cfg, n_ranks=cfg.cpu))
     if problem:
         raise ConfigError(problem)
     if cfg.cpu > 1 and not mpi.under_mpi():

@@ -15,6 +15,7 @@ from typing import Callable, Optional
 import torch
 
 from spinup_poison.algos.common import Callbacks
+from spinup_poison.algos.config import attack_context
 from spinup_poison.algos.names import algo_module, config_class, fixed_options
 from spinup_poison.algos.nets import flushing_denormals
 from spinup_poison.algos.policies import load_target
@@ -63,7 +64,7 @@ def check_config(cfg) -> None:
     check_env_id(cfg.env)
     observation_space, action_space = env_spaces(cfg.env)
     algo_module(cfg.algo).check_config(cfg, observation_space, action_space)
-    build_attacker(cfg, observation_space, action_space, cfg.total_steps, target=load_target(cfg))
+    build_attacker(cfg, observation_space, action_space, attack_context(cfg), target=load_target(cfg))
     check_finite_options(cfg)  # last: the checks above say more of the options they know
 
 

@@ -2,7 +2,7 @@
 
 from spinup_poison.attacks.attacker import Attacker, NoAttack
 from spinup_poison.attacks.budget import HardBudget, KBatchBudget
-from spinup_poison.attacks.build import build_attacker, resolve_C, resolve_radius
+from spinup_poison.attacks.build import AttackContext, build_attacker, resolve_C, resolve_radius
 from spinup_poison.attacks.config import AttackConfig
 from spinup_poison.attacks.distance import ActionDistance, max_action_distance
 from spinup_poison.attacks.strategies import ATTACK_NAMES, STRATEGIES, Strategy
@@ -26,6 +26,7 @@ __all__ = [
     "KBatchBudget",
     "BatchView",
     "VA2CPAttacker",
+    "AttackContext",
     "build_attacker",
     "resolve_C",
     "resolve_radius",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import dataclass
 from typing import Optional
 
 from gymnasium import spaces
@@ -17,6 +18,31 @@ from spinup_poison.attacks.va2cp import VA2CPAttacker
 from spinup_poison.utils.config import ConfigError, check_ranges
 
 BOTH_RADII = "give either --radius (normalised, in (0, 1)) or --radius_l2 (raw L2), not both"
+
+
+@dataclass(frozen=True)
+class AttackContext:
+    """What an attack knows of the run it attacks: never the learner, only these facts.
+
+    Args:
+        total_steps: T, the run's training steps (all MPI ranks together).
+        seed: the run's seed (the attacker's own random streams derive from it and the rank).
+        steps_per_update: environment steps between two learner updates (an on-policy batch, all
+            ranks together); the K-batch budget's batch by default. None when unknown.
+        rank: this process's MPI rank; each rank gets an exact share of C.
+        n_ranks: the number of ranks.
+        n_slots: environments this process steps side by side (each with its own episode budget E).
+        has_batch_seam: the learner's loop offers the batch seam (the on-policy loop), which batch
+            attacks (va2cp) need.
+    """
+
+    total_steps: int
+    seed: int = 0
+    steps_per_update: Optional[int] = None
+    rank: int = 0
+    n_ranks: int = 1
+    n_slots: int = 1
+    has_batch_seam: bool = False
 
 
 def resolve_C(C, total_steps: int) -> Optional[int]:
@@ -47,18 +73,19 @@ def resolve_C(C, total_steps: int) -> Optional[int]:
     return int(C)
 
 
-def kbatch_batches(cfg, total_steps: int) -> tuple[Optional[int], int, Optional[int]]:
+def kbatch_batches(cfg, context: AttackContext) -> tuple[Optional[int], int, Optional[int]]:
     """The K-batch budget's (steps of one batch, all ranks together; number of batches in the run;
     batches that may be corrupted), from ``--kbatch_span``, ``--kbatch_steps`` and ``--kbatch_C``.
 
     Args:
-        cfg: a config with the kbatch options (and ``steps_per_epoch`` when a learner's).
-        total_steps: T, the run's training steps.
+        cfg: a config with the kbatch options.
+        context: the run (its T and the steps of one learner update).
     """
+    total_steps = context.total_steps
     if cfg.kbatch_span == "run":
         batch_steps, n_batches = None, 1
     else:
-        batch_steps = cfg.kbatch_steps or getattr(cfg, "steps_per_epoch", None)
+        batch_steps = cfg.kbatch_steps or context.steps_per_update
         if batch_steps is None:
             raise ConfigError(
                 "--budget kbatch with --kbatch_span update needs --kbatch_steps (the steps of one "
@@ -95,7 +122,7 @@ def resolve_kbatch_C(C, n_batches: int) -> Optional[int]:
     return int(C)
 
 
-def kbatch_rank_problem(cfg, total_steps: int, n_ranks: int) -> Optional[str]:
+def kbatch_rank_problem(cfg, context: AttackContext) -> Optional[str]:
     """Why this attack's budget cannot be split over ``n_ranks`` MPI ranks exactly (None if it can).
 
     Epsilon splits exactly (each rank keeps its share of a batch's steps: ``KBatchBudget.split_steps``);
@@ -104,9 +131,9 @@ def kbatch_rank_problem(cfg, total_steps: int, n_ranks: int) -> Optional[str]:
 
     Args:
         cfg: the run's config.
-        total_steps: T.
-        n_ranks: the number of ranks (``--cpu``).
+        context: the run (its T and its number of ranks, ``--cpu``).
     """
+    n_ranks = context.n_ranks
     if n_ranks <= 1 or cfg.attack == "none":
         return None
     if cfg.attack == "va2cp":
@@ -116,7 +143,7 @@ def kbatch_rank_problem(cfg, total_steps: int, n_ranks: int) -> Optional[str]:
         )
     if cfg.budget != "kbatch":
         return None
-    batch_steps, n_batches, max_batches = kbatch_batches(cfg, total_steps)
+    batch_steps, n_batches, max_batches = kbatch_batches(cfg, context)
     if max_batches is not None and max_batches < n_batches:
         return (
             f"--budget kbatch with --kbatch_C {cfg.kbatch_C} on --cpu {n_ranks}: the ranks cannot share "
@@ -161,13 +188,14 @@ def resolve_radius(cfg, action_space: spaces.Space) -> float:
     )
 
 
-def check_budget_values(cfg, total_steps: int) -> None:
+def check_budget_values(cfg, context: AttackContext) -> None:
     """Validate B, C, E, the radii and the attack name without building anything (fast CLI checks).
 
     Args:
         cfg: an ``AttackConfig`` (or any config with its fields).
-        total_steps: T, the run's training steps (C may not exceed it).
+        context: the run (C may not exceed its T; a batch attack needs its batch seam).
     """
+    total_steps = context.total_steps
     if cfg.attack not in ATTACK_NAMES:
         raise ConfigError(f"unknown attack {cfg.attack!r}; valid: {', '.join(ATTACK_NAMES)}")
     if cfg.B is not None and (not math.isfinite(cfg.B) or cfg.B < 0):
@@ -185,7 +213,7 @@ def check_budget_values(cfg, total_steps: int) -> None:
             "--attack ur needs --C (its probability is C/T, the budget spread over the run) or --ur_prob"
         )
     check_ranges(cfg)
-    check_kbatch_values(cfg, total_steps)
+    check_kbatch_values(cfg, context)
     if cfg.radius is not None and cfg.radius_l2 is not None:
         raise ConfigError(BOTH_RADII)
     if cfg.radius is not None and not 0.0 < cfg.radius < 1.0:
@@ -200,15 +228,15 @@ def check_budget_values(cfg, total_steps: int) -> None:
             )
 
 
-def check_kbatch_values(cfg, total_steps: int) -> None:
+def check_kbatch_values(cfg, context: AttackContext) -> None:
     """The K-batch budget's options and va2cp's conditions (one ConfigError line on failure).
 
     Args:
         cfg: an ``AttackConfig`` (or any config with its fields).
-        total_steps: T, the run's training steps.
+        context: the run.
     """
     if cfg.budget == "kbatch":
-        kbatch_batches(cfg, total_steps)
+        kbatch_batches(cfg, context)
     elif cfg.kbatch_C is not None or cfg.kbatch_steps is not None:
         raise ConfigError("--kbatch_C and --kbatch_steps apply to --budget kbatch only")
     if cfg.attack != "va2cp":
@@ -226,12 +254,12 @@ def check_kbatch_values(cfg, total_steps: int) -> None:
         )
     if not math.isfinite(cfg.kbatch_eps):
         raise ConfigError("--attack va2cp scales its perturbation to eps: give a finite --kbatch_eps")
-    if not getattr(cfg, "has_batch_seam", False):
+    if not context.has_batch_seam:
         raise ConfigError(
             "--attack va2cp needs a learner loop with the batch seam (the on-policy loop: ppo); "
             "the off-policy learners and the gymnasium wrappers have none"
         )
-    steps = getattr(cfg, "steps_per_epoch", None)
+    steps = context.steps_per_update
     if cfg.kbatch_span == "update" and cfg.kbatch_steps is not None and cfg.kbatch_steps != steps:
         raise ConfigError(
             f"--attack va2cp perturbs one update's batch: --kbatch_steps must equal --steps_per_epoch "
@@ -243,10 +271,7 @@ def build_attacker(
     cfg,
     observation_space: spaces.Space,
     action_space: spaces.Space,
-    total_steps: int,
-    rank: int = 0,
-    n_ranks: int = 1,
-    n_slots: int = 1,
+    context: AttackContext,
     target=None,
 ) -> Attacker:
     """The attacker for one learner process.
@@ -254,24 +279,22 @@ def build_attacker(
     Args:
         cfg: an ``AttackConfig`` (or any config with its fields).
         observation_space, action_space: the attacked environment's spaces.
-        total_steps: T of the whole run (all ranks together).
-        rank, n_ranks: this process's MPI rank and the number of ranks; each rank gets an exact
-            share of C so the run's corrupted steps never exceed C.
-        n_slots: environments this process steps side by side (each with its own episode budget E).
+        context: what the attack knows of the run (``AttackContext``: T, seed, ranks, slots, ...).
         target: the loaded pi_dagger when ``cfg.target_policy`` names a run directory (a policy
             from ``spinup_poison.algos.load_policy``, or any object with its attributes); the
             learners' side loads it, since the attacker imports no learner.
     """
-    check_budget_values(cfg, total_steps)
+    total_steps, rank, n_ranks, n_slots = context.total_steps, context.rank, context.n_ranks, context.n_slots
+    check_budget_values(cfg, context)
     if cfg.attack == "none":
         return NoAttack(n_slots=n_slots)
     C_total = resolve_C(cfg.C, total_steps)
     C_share = HardBudget.split(C_total, rank, n_ranks)
     if cfg.budget == "kbatch":
-        problem = kbatch_rank_problem(cfg, total_steps, n_ranks)
+        problem = kbatch_rank_problem(cfg, context)
         if problem:
             raise ConfigError(problem)
-        batch_steps, n_batches, max_batches = kbatch_batches(cfg, total_steps)
+        batch_steps, n_batches, max_batches = kbatch_batches(cfg, context)
         budget = KBatchBudget(
             cfg.kbatch_eps,
             batch_steps=KBatchBudget.split_steps(batch_steps, n_ranks),
@@ -284,7 +307,7 @@ def build_attacker(
         )
     else:
         budget = HardBudget(B=cfg.B, C=C_share, E=cfg.E, n_slots=n_slots)
-    seed = cfg.seed * 1000 + rank if hasattr(cfg, "seed") else rank
+    seed = context.seed * 1000 + rank
     if cfg.attack == "va2cp":
         return VA2CPAttacker(
             budget,

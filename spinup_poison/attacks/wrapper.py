@@ -2,8 +2,8 @@
 
 For learners written elsewhere (Stable-Baselines3, CleanRL, ...)::
 
-    from spinup_poison.attacks import RewardPoisoning, build_attacker
-    attacker = build_attacker(cfg, env.observation_space, env.action_space, total_steps=T)
+    from spinup_poison.attacks import AttackContext, RewardPoisoning, build_attacker
+    attacker = build_attacker(cfg, env.observation_space, env.action_space, AttackContext(total_steps=T))
     env = RewardPoisoning(gym.make("Hopper-v5"), attacker)
     model = SAC("MlpPolicy", env).learn(T)
     print(env.stats())

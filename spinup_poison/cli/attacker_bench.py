@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from spinup_poison.attacks import AttackConfig, build_attacker
+from spinup_poison.attacks import AttackConfig, AttackContext, build_attacker
 from spinup_poison.utils.flags import Flag, exit_status, parse_command
 
 TARGET_US = 50.0  # the most an attacker decision may cost per env step (far below any learner's step)
@@ -43,7 +43,7 @@ def _attacker(attack: str, obs_space, act_space, radius_l2, n_slots: int):
         radius_l2=radius_l2 if attack in ("ae", "ai", "ap") else None,
         ur_prob=0.5 if attack == "ur" else None,
     )
-    return build_attacker(cfg, obs_space, act_space, total_steps=10**9, n_slots=n_slots)
+    return build_attacker(cfg, obs_space, act_space, AttackContext(total_steps=10**9, n_slots=n_slots))
 
 
 def _time(fn, n: int) -> float:

@@ -40,7 +40,7 @@ from spinup_poison.algos.dqn import DuelingQNetwork
 from spinup_poison.algos.nets import flushing_denormals
 from spinup_poison.algos.offpolicy import ReplayBuffer, sample_pack
 from spinup_poison.algos.onpolicy import GAEBuffer
-from spinup_poison.attacks import AttackConfig, build_attacker
+from spinup_poison.attacks import AttackConfig, AttackContext, build_attacker
 from spinup_poison.attacks.presets import preset_values
 from spinup_poison.cli.grid import expand_grid, run_grid
 from spinup_poison.utils.envs import make_env
@@ -473,7 +473,7 @@ def attacker_us(env_id: str, attack: str, n: int = 2000) -> float:
     cfg = AttackConfig(
         attack=attack, B=vals.get("B"), E=vals["E"], C=0.01, radius_l2=vals.get("radius_l2"), target_seed=0
     )
-    att = build_attacker(cfg, env.observation_space, env.action_space, 600_000)
+    att = build_attacker(cfg, env.observation_space, env.action_space, AttackContext(total_steps=600_000))
     o, _ = env.reset(seed=0)
     stream = []
     for _ in range(n):
