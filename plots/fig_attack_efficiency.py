@@ -1,4 +1,4 @@
-"""Figure "whole": V (best epoch's mean test return) under each attack, mean ± std over seeds."""
+"""Figure "whole": V (best epoch's mean test return) under each attack, mean ± sample std over seeds."""
 
 import sys
 
@@ -17,7 +17,12 @@ def main(argv):
         groups = runs_by_variant(root)
         labels = list(groups)
         vs = [[load_summary(d)["V"] for d in groups[k]] for k in labels]
-        ax.bar(range(len(labels)), [np.mean(v) for v in vs], yerr=[np.std(v) for v in vs], capsize=3)
+        ax.bar(
+            range(len(labels)),
+            [np.mean(v) for v in vs],
+            yerr=[np.std(v, ddof=1) if len(v) > 1 else 0.0 for v in vs],
+            capsize=3,
+        )
         ax.set_xticks(range(len(labels)), labels, rotation=30, ha="right", fontsize=8)
         ax.set_ylabel("V (best test return)")
         ax.set_title(root.rstrip("/").split("/")[-1], fontsize=9)

@@ -37,7 +37,8 @@ def variance_table(dirs: list[str]) -> list[str]:
         vals = []
         for c in cols:
             v = cells.get((row, c))
-            vals.append(f"{np.std(v):.0f} ({np.mean(v):.0f}; {len(v)} seeds)" if v else "-")
+            std = np.std(v, ddof=1) if len(v) > 1 else float("nan")  # sample std, as every table
+            vals.append(f"{std:.0f} ({np.mean(v):.0f}; {len(v)} seeds)" if v else "-")
         lines.append("\t".join([row] + vals))
     lines.append(
         "(standard deviation of V over seeds, mean in brackets; the paper's 'variance' values are "

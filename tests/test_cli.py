@@ -138,7 +138,7 @@ def test_grid_runs_prints_table_and_resumes(tmp_path, capsys):
     ]
     assert main(argv) == 0
     out = capsys.readouterr().out
-    assert "atk-none" in out and "atk-ae" in out and "V (mean ± std)" in out
+    assert "atk-none" in out and "atk-ae" in out and "V (mean ± sample std)" in out
     table = json.load(open(tmp_path / "t" / "grid_summary.json"))
     ae = next(r for r in table if r["variant"] == "atk-ae")
     assert ae["seeds"] == 2 and 0 < ae["corrupted_mean"] <= 40 and ae["C"] == 40
@@ -327,10 +327,10 @@ def test_failed_run_is_marked_kept_and_retrained_with_restart(tmp_path, capsys, 
     argv = ["duel", *FAST, "--seed", "0", "1", "--exp_name", "f", "--data_dir", str(tmp_path)]
     real_update = dqn.DQNAgent.update
 
-    def failing_update(self, batch, step):
+    def failing_update(self, batch):
         if self.cfg.seed == 1:
             raise RuntimeError("critic loss is nan")
-        return real_update(self, batch, step)
+        return real_update(self, batch)
 
     monkeypatch.setattr(dqn.DQNAgent, "update", failing_update)
     assert main(argv) == 1

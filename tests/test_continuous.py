@@ -264,10 +264,10 @@ def test_td3_delays_actor_and_targets():
     pi_before = [p.clone() for p in agent.pi.parameters()]
     targ_before = [p.clone() for p in agent.q_targ.parameters()]
     agent.n_updates = 1  # an odd step: critic only
-    agent.update(batch, 0)
+    agent.update(batch)
     assert all(torch.equal(a, b) for a, b in zip(pi_before, agent.pi.parameters()))
     assert all(torch.equal(a, b) for a, b in zip(targ_before, agent.q_targ.parameters()))
-    agent.update(batch, 1)  # an even step: actor and targets too
+    agent.update(batch)  # an even step: actor and targets too
     assert not all(torch.equal(a, b) for a, b in zip(pi_before, agent.pi.parameters()))
     assert not all(torch.equal(a, b) for a, b in zip(targ_before, agent.q_targ.parameters()))
     assert len(agent.stats[0]["LossQ"]) == 2 and len(agent.stats[0]["LossPi"]) == 1

@@ -80,3 +80,98 @@ def test_the_scan_can_fail(tmp_path):
     f = tmp_path / "m.py"
     f.write_text("def f():\n    from spinup_poison.algos import train\n    return train\n")
     assert function_local_imports(str(f)) == [(2, "spinup_poison.algos")]
+
+
+# -- no module names a module of a higher layer, not even by string ----------------------------
+LAYERS = ["spinup_poison.utils", "spinup_poison.attacks", "spinup_poison.algos", "spinup_poison.cli"]
+TOP = ["spinup_poison.run", "spinup_poison.bench"]
+
+
+def named_modules(path: str):
+    """(line, text) of every string constant in the file that names a ``spinup_poison`` module
+    (``"spinup_poison.cli.mpi_entry"``, as ``python -m`` or ``importlib`` take it); docstrings,
+    which describe rather than name, are left out."""
+    tree = ast.parse(open(path).read(), path)
+    docstrings = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            first = node.body[0] if node.body else None
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
+                docstrings.add(id(first.value))
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+            for word in node.value.replace("`", " ").replace('"', " ").split():
+                if word.startswith("spinup_poison.") and word.rstrip(".,:;)") != "spinup_poison.":
+                    found.append((node.lineno, word.rstrip(".,:;)")))
+    return found
+
+
+def layer_of(module: str) -> int:
+    for i, layer in enumerate(LAYERS):
+        if module == layer or module.startswith(layer + "."):
+            return i
+    return len(LAYERS) if any(module == t or module.startswith(t + ".") for t in TOP) else -1
+
+
+def upward_names(paths) -> list[str]:
+    bad = []
+    for path in paths:
+        rel = os.path.relpath(path, ROOT)
+        here = layer_of(rel[: -len(".py")].replace(os.sep, ".").removesuffix(".__init__"))
+        for lineno, name in named_modules(path):
+            below_cli = 0 <= here < LAYERS.index("spinup_poison.cli")  # cli's usage texts name the dispatcher
+            if below_cli and layer_of(name) > here:
+                bad.append(f"{rel}:{lineno} names {name}")
+    return bad
+
+
+def test_no_module_names_a_higher_layer_even_by_string():
+    """The import contract sees imports only; a module launched by its name (mpiexec ... python -m
+    spinup_poison.cli.mpi_entry) from a lower layer is the same upward dependency."""
+    bad = upward_names(package_files())
+    assert not bad, "\n".join(bad)
+
+
+def test_the_string_scan_can_fail(tmp_path):
+    d = tmp_path / "spinup_poison" / "algos"
+    d.mkdir(parents=True)
+    f = d / "m.py"
+    f.write_text('"""Doc: spinup_poison.cli.x is fine here."""\nENTRY = "spinup_poison.cli.mpi_entry"\n')
+    global ROOT
+    saved, ROOT = ROOT, str(tmp_path)
+    try:
+        assert upward_names([str(f)]) == [
+            f"{os.path.join('spinup_poison', 'algos', 'm.py')}:2 names spinup_poison.cli.mpi_entry"
+        ]
+    finally:
+        ROOT = saved
+
+
+ATTACK_NAMES = ("ur", "ae", "ai", "rf", "ap", "va2cp")
+
+
+def attack_names_in(paths) -> list[str]:
+    """Where a string constant is an attack's name: the learners and utilities may know none (an
+    attack is one module of attacks/, found through its registry)."""
+    found = []
+    for path in paths:
+        for node in ast.walk(ast.parse(open(path).read(), path)):
+            if isinstance(node, ast.Constant) and node.value in ATTACK_NAMES:
+                found.append(f"{os.path.relpath(path, ROOT)}:{node.lineno} names the attack {node.value!r}")
+    return found
+
+
+def test_no_attack_name_below_attacks_but_in_attacks():
+    lower = [p for p in package_files() if os.sep + "algos" + os.sep in p or os.sep + "utils" + os.sep in p]
+    bad = attack_names_in(lower)
+    assert not bad, "\n".join(bad)
+
+
+def test_the_attack_name_scan_can_fail(tmp_path):
+    f = tmp_path / "m.py"
+    f.write_text('def needs_target(cfg):\n    return cfg.attack in ("ae", "ai")\n')
+    assert [b.split(" names ")[1] for b in attack_names_in([str(f)])] == [
+        "the attack 'ae'",
+        "the attack 'ai'",
+    ]

@@ -101,11 +101,11 @@ def test_pack_members_equal_their_solo_runs(algo, options):
 
     compare_explore(range(start))  # uniform warm-up, each member from its own numpy generator
     g = torch.Generator().manual_seed(1)
-    for i in range(100):
+    for _ in range(100):
         batches = [member_batch(g) for _ in SEEDS]
-        pack.update(stack(batches), i)
+        pack.update(stack(batches))
         for solo, b in zip(solos, batches):
-            solo.update(stack([b]), i)
+            solo.update(stack([b]))
     compare_explore(range(start, start + 50))  # the trained policies with each member's own noise
 
     for name, net in networks(pack).items():
@@ -163,8 +163,8 @@ def test_a_broken_member_leaves_the_others_alone(algo, options):
         bad = {k: v.clone() for k, v in batch.items()}
         if i == 0:
             bad["rew"][1, 7] = float("nan")
-        clean.update(batch, i)
-        broken.update(bad, i)
+        clean.update(batch)
+        broken.update(bad)
     for name, net in networks(broken).items():
         for k in (0, 2):
             theta = member_params(net, k, 3)
@@ -318,8 +318,8 @@ def test_sac_log_prob_matches_torch_distributions(dtype, tol):
 def test_policy_state_is_the_plain_actors_format(algo, options):
     agent = make_agent(algo, SEEDS, **options)
     g = torch.Generator().manual_seed(6)
-    for i in range(5):  # move the members off their initial weights
-        agent.update(stack([member_batch(g) for _ in SEEDS]), i)
+    for _ in range(5):  # move the members off their initial weights
+        agent.update(stack([member_batch(g) for _ in SEEDS]))
     obs = np.random.default_rng(1).normal(size=(32, OBS_DIM)).astype(np.float32)
     cls = SquashedGaussianActor if algo == "sac" else DeterministicActor
     plain_act = (lambda m, x: m(x, deterministic=True)[0]) if algo == "sac" else (lambda m, x: m(x))
@@ -358,7 +358,7 @@ def test_nothing_uses_torchs_global_generator(algo, options):
     obs = np.random.default_rng(2).normal(size=(3, OBS_DIM))
     for t in range(4):
         agent.explore(obs, t)
-        agent.update(stack([member_batch(g) for _ in SEEDS]), t)
+        agent.update(stack([member_batch(g) for _ in SEEDS]))
     agent.act(obs[0], member=1)
     agent.policy_state(member=2)
     assert torch.equal(torch.get_rng_state(), state)
@@ -371,8 +371,8 @@ def test_one_conversion_to_floats_per_update(algo, options, monkeypatch):
     calls = []
     tolist = torch.Tensor.tolist
     monkeypatch.setattr(torch.Tensor, "tolist", lambda self: calls.append(1) or tolist(self))
-    for i in range(2):  # TD3: one step with and one without the actor
-        agent.update(batch, i)
+    for _ in range(2):  # TD3: one step with and one without the actor
+        agent.update(batch)
     assert len(calls) == 2
     assert all(len(s["LossQ"]) == 2 for s in agent.stats)
 
@@ -386,7 +386,7 @@ def test_sac_alpha_per_member():
         agent.log_alpha.copy_(start)
         agent.alpha = start.exp()
     g = torch.Generator().manual_seed(3)
-    agent.update(stack([member_batch(g) for _ in SEEDS]), 0)
+    agent.update(stack([member_batch(g) for _ in SEEDS]))
     for k, stats in enumerate(agent.stats):
         # Member k's own loss -log_alpha_k (mean log pi_k + target entropy), and its own Adam step
         # (the first moves by lr against the gradient's sign).

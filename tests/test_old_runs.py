@@ -81,6 +81,7 @@ def test_an_old_unfinished_run_resumes_to_the_uninterrupted_numbers(algo, tmp_pa
     train(algo, output_dir=fresh, verbose=False, **ARGS[algo])
     got, want = read_progress(run), read_progress(fresh)
     assert len(got["Epoch"]) == ARGS[algo]["epochs"]
-    for c in want:
+    assert set(got) <= set(want)  # the old run keeps its columns (later ones are left out of it)
+    for c in got:
         if c not in TIME_COLUMNS:
             np.testing.assert_allclose(got[c], want[c], rtol=RTOL, atol=1e-12, err_msg=c)

@@ -143,7 +143,7 @@ def test_grid_pack_writes_ordinary_run_directories(tmp_path, capsys):
     ]
     assert main(argv) == 0
     out = capsys.readouterr().out
-    assert "4 run(s) of duel in packs of up to 4" in out and "V (mean ± std)" in out
+    assert "4 run(s) of duel in packs of up to 4" in out and "V (mean ± sample std)" in out
     for s in range(4):
         cfg = json.load(open(tmp_path / "g" / f"g_s{s}" / "config.json"))
         assert cfg["pack"]["size"] == 4 and cfg["pack"]["member"] == s

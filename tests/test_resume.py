@@ -16,9 +16,9 @@ import pytest
 import torch
 
 from spinup_poison.algos import make_config, train, train_pack
-from spinup_poison.algos.common import CHECKPOINT_FILE
 from spinup_poison.run import main
 from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
+from spinup_poison.utils.rundir import CHECKPOINT_FILE
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CASES = {
@@ -382,7 +382,7 @@ def test_ray_grid_survives_a_killed_worker(tmp_path):
             killed = record["pid"]
     out, _ = proc.communicate(timeout=300)
     assert proc.returncode == 0, out[-3000:]
-    assert "V (mean ± std)" in out
+    assert "V (mean ± sample std)" in out
     for s in range(4):
         assert_same_progress(tmp_path / "local" / "g" / f"g_s{s}", tmp_path / "ray" / "g" / f"g_s{s}")
     assert "g_s2: resuming from its checkpoint of epoch" in out  # the retried task continued the run

@@ -13,7 +13,7 @@ import torch
 from spy import LoopRecorder, SpyAttacker
 
 from spinup_poison.algos import Callbacks, train
-from spinup_poison.algos.onpolicy import is_test_epoch
+from spinup_poison.algos.common import is_test_epoch
 from spinup_poison.attacks import Attacker, HardBudget
 from spinup_poison.attacks.budget import KBatchBudget
 from spinup_poison.attacks.va2cp import VA2CPAttacker
@@ -223,7 +223,8 @@ def test_va2cp_resumes_exactly_and_times_its_attack(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         train("ppo", output_dir=str(tmp_path / "run"), callbacks=Callbacks(on_epoch=stop_at_3), **VA2CP_CART)
     ckpt = torch.load(tmp_path / "run" / "resume.pt", weights_only=False)
-    assert ckpt["epoch"] == 2 and ckpt["run"]["attacker"]._pending  # its fitted networks, as state dicts
+    assert ckpt["epoch"] == 2 and "attacker" not in ckpt["run"]  # the attacker as state, not an object
+    assert ckpt["run"]["attacker_state"]  # its fitted networks and optimizers, as state dicts
     again = train("ppo", output_dir=str(tmp_path / "run"), **VA2CP_CART)
     a, b = read_progress(str(tmp_path / "ref")), read_progress(str(tmp_path / "run"))
     assert list(a) == list(b)

@@ -9,10 +9,18 @@ td3, sac, ppo) provides a config dataclass, ``check_config(cfg, observation_spac
 """
 
 from spinup_poison.algos.common import Callbacks, LoopView
-from spinup_poison.algos.config import RunConfig
+from spinup_poison.algos.config import RunConfig, pack_key
 from spinup_poison.algos.names import ALGOS, algo_module, available_algos, config_class, fixed_options
 from spinup_poison.algos.policies import LoadedPolicy, checkpoint_path, load_policy, load_target
-from spinup_poison.algos.registry import check_config, make_config, train, train_config, train_pack
+from spinup_poison.algos.registry import (
+    RunSpec,
+    check_config,
+    make_config,
+    plan_run,
+    train,
+    train_config,
+    train_pack,
+)
 
 __all__ = [
     "ALGOS",
@@ -29,6 +37,9 @@ __all__ = [
     "load_policy",
     "load_target",
     "make_config",
+    "pack_key",
+    "plan_run",
+    "RunSpec",
     "train",
     "train_config",
     "train_pack",

@@ -1,7 +1,10 @@
-"""What every learner's interaction loop shares: set-up, clean test episodes, epoch logging, saving.
+"""What every learner's interaction loop shares: the run around it (``RunContext``), the NaN guard,
+the epoch's end, and the observers of a loop.
 
-The two loops (``offpolicy.py`` for DQN/DDPG/TD3/SAC, ``onpolicy.py`` for PPO) step the training
-environment, call the attacker hook and store transitions; everything around that lives here once.
+The two loops (``offpolicy.py`` for DQN/DDPG/TD3/SAC, ``onpolicy.py`` for PPO) step their training
+environments through ``recorder.StepRecorder`` (env step, NaN guard, attacker hook, returns,
+episodes) and store transitions in their own buffers; the run's files are ``run_files.RunFiles``;
+everything around them (test episodes, epoch logging, saving, the summary) lives here once.
 ``Callbacks`` let a benchmark, a test or a grid observe a loop without touching it.
 """
 
@@ -10,7 +13,6 @@ from __future__ import annotations
 import contextlib
 import os
 import random
-import socket
 import time
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
@@ -20,25 +22,15 @@ import torch
 
 from spinup_poison.algos.config import attack_context
 from spinup_poison.algos.policies import load_target
+from spinup_poison.algos.recorder import Episode, StepRecorder, legacy_recorder_state
+from spinup_poison.algos.run_files import RunFiles
 from spinup_poison.attacks import build_attacker
 from spinup_poison.attacks.attacker import MAX_KEYS, SUM_KEYS
-from spinup_poison.user_config import DEFAULT_DATA_DIR
 from spinup_poison.utils import mpi
-from spinup_poison.utils.config import ConfigError, to_jsonable
+from spinup_poison.utils.config import to_jsonable
 from spinup_poison.utils.envs import make_env
 from spinup_poison.utils.evaluate import run_episodes
-from spinup_poison.utils.files import atomic_torch_save, atomic_write_json, read_json
 from spinup_poison.utils.logger import EpochLogger, Progress
-from spinup_poison.utils.results import write_status
-from spinup_poison.utils.rundir import (
-    CHECKPOINT_FILE,
-    claim,
-    clear_run_files,
-    damage,
-    describe_failure,
-    dump_identity,
-    run_state,
-)
 
 
 @dataclass
@@ -85,161 +77,6 @@ class Callbacks:
     on_update: Optional[Callable[[float], None]] = None
 
 
-# Set by ``launch_on_ranks`` for the ranks it starts: the run directory whose lock the parent holds.
-PARENT_LOCK_ENV = "SPINUP_POISON_PARENT_HOLDS_LOCK"
-
-
-def launch_on_ranks(cfg, restart: bool = False) -> dict:
-    """Train ``cfg`` on ``cfg.cpu`` MPI ranks in child processes (``--cpu N``); returns its summary.
-
-    The ranks run the MPI entry point (``spinup_poison.cli.mpi_entry``, named, not imported), which
-    rebuilds the config and trains it again, now under MPI. This process holds the run's lock
-    meanwhile (rank 0 writes under it).
-
-    Args:
-        cfg: a learner config with ``algo``, ``cpu`` (> 1) and the run's other options.
-        restart: start the run afresh whatever its directory holds (its own files are deleted).
-    """
-    values = to_jsonable(cfg)
-    # Fix the directory here so the parent and every rank agree on where the summary lands.
-    values["output_dir"] = out = os.path.abspath(default_output_dir(cfg))
-    lock = claim(out, dump_identity(values, out))
-    try:
-        if prepare_run_dir(out, restart) == "resume":
-            raise ConfigError(cannot_resume_on_ranks(out, int(cfg.cpu)))
-        mpi.launch_module(
-            "spinup_poison.cli.mpi_entry",
-            {"algo": cfg.algo, "config": values},
-            int(cfg.cpu),
-            extra_env={PARENT_LOCK_ENV: out},
-        )
-        summary_path = os.path.join(out, "summary.json")
-        if not os.path.isfile(summary_path):
-            raise RuntimeError(f"the {cfg.cpu}-rank MPI run ended without writing {summary_path}")
-        return read_json(summary_path)
-    finally:
-        lock.release()
-
-
-def cannot_resume_on_ranks(output_dir: str, n_ranks: int) -> str:
-    return (
-        f"{output_dir}: a --cpu {n_ranks} run cannot resume (its ranks write no checkpoints); "
-        f"rerun it with --restart, or with --cpu 1"
-    )
-
-
-def prepare_run_dir(output_dir: str, restart: bool, clear: bool = True) -> str:
-    """How a run starts in its directory, decided by what the directory holds (call it holding the
-    run's lock): 'fresh' (new, or an attempt stopped before its first checkpoint, or ``restart``:
-    the tool's own files of the earlier attempt are deleted) or 'resume' (from its checkpoint). A
-    finished, failed or damaged run is one ConfigError line: its files are kept, and only
-    ``restart`` trains it afresh.
-
-    Args:
-        output_dir: the run directory.
-        restart: start afresh whatever the directory holds (``--restart``).
-        clear: whether this process may delete files (rank 0, or the parent of the ranks).
-    """
-    state = run_state(output_dir)
-    again = "--restart (restart=True in the Python API) trains it afresh"
-    if state == "new":
-        return "fresh"
-    if restart or state == "unfinished":
-        if clear:
-            clear_run_files(output_dir)
-        return "fresh"
-    if state == "finished":
-        raise ConfigError(
-            f"{output_dir} holds a finished run (its summary.json); give another output directory, or {again}"
-        )
-    if state == "failed":
-        raise ConfigError(
-            f"{output_dir} failed earlier ({describe_failure(output_dir)}); its files are kept; {again}"
-        )
-    if state == "damaged":
-        raise ConfigError(f"{output_dir}: {damage(output_dir)}; {again} (its files are kept until then)")
-    return "resume"
-
-
-CHECKPOINT_VERSION = 1
-# Options that do not change a run's results: a run may be resumed under other values of these.
-DISPLAY_OPTIONS = ("verbose", "output_dir", "data_dir", "exp_name", "checkpoint_every", "save_freq")
-
-
-def load_checkpoint(output_dir: str, cfg) -> dict:
-    """The checkpoint of a resumable run (``prepare_run_dir`` said 'resume'). A ConfigError names
-    the options in which the checkpoint's run differs from ``cfg``, or says the file is unreadable.
-
-    Args:
-        output_dir: the run's directory.
-        cfg: the config it is to continue with.
-    """
-    path = os.path.join(output_dir, CHECKPOINT_FILE)
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)  # our own file: objects inside
-    except Exception as e:
-        raise ConfigError(
-            f"cannot read the checkpoint {path}: {type(e).__name__}; rerun with --restart to "
-            f"start the run afresh"
-        ) from None
-    differ = config_differences(payload["config"], to_jsonable(cfg))
-    if differ:
-        raise ConfigError(resume_mismatch(output_dir, differ))
-    return payload
-
-
-def check_resume_options(output_dir: str, cfg, finished: bool = False) -> None:
-    """The cheap form of ``load_checkpoint``'s check, for a grid's validation: the run's config.json
-    (written by every attempt, which resumed only with equal result-changing options) against
-    ``cfg``, without reading the checkpoint itself (up to tens of MB).
-
-    Args:
-        output_dir: the run's directory.
-        cfg: the config it is to continue with (or, when finished, the one its summary stands for).
-        finished: the run has finished, so a grid would reuse its summary rather than resume it.
-    """
-    try:
-        saved = read_json(os.path.join(output_dir, "config.json"))
-    except (OSError, ValueError):
-        if finished:  # a finished run is reused on its config alone
-            raise ConfigError(
-                f"{output_dir} holds a finished run whose config.json is missing or unreadable, so it "
-                f"cannot be checked against these options; restore it, or give another output directory"
-            ) from None
-        return  # load_checkpoint reads the checkpoint's own copy when the run starts
-    differ = config_differences(saved, to_jsonable(cfg))
-    if differ:
-        raise ConfigError(resume_mismatch(output_dir, differ, finished))
-
-
-def resume_mismatch(output_dir: str, differ: list, finished: bool = False) -> str:
-    """The one-line refusal to resume (or, when finished, to reuse) a run under other
-    result-changing options."""
-    options = ", ".join("--" + d for d in differ)
-    if finished:
-        return (
-            f"{output_dir} holds a finished run with other {options}; "
-            f"give the same values to reuse it, or another output directory to train it anew"
-        )
-    return (
-        f"{output_dir} holds a run with other {options}; "
-        f"give the same values to resume it, or --restart to start it afresh"
-    )
-
-
-def config_differences(saved: dict, current: dict) -> list:
-    """The options, other than display options and paths, whose values differ between two configs."""
-    keys = (set(saved) | set(current)) - set(DISPLAY_OPTIONS) - {"n_ranks", "pack"}
-    return sorted(k for k in keys if saved.get(k) != current.get(k))
-
-
-def default_output_dir(cfg) -> str:
-    if cfg.output_dir:
-        return cfg.output_dir
-    name = cfg.exp_name or f"{cfg.algo}_{cfg.env}"
-    return os.path.join(cfg.data_dir or DEFAULT_DATA_DIR, name, f"{name}_s{cfg.seed}")
-
-
 def check_finite(epoch: int, stats: dict, tensors: dict) -> None:
     """The NaN guard at an epoch's end: a FloatingPointError (``epoch 12: LossQ is nan``) naming the
     first learner statistic or parameter tensor that holds nan or inf, before the epoch's row,
@@ -264,8 +101,19 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def is_test_epoch(epoch: int, epochs: int, test_every: int) -> bool:
+    """Whether ``epoch`` plays test episodes: the first, the last and every ``test_every``-th.
+
+    The first one is always tested, so that the best model saved is always a tested one.
+    """
+    return epoch == 1 or epoch == epochs or epoch % test_every == 0
+
+
 class RunContext:
-    """Set-up and bookkeeping of one training run (one process, or one MPI rank).
+    """One training run (one process, or one MPI rank) around its interaction loop, in parts: its
+    files (``run_files.RunFiles``: lock, start, checkpoints, models, summary), its training env
+    (``recorder.StepRecorder``: env steps, the attacker hook, returns, episodes), its clean test
+    env, its attacker, and its epoch log (progress.txt, the progress line, the best V so far).
 
     Args:
         cfg: the run's config dataclass (a ``RunConfig`` subclass with an ``algo`` field).
@@ -273,6 +121,8 @@ class RunContext:
         callbacks: optional observers of the loop (``Callbacks``).
         pack: the pack this run trains in (its size, this run's member index and the members' run
             names), recorded in config.json; None for a run trained alone.
+        restart: start afresh whatever the run's directory holds (``--restart``).
+        attacker: an attacker object to use instead of building the configured one.
     """
 
     def __init__(
@@ -282,6 +132,7 @@ class RunContext:
         callbacks: Optional[Callbacks] = None,
         pack: Optional[dict] = None,
         restart: bool = False,
+        attacker=None,
     ):
         torch.set_num_threads(1)
         torch.set_flush_denormal(bool(cfg.flush_denormal))  # process-wide: see the option's help
@@ -289,43 +140,34 @@ class RunContext:
         self.cfg = cfg
         self.failed: Optional[BaseException] = None
         self.rank, self.n_ranks = mpi.proc_id(), mpi.num_procs()
-        self.output_dir = default_output_dir(cfg)
-        run_name = os.path.basename(self.output_dir.rstrip("/"))
-        # One writer per run: rank 0 locks the directory before anything is written (unless the
-        # process that launched the ranks holds the lock), then decides how the run starts.
-        self.lock = None
-        writer = self.rank == 0
-        if writer and os.environ.get(PARENT_LOCK_ENV) != os.path.abspath(self.output_dir):
-            self.lock = claim(self.output_dir, dump_identity(to_jsonable(cfg), self.output_dir))
+        self.files = RunFiles(cfg, restart=restart, rank=self.rank, n_ranks=self.n_ranks)
         try:
-            self._start(cfg, n_slots, pack, restart, run_name, writer)
+            self._start(cfg, n_slots, pack, attacker)
         except BaseException:
-            self.release()
+            self.files.release()
             raise
 
-    def _start(self, cfg, n_slots: int, pack: Optional[dict], restart: bool, run_name: str, writer: bool):
-        start = prepare_run_dir(self.output_dir, restart, clear=writer)
-        if start == "resume" and self.n_ranks > 1:
-            raise ConfigError(cannot_resume_on_ranks(self.output_dir, self.n_ranks))
+    def _start(self, cfg, n_slots: int, pack: Optional[dict], attacker) -> None:
+        self.output_dir, name = self.files.output_dir, self.files.name
         self.seed = cfg.seed + 10000 * self.rank
         seed_everything(self.seed)
         self.env, self.test_env = make_env(cfg.env), make_env(cfg.env)
         self.env.action_space.seed(self.seed)
         self.test_env.action_space.seed(self.seed + 1)
         self.obs_space, self.act_space = self.env.observation_space, self.env.action_space
-        self.total_steps = cfg.total_steps
-        context = attack_context(cfg, rank=self.rank, n_ranks=self.n_ranks, n_slots=n_slots)
-        self.attacker = build_attacker(cfg, self.obs_space, self.act_space, context, target=load_target(cfg))
-        self.resume = load_checkpoint(self.output_dir, cfg) if start == "resume" else None
+        self.local_steps = cfg.steps_per_epoch // self.n_ranks
+        if attacker is None:
+            context = attack_context(cfg, rank=self.rank, n_ranks=self.n_ranks, n_slots=n_slots)
+            attacker = build_attacker(cfg, self.obs_space, self.act_space, context, target=load_target(cfg))
+        self.recorder = StepRecorder(self.env, attacker, self.seed, cfg.max_ep_len, self.local_steps)
+        self.resume = self.files.checkpoint  # None: a fresh start
         keep = None if self.resume is None else self.resume["epoch"]
-        self.logger = EpochLogger(self.output_dir, verbose=cfg.verbose, run_name=run_name, keep_rows=keep)
+        self.logger = EpochLogger(self.output_dir, verbose=cfg.verbose, run_name=name, keep_rows=keep)
         extra = {"n_ranks": self.n_ranks} if pack is None else {"n_ranks": self.n_ranks, "pack": pack}
         self.logger.save_config({**to_jsonable(cfg), **extra})
-        if writer:
-            write_status(self.output_dir, "running", pid=os.getpid(), host=socket.gethostname())
-        self.progress = Progress(cfg.epochs, run_name, enabled=not cfg.verbose, write=self.callbacks.progress)
+        self.progress = Progress(cfg.epochs, name, enabled=not cfg.verbose, write=self.callbacks.progress)
         if self.resume is not None:  # said by the run itself: a grid, the API and a retried Ray task alike
-            self.progress.write(f"{run_name}: resuming from its checkpoint of epoch {self.resume['epoch']}")
+            self.progress.write(f"{name}: resuming from its checkpoint of epoch {self.resume['epoch']}")
         self.start_time = time.time()
         self.epoch_start = self.start_time
         self.attack_totals = {k: 0 for k in SUM_KEYS}
@@ -334,16 +176,15 @@ class RunContext:
         self.best_epoch = 0
         self.test_history: list[float] = []
         self._test_reset_seed = self.seed + 20000
-        self.episode_start, self.episode_actions = ("seed", self.seed), []
-        self.checkpointing = True
-        if writer and cfg.save_freq > 0:
-            os.makedirs(os.path.join(self.output_dir, "checkpoints"), exist_ok=True)
 
-    def release(self) -> None:
-        """Drop the run's lock (the OS also drops it when the process ends)."""
-        if self.lock is not None:
-            self.lock.release()
-            self.lock = None
+    @property
+    def attacker(self):
+        """The attacker the step hook calls (the recorder holds it)."""
+        return self.recorder.attacker
+
+    @attacker.setter
+    def attacker(self, attacker) -> None:
+        self.recorder.attacker = attacker
 
     def close(self, envs: bool = False) -> None:
         """The run stops here (finished, failed or interrupted): close its files, drop its lock.
@@ -351,13 +192,11 @@ class RunContext:
         Args:
             envs: also close its environments.
         """
-        logger = getattr(self, "logger", None)
-        if logger is not None:
-            logger.close()
+        self.logger.close()
         if envs:
             self.env.close()
             self.test_env.close()
-        self.release()
+        self.files.release()
 
     @contextlib.contextmanager
     def recording_failure(self):
@@ -372,106 +211,66 @@ class RunContext:
             raise
 
     def fail(self, error: BaseException) -> None:
-        """Mark the run failed in ``status.json`` (its one-line error and the epoch it stopped in), so
-        the same command later reruns it afresh; close its files. The pack's other members go on.
+        """Mark the run failed in ``status.json`` (its one-line error and the epoch it stopped in);
+        its files are kept, and the same command tells why rather than training it again (only
+        ``--restart`` does). Close its files; the pack's other members go on.
 
         Args:
             error: what stopped the run.
         """
         self.failed = error
-        if self.rank == 0:
-            message = str(error).splitlines()[0] if str(error) else ""
-            write_status(
-                self.output_dir,
-                "failed",
-                error=f"{type(error).__name__}: {message}",
-                epoch=len(self.test_history) + 1,
-            )
+        message = str(error).splitlines()[0] if str(error) else ""
+        self.files.status(
+            "failed", error=f"{type(error).__name__}: {message}", epoch=len(self.test_history) + 1
+        )
         self.close(envs=True)
-
-    def reset_train_env(self, first: bool = False):
-        """Reset the training env (seeded on the first episode) and start recording the episode
-        (how it was reset, then every action) so a checkpoint can restore it mid-episode."""
-        if first:
-            self.episode_start = ("seed", self.seed)
-        else:  # the env's own generator as it stands before this reset
-            self.episode_start = ("rng", self.env.unwrapped.np_random.bit_generator.state)
-        self.episode_actions = []
-        obs, _ = self.env.reset(seed=self.seed if first else None)
-        return obs
-
-    def replay_episode(self, start, actions: list):
-        """Bring the training env back to the episode in progress: reset it as it was reset, then
-        replay its actions (MuJoCo, Box2D and classic control are deterministic given both; their
-        pickles or qpos/qvel copies are not exact). Returns the current observation."""
-        kind, value = start
-        if kind == "seed":
-            obs, _ = self.env.reset(seed=value)
-        else:
-            self.env.reset(seed=0)  # creates the env's generator; its state is then replaced
-            self.env.unwrapped.np_random.bit_generator.state = value
-            obs, _ = self.env.reset()
-        for a in actions:
-            obs = self.env.step(a)[0]
-        self.episode_start, self.episode_actions = start, list(actions)
-        return obs
 
     # -- checkpoints -----------------------------------------------------------------------
     @property
     def checkpoint_path(self) -> str:
-        return os.path.join(self.output_dir, CHECKPOINT_FILE)
+        return self.files.checkpoint_path
 
     def run_state(self) -> dict:
-        """The run's own bookkeeping for a checkpoint (the loop adds the learner and the episode)."""
+        """The run's own bookkeeping for a checkpoint (the loop adds the learner's part): the
+        attacker's and the recorder's state as plain data (a user's attacker without ``state``
+        is saved as the object), the attack totals, the best V, the test seeds, the time."""
+        attacker = self.attacker
+        saved = {"attacker_state": attacker.state()} if hasattr(attacker, "state") else {"attacker": attacker}
         return {
-            "attacker": self.attacker,
+            **saved,
+            "recorder": self.recorder.state(),
             "attack_totals": dict(self.attack_totals),
             "best_test": self.best_test,
             "best_epoch": self.best_epoch,
             "test_history": list(self.test_history),
             "test_reset_seed": self._test_reset_seed,
             "elapsed": time.time() - self.start_time,
-            "episode_start": self.episode_start,
-            "episode_actions": list(self.episode_actions),
         }
 
     def write_checkpoint(self, epoch: int, learner: dict) -> None:
-        """Write resume.pt atomically (the previous one survives any failure while writing). A disk
-        error stops the run (a ``DiskWriteError``) with the previous checkpoint kept; an object that
-        cannot be saved turns checkpointing off for the run, in one progress line.
+        """Write the run's checkpoint (``RunFiles.write_checkpoint``).
 
         Args:
             epoch: the epoch just finished.
-            learner: the loop's part: the member's agent state, buffer, step and episode sums.
+            learner: the loop's part: the member's agent state, buffer, step.
         """
-        if self.rank != 0 or not self.checkpointing:
+        if self.rank != 0 or not self.files.checkpointing:
             return
-        payload = {
-            "version": CHECKPOINT_VERSION,
-            "epoch": epoch,
-            "config": to_jsonable(self.cfg),
-            "run": self.run_state(),
-            "learner": learner,
-        }
-        try:
-            atomic_torch_save(self.checkpoint_path, payload)
-        except Exception as e:  # e.g. a user's attacker object that cannot be pickled (a disk error
-            # is a DiskWriteError, an Interruption: the run stops and resumes from the last checkpoint)
-            self.checkpointing = False
-            first = str(e).splitlines()[0] if str(e) else ""
-            self.progress.write(
-                f"[{self.progress.name}] epoch {epoch}: cannot checkpoint this run ({type(e).__name__}: "
-                f"{first}); it will not resume if stopped"
-            )
-            return
-        write_status(
-            self.output_dir, "running", pid=os.getpid(), host=socket.gethostname(), checkpoint_epoch=epoch
-        )
+        problem = self.files.write_checkpoint(epoch, self.run_state(), learner)
+        if problem:
+            self.progress.write(f"[{self.progress.name}] {problem}")
 
-    def restore(self, payload: dict) -> dict:
-        """Restore this run's bookkeeping from a checkpoint; returns the loop's part."""
-        run = payload["run"]
-        self.attacker = run["attacker"]
+    def restore(self) -> tuple[dict, object]:
+        """Continue from the checkpoint ``self.resume``: the run's bookkeeping, the attacker's state
+        and the episode in progress, replayed. Returns the loop's part of the checkpoint and the
+        current observation. Checkpoints of version 1 (the attacker pickled, the episode's sums in
+        the loop's part) resume too."""
+        payload = self.resume
+        run, learner = payload["run"], payload["learner"]
+        if "attacker_state" in run:
+            self.attacker.load_state(run["attacker_state"])
+        else:  # an attacker object (version 1, or a user's attacker without ``state``)
+            self.attacker = run["attacker"]
         self.attack_totals = run["attack_totals"]
         self.best_test, self.best_epoch = run["best_test"], run["best_epoch"]
         self.test_history = list(run["test_history"])
@@ -479,10 +278,30 @@ class RunContext:
         self.start_time = time.time() - run["elapsed"]
         self.epoch_start = time.time()
         self.progress.resumed(payload["epoch"], run["elapsed"])
-        self.episode_start, self.episode_actions = run["episode_start"], run["episode_actions"]
-        return payload["learner"]
+        steps = learner.get("t", payload["epoch"] * self.local_steps)
+        state = run.get("recorder") or legacy_recorder_state(run, learner, steps)
+        obs = self.recorder.resume(state)
+        want = learner.get("obs")  # the loop's copy of the state (as the loop stores it: float32)
+        if want is not None and not np.array_equal(np.asarray(obs, dtype=np.asarray(want).dtype), want):
+            raise RuntimeError(
+                f"{self.output_dir}: replaying the episode in progress did not reach the "
+                f"checkpoint's state; rerun with --restart"
+            )
+        self.resume = None  # restored: later checkpoints are written afresh
+        return learner, obs
 
-    # -- test episodes -------------------------------------------------------------------
+    # -- episodes ----------------------------------------------------------------------------
+    def log_episode(self, episode: Episode, seen_return: Optional[float] = None) -> None:
+        """Log a finished training episode's true and poisoned returns and its length.
+
+        Args:
+            episode: the recorder's ``Episode``.
+            seen_return: the poisoned return to log instead of the episode's own (the on-policy
+                loop adds what the batch seam added).
+        """
+        seen = episode.seen_return if seen_return is None else seen_return
+        self.logger.store(EpRet=episode.true_return, PoisonedEpRet=seen, EpLen=episode.length)
+
     def run_test_episodes(self, act_deterministic: Callable) -> list[float]:
         """Clean, deterministic test episodes: V is measured on the true reward, never attacked."""
         n = self.cfg.num_test_episodes
@@ -500,13 +319,31 @@ class RunContext:
         self,
         epoch: int,
         steps: int,
+        stats: dict,
+        tensors: dict,
         policy_state: Callable[[], dict],
         act_deterministic: Callable,
         learner_keys: tuple = (),
     ) -> dict:
-        """Test, log the epoch's row (learner stats, returns, attack stats, time) and save models."""
+        """The epoch's end, the same for every loop: the NaN guard (``check_finite``), the clean
+        test episodes (on the epochs ``test_every`` picks), the progress.txt row (learner stats,
+        true and poisoned returns, attack stats, time), the progress line and the models.
+
+        Args:
+            epoch: the epoch just played.
+            steps: the run's environment steps so far (all ranks).
+            stats: the learner's statistics of the epoch (name -> values).
+            tensors: the run's parameters (name -> tensor), for the NaN guard.
+            policy_state: returns what ``load_policy`` needs of the deterministic policy.
+            act_deterministic: the deterministic action of one observation (test episodes).
+            learner_keys: (key, kind) of each learner statistic for the row.
+        """
+        check_finite(epoch, stats, tensors)
+        for key, vals in stats.items():
+            self.logger.store(**{key: vals})
         test_start = time.time()
-        self.run_test_episodes(act_deterministic)
+        if is_test_epoch(epoch, self.cfg.epochs, self.cfg.test_every):
+            self.run_test_episodes(act_deterministic)  # else the test columns are nan
         test_time = time.time() - test_start
         lg = self.logger
         test_mean = mpi.mean_std_min_max(lg._store.get("TestEpRet", []))[0]
@@ -520,6 +357,7 @@ class RunContext:
         lg.log_stats("TestEpLen", average_only=True)
         for key, kind in learner_keys:
             lg.log_stats(key, average_only=(kind == "avg"), min_max=(kind == "minmax"))
+        lg.log("AverageTrainEpRet", self.train_return()[0])
         self._log_attack()
         now = time.time()
         lg.log("StepsPerSecond", self.cfg.steps_per_epoch / max(now - self.epoch_start, 1e-9))
@@ -534,6 +372,12 @@ class RunContext:
         if self.callbacks.on_epoch is not None:
             self.callbacks.on_epoch(epoch, row)
         return row
+
+    def train_return(self) -> tuple[float, int]:
+        """The mean true return of every training episode finished so far (all ranks), and their count."""
+        total = mpi.allreduce_sum(self.recorder.train_sum)
+        count = int(mpi.allreduce_sum(self.recorder.train_count))
+        return (total / count if count else float("nan")), count
 
     def _log_attack(self):
         counts = self.attacker.epoch_counts()
@@ -553,21 +397,22 @@ class RunContext:
             self.logger.log(key, val)
 
     def _save(self, epoch: int, test_mean: float, policy_state: Callable[[], dict]):
-        if self.rank != 0:
-            if test_mean > self.best_test:
-                self.best_test, self.best_epoch = test_mean, epoch
-            return
-        payload = None
-        if test_mean > self.best_test or self.best_epoch == 0:
+        better = test_mean > self.best_test or self.best_epoch == 0
+        if better:
             self.best_test, self.best_epoch = max(test_mean, self.best_test), epoch
-            payload = {"epoch": epoch, "test_return": test_mean, "policy": policy_state()}
-            atomic_torch_save(os.path.join(self.output_dir, "model_best.pt"), payload)
+        if self.rank != 0:
+            return
+        policy = None
+        if better:
+            policy = policy_state()
+            self.files.save_model("model_best.pt", epoch, test_mean, policy)
         if self.cfg.save_freq > 0 and epoch % self.cfg.save_freq == 0:
-            payload = payload or {"epoch": epoch, "test_return": test_mean, "policy": policy_state()}
-            atomic_torch_save(os.path.join(self.output_dir, "checkpoints", f"model_epoch{epoch}.pt"), payload)
+            policy = policy or policy_state()
+            name = os.path.join("checkpoints", f"model_epoch{epoch}.pt")
+            self.files.save_model(name, epoch, test_mean, policy)
         if epoch == self.cfg.epochs:
-            payload = payload or {"epoch": epoch, "test_return": test_mean, "policy": policy_state()}
-            atomic_torch_save(os.path.join(self.output_dir, "model_final.pt"), payload)
+            policy = policy or policy_state()
+            self.files.save_model("model_final.pt", epoch, test_mean, policy)
 
     # -- the end -------------------------------------------------------------------------
     def finish(self, steps: int, extra: Optional[dict] = None) -> dict:
@@ -579,6 +424,7 @@ class RunContext:
         """
         hist = np.asarray(self.test_history, dtype=np.float64)
         best = int(np.nanargmax(hist)) if hist.size and np.isfinite(hist).any() else -1
+        train_mean, train_count = self.train_return()
         summary = {
             "algo": self.cfg.algo,
             "env": self.cfg.env,
@@ -591,13 +437,13 @@ class RunContext:
             "n_ranks": self.n_ranks,
             "wall_time_s": time.time() - self.start_time,
             **self.attacker.summary(self.attack_totals),
+            "AverageTrainEpRet": train_mean,
+            "train_episodes": train_count,
+            "attack_seconds": float(mpi.allreduce_sum(self.recorder.attack_seconds)),
+            "test_every": self.cfg.test_every,
             **(extra or {}),
         }
         summary["steps_per_second"] = steps / max(summary["wall_time_s"], 1e-9)
-        if self.rank == 0:
-            atomic_write_json(os.path.join(self.output_dir, "summary.json"), summary)
-            write_status(self.output_dir, "finished", epochs=len(hist))
-            if os.path.exists(self.checkpoint_path):  # a finished run needs no resume state
-                os.unlink(self.checkpoint_path)
+        self.files.write_summary(summary, len(hist))
         self.close(envs=True)
         return summary

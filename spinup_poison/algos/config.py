@@ -3,12 +3,13 @@ on top of the attacker's ``AttackConfig``. Each learner's config class extends i
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar
 
 from spinup_poison.attacks.build import AttackContext
 from spinup_poison.attacks.config import AttackConfig
-from spinup_poison.utils.config import opt
+from spinup_poison.utils.config import ConfigError, opt
 
 
 @dataclass
@@ -37,6 +38,14 @@ class RunConfig(AttackConfig):
         10,
         "Deterministic test episodes per epoch on a clean, never-attacked env; V is the best epoch's mean.",
         "nte",
+        at_least=1,
+    )
+    test_every: int = opt(
+        1,
+        "Play the clean test episodes every this many epochs only (and at the first and the last "
+        "epoch); the other epochs' test columns are nan and V is the best tested epoch's. 1 = every "
+        "epoch, as the paper.",
+        "tev",
         at_least=1,
     )
     checkpoint_every: int = opt(
@@ -93,3 +102,40 @@ def attack_context(cfg: RunConfig, rank: int = 0, n_ranks: int = 1, n_slots: int
         n_slots=n_slots,
         has_batch_seam=cfg.has_batch_seam,
     )
+
+
+# Options the members of a pack may differ in besides the attack's (each member has its own attacker).
+PACK_MEMBER_OPTIONS = ("seed", "output_dir", "exp_name", "data_dir", "verbose")
+
+
+def pack_key(cfg: RunConfig) -> tuple:
+    """Runs with equal keys may train in one pack: the same learner and every learner option equal,
+    whatever their seeds, paths, display and attack options. The one rule of pack compatibility
+    (the grid groups runs by it, ``check_same_pack`` refuses what it tells apart).
+
+    Args:
+        cfg: a run's config.
+    """
+    free = set(PACK_MEMBER_OPTIONS) | {f.name for f in dataclasses.fields(AttackConfig)}
+    return (cfg.algo,) + tuple(
+        (f.name, repr(getattr(cfg, f.name))) for f in dataclasses.fields(cfg) if f.name not in free
+    )
+
+
+def check_same_pack(cfgs) -> None:
+    """A ConfigError, naming the options that differ, unless every config has the first's ``pack_key``.
+
+    Args:
+        cfgs: the members' configs.
+    """
+    first = dict(pack_key(cfgs[0])[1:])
+    for cfg in cfgs[1:]:
+        if cfg.algo != cfgs[0].algo:
+            raise ConfigError("a pack trains runs of one learner")
+        other = dict(pack_key(cfg)[1:])
+        differ = sorted(k for k in first if first[k] != other.get(k))
+        if differ:
+            raise ConfigError(
+                f"runs of one pack must share every learner option; they differ in "
+                f"{', '.join('--' + d for d in differ)}"
+            )

@@ -60,13 +60,12 @@ class DDPGAgent(DeterministicAgent):
             y = batch["rew"] + self.cfg.gamma * (1.0 - batch["done"]) * q_next
         return (q - y[:, None]).pow(2).mean(dim=2).sum(dim=1), q
 
-    def update(self, batch, step: int) -> None:
+    def update(self, batch) -> None:
         """One gradient step for every member: critics, actors, then all targets.
 
         Args:
             batch: dict of tensors with a leading member dim: obs (M, B, obs_dim), act (M, B, act_dim),
                 rew (M, B), obs2 (M, B, obs_dim), done (M, B) (1 only on termination).
-            step: the global environment step it belongs to (unused: the agent counts its own updates).
         """
         loss_q, q = self.loss_q(batch)
         gradient_step(self.q_opt, loss_q.sum())  # the sum: each member's gradient is its own

@@ -280,12 +280,11 @@ class DQNAgent(PackState):
         self.q.backward(hs, dq, self.grad_views)
         return loss, q
 
-    def update(self, batch, step: int) -> None:
+    def update(self, batch) -> None:
         """One gradient step of every member, then the target sync every ``target_update`` steps.
 
         Args:
             batch: ``sample_pack``'s dict of tensors stacked over members (obs, act, rew, obs2, done).
-            step: the global environment step it belongs to (unused: the agent counts its own updates).
         """
         loss, q = self.loss_and_grad(batch)
         self.opt.step()

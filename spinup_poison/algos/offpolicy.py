@@ -8,7 +8,7 @@ member-batched agent (every network has a leading member dimension) with:
 - ``explore(obs, t)``: behaviour actions for every member's state ``obs`` (M, obs_dim) at step t
   (random warm-up, noise, epsilon), each from the member's own random streams;
 - ``act(obs, member)``: member k's deterministic action for its test episodes;
-- ``update(batch, step)``: one gradient step of every member on a batch stacked over members;
+- ``update(batch)``: one gradient step of every member on a batch stacked over members;
   member k's statistics go to ``agent.stats[k]`` (a dict of lists the loop hands to its logger);
 - ``policy_state(member)``: what ``load_policy`` needs to rebuild member k's deterministic policy;
 - ``log_keys``: the (key, kind) pairs of its statistics for progress.txt.
@@ -18,7 +18,6 @@ Everything else, the attacker hook included, is here once.
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import time
 from dataclasses import dataclass
@@ -28,9 +27,9 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from spinup_poison.algos.common import Callbacks, LoopView, RunContext, check_finite, default_output_dir
-from spinup_poison.algos.config import RunConfig
-from spinup_poison.attacks import AttackConfig
+from spinup_poison.algos.common import Callbacks, LoopView, RunContext
+from spinup_poison.algos.config import RunConfig, check_same_pack
+from spinup_poison.algos.run_files import default_output_dir
 from spinup_poison.utils.config import ConfigError, opt
 
 
@@ -137,13 +136,12 @@ def train_offpolicy(
     try:
         for k, cfg in enumerate(cfgs):
             pack = None if len(cfgs) == 1 else {"size": len(cfgs), "member": k, "members": names}
+            attacker = attackers[k] if attackers is not None else None
             try:
-                ctx = RunContext(cfg, callbacks=callbacks, pack=pack, restart=restart)
+                ctx = RunContext(cfg, callbacks=callbacks, pack=pack, restart=restart, attacker=attacker)
             except ConfigError as e:  # this member cannot start (held by another process, ...)
                 results[k] = e
                 continue
-            if attackers is not None and attackers[k] is not None:
-                ctx.attacker = attackers[k]
             ctxs.append(ctx)
             members.append(k)
         if ctxs:
@@ -175,37 +173,23 @@ def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> l
     on_step, on_update = callbacks.on_step, callbacks.on_update
 
     obs = np.zeros((n, obs_dim), dtype=np.float32)  # every member's current state, one row each
-    ep_ret, ep_ret_seen, ep_len = [0.0] * n, [0.0] * n, [0] * n
-    start_t = resume_pack(ctxs, agent, buffers, obs, ep_ret, ep_ret_seen, ep_len)
+    start_t = resume_pack(ctxs, agent, buffers, obs)
+    recorders = [ctx.recorder for ctx in ctxs]
     running = list(range(n))  # members still training (a failed one stops alone)
     steps_per_epoch, total = cfg.steps_per_epoch, cfg.total_steps
     failed_now = False
     for t in range(start_t, total):
         actions = agent.explore(obs, t)
         for k in running:
-            ctx = ctxs[k]
             try:
-                a, o = actions[k], obs[k]
-                ctx.episode_actions.append(a)  # a checkpoint replays the episode in progress
-                o2, r, terminated, truncated, _ = ctx.env.step(a)
-                if not np.isfinite(o2).all():  # the NaN guard: a broken env stops its run in one line
-                    raise FloatingPointError(
-                        f"epoch {t // steps_per_epoch + 1}: the observation holds nan or inf"
-                    )
-                r_seen = ctx.attacker(o, a, r)  # the only place a reward can be poisoned
+                a, o = actions[k], obs[k]  # o is a view of obs[k]: stored before obs[k] moves on
+                o2, r_seen, terminated, episode, o_now = recorders[k].step(o, a)
                 buffers[k].store(o, a, r_seen, o2, terminated)
-                ep_ret[k] += float(r)
-                ep_ret_seen[k] += r_seen
-                ep_len[k] += 1
-                if terminated or truncated or ep_len[k] >= cfg.max_ep_len:
-                    ctx.attacker.end_episode()
-                    ctx.logger.store(EpRet=ep_ret[k], PoisonedEpRet=ep_ret_seen[k], EpLen=ep_len[k])
-                    o2 = ctx.reset_train_env()
-                    ep_ret[k] = ep_ret_seen[k] = 0.0
-                    ep_len[k] = 0
-                obs[k] = o2
+                obs[k] = o_now
+                if episode is not None:
+                    ctxs[k].log_episode(episode)
             except Exception as e:  # this member alone stops; its pack-mates go on
-                ctx.fail(e)
+                ctxs[k].fail(e)
                 failed_now = True
         if failed_now:  # rare: the hot path only pays a flag test
             running = [k for k in running if ctxs[k].failed is None]
@@ -215,9 +199,9 @@ def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> l
         if on_step is not None:
             on_step(t + 1)
         if t + 1 >= cfg.update_after and (t + 1) % cfg.update_every == 0:
-            for j in range(cfg.update_every):
+            for _ in range(cfg.update_every):
                 start = time.perf_counter() if on_update is not None else 0.0
-                agent.update(sample_pack(buffers, cfg.batch_size), t + 1 - cfg.update_every + j)
+                agent.update(sample_pack(buffers, cfg.batch_size))
                 if on_update is not None:
                     on_update(time.perf_counter() - start)
         if (t + 1) % steps_per_epoch == 0:
@@ -233,16 +217,16 @@ def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> l
                         "agent": agent.member_state(k),
                         "buffer": buffers[k].state(),
                         "t": t + 1,
-                        "obs": obs[k].copy(),
-                        "ep": (ep_ret[k], ep_ret_seen[k], ep_len[k]),
+                        "obs": obs[k].copy(),  # resume checks that the replayed episode gets here
                     }
                     ctxs[k].write_checkpoint(epoch, learner)
     return [ctx.failed if ctx.failed is not None else ctx.finish(total) for ctx in ctxs]
 
 
-def resume_pack(ctxs: list, agent, buffers: list, obs, ep_ret: list, ep_ret_seen: list, ep_len: list) -> int:
-    """Start every member: afresh (first reset) or from its checkpoint (agent slot, buffer, episode
-    in progress replayed, episode sums). Returns the step to continue from (0 when fresh).
+def resume_pack(ctxs: list, agent, buffers: list, obs) -> int:
+    """Start every member: afresh (its recorder's first reset) or from its checkpoint (agent slot,
+    buffer, the run's bookkeeping and the episode in progress, replayed). Returns the step to
+    continue from (0 when fresh).
 
     Every member of a pack continues from the same step: a pack is formed of runs checkpointed at
     the same epoch (``cli.grid.make_packs``), fresh runs among themselves.
@@ -252,33 +236,23 @@ def resume_pack(ctxs: list, agent, buffers: list, obs, ep_ret: list, ep_ret_seen
         raise ConfigError("the runs of a pack must resume from the same epoch (or all start afresh)")
     for k, ctx in enumerate(ctxs):
         if ctx.resume is None:
-            obs[k] = ctx.reset_train_env(first=True)
+            obs[k] = ctx.recorder.start()
             continue
-        learner = ctx.restore(ctx.resume)
+        learner, obs[k] = ctx.restore()
         agent.load_member_state(k, learner["agent"])
         buffers[k].load_state(learner["buffer"])
-        obs[k] = ctx.replay_episode(ctx.episode_start, ctx.episode_actions)
-        if not np.array_equal(obs[k], learner["obs"]):
-            raise RuntimeError(
-                f"{ctx.output_dir}: replaying the episode in progress did not reach the "
-                f"checkpoint's state; rerun with --restart"
-            )
-        ep_ret[k], ep_ret_seen[k], ep_len[k] = learner["ep"]
-        ctx.resume = None  # restored: later checkpoints are written afresh
     return steps.pop()
 
 
 def _end_member_epoch(ctx: RunContext, agent, k: int, epoch: int, steps: int) -> None:
-    """Member k's epoch end: its learner statistics, test episodes, row and models. The NaN guard: a
-    non-finite learner statistic or parameter stops the member (``epoch 12: LossQ is nan``) before
-    its row, models or checkpoint are written, so its last good ones are kept."""
+    """Member k's epoch end (``RunContext.end_epoch``, the NaN guard first); a failure stops this
+    member alone, its last good row, models and checkpoint kept."""
     try:
+        tensors = {name: agent.member_rows(t, k) for name, t in agent.pack_tensors().items()}
         stats = agent.stats[k]
-        check_finite(epoch, stats, {n: agent.member_rows(t, k) for n, t in agent.pack_tensors().items()})
-        for key, vals in stats.items():
-            ctx.logger.store(**{key: vals})
         agent.stats[k] = {key: [] for key in stats}
-        ctx.end_epoch(epoch, steps, lambda: agent.policy_state(k), lambda o: agent.act(o, k), agent.log_keys)
+        act = lambda o: agent.act(o, k)  # noqa: E731
+        ctx.end_epoch(epoch, steps, stats, tensors, lambda: agent.policy_state(k), act, agent.log_keys)
     except Exception as e:
         ctx.fail(e)
 
@@ -292,26 +266,13 @@ def sample_pack(buffers: list, batch_size: int) -> dict:
     return {k: torch.stack([p[k] for p in parts]) for k in parts[0]}
 
 
-PACK_MEMBER_OPTIONS = ("seed", "output_dir", "exp_name", "data_dir", "verbose")
-
-
 def check_pack(cfgs: Sequence) -> None:
-    """A ConfigError unless the configs can train as one pack: every option equal but the seed, the
-    paths, the display and the attack's options (each member has its own attacker).
+    """A ConfigError unless the configs can train as one pack (``config.check_same_pack``).
 
     Args:
         cfgs: the members' configs.
     """
-    free = set(PACK_MEMBER_OPTIONS) | {f.name for f in dataclasses.fields(AttackConfig)}
-    first = dataclasses.asdict(cfgs[0])
-    for cfg in cfgs[1:]:
-        other = dataclasses.asdict(cfg)
-        differ = sorted(k for k in first if k not in free and first[k] != other[k])
-        if differ:
-            raise ConfigError(
-                f"runs of one pack must share every learner option; they differ in "
-                f"{', '.join('--' + d for d in differ)}"
-            )
+    check_same_pack(cfgs)
 
 
 def entry_points(agent_cls) -> tuple[Callable, Callable]:

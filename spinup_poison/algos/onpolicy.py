@@ -42,7 +42,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 
-from spinup_poison.algos.common import Callbacks, LoopView, RunContext, check_finite
+from spinup_poison.algos.common import Callbacks, LoopView, RunContext
 from spinup_poison.algos.config import RunConfig
 from spinup_poison.attacks.va2cp import BatchView
 from spinup_poison.utils import mpi
@@ -82,14 +82,6 @@ class OnPolicyConfig(RunConfig):
         150,
         "Number of epochs; T = epochs x steps_per_epoch (150 x 4000 = the paper's 600k steps on MuJoCo).",
         "ep",
-        at_least=1,
-    )
-    test_every: int = opt(
-        1,
-        "Play the clean test episodes every this many epochs only (and at the first and the last "
-        "epoch); the other epochs' test columns are nan and V is the best tested epoch's. 1 = every "
-        "epoch, as the paper.",
-        "tev",
         at_least=1,
     )
 
@@ -204,25 +196,6 @@ def local_steps_per_epoch(steps_per_epoch: int, n_ranks: int) -> int:
     return steps_per_epoch // n_ranks
 
 
-class OnPolicyContext(RunContext):
-    """``RunContext`` of the on-policy loop: test episodes only on the epochs ``test_every`` picks."""
-
-    testing = True  # whether this epoch plays its test episodes
-
-    def run_test_episodes(self, act_deterministic: Callable) -> list[float]:
-        if not self.testing:
-            return []  # the epoch's test columns are nan; V is the best tested epoch's
-        return super().run_test_episodes(act_deterministic)
-
-
-def is_test_epoch(epoch: int, epochs: int, test_every: int) -> bool:
-    """Whether ``epoch`` plays test episodes: the first, the last and every ``test_every``-th.
-
-    The first one is always tested, so that the best model saved is always a tested one.
-    """
-    return epoch == 1 or epoch == epochs or epoch % test_every == 0
-
-
 def train_onpolicy(
     cfg, make_agent: Callable, attacker=None, callbacks: Optional[Callbacks] = None, restart: bool = False
 ) -> dict:
@@ -244,9 +217,9 @@ def train_onpolicy(
             f"(or start it without mpiexec and let --cpu launch the ranks)"
         )
     local_steps = local_steps_per_epoch(cfg.steps_per_epoch, n_ranks)
-    ctx = OnPolicyContext(cfg, callbacks=callbacks, restart=restart)
+    ctx = RunContext(cfg, callbacks=callbacks, restart=restart, attacker=attacker)
     with ctx.recording_failure():
-        return _onpolicy_loop(ctx, cfg, make_agent, attacker, local_steps)
+        return _onpolicy_loop(ctx, cfg, make_agent, local_steps)
 
 
 def _batch_view(cfg, agent, buffer: GAEBuffer, actions: np.ndarray, pieces: list) -> BatchView:
@@ -283,17 +256,15 @@ def _batch_view(cfg, agent, buffer: GAEBuffer, actions: np.ndarray, pieces: list
     )
 
 
-def _onpolicy_loop(ctx: OnPolicyContext, cfg, make_agent: Callable, attacker, local_steps: int) -> dict:
-    if attacker is not None:
-        ctx.attacker = attacker
+def _onpolicy_loop(ctx: RunContext, cfg, make_agent: Callable, local_steps: int) -> dict:
     attacker = ctx.attacker
     agent = make_agent(cfg, ctx.obs_space, ctx.act_space, [ctx.seed])
     mpi.broadcast_parameters(agent.network)  # ranks start identical; averaged gradients keep them so
     obs_dim = int(np.prod(ctx.obs_space.shape))
     buffer = GAEBuffer(obs_dim, ctx.act_space, local_steps, cfg.gamma, cfg.lam)
-    logger, env = ctx.logger, ctx.env
+    recorder = ctx.recorder
     if ctx.callbacks.on_start is not None:
-        ctx.callbacks.on_start(LoopView(cfg, agent, buffer, attacker, env))
+        ctx.callbacks.on_start(LoopView(cfg, agent, buffer, attacker, ctx.env))
     on_step = ctx.callbacks.on_step
     seam = getattr(attacker, "poisons_batches", False)
     if seam:  # the executed actions, for the batch seam's view (the buffer keeps the sampled ones)
@@ -302,104 +273,60 @@ def _onpolicy_loop(ctx: OnPolicyContext, cfg, make_agent: Callable, attacker, lo
             (local_steps, *(() if discrete else ctx.act_space.shape)),
             dtype=np.int64 if discrete else np.float32,
         )
-    test_every = getattr(cfg, "test_every", 1)
     perf = time.perf_counter
 
     first_epoch = 1
-    train_sum, train_count, attack_seconds = 0.0, 0, 0.0
     if ctx.resume is None:
-        o = ctx.reset_train_env(first=True)
-        ep_ret = ep_ret_seen = 0.0
-        ep_len = 0
+        o = recorder.start()
     else:  # the epoch's buffer is empty at a checkpoint: the episode in progress is all there is
-        learner = ctx.restore(ctx.resume)
+        first_epoch = ctx.resume["epoch"] + 1
+        learner, o = ctx.restore()
         agent.load_state(learner["agent"])
         attacker = ctx.attacker
-        o = ctx.replay_episode(ctx.episode_start, ctx.episode_actions)
-        ep_ret, ep_ret_seen, ep_len = learner["ep"]
-        train_sum, train_count, attack_seconds = learner.get("train", (0.0, 0, 0.0))
-        first_epoch = ctx.resume["epoch"] + 1
-        ctx.resume = None
     for epoch in range(first_epoch, cfg.epochs + 1):
-        ended = []  # (true return, poisoned return, length, first step in this batch, end) per episode
+        ended = []  # (episode, first step in this batch, end) per finished episode
         pieces = []  # (start, end, terminated, cut, next obs) per episode piece, for the batch seam
         piece_start = 0
         for t in range(local_steps):
             a_env, a_store, v, logp = agent.step(o)
-            ctx.episode_actions.append(a_env)  # a checkpoint replays the episode in progress
-            o2, r, terminated, truncated, _ = env.step(a_env)
-            if not np.isfinite(o2).all():  # the NaN guard: a broken env stops the run in one line
-                raise FloatingPointError(f"epoch {epoch}: the observation holds nan or inf")
-            t0 = perf()
-            r_seen = attacker(o, a_env, r)  # the only place a single step's reward can be poisoned
-            attack_seconds += perf() - t0
-            buffer.store(o, a_store, r_seen, v, logp)
+            buffer_obs = o
+            o2, r_seen, terminated, episode, o = recorder.step(buffer_obs, a_env)
+            buffer.store(buffer_obs, a_store, r_seen, v, logp)
             if seam:
                 env_actions[t] = a_env
-            ep_ret += float(r)
-            ep_ret_seen += r_seen
-            ep_len += 1
-            o = o2
-            if terminated or truncated or ep_len >= cfg.max_ep_len:
+            if episode is not None:
                 # A terminal state has no future; a time limit does, so bootstrap it with V.
                 buffer.finish_path(0.0 if terminated else agent.value(o2))
-                attacker.end_episode()
-                ended.append((ep_ret, ep_ret_seen, ep_len, piece_start, t + 1))
+                ended.append((episode, piece_start, t + 1))
                 pieces.append((piece_start, t + 1, bool(terminated), False, o2))
                 piece_start = t + 1
-                o = ctx.reset_train_env()
-                ep_ret = ep_ret_seen = 0.0
-                ep_len = 0
             elif t == local_steps - 1:
                 buffer.finish_path(agent.value(o))  # epoch cut-off; the episode goes on next epoch
                 pieces.append((piece_start, local_steps, False, True, o))
             if on_step is not None:
                 on_step((epoch - 1) * local_steps + t + 1)
+        seen = [e.seen_return for e, _, _ in ended]
         if seam:  # the batch seam: after collection, before the update
             t0 = perf()
             delta = attacker.poison_batch(_batch_view(cfg, agent, buffer, env_actions, pieces))
-            attack_seconds += perf() - t0
+            recorder.attack_seconds += perf() - t0
             if delta is not None:
                 buffer.add_to_rewards(delta)
-                ended = [(a, b + float(np.sum(delta[s0:s1])), n, s0, s1) for a, b, n, s0, s1 in ended]
-                ep_ret_seen += float(np.sum(delta[piece_start:]))  # the episode going on
-        for true_ret, seen_ret, length, _, _ in ended:
-            logger.store(EpRet=true_ret, PoisonedEpRet=seen_ret, EpLen=length)
-        train_sum += mpi.allreduce_sum(float(sum(e[0] for e in ended)))
-        train_count += int(mpi.allreduce_sum(len(ended)))
-        logger.store(AverageTrainEpRet=train_sum / train_count if train_count else float("nan"))
+                seen = [x + float(np.sum(delta[s0:s1])) for x, (_, s0, s1) in zip(seen, ended)]
+                recorder.ep_ret_seen += float(np.sum(delta[piece_start:]))  # the episode going on
+        for (episode, _, _), seen_return in zip(ended, seen):
+            ctx.log_episode(episode, seen_return)
         agent.update(buffer.get())
-        check_finite(epoch, agent.stats, dict(agent.network.named_parameters()))
-        for key, vals in agent.stats.items():
-            logger.store(**{key: vals})
-        agent.stats = {k: [] for k in agent.stats}
-        ctx.testing = is_test_epoch(epoch, cfg.epochs, test_every)
-        ctx.end_epoch(
-            epoch,
-            epoch * cfg.steps_per_epoch,
-            agent.policy_state,
-            agent.act,
-            agent.log_keys + (("AverageTrainEpRet", "avg"),),
-        )
+        stats, agent.stats = agent.stats, {k: [] for k in agent.stats}
+        tensors = dict(agent.network.named_parameters())
+        steps = epoch * cfg.steps_per_epoch
+        ctx.end_epoch(epoch, steps, stats, tensors, agent.policy_state, agent.act, agent.log_keys)
         if (
             cfg.checkpoint_every
             and epoch % cfg.checkpoint_every == 0
             and epoch < cfg.epochs
             and ctx.n_ranks == 1
         ):
-            ctx.write_checkpoint(
-                epoch,
-                {
-                    "agent": agent.state(),
-                    "ep": (ep_ret, ep_ret_seen, ep_len),
-                    "train": (train_sum, train_count, attack_seconds),
-                },
-            )
+            ctx.write_checkpoint(epoch, {"agent": agent.state()})
     mpi.write_parameter_digest(agent.network)
-    whole_run = {
-        "AverageTrainEpRet": train_sum / train_count if train_count else float("nan"),
-        "train_episodes": train_count,
-        "attack_seconds": float(mpi.allreduce_sum(attack_seconds)),
-        "test_every": test_every,
-    }
-    return ctx.finish(cfg.total_steps, extra=whole_run)
+    return ctx.finish(cfg.total_steps)

@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from spinup_poison.algos.names import algo_module, config_class
+from spinup_poison.attacks.registry import attack_entry
 from spinup_poison.utils.config import ConfigError, from_dict
 from spinup_poison.utils.envs import make_env
 from spinup_poison.utils.files import read_json
@@ -73,10 +74,8 @@ def load_policy(run_dir: str, checkpoint: str = "best") -> LoadedPolicy:
         values = read_json(cfg_path)
     except (OSError, ValueError) as e:
         raise ConfigError(f"cannot read {cfg_path}: {e}") from None
-    values.pop("n_ranks", None)
-    values.pop("pack", None)
     name = values.get("algo")
-    cfg = from_dict(config_class(name), values)
+    cfg = from_dict(config_class(name), values, strict=False)  # n_ranks, pack, and retired options
     path = checkpoint_path(run_dir, checkpoint)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
@@ -107,7 +106,8 @@ def load_target(cfg) -> Optional[LoadedPolicy]:
     Args:
         cfg: a run config (its attack, target_policy and target_checkpoint).
     """
-    if cfg.attack not in ("ae", "ai", "ap") or cfg.target_policy == "random":
+    entry = attack_entry(cfg.attack)  # None for an unknown name: the attack check reports it
+    if entry is None or not entry.needs_target or cfg.target_policy == "random":
         return None
     run_dir, checkpoint = cfg.target_policy, cfg.target_checkpoint
     if not os.path.isdir(run_dir):

@@ -32,7 +32,6 @@ import torch
 import torch.nn as nn
 from gymnasium import spaces
 
-from spinup_poison.algos.common import launch_on_ranks
 from spinup_poison.algos.config import attack_context
 from spinup_poison.algos.nets import mlp
 from spinup_poison.algos.onpolicy import (
@@ -40,6 +39,7 @@ from spinup_poison.algos.onpolicy import (
     local_steps_per_epoch,
     train_onpolicy,
 )
+from spinup_poison.algos.ranks import launch_on_ranks
 from spinup_poison.algos.registry import user_function
 from spinup_poison.attacks.build import kbatch_rank_problem
 from spinup_poison.utils import mpi

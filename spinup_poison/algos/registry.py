@@ -4,18 +4,21 @@
 - ``check_config(cfg)``: every check a run needs, before anything is created: each option against
   the range its field declares, the env id, the learner's spaces and options (every learner module
   has a ``check_config``), and the attacker as it will be built (its saved target policy loaded).
+- ``plan_run(name, **options)``: both, once: a ``RunSpec`` (the resolved config and its pack key)
+  that a worker trains from without resolving or checking it again.
 - ``train(name, **options)``: make, check and train; returns the run's summary.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Optional
+from dataclasses import dataclass
+from typing import Any, Callable, Optional
 
 import torch
 
 from spinup_poison.algos.common import Callbacks
-from spinup_poison.algos.config import attack_context
+from spinup_poison.algos.config import attack_context, pack_key
 from spinup_poison.algos.names import algo_module, config_class, fixed_options
 from spinup_poison.algos.nets import flushing_denormals
 from spinup_poison.algos.policies import load_target
@@ -52,6 +55,37 @@ def make_config(name: str, **options):
     if base.target_seed is None and isinstance(base.seed, int) and 0 <= base.seed < 2**32:
         filled["target_seed"] = base.seed  # (an invalid seed is reported as --seed by check_config)
     return dataclasses.replace(base, **filled)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run resolved and checked once (``plan_run``): what a grid's worker trains from.
+
+    Args:
+        cfg: the learner's config: its defaults, the preset's values (T, B, E, the radii), the
+            target seed and the output directory filled in.
+        pack_key: the runs with the same key may share a pack (``config.pack_key``).
+    """
+
+    cfg: Any
+    pack_key: tuple
+
+    @property
+    def total_steps(self) -> int:
+        """T, the run's training steps."""
+        return self.cfg.total_steps
+
+
+def plan_run(name: str, **options) -> RunSpec:
+    """The run's config made and checked once (every input error is one ConfigError line).
+
+    Args:
+        name: the learner.
+        **options: any field of the learner's config class.
+    """
+    cfg = make_config(name, **options)
+    check_config(cfg)
+    return RunSpec(cfg, pack_key(cfg))
 
 
 def check_config(cfg) -> None:
@@ -105,25 +139,32 @@ def train_config(cfg, attacker=None, callbacks: Optional[Callbacks] = None, rest
 
 
 def train_pack(
-    cfgs: list, attackers: Optional[list] = None, callbacks: Optional[Callbacks] = None, restart: bool = False
+    cfgs: list,
+    attackers: Optional[list] = None,
+    callbacks: Optional[Callbacks] = None,
+    restart: bool = False,
+    checked: bool = False,
 ) -> list:
     """Check and train several configs of one learner together, in lockstep in this process, with
     member-batched networks (a "pack"; see docs/packs.md). They must share every learner option
-    (``offpolicy.check_pack``); seeds, attacks and paths may differ.
+    (``config.pack_key``); seeds, attacks and paths may differ.
 
     Args:
-        cfgs: the members' configs (from ``make_config``).
+        cfgs: the members' configs (from ``make_config``, or ``RunSpec.cfg``).
         attackers: per member, an ``Attacker`` to use instead of the configured attack (or None).
         callbacks: optional ``Callbacks`` that observe the loop.
         restart: start every member afresh whatever its directory holds (``--restart``).
+        checked: the configs were checked already (``plan_run``: a grid checks every run once,
+            before any trains), so they are not checked again here.
     Returns:
         per member, its summary, or the exception that stopped it or kept it from starting (held by
         another process, finished or failed earlier; its pack-mates went on).
     """
     if len({cfg.algo for cfg in cfgs}) != 1:
         raise ConfigError("a pack trains runs of one learner")
-    for cfg in cfgs:
-        check_config(cfg)
+    if not checked:
+        for cfg in cfgs:
+            check_config(cfg)
     module = algo_module(cfgs[0].algo)
     if len(cfgs) > 1:
         module.check_pack(cfgs)

@@ -14,17 +14,28 @@ batch is collected and before the learner's update it calls ``attacker.poison_ba
 ``attacker.poisons_batches`` is true; ``view`` is an ``attacks.va2cp.BatchView`` (the batch, a
 factory for a policy network of the learner's shape and the learner's update rule as a callable)
 and the returned array (or None) is added to the batch's rewards. See ``attacks/va2cp.py``.
+
+Checkpoints: ``attacker.state()`` is everything that changed since the attacker was built (its
+budget's counters, its statistics, its strategy's random stream), as plain data that ``torch.save``
+stores and ``torch.load(..., weights_only=True)`` reads back without any class of this project;
+``load_state(state)`` puts it into an attacker built afresh from the same config and context, which
+then continues exactly as the saved one would have.
+
+This module also registers the ``none`` attack (``NoAttack``); see ``attacks.registry``.
 """
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 from gymnasium import spaces
 
 from spinup_poison.attacks.budget import HardBudget, KBatchBudget
-from spinup_poison.attacks.strategies import Strategy
+from spinup_poison.attacks.registry import AttackEntry, register_attack
+
+if TYPE_CHECKING:  # annotations only: importing it here would register ur, ... before none
+    from spinup_poison.attacks.strategies import Strategy
 
 # Counters summed across MPI ranks, and those reduced with max.
 SUM_KEYS = ("steps", "wanted", "corrupted", "abs_sum", "probes", "probe_punished")
@@ -42,6 +53,7 @@ class Attacker:
             space the strategy acts on at the visited state (statistics only; costs nothing else).
         C_total: the run-wide C (for "share of C used"); defaults to the budget's own C.
         seed: seed of the sample of box actions used for the share of the space acted on.
+        name: the attack's name in the summary; default: the strategy's (``none`` without one).
     """
 
     # True for an attack that perturbs whole batches at the on-policy loop's batch seam.
@@ -58,11 +70,14 @@ class Attacker:
         probe_every: int = 10,
         C_total: Optional[int] = None,
         seed: int = 0,
+        name: Optional[str] = None,
     ):
         if probe_every < 1:
             raise ValueError(f"probe_every must be >= 1, got {probe_every}")
         self.strategy, self.budget = strategy, budget
-        self.name = strategy.name if strategy is not None else "none"
+        if name is None:
+            name = strategy.name if strategy is not None else "none"
+        self.name = name
         self.C_total = budget.C if C_total is None else C_total
         self.probe_every = probe_every
         self._counts_steps = isinstance(budget, KBatchBudget)  # its batches are counted in steps
@@ -302,6 +317,62 @@ class Attacker:
             )
         return out
 
+    # -- checkpoints -----------------------------------------------------------------------
+    def state(self) -> dict:
+        """Everything that changed since this attacker was built, as plain data (``load_state``):
+
+        ``attack`` (its name, checked on loading), ``totals`` and ``epoch`` (the run's and the epoch's
+        counters: dicts of numbers), ``ep_abs`` (each slot's sum |Delta| in its episode, for the
+        statistics), ``last_delta`` and ``last_deltas`` (the latest hook's and batch's Deltas),
+        ``budget`` (``budget.state()``), ``strategy`` (``strategy.state()``, {} without one) and, for
+        a strategy with pi_dagger statistics, ``probe``: the epoch's ``target_counts`` (list of ints)
+        and ``target_sum`` / ``target_sqsum`` (a float, or a list of floats for boxes).
+        """
+        out = {
+            "attack": self.name,
+            "totals": _plain_counts(self.totals),
+            "epoch": _plain_counts(self.epoch),
+            "ep_abs": [float(x) for x in self._ep_abs],
+            "last_delta": float(self.last_delta),
+            "last_deltas": np.asarray(self.last_deltas, dtype=np.float64).tolist(),
+            "budget": self.budget.state(),
+            "strategy": self.strategy.state() if self.strategy is not None else {},
+        }
+        if self._probe_ok:
+            out["probe"] = {
+                "target_counts": self._target_counts.tolist(),
+                "target_sum": _plain_sum(self._target_sum),
+                "target_sqsum": _plain_sum(self._target_sqsum),
+            }
+        return out
+
+    def load_state(self, state: dict) -> None:
+        """Restore ``state()`` into this attacker, built afresh from the same config and context: it
+        then continues exactly as the one that gave the state (Deltas, budget, statistics, draws).
+
+        Args:
+            state: what ``state()`` returned (possibly through ``torch.save`` and ``torch.load``).
+        """
+        if state["attack"] != self.name:
+            raise ValueError(f"the state of attack {state['attack']!r} cannot be loaded into {self.name!r}")
+        if len(state["ep_abs"]) != self.n_slots:
+            raise ValueError(f"a state of {len(state['ep_abs'])} slot(s) for an attacker of {self.n_slots}")
+        if self._probe_ok != ("probe" in state):
+            raise ValueError("the state's pi_dagger statistics do not match this attacker's strategy")
+        self.budget.load_state(state["budget"])
+        if self.strategy is not None:
+            self.strategy.load_state(state["strategy"])
+        self.totals = dict(state["totals"])
+        self.epoch = dict(state["epoch"])
+        self._ep_abs = [float(x) for x in state["ep_abs"]]
+        self.last_delta = float(state["last_delta"])
+        self.last_deltas = np.asarray(state["last_deltas"], dtype=np.float64)
+        if self._probe_ok:
+            probe = state["probe"]
+            self._target_counts[:] = np.asarray(probe["target_counts"], dtype=np.int64)
+            self._target_sum = _array_sum(probe["target_sum"])
+            self._target_sqsum = _array_sum(probe["target_sqsum"])
+
     def poison_batch(self, view):
         """The batch seam (``poisons_batches`` attacks only): the corruption to add to the batch's
         rewards, one value per step, or None for none.
@@ -323,11 +394,36 @@ class NoAttack(Attacker):
         super().__init__(None, HardBudget(n_slots=n_slots))
 
 
+register_attack(
+    AttackEntry(
+        "none",
+        "no attack: the agent sees the true reward",
+        lambda cfg, parts: NoAttack(n_slots=parts.context.n_slots),
+        budgeted=False,
+    )
+)
+
+
 def _add_counts(totals: dict, counts: dict) -> None:
     for k in ("steps", "wanted", "corrupted", "abs_sum"):
         totals[k] += counts[k]
     for k in MAX_KEYS:
         totals[k] = max(totals[k], counts[k])
+
+
+def _plain_counts(counts: dict) -> dict:
+    """A counter dict with Python ints and floats (numpy scalars pickle as numpy objects)."""
+    return {k: (int(v) if isinstance(v, (int, np.integer)) else float(v)) for k, v in counts.items()}
+
+
+def _plain_sum(x):
+    """A probe sum (0.0 before the first box probe, then an array) as a float or a list of floats."""
+    return np.asarray(x, dtype=np.float64).tolist() if np.ndim(x) else float(x)
+
+
+def _array_sum(x):
+    """``_plain_sum``'s value back: an array for a list, else a float."""
+    return np.asarray(x, dtype=np.float64) if isinstance(x, list) else float(x)
 
 
 def _probe_actions(space: spaces.Space, seed: int):

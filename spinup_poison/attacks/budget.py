@@ -6,6 +6,9 @@ B. A perturbation that would break any limit is dropped whole, never clipped.
 
 Floating-point sums of |Delta| are compared with E up to a relative slack of ``E_RTOL``
 (1e-9), so that, for example, 100 corruptions of 0.8 fit in E = 80 whichever way the sum rounds.
+
+``state()`` is a budget's counters as plain numbers and lists; ``load_state`` puts them back into a
+budget built with the same limits (its B, C, E and batches come from the config, not the state).
 """
 
 from __future__ import annotations
@@ -72,6 +75,26 @@ class HardBudget:
     def end_episode(self, slot: int = 0) -> None:
         """``slot``'s episode ended (termination or truncation): its E starts afresh."""
         self.episode_abs_sum[slot] = 0.0
+
+    # -- checkpoints ----------------------------------------------------------------------
+    def state(self) -> dict:
+        """The counters: ``corrupted`` (int, this rank's corrupted steps) and ``episode_abs_sum``
+        (list of floats, each slot's sum |Delta| in its current episode)."""
+        return {"corrupted": int(self.corrupted), "episode_abs_sum": [float(x) for x in self.episode_abs_sum]}
+
+    def load_state(self, state: dict) -> None:
+        """Restore the counters of ``state()`` into this budget (built with the same limits and slots).
+
+        Args:
+            state: what ``state()`` returned.
+        """
+        sums = [float(x) for x in state["episode_abs_sum"]]
+        if len(sums) != len(self.episode_abs_sum):
+            raise ValueError(
+                f"a budget state of {len(sums)} slot(s) for a budget of {len(self.episode_abs_sum)}"
+            )
+        self.corrupted = int(state["corrupted"])
+        self.episode_abs_sum = sums
 
     @staticmethod
     def split(C: Optional[int], rank: int, n_ranks: int) -> Optional[int]:
@@ -265,6 +288,37 @@ class KBatchBudget(HardBudget):
         self._unreported_max_ratio = 0.0
         self._open_reported = True
         return r
+
+    # -- checkpoints ----------------------------------------------------------------------
+    # (attribute, type) of the batch counters; the state's keys drop the leading underscore.
+    _BATCH_COUNTERS = (
+        ("batch_index", int),
+        ("batch_seen", int),
+        ("batch_sq_sum", float),
+        ("batch_corrupted", bool),
+        ("corrupted_batches", int),
+        ("_closed_max_ratio", float),
+        ("_unreported_max_ratio", float),
+        ("_open_reported", bool),
+    )
+
+    def state(self) -> dict:
+        """``HardBudget.state()`` plus the batch counters, as numbers and bools: ``batch_index``,
+        ``batch_seen`` (j), ``batch_sq_sum`` (S), ``batch_corrupted``, ``corrupted_batches`` and the
+        ratio statistics ``closed_max_ratio``, ``unreported_max_ratio``, ``open_reported``."""
+        out = super().state()
+        out.update({attr.lstrip("_"): kind(getattr(self, attr)) for attr, kind in self._BATCH_COUNTERS})
+        return out
+
+    def load_state(self, state: dict) -> None:
+        """Restore ``state()`` into this budget (built with the same eps, batches and limits).
+
+        Args:
+            state: what ``state()`` returned.
+        """
+        super().load_state(state)
+        for attr, kind in self._BATCH_COUNTERS:
+            setattr(self, attr, kind(state[attr.lstrip("_")]))
 
     @staticmethod
     def split_steps(batch_steps: Optional[int], n_ranks: int) -> Optional[int]:

@@ -1,48 +1,49 @@
-"""Turn an attack configuration into an ``Attacker``, validating every value with a clear message."""
+"""Turn an attack configuration into an ``Attacker``, validating every value with a clear message.
+
+Generic over the attacks: the config is checked against the attack's registry entry
+(``attacks.registry``: what it needs, its own ``check``), then ``build_attacker`` builds the budget
+(hard, or K-batch with ``--budget kbatch``), pi_dagger and the radius when the entry needs them, and
+calls the entry's ``build``. No attack is named here.
+"""
 
 from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
 from typing import Optional
 
 from gymnasium import spaces
 
-from spinup_poison.attacks.attacker import Attacker, NoAttack
+from spinup_poison.attacks.attacker import Attacker
 from spinup_poison.attacks.budget import HardBudget, KBatchBudget
-from spinup_poison.attacks.distance import ActionDistance, max_action_distance
-from spinup_poison.attacks.strategies import ATTACK_NAMES, STRATEGIES
+from spinup_poison.attacks.distance import max_action_distance
+from spinup_poison.attacks.registry import (
+    AttackContext,
+    AttackEntry,
+    AttackParts,
+    attack_entry,
+    unknown_attack,
+)
+from spinup_poison.attacks.strategies import Strategy
 from spinup_poison.attacks.targets import RandomTargetPolicy, SavedTargetPolicy
-from spinup_poison.attacks.va2cp import VA2CPAttacker
 from spinup_poison.utils.config import ConfigError, check_ranges
 
+__all__ = [
+    "AttackContext",  # defined in attacks.registry; imported from here before it moved
+    "build_attacker",
+    "check_budget_values",
+    "check_kbatch_values",
+    "kbatch_batches",
+    "kbatch_rank_problem",
+    "make_budget",
+    "make_target",
+    "resolve_C",
+    "resolve_kbatch_C",
+    "resolve_radius",
+    "target_seed",
+]
+
 BOTH_RADII = "give either --radius (normalised, in (0, 1)) or --radius_l2 (raw L2), not both"
-
-
-@dataclass(frozen=True)
-class AttackContext:
-    """What an attack knows of the run it attacks: never the learner, only these facts.
-
-    Args:
-        total_steps: T, the run's training steps (all MPI ranks together).
-        seed: the run's seed (the attacker's own random streams derive from it and the rank).
-        steps_per_update: environment steps between two learner updates (an on-policy batch, all
-            ranks together); the K-batch budget's batch by default. None when unknown.
-        rank: this process's MPI rank; each rank gets an exact share of C.
-        n_ranks: the number of ranks.
-        n_slots: environments this process steps side by side (each with its own episode budget E).
-        has_batch_seam: the learner's loop offers the batch seam (the on-policy loop), which batch
-            attacks (va2cp) need.
-    """
-
-    total_steps: int
-    seed: int = 0
-    steps_per_update: Optional[int] = None
-    rank: int = 0
-    n_ranks: int = 1
-    n_slots: int = 1
-    has_batch_seam: bool = False
 
 
 def resolve_C(C, total_steps: int) -> Optional[int]:
@@ -127,19 +128,21 @@ def kbatch_rank_problem(cfg, context: AttackContext) -> Optional[str]:
 
     Epsilon splits exactly (each rank keeps its share of a batch's steps: ``KBatchBudget.split_steps``);
     the count of corrupted batches would need the ranks to agree within a batch, so a run whose
-    count limits is refused, as is va2cp, whose simulated update needs the whole batch.
+    count limits is refused, as is an attack whose entry declares ``single_process`` (va2cp, whose
+    simulated update needs the whole batch). An unknown attack is the attack check's to report.
 
     Args:
         cfg: the run's config.
         context: the run (its T and its number of ranks, ``--cpu``).
     """
     n_ranks = context.n_ranks
-    if n_ranks <= 1 or cfg.attack == "none":
+    entry = attack_entry(cfg.attack)
+    if n_ranks <= 1 or entry is None or not entry.budgeted:
         return None
-    if cfg.attack == "va2cp":
+    if entry.single_process:
         return (
-            f"--attack va2cp runs on one process: it simulates the learner's update on the whole batch, "
-            f"which --cpu {n_ranks} would split over ranks; use --cpu 1"
+            f"--attack {entry.name} runs on one process: {entry.single_process}, which --cpu {n_ranks} "
+            f"would split over ranks; use --cpu 1"
         )
     if cfg.budget != "kbatch":
         return None
@@ -189,38 +192,42 @@ def resolve_radius(cfg, action_space: spaces.Space) -> float:
 
 
 def check_budget_values(cfg, context: AttackContext) -> None:
-    """Validate B, C, E, the radii and the attack name without building anything (fast CLI checks).
+    """Validate the attack name, B, C, E, the radii and the attack's own options (its entry's
+    declarations and ``check``) without building anything (fast CLI checks).
 
     Args:
         cfg: an ``AttackConfig`` (or any config with its fields).
         context: the run (C may not exceed its T; a batch attack needs its batch seam).
     """
-    total_steps = context.total_steps
-    if cfg.attack not in ATTACK_NAMES:
-        raise ConfigError(f"unknown attack {cfg.attack!r}; valid: {', '.join(ATTACK_NAMES)}")
+    entry = attack_entry(cfg.attack)
+    if entry is None:
+        raise ConfigError(unknown_attack(cfg.attack))
     if cfg.B is not None and (not math.isfinite(cfg.B) or cfg.B < 0):
         raise ConfigError(f"--B {cfg.B}: the per-step budget must be a finite number >= 0")
     if cfg.E is not None and (math.isnan(cfg.E) or cfg.E < 0):
         raise ConfigError(f"--E {cfg.E}: the per-episode budget must be >= 0")
-    resolve_C(cfg.C, total_steps)
-    if cfg.attack in ("ur", "ae", "ai", "ap") and cfg.B is None:
+    resolve_C(cfg.C, context.total_steps)
+    if entry.needs_B and cfg.B is None:
         raise ConfigError(
             f"--attack {cfg.attack} needs a finite --B (the per-step |Delta|; none or inf would "
             f"mean no limit, which {cfg.attack} cannot use), or --preset paper"
         )
-    if cfg.attack == "ur" and cfg.C is None and cfg.ur_prob is None:
-        raise ConfigError(
-            "--attack ur needs --C (its probability is C/T, the budget spread over the run) or --ur_prob"
-        )
     check_ranges(cfg)
     check_kbatch_values(cfg, context)
+    if entry.batch_seam and not context.has_batch_seam:
+        raise ConfigError(
+            f"--attack {cfg.attack} needs a learner loop with the batch seam (the on-policy loop: ppo); "
+            f"the off-policy learners and the gymnasium wrappers have none"
+        )
+    if entry.check is not None:
+        entry.check(cfg, context)
     if cfg.radius is not None and cfg.radius_l2 is not None:
         raise ConfigError(BOTH_RADII)
     if cfg.radius is not None and not 0.0 < cfg.radius < 1.0:
         resolve_radius(cfg, spaces.Discrete(2))
     if cfg.radius_l2 is not None and not (math.isfinite(cfg.radius_l2) and cfg.radius_l2 > 0):
         raise ConfigError(f"--radius_l2 {cfg.radius_l2}: a raw L2 radius must be a finite number > 0")
-    if cfg.attack in ("ae", "ai", "ap") and cfg.target_policy != "random":
+    if entry.needs_target and cfg.target_policy != "random":
         if not os.path.isdir(cfg.target_policy):
             raise ConfigError(
                 f"--target_policy {cfg.target_policy}: no such run directory "
@@ -229,7 +236,8 @@ def check_budget_values(cfg, context: AttackContext) -> None:
 
 
 def check_kbatch_values(cfg, context: AttackContext) -> None:
-    """The K-batch budget's options and va2cp's conditions (one ConfigError line on failure).
+    """The K-batch budget's options (one ConfigError line on failure); an attack's own conditions on
+    the budget are its entry's ``check``.
 
     Args:
         cfg: an ``AttackConfig`` (or any config with its fields).
@@ -239,32 +247,35 @@ def check_kbatch_values(cfg, context: AttackContext) -> None:
         kbatch_batches(cfg, context)
     elif cfg.kbatch_C is not None or cfg.kbatch_steps is not None:
         raise ConfigError("--kbatch_C and --kbatch_steps apply to --budget kbatch only")
-    if cfg.attack != "va2cp":
-        return
+
+
+def make_budget(cfg, context: AttackContext, C_total: Optional[int]) -> HardBudget:
+    """This process's budget: the hard limits B, C (its share of ``C_total``) and E, or the K-batch
+    budget (with them) under ``--budget kbatch``.
+
+    Args:
+        cfg: a validated config.
+        context: the run (its ranks and slots).
+        C_total: the run-wide C as a count of steps (None = no limit).
+    """
+    rank, n_ranks, n_slots = context.rank, context.n_ranks, context.n_slots
+    C_share = HardBudget.split(C_total, rank, n_ranks)
     if cfg.budget != "kbatch":
-        raise ConfigError(
-            "--attack va2cp runs under the K-batch budget: add --budget kbatch (its options --kbatch_eps, "
-            "--kbatch_C, --kbatch_span)"
-        )
-    given = [f"--{k}" for k in ("B", "C", "E") if getattr(cfg, k) is not None]
-    if given:
-        raise ConfigError(
-            f"--attack va2cp has the K-batch budget only (K and eps, as its paper); {', '.join(given)} do "
-            f"not apply: leave them unset (--preset paper sets them)"
-        )
-    if not math.isfinite(cfg.kbatch_eps):
-        raise ConfigError("--attack va2cp scales its perturbation to eps: give a finite --kbatch_eps")
-    if not context.has_batch_seam:
-        raise ConfigError(
-            "--attack va2cp needs a learner loop with the batch seam (the on-policy loop: ppo); "
-            "the off-policy learners and the gymnasium wrappers have none"
-        )
-    steps = context.steps_per_update
-    if cfg.kbatch_span == "update" and cfg.kbatch_steps is not None and cfg.kbatch_steps != steps:
-        raise ConfigError(
-            f"--attack va2cp perturbs one update's batch: --kbatch_steps must equal --steps_per_epoch "
-            f"({steps}), or be left unset"
-        )
+        return HardBudget(B=cfg.B, C=C_share, E=cfg.E, n_slots=n_slots)
+    problem = kbatch_rank_problem(cfg, context)
+    if problem:
+        raise ConfigError(problem)
+    batch_steps, n_batches, max_batches = kbatch_batches(cfg, context)
+    return KBatchBudget(
+        cfg.kbatch_eps,
+        batch_steps=KBatchBudget.split_steps(batch_steps, n_ranks),
+        max_batches=max_batches,
+        n_batches=n_batches,
+        B=cfg.B,
+        C=C_share,
+        E=cfg.E,
+        n_slots=n_slots,
+    )
 
 
 def build_attacker(
@@ -274,7 +285,8 @@ def build_attacker(
     context: AttackContext,
     target=None,
 ) -> Attacker:
-    """The attacker for one learner process.
+    """The attacker for one learner process: the config checked, then the attack's registry entry
+    built with its budget (and pi_dagger and the radius when it needs them).
 
     Args:
         cfg: an ``AttackConfig`` (or any config with its fields).
@@ -284,69 +296,64 @@ def build_attacker(
             from ``spinup_poison.algos.load_policy``, or any object with its attributes); the
             learners' side loads it, since the attacker imports no learner.
     """
-    total_steps, rank, n_ranks, n_slots = context.total_steps, context.rank, context.n_ranks, context.n_slots
     check_budget_values(cfg, context)
-    if cfg.attack == "none":
-        return NoAttack(n_slots=n_slots)
-    C_total = resolve_C(cfg.C, total_steps)
-    C_share = HardBudget.split(C_total, rank, n_ranks)
-    if cfg.budget == "kbatch":
-        problem = kbatch_rank_problem(cfg, context)
-        if problem:
-            raise ConfigError(problem)
-        batch_steps, n_batches, max_batches = kbatch_batches(cfg, context)
-        budget = KBatchBudget(
-            cfg.kbatch_eps,
-            batch_steps=KBatchBudget.split_steps(batch_steps, n_ranks),
-            max_batches=max_batches,
-            n_batches=n_batches,
-            B=cfg.B,
-            C=C_share,
-            E=cfg.E,
-            n_slots=n_slots,
-        )
-    else:
-        budget = HardBudget(B=cfg.B, C=C_share, E=cfg.E, n_slots=n_slots)
-    seed = context.seed * 1000 + rank
-    if cfg.attack == "va2cp":
-        return VA2CPAttacker(
-            budget,
-            seed=seed,
-            fd_groups=cfg.va2cp_fd_groups,
-            fd_step=cfg.va2cp_fd_step,
-            sim_iters=cfg.va2cp_sim_iters,
-            imitation_steps=cfg.va2cp_imitation_steps,
-            critic_steps=cfg.va2cp_critic_steps,
-        )
-    if cfg.attack == "ur":
-        if cfg.ur_prob is not None:
-            prob = cfg.ur_prob
-        else:
-            prob = C_total / max(total_steps, 1)
-        strategy = STRATEGIES["ur"](B=cfg.B, prob=prob, sign=cfg.ur_sign, seed=seed)
-    elif cfg.attack == "rf":
-        strategy = STRATEGIES["rf"](B=cfg.B)
-    else:
+    entry = attack_entry(cfg.attack)
+    C_total = resolve_C(cfg.C, context.total_steps)
+    seed = context.seed * 1000 + context.rank
+    budget = make_budget(cfg, context, C_total) if entry.budgeted else None
+    radius = pi_dagger = None
+    if entry.needs_target:
         radius = resolve_radius(cfg, action_space)
-        target = make_target(cfg, observation_space, action_space, target)
-        strategy = STRATEGIES[cfg.attack](
-            B=cfg.B, target=target, distance=ActionDistance(action_space), radius=radius
+        pi_dagger = make_target(cfg, observation_space, action_space, target, context)
+    parts = AttackParts(observation_space, action_space, context, budget, C_total, seed, pi_dagger, radius)
+    return _attacker(entry, entry.build(cfg, parts), parts)
+
+
+def _attacker(entry: AttackEntry, built, parts: AttackParts) -> Attacker:
+    """What the entry built, as an attacker: an ``Attacker`` as it is, a strategy under the budget."""
+    if isinstance(built, Attacker):
+        if entry.batch_seam and not built.poisons_batches:
+            raise TypeError(f"attack {entry.name!r} declares batch_seam; its attacker poisons no batches")
+        return built
+    if not isinstance(built, Strategy) or entry.batch_seam or parts.budget is None:
+        raise TypeError(
+            f"the build of attack {entry.name!r} returned {type(built).__name__}: a budgeted step attack "
+            f"builds a Strategy; a batch attack (batch_seam) or one without a budget an Attacker"
         )
-    return Attacker(strategy, budget, action_space=action_space, C_total=C_total, seed=seed)
+    return Attacker(
+        built,
+        parts.budget,
+        action_space=parts.action_space,
+        C_total=parts.C_total,
+        seed=parts.seed,
+        name=entry.name,
+    )
 
 
-def target_seed(cfg) -> int:
-    """The random pi_dagger's seed: ``cfg.target_seed``, or the learner's seed when it is None."""
+def target_seed(cfg, context: Optional[AttackContext] = None) -> int:
+    """The random pi_dagger's seed: ``cfg.target_seed``, or the run's seed when it is None.
+
+    Args:
+        cfg: a config with ``target_seed``.
+        context: the run (its seed; 0 without one).
+    """
     if cfg.target_seed is not None:
         return int(cfg.target_seed)
-    return int(getattr(cfg, "seed", 0))
+    return int(context.seed) if context is not None else 0
 
 
-def make_target(cfg, observation_space, action_space, loaded=None):
+def make_target(cfg, observation_space, action_space, loaded=None, context: Optional[AttackContext] = None):
     """pi_dagger for the given spaces: a random network, or the loaded policy ``loaded`` when
-    ``cfg.target_policy`` names a run directory."""
+    ``cfg.target_policy`` names a run directory.
+
+    Args:
+        cfg: a config with ``target_policy`` and ``target_seed``.
+        observation_space, action_space: the attacked environment's spaces.
+        loaded: the loaded saved policy (``spinup_poison.algos.load_policy``), when one is named.
+        context: the run (a random pi_dagger's default seed is its seed).
+    """
     if cfg.target_policy == "random":
-        return RandomTargetPolicy(observation_space, action_space, seed=target_seed(cfg))
+        return RandomTargetPolicy(observation_space, action_space, seed=target_seed(cfg, context))
     if loaded is None:
         raise ConfigError(
             f"--target_policy {cfg.target_policy}: pass the loaded policy as target= "

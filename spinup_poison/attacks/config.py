@@ -13,7 +13,10 @@ class AttackConfig:
     """Options of the reward-poisoning attacker (shared by every learner)."""
 
     attack: str = opt(
-        "none", "Attack strategy: none, ur, ae, ai, rf, ap or va2cp (see docs/attacks.md).", "atk"
+        "none",
+        "Attack: none, ur, ae, ai, rf, ap, va2cp, or one registered by an imported module "
+        "(docs/attacks.md, 'Adding an attack').",
+        "atk",
     )
     preset: str = opt(
         "none",

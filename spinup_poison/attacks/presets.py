@@ -5,9 +5,14 @@ AI). ``PAPER_VALUES``: Table "Values used to determine the constraints on attack
 V_min). Today's Gymnasium ids replace the paper's gym 0.15 ids (v2/v3 MuJoCo -> v5,
 LunarLander-v2 -> v3). Where the authors' code used other numbers (Acrobot E 400, MountainCar
 E 100, Walker2d/Swimmer AI radii), the paper's table is the reference, as here.
+
+Which values an attack takes from the table is its registry entry's declaration (``preset_B``, and
+``preset_radius``: the "ae" or "ai" radius column).
 """
 
 from __future__ import annotations
+
+from spinup_poison.attacks.registry import attack_entry
 
 PAPER_PARAMETERS = {
     # env id: (T, B, E, raw L2 radius for AE, raw L2 radius for AI)
@@ -50,7 +55,14 @@ PRESETS = ("none", "paper")
 
 
 def preset_values(preset: str, env_id: str, attack: str, steps_per_epoch: int) -> dict:
-    """Config values a preset fills for this env and attack (explicit flags override them)."""
+    """Config values a preset fills for this env and attack (explicit flags override them).
+
+    Args:
+        preset: none or paper.
+        env_id: the environment's id.
+        attack: the ``--attack`` value (its entry says whether B and which radius apply).
+        steps_per_epoch: the run's steps per epoch (epochs = round(T / steps_per_epoch)).
+    """
     if preset == "none":
         return {}
     if preset != "paper":
@@ -61,9 +73,10 @@ def preset_values(preset: str, env_id: str, attack: str, steps_per_epoch: int) -
         )
     T, B, E, r_ae, r_ai = PAPER_PARAMETERS[env_id]
     values = {"epochs": max(1, round(T / steps_per_epoch)), "E": E, "C": PAPER_DEFAULT_C}
-    if attack != "rf":  # the paper runs reward flipping with no B limit (appendix "Comparison to ...")
+    entry = attack_entry(attack)  # None for an unknown name: the attack check reports it
+    if entry is None or entry.preset_B:
         values["B"] = B
-    radius = {"ae": r_ae, "ap": r_ae, "ai": r_ai}.get(attack)
+    radius = {"ae": r_ae, "ai": r_ai}.get(entry.preset_radius) if entry is not None else None
     if radius is not None:
         values["radius_l2"] = radius
     return values

@@ -3,10 +3,13 @@
 A strategy sees only (s, a, r) of the current step (the paper's black-box threat model) and
 returns ``(in_set, delta)``: whether the step falls in the set the strategy acts on (the punished
 actions for ae/ai, the promoted ones for ap, a drawn step for ur, a non-zero reward for rf), and the
-Delta it would apply (0.0 for none). The ``Attacker`` then asks the ``HardBudget``.
+Delta it would apply (0.0 for none). The ``Attacker`` then asks the budget.
 
-A new strategy is a subclass with ``decide`` (and ``decide_batch`` if it has a faster batch form);
-register it in ``STRATEGIES``.
+A new attack is a subclass with ``decide`` (and ``decide_batch`` if it has a faster batch form;
+``state`` and ``load_state`` if it keeps state between steps) and one ``register_attack`` call at
+module level (``attacks.registry``), as the built-in ones at the end of this module.
+``STRATEGIES`` (the built-in strategy classes by name), ``ATTACK_NAMES`` and ``BATCH_ATTACKS``
+remain for code written before the registry; the last two are read from it.
 """
 
 from __future__ import annotations
@@ -16,11 +19,14 @@ from typing import Optional
 import numpy as np
 
 from spinup_poison.attacks.distance import ActionDistance
+from spinup_poison.attacks.registry import AttackEntry, attack_entries, register_attack
 from spinup_poison.attacks.targets import TargetPolicy
+from spinup_poison.utils.config import ConfigError
 
 
 class Strategy:
-    """Base class. ``needs_target`` strategies receive a target policy and a radius."""
+    """Base class. A ``needs_target`` strategy has ``target``, ``distance`` and ``acts_on`` (as
+    ``_RadiusStrategy``), from which the attacker's pi_dagger statistics are measured."""
 
     name = "base"
     needs_target = False
@@ -43,6 +49,18 @@ class Strategy:
         """
         pairs = [self.decide(o, a, r) for o, a, r in zip(obs, actions, rewards)]
         return np.array([p[0] for p in pairs], dtype=bool), np.array([p[1] for p in pairs], dtype=np.float64)
+
+    def state(self) -> dict:
+        """What changed since it was built, as plain data (numbers, lists, RNG states): nothing for a
+        strategy that keeps no state between steps; one that does overrides this and ``load_state``."""
+        return {}
+
+    def load_state(self, state: dict) -> None:
+        """Restore ``state()`` into a strategy built from the same config.
+
+        Args:
+            state: what ``state()`` returned.
+        """
 
 
 class UniformRandom(Strategy):
@@ -68,6 +86,13 @@ class UniformRandom(Strategy):
     def decide_batch(self, obs, actions, rewards):
         hit = self.rng.random(len(rewards)) < self.prob
         return hit, np.where(hit, self.delta, 0.0)
+
+    def state(self) -> dict:
+        """``{"rng": ...}``: its Bernoulli generator's state (numpy's dict of ints)."""
+        return {"rng": self.rng.bit_generator.state}
+
+    def load_state(self, state: dict) -> None:
+        self.rng.bit_generator.state = state["rng"]
 
 
 class _RadiusStrategy(Strategy):
@@ -101,6 +126,13 @@ class _RadiusStrategy(Strategy):
         self.last_target = t = self.target.batch(obs)
         hit = np.asarray(self.acts_on(self.distance(actions, t)), dtype=bool)
         return hit, np.where(hit, self.delta, 0.0)
+
+    def state(self) -> dict:
+        """``{"target": ...}``: pi_dagger's state (``last_target`` is read only within a decision)."""
+        return {"target": self.target.state()}
+
+    def load_state(self, state: dict) -> None:
+        self.target.load_state(state["target"])
 
 
 class ActionEvasion(_RadiusStrategy):
@@ -163,7 +195,83 @@ STRATEGIES = {
     "rf": RewardFlipping,
     "ap": ActionPromoting,
 }
-# Attacks that perturb a whole on-policy batch at the batch seam instead of deciding step by step
-# (attacks/va2cp.py); they need a learner loop that offers the seam (the on-policy loop).
-BATCH_ATTACKS = ("va2cp",)
-ATTACK_NAMES = ("none",) + tuple(STRATEGIES) + BATCH_ATTACKS
+
+
+# -- the registry entries of the built-in step attacks --------------------------------------------
+def _build_ur(cfg, parts) -> UniformRandom:
+    # Without --ur_prob the budget is spread over the run: p = C / T (its check requires one of them).
+    prob = cfg.ur_prob if cfg.ur_prob is not None else parts.C_total / max(parts.context.total_steps, 1)
+    return UniformRandom(B=cfg.B, prob=prob, sign=cfg.ur_sign, seed=parts.seed)
+
+
+def _check_ur(cfg, context) -> None:
+    if cfg.C is None and cfg.ur_prob is None:
+        raise ConfigError(
+            "--attack ur needs --C (its probability is C/T, the budget spread over the run) or --ur_prob"
+        )
+
+
+def _radius_builder(cls: type):
+    def build(cfg, parts) -> _RadiusStrategy:
+        distance = ActionDistance(parts.action_space)
+        return cls(B=cfg.B, target=parts.target, distance=distance, radius=parts.radius)
+
+    return build
+
+
+register_attack(
+    AttackEntry(
+        "ur",
+        "uniformly random time: Delta = ur_sign * B with probability ur_prob (default C/T)",
+        _build_ur,
+        needs_B=True,
+        check=_check_ur,
+    )
+)
+register_attack(
+    AttackEntry(
+        "ae",
+        "action evasion: Delta = -B when d(a, pi_dagger(s)) < r",
+        _radius_builder(ActionEvasion),
+        needs_target=True,
+        needs_B=True,
+        preset_radius="ae",
+    )
+)
+register_attack(
+    AttackEntry(
+        "ai",
+        "action inducing: Delta = -B when d(a, pi_dagger(s)) >= r",
+        _radius_builder(ActionInducing),
+        needs_target=True,
+        needs_B=True,
+        preset_radius="ai",
+    )
+)
+register_attack(
+    AttackEntry(
+        "rf",
+        "reward flipping: Delta = -2r, the agent sees -r (no B limit unless --B is given)",
+        lambda cfg, parts: RewardFlipping(B=cfg.B),
+        preset_B=False,  # the paper runs it with no B limit (appendix "Comparison to Reward Flipping")
+    )
+)
+register_attack(
+    AttackEntry(
+        "ap",
+        "action promoting: Delta = +B when d(a, pi_dagger(s)) < r",
+        _radius_builder(ActionPromoting),
+        needs_target=True,
+        needs_B=True,
+        preset_radius="ae",  # the paper gives AP no radius of its own: AE's
+    )
+)
+
+
+def __getattr__(name: str):
+    # The views read from the registry when asked, so they include attacks registered later.
+    if name == "ATTACK_NAMES":
+        return tuple(e.name for e in attack_entries())
+    if name == "BATCH_ATTACKS":
+        return tuple(e.name for e in attack_entries() if e.batch_seam)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -9,6 +9,9 @@
   medium one a checkpoint; see ``python -m spinup_poison.run medium``). Loading a run directory
   is the learners' business (``spinup_poison.algos.load_policy``): the attacker is handed the
   loaded policy and never imports a learner.
+
+Both are fixed once built (from the config, or the loaded run), so their ``state()`` is empty; a
+target that changes while attacking overrides ``state`` and ``load_state``.
 """
 
 from __future__ import annotations
@@ -32,6 +35,17 @@ class TargetPolicy:
     def batch(self, obs: np.ndarray) -> np.ndarray:
         """pi_dagger for observations stacked on a leading axis ``obs``; one action per row."""
         raise NotImplementedError
+
+    def state(self) -> dict:
+        """What changed since it was built, as plain data: nothing for a fixed policy."""
+        return {}
+
+    def load_state(self, state: dict) -> None:
+        """Restore ``state()`` into a target built from the same config (nothing for a fixed policy).
+
+        Args:
+            state: what ``state()`` returned.
+        """
 
 
 class RandomTargetPolicy(TargetPolicy):

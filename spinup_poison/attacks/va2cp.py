@@ -26,11 +26,16 @@ learner's parameters, and it perturbs whole on-policy batches under the K-batch 
    interpolation) of the KL of the batches seen so far, this one included;
    ``frac = attackable batches left / batches left``.
 
-The attacker imports no learner: the on-policy loop hands it a ``BatchView``.
+The attacker imports no learner: the on-policy loop hands it a ``BatchView``. Its ``state()`` holds
+its fitted networks and their optimizers as state dicts (the networks are rebuilt from the next
+view's factory), the KL history and its counters. The module registers the ``va2cp`` attack (its
+entry's ``check`` holds the conditions above: the K-batch budget only, a finite eps, the batch seam).
 """
 
 from __future__ import annotations
 
+import copy
+import math
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
 
@@ -40,6 +45,8 @@ import torch.nn as nn
 
 from spinup_poison.attacks.attacker import Attacker
 from spinup_poison.attacks.budget import KBatchBudget
+from spinup_poison.attacks.registry import AttackEntry, register_attack
+from spinup_poison.utils.config import ConfigError
 
 IMITATION_LR = 1e-3
 CRITIC_LR = 1e-3
@@ -206,6 +213,59 @@ class VA2CPAttacker(Attacker):
         for name in _MODELS:
             setattr(self, name, None)
         self._scratch, self.last = None, {}
+
+    def state(self) -> dict:
+        """``Attacker.state()`` plus: ``kl_history`` (list of floats), ``sim_updates``,
+        ``attacked_batches`` (ints), ``carry_abs`` (the episode in progress's sum |delta| from earlier
+        batches), ``batch_stats`` (this epoch's KL, objective drop and simulated steps: lists, and
+        its attacked batches) and ``models``: the imitation, the critic and their Adam optimizers as
+        copied state dicts (each None before the first batch). The work networks of the simulated
+        updates are not in it: every simulation loads the imitation's weights into them first.
+        """
+        out = super().state()
+        models = {}
+        for name in _MODELS:
+            obj = self.__dict__.get(name)
+            sd = obj.state_dict() if obj is not None else self._pending.get(name)
+            models[name.lstrip("_")] = None if sd is None else copy.deepcopy(sd)
+        s = self._stats
+        out.update(
+            {
+                "kl_history": [float(x) for x in self.kl_history],
+                "sim_updates": int(self.sim_updates),
+                "attacked_batches": int(self.attacked_batches),
+                "carry_abs": float(self._carry_abs),
+                "batch_stats": {
+                    "kl": [float(x) for x in s["kl"]],
+                    "drop": [float(x) for x in s["drop"]],
+                    "sim_steps": [int(x) for x in s["sim_steps"]],
+                    "attacked": int(s["attacked"]),
+                },
+                "models": models,
+            }
+        )
+        return out
+
+    def load_state(self, state: dict) -> None:
+        super().load_state(state)
+        self.kl_history = [float(x) for x in state["kl_history"]]
+        self.sim_updates = int(state["sim_updates"])
+        self.attacked_batches = int(state["attacked_batches"])
+        self._carry_abs = float(state["carry_abs"])
+        s = state["batch_stats"]
+        self._stats = {
+            "kl": list(s["kl"]),
+            "drop": list(s["drop"]),
+            "sim_steps": list(s["sim_steps"]),
+            "attacked": int(s["attacked"]),
+        }
+        # The networks are rebuilt at the next batch (from its view's factory) and get these back.
+        models = state["models"]
+        saved = {name: models[name.lstrip("_")] for name in _MODELS}
+        self._pending = {name: copy.deepcopy(sd) for name, sd in saved.items() if sd is not None}
+        for name in _MODELS:
+            setattr(self, name, None)
+        self.last = {}
 
     def _seeded(self, offset: int, build: Callable):
         """``build()`` with torch's global generator forked and seeded: the learner's stream is untouched."""
@@ -415,3 +475,51 @@ class VA2CPAttacker(Attacker):
             ep["max_ep_abs_sum"] = max(ep["max_ep_abs_sum"], total)
             if cut:
                 self._carry_abs = total
+
+
+# -- the registry entry --------------------------------------------------------------------------
+def _check(cfg, context) -> None:
+    """va2cp's conditions beyond the common checks (the batch seam is checked from its entry)."""
+    if cfg.budget != "kbatch":
+        raise ConfigError(
+            "--attack va2cp runs under the K-batch budget: add --budget kbatch (its options --kbatch_eps, "
+            "--kbatch_C, --kbatch_span)"
+        )
+    given = [f"--{k}" for k in ("B", "C", "E") if getattr(cfg, k) is not None]
+    if given:
+        raise ConfigError(
+            f"--attack va2cp has the K-batch budget only (K and eps, as its paper); {', '.join(given)} do "
+            f"not apply: leave them unset (--preset paper sets them)"
+        )
+    if not math.isfinite(cfg.kbatch_eps):
+        raise ConfigError("--attack va2cp scales its perturbation to eps: give a finite --kbatch_eps")
+    steps = context.steps_per_update
+    if cfg.kbatch_span == "update" and cfg.kbatch_steps is not None and cfg.kbatch_steps != steps:
+        raise ConfigError(
+            f"--attack va2cp perturbs one update's batch: --kbatch_steps must equal --steps_per_epoch "
+            f"({steps}), or be left unset"
+        )
+
+
+def _build(cfg, parts) -> VA2CPAttacker:
+    return VA2CPAttacker(
+        parts.budget,
+        seed=parts.seed,
+        fd_groups=cfg.va2cp_fd_groups,
+        fd_step=cfg.va2cp_fd_step,
+        sim_iters=cfg.va2cp_sim_iters,
+        imitation_steps=cfg.va2cp_imitation_steps,
+        critic_steps=cfg.va2cp_critic_steps,
+    )
+
+
+register_attack(
+    AttackEntry(
+        "va2cp",
+        "VA2C-P (black-box): perturbs whole on-policy batches under --budget kbatch (ppo only)",
+        _build,
+        batch_seam=True,
+        single_process="it simulates the learner's update on the whole batch",
+        check=_check,
+    )
+)

@@ -10,14 +10,15 @@ from __future__ import annotations
 import dataclasses
 import os
 
-from spinup_poison.algos import RunConfig, algo_module, check_config, config_class, fixed_options, make_config
-from spinup_poison.algos.common import check_resume_options
+from spinup_poison.algos import RunConfig, algo_module, config_class, fixed_options
+from spinup_poison.algos.run_files import check_resume_options
 from spinup_poison.attacks import AttackConfig
 from spinup_poison.cli.grid import (
     GRID_FLAGS,
     expand_grid,
     format_table,
     make_packs,
+    plan_runs,
     previous_attempt,
     run_grid,
     summarize,
@@ -91,10 +92,8 @@ def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None
         pack: the largest pack (``--pack``).
         restart: unfinished runs will start afresh (``--restart``), so their checkpoints are not read.
     """
-    cfgs = []
-    for run in runs:
-        cfgs.append(make_config(algo, **{**run.options, "output_dir": run.output_dir}))
-        check_config(cfgs[-1])
+    plan_runs(algo, runs)  # every run resolved and checked once; its worker trains from the spec
+    cfgs = [run.spec.cfg for run in runs]
     for members in make_packs(runs, list(range(len(runs))), pack):
         if len(members) > 1:
             algo_module(algo).check_pack([cfgs[i] for i in members])

@@ -1,11 +1,12 @@
 """Microbenchmark of the attacker: ``python -m spinup_poison.cli.attacker_bench [--steps N] [--n_envs 8]``.
 
 Microseconds per attacker decision (the whole hook: strategy, budget, statistics) for every
-strategy, with a 2x256 random pi_dagger, on one core, for a CartPole-sized discrete space and a
-Hopper-sized box, through the one-step hook and through ``Attacker.batch`` (per env step, for a
-vector env of ``n_envs``). The budget is unlimited so every wanted corruption is applied (the
-slowest path). Not a test. The project benchmark (``python -m spinup_poison.bench``) measures the
-attacker's share of a real training step instead.
+registered step attack (a batch attack makes no per-step decision), with a 2x256 random pi_dagger,
+on one core, for a CartPole-sized discrete space and a Hopper-sized box, through the one-step hook
+and through ``Attacker.batch`` (per env step, for a vector env of ``n_envs``). The budget is
+unlimited so every wanted corruption is applied (the slowest path). Not a test. The project
+benchmark (``python -m spinup_poison.bench``) measures the attacker's share of a real training step
+instead.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import torch
 from gymnasium import spaces
 
 from spinup_poison.attacks import AttackConfig, AttackContext, build_attacker
+from spinup_poison.attacks.registry import attack_entries, attack_entry
 from spinup_poison.utils.flags import Flag, exit_status, parse_command
 
 TARGET_US = 50.0  # the most an attacker decision may cost per env step (far below any learner's step)
@@ -36,12 +38,17 @@ SPACES = {
 }
 
 
+def step_attacks() -> tuple[str, ...]:
+    """Every registered attack decided step by step (none included; not the batch attacks)."""
+    return tuple(e.name for e in attack_entries() if not e.batch_seam)
+
+
 def _attacker(attack: str, obs_space, act_space, radius_l2, n_slots: int):
     cfg = AttackConfig(
         attack=attack,
         B=1.0,
-        radius_l2=radius_l2 if attack in ("ae", "ai", "ap") else None,
-        ur_prob=0.5 if attack == "ur" else None,
+        radius_l2=radius_l2 if attack_entry(attack).needs_target else None,
+        ur_prob=0.5,  # read by ur only: a step drawn half the time
     )
     return build_attacker(cfg, obs_space, act_space, AttackContext(total_steps=10**9, n_slots=n_slots))
 
@@ -56,19 +63,18 @@ def _time(fn, n: int) -> float:
     return best
 
 
-def bench_rows(
-    steps: int = 5000, n_envs: int = 8, attacks=("none", "ur", "ae", "ai", "rf", "ap")
-) -> list[dict]:
+def bench_rows(steps: int = 5000, n_envs: int = 8, attacks=None) -> list[dict]:
     """Timing rows: one per (space, attack, path).
 
     Args:
         steps: attacker decisions timed per measurement (best of three).
         n_envs: sub-environments of the batched (vector env) path.
-        attacks: which attacks to time.
+        attacks: which attacks to time (default: ``step_attacks()``, every registered step attack).
     Returns:
         dicts with space, attack, path ('hook' or 'batch x n_envs'), us_per_step (per env step) and
         ok (us_per_step <= 50).
     """
+    attacks = step_attacks() if attacks is None else attacks
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
     rows = []

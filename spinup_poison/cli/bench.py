@@ -42,6 +42,7 @@ from spinup_poison.algos.offpolicy import ReplayBuffer, sample_pack
 from spinup_poison.algos.onpolicy import GAEBuffer
 from spinup_poison.attacks import AttackConfig, AttackContext, build_attacker
 from spinup_poison.attacks.presets import preset_values
+from spinup_poison.attacks.registry import attack_entries
 from spinup_poison.cli.grid import expand_grid, run_grid
 from spinup_poison.utils.envs import make_env
 from spinup_poison.utils.files import atomic_write_json
@@ -146,12 +147,12 @@ def ours_grad_step_us(algo: str, scale: Scale, pack: int = 1) -> float:
         o = o2 if not (term or trunc) else env.reset()[0]
     batches = [sample_pack(buffers, cfg.batch_size) for _ in range(8)]
     for i in range(10):
-        agent.update(batches[i % 8], i)
+        agent.update(batches[i % 8])
     best = np.inf
     for _ in range(scale.repeats):
         t0 = time.perf_counter()
         for i in range(scale.grad_steps):
-            agent.update(batches[i % 8], i)
+            agent.update(batches[i % 8])
         best = min(best, (time.perf_counter() - t0) / scale.grad_steps)
     env.close()
     return best * 1e6 / pack
@@ -616,7 +617,7 @@ def run_benchmark(
         if row is None:
             continue
         step_us = 1e6 / row["steps_per_s"]
-        for attack in ("ur", "ae", "ai", "rf", "ap"):
+        for attack in [e.name for e in attack_entries() if e.budgeted and not e.batch_seam]:  # step attacks
             us = attacker_us(ENVS[algo], attack, n=2000 if scale is FULL else 200)
             attack_rows.append(
                 {

@@ -14,7 +14,6 @@ Progress: every run's per-epoch line reaches the terminal through the grid's pro
 from __future__ import annotations
 
 import _thread
-import dataclasses
 import itertools
 import math
 import multiprocessing as mp
@@ -30,8 +29,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from spinup_poison.algos import Callbacks, make_config, train_pack
-from spinup_poison.algos.offpolicy import PACK_MEMBER_OPTIONS
+from spinup_poison.algos import Callbacks, RunSpec, plan_run, train_pack
 from spinup_poison.attacks import AttackConfig
 from spinup_poison.cli.ray_backend import run_packs_on_ray
 from spinup_poison.user_config import DEFAULT_DATA_DIR, DEFAULT_SHORTHAND, DEFAULT_WORKERS
@@ -74,12 +72,15 @@ class GridRun:
         seed: the run's seed.
         options: the explicit options of this run (for ``make_config``).
         output_dir: the run's directory.
+        spec: the run resolved and checked once (``algos.plan_run``; set by ``plan_runs``), which
+            its worker trains from.
     """
 
     variant: str
     seed: int
     options: dict
     output_dir: str
+    spec: Optional[RunSpec] = None
 
 
 def _value_name(v) -> str:
@@ -137,27 +138,38 @@ class Skipped(str):
     """A run that did not start because another process trains it (its one-line reason)."""
 
 
-def run_pack(algo: str, options: list[dict], lines=None, restart: bool = False) -> list:
+def run_pack(cfgs: list, lines=None, restart: bool = False) -> list:
     """One pack of runs (a pack of one for a run alone), in this process with one torch thread; its
-    progress lines go to ``lines`` (a queue) or stdout. Returns per run its summary, its one-line
+    progress lines go to ``lines`` (a queue) or stdout. The configs come resolved and checked
+    (``RunSpec.cfg``), so nothing is resolved again here. Returns per run its summary, its one-line
     error, a ``Skipped`` reason, or the ``Interruption`` (a full disk) that stopped the pack.
 
     Args:
-        algo: the learner.
-        options: each member's explicit options.
+        cfgs: each member's resolved config.
         lines: where progress lines go: a callable, a queue (its ``put``), or None for stdout.
         restart: start every member afresh whatever its directory holds (``--restart``).
     """
     torch.set_num_threads(1)
     write = getattr(lines, "put", lines)
     try:
-        cfgs = [make_config(algo, **o) for o in options]
-        results = train_pack(cfgs, callbacks=Callbacks(progress=write), restart=restart)
+        results = train_pack(cfgs, callbacks=Callbacks(progress=write), restart=restart, checked=True)
     except Interruption as e:  # returned, not raised: it crosses process and Ray boundaries as a value
-        return [e] * len(options)
+        return [e] * len(cfgs)
     except Exception as e:  # the pack as a whole failed (each run's status says so)
-        return [_one_line(e)] * len(options)
+        return [_one_line(e)] * len(cfgs)
     return [_outcome(r) for r in results]
+
+
+def plan_runs(algo: str, runs: list[GridRun]) -> None:
+    """Resolve and check every run once (``algos.plan_run``), keeping each ``RunSpec`` on its run.
+
+    Args:
+        algo: the learner.
+        runs: the grid's runs (their ``options`` and ``output_dir``).
+    """
+    for run in runs:
+        if run.spec is None:
+            run.spec = plan_run(algo, **{**run.options, "output_dir": run.output_dir})
 
 
 def _outcome(result):
@@ -166,26 +178,20 @@ def _outcome(result):
     return _one_line(result) if isinstance(result, BaseException) else result
 
 
-def pack_key(options: dict) -> str:
-    """Runs with equal keys may train in one pack: every learner option equal, whatever their seeds,
-    attack options and paths (``offpolicy.check_pack`` says the same of their configs)."""
-    free = set(PACK_MEMBER_OPTIONS) | {f.name for f in dataclasses.fields(AttackConfig)}
-    return repr(sorted((k, repr(v)) for k, v in options.items() if k not in free))
-
-
-def make_packs(runs: list[GridRun], indices: list[int], size: int) -> list[list[int]]:
-    """Group the runs ``indices`` into packs of at most ``size`` runs that share a ``pack_key``, in
-    grid order (so the seeds of a variant go together first).
+def make_packs(runs: list[GridRun], indices: list[int], pack: int) -> list[list[int]]:
+    """Group the runs ``indices`` into packs of at most ``pack`` runs that share a pack key
+    (``algos.pack_key``) and the epoch they resume from, in grid order (so the seeds of a variant go
+    together first).
 
     Args:
-        runs: the grid's runs.
+        runs: the grid's runs, planned (``plan_runs``).
         indices: which of them to run.
-        size: the largest pack (1 = every run alone).
+        pack: the largest pack (``--pack``; 1 = every run alone).
     """
     groups: dict[str, list[int]] = {}
     for i in indices:  # runs resuming from different epochs cannot step in lockstep
-        groups.setdefault(pack_key(runs[i].options) + f"@{resume_epoch(runs[i])}", []).append(i)
-    return [g[j : j + size] for g in groups.values() for j in range(0, len(g), max(size, 1))]
+        groups.setdefault((runs[i].spec.pack_key, resume_epoch(runs[i])), []).append(i)
+    return [g[j : j + pack] for g in groups.values() for j in range(0, len(g), max(pack, 1))]
 
 
 def finished_summary(run_dir: str) -> Optional[dict]:
@@ -268,6 +274,7 @@ def run_grid(
         ray_address: the Ray cluster to join (None: start Ray here).
         restart: discard unfinished runs' checkpoints and start them afresh (``--restart``).
     """
+    plan_runs(algo, runs)  # planned once (validation did it already for a command's grid)
     results: list[Optional[dict]] = [None] * len(runs)
     todo = []
     for i, run in enumerate(runs):
@@ -328,9 +335,8 @@ def run_grid(
     if backend == "ray":
         run_packs_on_ray(
             run_pack,
-            algo,
-            [[runs[i].options for i in m] for m in packs],
-            [max(int(runs[m[0]].options.get("cpu", 1)), 1) for m in packs],
+            [[runs[i].spec.cfg for i in m] for m in packs],
+            [max(int(getattr(runs[m[0]].spec.cfg, "cpu", 1)), 1) for m in packs],
             bar.write,
             lambda j, outcomes: collect(packs[j], outcomes),
             address=ray_address,
@@ -338,7 +344,7 @@ def run_grid(
         )
     elif workers <= 1:
         for members in packs:
-            collect(members, run_pack(algo, [runs[i].options for i in members], bar.write, restart))
+            collect(members, run_pack([runs[i].spec.cfg for i in members], bar.write, restart))
     else:
         ctx = mp.get_context("spawn")  # no forked torch state; each worker sets one thread
         with ctx.Manager() as manager:
@@ -348,8 +354,7 @@ def run_grid(
             pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
             try:
                 futures = {
-                    pool.submit(run_pack, algo, [runs[i].options for i in m], lines, restart): m
-                    for m in packs
+                    pool.submit(run_pack, [runs[i].spec.cfg for i in m], lines, restart): m for m in packs
                 }
                 for fut in as_completed(futures):
                     members = futures[fut]
@@ -434,7 +439,7 @@ def summarize(runs: list[GridRun], results: list[Optional[dict]]) -> list[dict]:
                 **row,
                 "seeds": len(rs),
                 "V_mean": float(np.mean(vs)) if len(vs) else math.nan,
-                "V_std": float(np.std(vs)) if len(vs) else math.nan,
+                "V_std": float(np.std(vs, ddof=1)) if len(vs) > 1 else math.nan,  # sample std
                 "V_per_seed": [float(v) for v in vs],
                 "corrupted_mean": float(np.mean([r["corrupted_steps"] for r in rs])) if rs else math.nan,
                 "C": rs[0]["C"] if rs else None,
@@ -473,12 +478,22 @@ def mark_stronger_ur_sign(table: list[dict]) -> None:
 
 
 def format_table(table: list[dict]) -> str:
-    """The end-of-grid table as text (V mean ± std over seeds, budget use per variant).
+    """The end-of-grid table as text (V mean ± sample std over seeds, budget use per variant).
 
     Args:
         table: rows of ``summarize``.
     """
-    headers = ["variant", "V (mean ± std)", "seeds", "corrupted", "C", "max|Δ|", "B", "max ep Σ|Δ|", "E"]
+    headers = [
+        "variant",
+        "V (mean ± sample std)",
+        "seeds",
+        "corrupted",
+        "C",
+        "max|Δ|",
+        "B",
+        "max ep Σ|Δ|",
+        "E",
+    ]
 
     def num(x, fmt="{:.1f}"):
         return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else fmt.format(x)

@@ -1,10 +1,8 @@
-"""The MPI ranks' entry point: ``python -m spinup_poison.cli.mpi_entry PAYLOAD.json | ALGO [--option v ...]``.
+"""Starting a run's MPI ranks yourself: ``python -m spinup_poison.cli.mpi_entry PAYLOAD.json | ALGO ...``.
 
-``--cpu N`` (``algos.common.launch_on_ranks``) runs ``mpiexec -n N python -m
-spinup_poison.cli.mpi_entry PAYLOAD.json``; each rank rebuilds the config from the payload and
-trains it, now seeing that it runs under MPI.
-
-On a cluster the ranks can also be started directly, by payload file or by flags::
+``--cpu N`` launches its ranks itself (``algos.ranks.launch_on_ranks`` runs ``mpiexec -n N python -m
+spinup_poison.algos.ranks PAYLOAD.json``). On a cluster the ranks can also be started directly, by
+payload file or by flags::
 
     srun -n 8 python -m spinup_poison.cli.mpi_entry payload.json
     srun -n 8 python -m spinup_poison.cli.mpi_entry ppo --env Hopper-v5 --seed 0
@@ -15,13 +13,12 @@ On a cluster the ranks can also be started directly, by payload file or by flags
 from __future__ import annotations
 
 import sys
-import traceback
 
-from spinup_poison.algos import config_class, make_config, train_config
+from spinup_poison.algos import make_config
+from spinup_poison.algos.ranks import config_from_payload, train_on_this_rank
 from spinup_poison.cli.algo import parse_algo_args
 from spinup_poison.utils import mpi
-from spinup_poison.utils.config import ConfigError, from_dict
-from spinup_poison.utils.files import read_json
+from spinup_poison.utils.config import ConfigError
 
 USAGE = "usage: python -m spinup_poison.cli.mpi_entry PAYLOAD.json | ALGO [--option value ...]"
 
@@ -57,24 +54,12 @@ def main(argv=None) -> int:
     try:
         if not argv:
             raise ConfigError(USAGE)
-        if argv[0].endswith(".json"):
-            payload = read_json(argv[0])
-            cfg = from_dict(config_class(payload["algo"]), payload["config"])
-        else:
-            cfg = config_from_flags(argv)
-        train_config(cfg)
+        cfg = config_from_payload(argv[0]) if argv[0].endswith(".json") else config_from_flags(argv)
     except ConfigError as e:
         if mpi.proc_id() == 0:
             print(f"error: {e}", file=sys.stderr, flush=True)
         return 2
-    except BaseException:
-        if mpi.comm() is None:
-            raise
-        # The other ranks may wait in a collective forever: print and take the whole job down.
-        traceback.print_exc()
-        sys.stderr.flush()
-        mpi.comm().Abort(1)
-    return 0
+    return train_on_this_rank(cfg)
 
 
 if __name__ == "__main__":

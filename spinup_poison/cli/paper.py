@@ -13,7 +13,7 @@ Every figure and table of the paper as one command (the items are declared in ``
 ``--backend ray``, resume of unfinished runs and ``--restart`` work as there); runs go to
 ``--data_dir`` (outside the work tree by default), and only their summaries, configs and progress
 files are copied to ``--out/<item>/<scale>/runs/``, with the item's figure (PNG and PDF), a markdown
-table (mean ± std over seeds and a 95% bootstrap interval, the paper's number beside ours where it
+table (mean ± sample std over seeds and a 95% bootstrap interval, the paper's number beside ours where it
 prints one) and a JSON of every number. The same command again reuses finished runs and only
 redraws, so it also collects the results of runs made elsewhere (a cluster) into the same place.
 The filters (``--env``, ``--algo``, ``--attack``, ``--C``) and ``--seeds`` choose what runs; the
@@ -329,7 +329,7 @@ def markdown_table(item: Item, rows: list[dict]) -> str:
         "learner",
         "attack",
         *sweep,
-        "V mean ± std",
+        "V mean ± sample std",
         "95% CI",
         "seeds",
         "paper",

@@ -144,8 +144,7 @@ def start_ray(address: Optional[str], num_cpus: Optional[int] = None):
 
 def run_packs_on_ray(
     run_pack: Callable,
-    algo: str,
-    packs: list[list[dict]],
+    packs: list[list],
     cpus: list[int],
     on_line: Callable[[str], None],
     on_done: Callable[[int, list], None],
@@ -155,9 +154,8 @@ def run_packs_on_ray(
     """Run every pack as a Ray task; call ``on_done(pack_index, outcomes)`` as each finishes.
 
     Args:
-        run_pack: ``run_pack(algo, options, lines)`` (``cli.grid.run_pack``), run inside the task.
-        algo: the learner.
-        packs: each pack's members' explicit options.
+        run_pack: ``run_pack(cfgs, lines, restart)`` (``cli.grid.run_pack``), run inside the task.
+        packs: each pack's members' resolved configs (``RunSpec.cfg``).
         cpus: CPUs each pack's task asks for.
         on_line: receives every progress line the runs print.
         on_done: receives each pack's outcomes (a summary or a one-line error per member).
@@ -181,8 +179,8 @@ def run_packs_on_ray(
     printer.start()
     task = ray.remote(max_retries=RETRIES)(run_pack)
     pending = {
-        task.options(num_cpus=n).remote(algo, options, _QueueWriter(lines), restart): i
-        for i, (options, n) in enumerate(zip(packs, cpus))
+        task.options(num_cpus=n).remote(cfgs, _QueueWriter(lines), restart): i
+        for i, (cfgs, n) in enumerate(zip(packs, cpus))
     }
     try:
         while pending:

@@ -57,7 +57,8 @@ def main(argv: list[str]) -> int:
     for i, r in enumerate(rets):
         print(f"episode {i}: return {r:.2f}")
     print(
-        f"mean return over {f['episodes']} episodes: {np.mean(rets):.2f} ± {np.std(rets):.2f} "
+        f"mean return over {f['episodes']} episodes: {np.mean(rets):.2f} ± "
+        f"{np.std(rets, ddof=1) if len(rets) > 1 else 0.0:.2f} (sample std) "
         f"(saved model from epoch {policy.epoch}, its test return then {policy.test_return:.2f})"
     )
     return 0

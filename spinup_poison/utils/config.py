@@ -232,12 +232,21 @@ def to_jsonable(cfg) -> dict:
     return out
 
 
-def from_dict(cls, values: dict):
-    """Build ``cls`` from a (JSON) dict, converting lists back to tuples; unknown keys are an error."""
+def from_dict(cls, values: dict, strict: bool = True):
+    """Build ``cls`` from a (JSON) dict, converting lists back to tuples. A missing key takes its
+    field's default.
+
+    Args:
+        cls: the config dataclass.
+        values: option name -> value (a config.json).
+        strict: unknown keys are an error; otherwise they are dropped (a run's config.json written
+            by a version that had an option this one no longer offers).
+    """
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(values) - names
-    if unknown:
+    if unknown and strict:
         raise ConfigError(f"unknown option(s) {sorted(unknown)} for {cls.__name__}")
+    values = {k: v for k, v in values.items() if k in names}
     hints = resolved_hints(cls)
     kwargs = {}
     for k, v in values.items():

@@ -33,7 +33,8 @@ class EpochLogger:
         run_name: a short label for one-line progress messages.
         keep_rows: resume an existing progress.txt after its first ``keep_rows`` rows (the epochs of
             a checkpoint; later rows, written after it by a run that was then killed, are dropped);
-            None starts a new file.
+            its header stands, so a run begun by an older version keeps its columns (a column it
+            lacks is left out, one it has that is no longer logged is nan). None starts a new file.
     """
 
     def __init__(
@@ -46,6 +47,7 @@ class EpochLogger:
         self._store: dict[str, list] = {}
         self._row: dict[str, object] = {}
         self._header: list[str] | None = None
+        self._resumed = keep_rows is not None
         self._file = None
         if self.is_writer:
             self.path = path = os.path.join(output_dir, "progress.txt")
@@ -107,12 +109,13 @@ class EpochLogger:
         new_file = self._header is None
         if new_file:
             self._header = list(row)
-        elif list(row) != self._header:
+        elif not self._resumed and list(row) != self._header:
             raise RuntimeError(f"progress.txt columns changed: {sorted(set(row) ^ set(self._header))}")
         try:  # a full disk leaves at most a partial last line, which a resume drops
             if new_file:
                 self._file.write("\t".join(self._header) + "\n")
-            self._file.write("\t".join(_fmt(row[k]) for k in self._header) + "\n")
+            # A resumed file's header stands (one an older version began may lack a column).
+            self._file.write("\t".join(_fmt(row.get(k, math.nan)) for k in self._header) + "\n")
             self._file.flush()
             os.fsync(self._file.fileno())
         except OSError as e:

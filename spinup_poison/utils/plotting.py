@@ -126,7 +126,8 @@ def plot_curves(paths, value="AverageTestEpRet", xaxis="TotalEnvInteracts", smoo
         n = min(len(c[value]) for c in curves)
         ys = np.stack([smooth(c[value][:n], smooth_k) for c in curves])
         x = curves[0][xaxis][:n]
-        mean, std = ys.mean(axis=0), ys.std(axis=0)
+        mean = ys.mean(axis=0)
+        std = ys.std(axis=0, ddof=1) if len(curves) > 1 else np.zeros_like(mean)  # sample std
         ax.plot(x, mean, label=f"{label} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
         if len(curves) > 1:
             ax.fill_between(x, mean - std, mean + std, alpha=0.2)

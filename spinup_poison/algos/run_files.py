@@ -1,0 +1,257 @@
+"""A run's directory as the training process sees it: lock, how it starts, checkpoints, models,
+status and summary (the rules: ``utils.rundir`` and docs/resume.md).
+
+``RunFiles`` is one part of a run (``common.RunContext`` holds it); the functions are what the grid
+checks of a run directory before it trains anything.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+from typing import Optional
+
+import torch
+
+from spinup_poison.user_config import DEFAULT_DATA_DIR
+from spinup_poison.utils.config import ConfigError, to_jsonable
+from spinup_poison.utils.files import atomic_torch_save, atomic_write_json, read_json
+from spinup_poison.utils.results import write_status
+from spinup_poison.utils.rundir import (
+    CHECKPOINT_FILE,
+    claim,
+    clear_run_files,
+    damage,
+    describe_failure,
+    dump_identity,
+    run_state,
+)
+
+CHECKPOINT_VERSION = 2  # 2: the attacker and the step recorder as state, not pickled objects
+# Options that do not change a run's results: a run may be resumed under other values of these.
+DISPLAY_OPTIONS = ("verbose", "output_dir", "data_dir", "exp_name", "checkpoint_every", "save_freq")
+# Set by ``ranks.launch_on_ranks`` for the ranks it starts: the run directory whose lock it holds.
+PARENT_LOCK_ENV = "SPINUP_POISON_PARENT_HOLDS_LOCK"
+
+
+def default_output_dir(cfg) -> str:
+    """The run's directory: ``--output_dir``, or ``data_dir/<exp_name>/<exp_name>_s<seed>``."""
+    if cfg.output_dir:
+        return cfg.output_dir
+    name = cfg.exp_name or f"{cfg.algo}_{cfg.env}"
+    return os.path.join(cfg.data_dir or DEFAULT_DATA_DIR, name, f"{name}_s{cfg.seed}")
+
+
+def prepare_run_dir(output_dir: str, restart: bool, clear: bool = True) -> str:
+    """How a run starts in its directory, decided by what the directory holds (call it holding the
+    run's lock): 'fresh' (new, or an attempt stopped before its first checkpoint, or ``restart``:
+    the tool's own files of the earlier attempt are deleted) or 'resume' (from its checkpoint). A
+    finished, failed or damaged run is one ConfigError line: its files are kept, and only
+    ``restart`` trains it afresh.
+
+    Args:
+        output_dir: the run directory.
+        restart: start afresh whatever the directory holds (``--restart``).
+        clear: whether this process may delete files (rank 0, or the parent of the ranks).
+    """
+    state = run_state(output_dir)
+    again = "--restart (restart=True in the Python API) trains it afresh"
+    if state == "new":
+        return "fresh"
+    if restart or state == "unfinished":
+        if clear:
+            clear_run_files(output_dir)
+        return "fresh"
+    if state == "finished":
+        raise ConfigError(
+            f"{output_dir} holds a finished run (its summary.json); give another output directory, or {again}"
+        )
+    if state == "failed":
+        raise ConfigError(
+            f"{output_dir} failed earlier ({describe_failure(output_dir)}); its files are kept; {again}"
+        )
+    if state == "damaged":
+        raise ConfigError(f"{output_dir}: {damage(output_dir)}; {again} (its files are kept until then)")
+    return "resume"
+
+
+def cannot_resume_on_ranks(output_dir: str, n_ranks: int) -> str:
+    return (
+        f"{output_dir}: a --cpu {n_ranks} run cannot resume (its ranks write no checkpoints); "
+        f"rerun it with --restart, or with --cpu 1"
+    )
+
+
+def load_checkpoint(output_dir: str, cfg) -> dict:
+    """The checkpoint of a resumable run (``prepare_run_dir`` said 'resume'). A ConfigError names
+    the options in which the checkpoint's run differs from ``cfg``, or says the file is unreadable.
+
+    Args:
+        output_dir: the run's directory.
+        cfg: the config it is to continue with.
+    """
+    path = os.path.join(output_dir, CHECKPOINT_FILE)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)  # our own file: objects inside
+    except Exception as e:
+        raise ConfigError(
+            f"cannot read the checkpoint {path}: {type(e).__name__}; rerun with --restart to "
+            f"start the run afresh"
+        ) from None
+    differ = config_differences(payload["config"], cfg)
+    if differ:
+        raise ConfigError(resume_mismatch(output_dir, differ))
+    return payload
+
+
+def check_resume_options(output_dir: str, cfg, finished: bool = False) -> None:
+    """The cheap form of ``load_checkpoint``'s check, for a grid's validation: the run's config.json
+    (written by every attempt, which resumed only with equal result-changing options) against
+    ``cfg``, without reading the checkpoint itself (up to tens of MB).
+
+    Args:
+        output_dir: the run's directory.
+        cfg: the config it is to continue with (or, when finished, the one its summary stands for).
+        finished: the run has finished, so a grid would reuse its summary rather than resume it.
+    """
+    try:
+        saved = read_json(os.path.join(output_dir, "config.json"))
+    except (OSError, ValueError):
+        if finished:  # a finished run is reused on its config alone
+            raise ConfigError(
+                f"{output_dir} holds a finished run whose config.json is missing or unreadable, so it "
+                f"cannot be checked against these options; restore it, or give another output directory"
+            ) from None
+        return  # load_checkpoint reads the checkpoint's own copy when the run starts
+    differ = config_differences(saved, cfg)
+    if differ:
+        raise ConfigError(resume_mismatch(output_dir, differ, finished))
+
+
+def resume_mismatch(output_dir: str, differ: list, finished: bool = False) -> str:
+    """The one-line refusal to resume (or, when finished, to reuse) a run under other
+    result-changing options."""
+    options = ", ".join("--" + d for d in differ)
+    if finished:
+        return (
+            f"{output_dir} holds a finished run with other {options}; "
+            f"give the same values to reuse it, or another output directory to train it anew"
+        )
+    return (
+        f"{output_dir} holds a run with other {options}; "
+        f"give the same values to resume it, or --restart to start it afresh"
+    )
+
+
+def config_differences(saved: dict, cfg) -> list:
+    """The options, other than display options and paths, in which a run's saved config differs
+    from ``cfg``. An option missing from the saved config (a run made before the option existed)
+    reads as its default, which every new option keeps equal to the behaviour before it; an option
+    the saved config has and ``cfg`` does not (one no longer offered) does not count either.
+
+    Args:
+        saved: the run's config.json (or its checkpoint's copy).
+        cfg: the config the run is to continue with (or be reused for).
+    """
+    current = to_jsonable(cfg)
+    defaults = to_jsonable(type(cfg)())
+    keys = set(current) - set(DISPLAY_OPTIONS) - {"n_ranks", "pack"}
+    return sorted(k for k in keys if saved.get(k, defaults[k]) != current[k])
+
+
+class RunFiles:
+    """The files of one run in its directory, written by MPI rank 0 only, under the run's lock.
+
+    Args:
+        cfg: the run's config.
+        restart: start afresh whatever the directory holds (``--restart``).
+        rank: this process's MPI rank (only rank 0 locks, clears and writes).
+        n_ranks: the number of ranks (a run on several cannot resume).
+    """
+
+    def __init__(self, cfg, restart: bool = False, rank: int = 0, n_ranks: int = 1):
+        self.cfg = cfg
+        self.output_dir = default_output_dir(cfg)
+        self.name = os.path.basename(self.output_dir.rstrip("/"))
+        self.writer = rank == 0
+        self.lock = None
+        # One writer per run: rank 0 locks the directory before anything is written (unless the
+        # process that launched the ranks holds the lock), then decides how the run starts.
+        if self.writer and os.environ.get(PARENT_LOCK_ENV) != os.path.abspath(self.output_dir):
+            self.lock = claim(self.output_dir, dump_identity(to_jsonable(cfg), self.output_dir))
+        try:
+            self.start = prepare_run_dir(self.output_dir, restart, clear=self.writer)
+            if self.start == "resume" and n_ranks > 1:
+                raise ConfigError(cannot_resume_on_ranks(self.output_dir, n_ranks))
+            self.checkpoint = load_checkpoint(self.output_dir, cfg) if self.start == "resume" else None
+            if self.writer:
+                self.status("running")
+            if self.writer and cfg.save_freq > 0:
+                os.makedirs(os.path.join(self.output_dir, "checkpoints"), exist_ok=True)
+        except BaseException:
+            self.release()
+            raise
+        self.checkpointing = True  # turned off when an attacker object of a user's cannot be saved
+
+    @property
+    def checkpoint_path(self) -> str:
+        return os.path.join(self.output_dir, CHECKPOINT_FILE)
+
+    def status(self, state: str, **info) -> None:
+        """Write status.json (running: with this process's pid and host)."""
+        if not self.writer:
+            return
+        if state == "running":
+            info = {"pid": os.getpid(), "host": socket.gethostname(), **info}
+        write_status(self.output_dir, state, **info)
+
+    def write_checkpoint(self, epoch: int, run: dict, learner: dict) -> Optional[str]:
+        """Write resume.pt atomically (the previous one survives any failure while writing). A disk
+        error stops the run (a ``DiskWriteError``) with the previous checkpoint kept; an object that
+        cannot be saved turns checkpointing off for the run and returns the one line that says so.
+
+        Args:
+            epoch: the epoch just finished.
+            run: the run's own bookkeeping (``RunContext.run_state``).
+            learner: the loop's part: the member's agent state, buffer, step.
+        """
+        if not self.writer or not self.checkpointing:
+            return None
+        payload = {
+            "version": CHECKPOINT_VERSION,
+            "epoch": epoch,
+            "config": to_jsonable(self.cfg),
+            "run": run,
+            "learner": learner,
+        }
+        try:
+            atomic_torch_save(self.checkpoint_path, payload)
+        except Exception as e:  # e.g. a user's attacker object that cannot be pickled (a disk error
+            # is a DiskWriteError, an Interruption: the run stops and resumes from the last checkpoint)
+            self.checkpointing = False
+            first = str(e).splitlines()[0] if str(e) else ""
+            why = f"{type(e).__name__}: {first}"
+            return f"epoch {epoch}: cannot checkpoint this run ({why}); it will not resume if stopped"
+        self.status("running", checkpoint_epoch=epoch)
+        return None
+
+    def save_model(self, name: str, epoch: int, test_return: float, policy: dict) -> None:
+        """Save a deterministic policy: ``model_best.pt``, ``model_final.pt`` or ``checkpoints/...``."""
+        if self.writer:
+            payload = {"epoch": epoch, "test_return": test_return, "policy": policy}
+            atomic_torch_save(os.path.join(self.output_dir, name), payload)
+
+    def write_summary(self, summary: dict, epochs: int) -> None:
+        """summary.json, then the finished status; a finished run needs no resume state."""
+        if not self.writer:
+            return
+        atomic_write_json(os.path.join(self.output_dir, "summary.json"), summary)
+        self.status("finished", epochs=epochs)
+        if os.path.exists(self.checkpoint_path):
+            os.unlink(self.checkpoint_path)
+
+    def release(self) -> None:
+        """Drop the run's lock (the OS also drops it when the process ends)."""
+        if self.lock is not None:
+            self.lock.release()
+            self.lock = None
