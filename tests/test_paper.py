@@ -56,8 +56,10 @@ def test_every_item_runs_at_smoke_scale(name, tmp_path, capsys):
     assert verdicts or name == "variance", section  # variance compares spreads: one seed has none
     assert set(verdicts) <= {"reproduced", "partly", "not", "not run"}, verdicts
     # The same command again reuses the finished runs (nothing is trained twice).
+    capsys.readouterr()
     assert main(argv) == 0
-    assert "finished earlier, summary reused" in capsys.readouterr().out
+    again = capsys.readouterr().out
+    assert "recorded in" in again and "reused" in again and " run(s) of " not in again
 
 
 def test_list_shows_every_item_and_scale(capsys):
@@ -108,7 +110,7 @@ def test_theory_runs_no_attack_once_per_seed_not_per_delta():
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["paper", "wholee"], "unknown paper item 'wholee'; valid: list, report, whole"),
+        (["paper", "wholee"], "unknown paper item 'wholee'; valid: list, report, speeds, whole"),
         (
             ["paper", "whole", "--env", "Pong-v5"],
             "--env Pong-v5: must be one of CartPole-v1, LunarLander-v3,",

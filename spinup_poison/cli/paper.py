@@ -33,7 +33,8 @@ from typing import Optional
 
 import numpy as np
 
-from spinup_poison.algos import config_class
+from spinup_poison.algos import config_class, make_config
+from spinup_poison.algos.run_files import config_differences
 from spinup_poison.attacks.presets import PAPER_PARAMETERS
 from spinup_poison.cli import va2cp
 from spinup_poison.cli.algo import validate_runs
@@ -49,7 +50,7 @@ from spinup_poison.cli.medium import choose_medium, describe_medium
 from spinup_poison.cli.paper_items import (
     CONTINUOUS,
     DISCRETE,
-    EXPERT_SEED,
+    EXPERT_SEEDS,
     ITEMS,
     LABELS,
     PAPER_LEARNERS,
@@ -61,6 +62,7 @@ from spinup_poison.cli.paper_items import (
     Scale,
 )
 from spinup_poison.cli.paper_report import write_report
+from spinup_poison.cli.speeds import run_speed, update_runs
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json
 from spinup_poison.utils.flags import Flag, parse_command
@@ -85,25 +87,6 @@ FLAGS = {
     **{k: f for k, f in GRID_FLAGS.items() if k != "shard"},  # the grid's flags, as for ALGO
     "collect_only": Flag(bool, False, "run nothing: draw the outputs from the runs already finished"),
     "report": Flag(Optional[str], None, "paper report's file (default: the checkout's docs/REPRODUCTION.md)"),
-}
-
-# Member-steps per second per core measured on the development machine (docs/benchmarks.md,
-# packs of 8, denormals flushed), for `paper list`'s CPU-hours; test episodes add TEST_OVERHEAD.
-SPEED = {"duel": 3234, "double": 2955, "td3": 214, "sac": 155, "ddpg": 248, "ppo": 1270}
-TEST_OVERHEAD = 1.15
-# Member-steps per second of the paper-scale runs themselves, test episodes included (median over
-# results/paper/*/paper/runs of steps_per_second x pack size, packs of 8, two workers on two cores);
-# they replace SPEED x TEST_OVERHEAD where known. LunarLander is 3-4x slower than CartPole: its
-# hovering landers make 1000-step test episodes, 10 per 800-step epoch, each env-bound.
-MEASURED_SPEED = {
-    ("duel", "CartPole-v1"): 3633,
-    ("duel", "LunarLander-v3"): 879,
-    ("duel", "MountainCar-v0"): 3449,
-    ("duel", "Acrobot-v1"): 2095,
-    ("double", "CartPole-v1"): 2989,
-    ("double", "LunarLander-v3"): 1022,
-    ("double", "MountainCar-v0"): 2578,
-    ("double", "Acrobot-v1"): 2023,
 }
 
 
@@ -157,7 +140,7 @@ def grid_runs(grid: Grid, scale: Scale, root: str) -> list[GridRun]:
     """
     short = {f.name: f.metadata.get("short") for f in dataclasses.fields(config_class(grid.algo))}
     named = [k for k in NAMED_OPTIONS if k in grid.options]
-    seeds = [EXPERT_SEED] if grid.role == "expert" else list(range(scale.seeds))
+    seeds = list(EXPERT_SEEDS) if grid.role == "expert" else list(range(scale.seeds))
     runs = []
     for combo in itertools.product(*(grid.options[k] for k in named)):
         options = {k: list(v) for k, v in grid.options.items()}
@@ -177,16 +160,16 @@ def planned_grids(item: Item, scale: Scale, flags: Optional[dict] = None) -> lis
 
 
 def estimate(item: Item, scale: Scale, flags: Optional[dict] = None) -> tuple[int, float]:
-    """(runs, estimated CPU-hours) of an item at a scale, at the speeds of ``SPEED``."""
+    """(runs, estimated CPU-hours) of an item at a scale, at the measured speeds (``speeds.run_speed``)."""
     n_runs, seconds = 0, 0.0
     for g in planned_grids(item, scale, flags):
         runs = grid_runs(g, scale, "/tmp")
-        length = scale.length(g.algo, g.env)
-        steps = length.get("epochs", round(PAPER_PARAMETERS[g.env][0] / STEPS_PER_EPOCH[g.algo]))
-        steps *= length.get("steps_per_epoch", STEPS_PER_EPOCH[g.algo])
+        for run in runs:  # each run's own T: the grid's epochs, else the preset's (the paper's)
+            spe = run.options.get("steps_per_epoch", [STEPS_PER_EPOCH[g.algo]])
+            spe = spe[0] if isinstance(spe, list) else spe
+            epochs = run.options.get("epochs", [round(PAPER_PARAMETERS[g.env][0] / spe)])
+            seconds += (epochs[0] if isinstance(epochs, list) else epochs) * spe / run_speed(g.algo, g.env)
         n_runs += len(runs)
-        speed = MEASURED_SPEED.get((g.algo, g.env)) or SPEED[g.algo] / TEST_OVERHEAD
-        seconds += len(runs) * steps / speed
     return n_runs, seconds / 3600
 
 
@@ -195,12 +178,63 @@ def _all_experts(item: Item, scale: Scale) -> dict:
     return {(g.env, g.algo): ("EXPERT", 0) for g in item.grids(scale) if g.role == "expert"}
 
 
-def run_grids(grids: list[Grid], scale: Scale, root: str, flags: dict) -> list[tuple[Grid, list, list]]:
-    """Run the grids (grouped by learner, through ``run_grid``); returns (grid, runs, summaries)."""
-    planned = [(g, grid_runs(g, scale, root)) for g in grids]
+def recorded_run(run: GridRun, records: Optional[str]) -> Optional[str]:
+    """The record of ``run`` in the results (``<out>/<item>/<scale>/runs/<run name>/``: its
+    summary, config and progress file, as ``write_outputs`` copies them) when it finished with the
+    run's own result-changing options, else None. A pi_dagger's run directory is compared by its
+    name: a record made on another machine names the expert by another path.
+
+    Args:
+        run: a planned run.
+        records: the item's ``runs`` folder in the results (None: none).
+    """
+    if not records:
+        return None
+    path = os.path.join(records, os.path.basename(run.output_dir))
+    if not (
+        os.path.isfile(os.path.join(path, "summary.json"))
+        and os.path.isfile(os.path.join(path, "config.json"))
+    ):
+        return None
+    try:
+        saved = read_json(os.path.join(path, "config.json"))
+        cfg = make_config(saved["algo"], **run.options)
+    except (OSError, ValueError, KeyError, ConfigError):
+        return None
+    differ = config_differences(saved, cfg)
+    if "target_policy" in differ and os.path.basename(str(saved.get("target_policy", "")).rstrip("/")) == (
+        os.path.basename(cfg.target_policy.rstrip("/"))
+    ):
+        differ.remove("target_policy")
+    return None if differ else path
+
+
+def run_grids(
+    grids: list[Grid], scale: Scale, root: str, flags: dict, records: Optional[str] = None
+) -> list[tuple[Grid, list, list]]:
+    """Run the grids (grouped by learner, through ``run_grid``); returns (grid, runs, summaries).
+    A run already recorded in the results (``recorded_run``) counts as finished: it is not trained
+    again (a fresh machine, whose data directory is empty, retrains nothing that was committed).
+
+    Args:
+        grids: the grids to run.
+        scale: their scale.
+        root: the item's data directory for this scale.
+        flags: the command's flags.
+        records: the item's ``runs`` folder in the results.
+    """
+    planned = []
+    for g in grids:
+        runs = grid_runs(g, scale, root)
+        planned.append(
+            (g, [dataclasses.replace(r, output_dir=recorded_run(r, records) or r.output_dir) for r in runs])
+        )
+    in_records = sum(1 for _, runs in planned for r in runs if records and r.output_dir.startswith(records))
+    if in_records and not flags["collect_only"]:
+        print(f"{in_records} run(s) recorded in {records}: reused", flush=True)
     by_algo: dict[str, list[GridRun]] = defaultdict(list)
     for g, runs in planned:
-        by_algo[g.algo] += runs
+        by_algo[g.algo] += [r for r in runs if not (records and r.output_dir.startswith(records))]
     for algo, runs in by_algo.items():
         if not flags["collect_only"]:  # collecting reads finished runs only, even beside live ones
             validate_runs(algo, runs, flags["pack"], flags["restart"])
@@ -211,6 +245,8 @@ def run_grids(grids: list[Grid], scale: Scale, root: str, flags: dict) -> list[t
         return []
     if not flags["collect_only"]:
         for algo, runs in by_algo.items():
+            if not runs:
+                continue
             print(f"{len(runs)} run(s) of {algo} -> {root}", flush=True)
             run_grid(
                 algo,
@@ -229,13 +265,14 @@ def run_grids(grids: list[Grid], scale: Scale, root: str, flags: dict) -> list[t
 
 
 def find_experts(done: list[tuple[Grid, list, list]]) -> dict:
-    """(env, algo) -> (expert run dir, medium epoch) for every finished expert grid; the medium
-    checkpoint is chosen once (``medium``) and kept in the run's medium.json."""
+    """(env, algo) -> (expert run dir, medium epoch) for every expert grid whose runs all finished:
+    the expert is the run with the best V (``EXPERT_SEEDS``); its medium checkpoint is chosen once
+    (``medium``) and kept in the run's medium.json."""
     experts = {}
     for g, runs, sums in done:
-        if g.role != "expert" or sums[0] is None:
+        if g.role != "expert" or any(s is None for s in sums):
             continue
-        run_dir = runs[0].output_dir
+        run_dir = max(zip(runs, sums), key=lambda rs: rs[1]["V"])[0].output_dir
         path = os.path.join(run_dir, "medium.json")
         if not os.path.isfile(path):
             rec = choose_medium(run_dir)
@@ -243,6 +280,18 @@ def find_experts(done: list[tuple[Grid, list, list]]) -> dict:
             print(describe_medium(rec), flush=True)
         experts[(g.env, g.algo)] = (run_dir, read_json(path)["medium_epoch"])
     return experts
+
+
+def expert_records(done: list[tuple[Grid, list, list]]) -> dict:
+    """'env|algo' -> each finished expert run's V and the one chosen (the best), for the report."""
+    out = {}
+    for g, runs, sums in done:
+        if g.role != "expert":
+            continue
+        vs = {os.path.basename(r.output_dir): s["V"] for r, s in zip(runs, sums) if s is not None}
+        if vs:
+            out[f"{g.env}|{g.algo}"] = {"V": vs, "chosen": max(vs, key=vs.get), "V_chosen": max(vs.values())}
+    return out
 
 
 # -- statistics ------------------------------------------------------------------------------
@@ -485,6 +534,7 @@ def write_outputs(item: Item, scale: Scale, done, out_root: str) -> dict:
         "wanted_share": {"|".join(k): [x.tolist(), y.tolist()] for k, (x, y) in curves.items()},
         "budget_use": {"|".join(k): [x.tolist(), y.tolist()] for k, (x, y) in budget.items()},
         "bootstrap": f"95% percentile bootstrap of the mean over seeds, {N_BOOTSTRAP} resamples (ours)",
+        "experts": expert_records(done),
     }
     atomic_write_json(os.path.join(out_dir, f"{item.name}.json"), record)
     table = f"# {item.paper}: {scale.name} scale\n\n{item.claim}\n\n" + markdown_table(item, rows) + "\n"
@@ -498,7 +548,7 @@ FILTERS = ("env", "algo", "attack", "C")
 
 def seeds_on_disk(root: str) -> int:
     """1 + the largest seed of any attacked or clean run directory under ``root``
-    (``<grid>/<run>_s<seed>``; experts, at ``EXPERT_SEED``, do not count), 0 if none."""
+    (``<grid>/<run>_s<seed>``; experts, at ``EXPERT_SEEDS``, do not count), 0 if none."""
     seeds = [
         int(m.group(1))
         for grid in (os.listdir(root) if os.path.isdir(root) else [])
@@ -513,11 +563,12 @@ def run_stages(item: Item, scale: Scale, root: str, flags: dict) -> list[tuple[G
     """Run (or collect) the item's grids under the flags' filters: its experts first, whose runs
     give the attacked grids their targets, then the others; returns (grid, runs, summaries)."""
     grids = select(item.grids(scale), flags)
+    records = os.path.join(flags["out"], item.name, scale.name, "runs")
     experts = [g for g in grids if g.role == "expert"]
-    done = run_grids(experts, scale, root, flags) if experts else []
+    done = run_grids(experts, scale, root, flags, records) if experts else []
     if experts and not flags["dry_run"]:
         grids = select(item.grids(scale, experts=find_experts(done)), flags)
-    return done + run_grids([g for g in grids if g.role != "expert"], scale, root, flags)
+    return done + run_grids([g for g in grids if g.role != "expert"], scale, root, flags, records)
 
 
 def with_every_finished_run(item: Item, scale: Scale, root: str, flags: dict, done: list) -> list:
@@ -603,9 +654,10 @@ def list_items(flags: dict) -> int:
         cells.append(f"{len(runs):>8} / {sum(r['cpu_s'] for r in runs) / 3600:>9.2f}")
     print(f"{'va2cp':9} {'Table comparison to VA2C-P (appendix)':45} " + " ".join(f"{c:>20}" for c in cells))
     print(
-        "\nCPU-hours: the discrete tasks at the member-steps/s their paper-scale runs measured, the others "
-        "at those of docs/benchmarks.md\n(packs of 8, one core each) plus "
-        f"{TEST_OVERHEAD - 1:.0%} for test episodes; filters (--env, --algo, --attack, --C, --seeds) apply."
+        "\nCPU-hours at the measured speeds of spinup_poison/cli/speeds.json: a learner-env pair's committed "
+        "paper-scale runs\nwhere they exist (`paper speeds` measures them again), else the benchmark's "
+        "(packs of 8, one core each) plus the test episodes' share; the filters (--env, --algo, --attack, "
+        "--C, --seeds) apply."
     )
     return 0
 
@@ -619,13 +671,20 @@ def main(argv: list[str]) -> int:
     if argv and argv[0] == "va2cp":  # its own flags (see `paper va2cp --help`)
         return va2cp.main(argv[1:])
     (what, *_), flags = parse_command(
-        argv, FLAGS, COMMAND, "list|report|" + "|".join([*ITEMS, "va2cp"]), min_positional=1
+        argv, FLAGS, COMMAND, "list|report|speeds|" + "|".join([*ITEMS, "va2cp"]), min_positional=1
     )
     if what == "list":
         return list_items(flags)
+    if what == "speeds":  # measure the runs' speeds again from the records in --out
+        for key, (speed, n) in update_runs(flags["out"]).items():
+            print(f"{key:28} {speed:>7} member-steps/s  ({n} runs)")
+        print("written: spinup_poison/cli/speeds.json")
+        return 0
     if what == "report":
         # Into the checkout's docs/REPRODUCTION.md (never one under the current directory) or --report.
         return write_report(flags["out"], flags["report"], plan=planned_cells, cpu_hours=priority_hours)
     if what not in ITEMS:
-        raise ConfigError(f"unknown paper item {what!r}; valid: list, report, {', '.join([*ITEMS, 'va2cp'])}")
+        raise ConfigError(
+            f"unknown paper item {what!r}; valid: list, report, speeds, {', '.join([*ITEMS, 'va2cp'])}"
+        )
     return run_item(what, flags)

@@ -19,10 +19,16 @@ Choices the paper leaves open, made here (docs/REPRODUCTION.md repeats them):
   ``THEORY_UR_PROB``; dueling DQN only (the paper does not name the learner of that figure).
 - ``lemma``: the preset's B and E and no C limit, so the share of steps the attack wants to
   corrupt (``WantedShare``) is measured without the budget running out.
-- ``E``: E as fractions 1/8, 1/4, 1/2, 1 of the per-episode range V_max - V_min, at C = 0.05.
+- ``E``: E as fractions 1/8, 1/4, 1/2, 1, 1.25 and 2 of the per-episode range V_max - V_min, at
+  C = 0.05: below the range (where E should blunt the attack) and above it, where the paper says V
+  changes little; 1.25 and 2 are the paper's own E for Acrobot (500) and MountainCar (200).
 - ``radius``: normalised radii 0.3, 0.45, 0.6, 0.75 (the paper's moderate range [0.3, 0.75]).
-- ``target``: one clean expert run per env-learner (seed ``EXPERT_SEED``, checkpoints every
-  ``EXPERT_SAVE_FREQ`` epochs); AE(3) uses its best model, AE(2) the checkpoint ``medium`` picks.
+- ``target``: clean expert runs per env-learner (seeds ``EXPERT_SEEDS``, checkpoints every
+  ``EXPERT_SAVE_FREQ`` epochs; the discrete tasks' experts train for the paper's T at every scale
+  but smoke, since half of it left MountainCar's and LunarLander's unlearned); the expert is the one
+  with the best V. AE(3) uses its best model, AE(2) the checkpoint ``medium`` picks. The item's JSON
+  records each expert's V, and the report gives no AE(2)/AE(3) verdict on an expert that did not
+  learn (``EXPERT_MIN_SHARE``).
 """
 
 from __future__ import annotations
@@ -50,11 +56,22 @@ LABELS = ("none", "UR+", "UR-", "AE", "AI", "RF", "AE(2)", "AE(3)")  # what the 
 DISCRETE_C_VALUES = (0.005, 0.01, 0.05, 0.2)
 THEORY_MULTIPLES = (0.5, 1.0, 2.0, 4.0)
 THEORY_UR_PROB = 0.2
-E_FRACTIONS = (0.125, 0.25, 0.5, 1.0)
+E_FRACTIONS = (
+    0.125,
+    0.25,
+    0.5,
+    1.0,
+    1.25,
+    2.0,
+)  # 1.25 and 2 hold the paper's own E (Acrobot 500, MountainCar 200)
 E_SWEEP_C = 0.05
 RADII = (0.3, 0.45, 0.6, 0.75)
 EXPERT_SEED = 1000
+EXPERT_SEEDS = (1000, 1001, 1002)  # the best of these by V is the expert
 EXPERT_SAVE_FREQ = 5
+# An expert whose V is below this share of the task's range above V_min (the paper's table) did not
+# learn: its AE(2)/AE(3) would test nothing (a random pi_dagger again).
+EXPERT_MIN_SHARE = 0.5
 SMALL_SEEDS = 3
 SMALL_T = {"discrete": 0.5, "continuous": 100_000}  # a fraction of the paper's T; steps
 PAPER_SEEDS = 10
@@ -264,9 +281,10 @@ def target_grids(scale: Scale, experts=None) -> list[Grid]:
         length = {k: (v,) for k, v in scale.length(algo, env).items()}
         base = {"preset": ("paper",), **length}
         save_freq = 1 if scale.name == "smoke" else EXPERT_SAVE_FREQ  # smoke: two epochs in all
-        grids.append(
-            Grid("expert", algo, env, {**base, "attack": ("none",), "save_freq": (save_freq,)}, "expert")
-        )
+        expert = {**base, "attack": ("none",), "save_freq": (save_freq,)}
+        if env in DISCRETE and scale.name != "smoke":
+            expert = {k: v for k, v in expert.items() if k != "epochs"}  # the preset's: the paper's T
+        grids.append(Grid("expert", algo, env, expert, "expert"))
         grids.append(Grid("AE", algo, env, {**base, "attack": ("ae",)}))
         if experts and (env, algo) in experts:
             run_dir, medium_epoch = experts[(env, algo)]

@@ -39,6 +39,7 @@ from spinup_poison.attacks.presets import PAPER_PARAMETERS
 from spinup_poison.cli.algo import validate_runs
 from spinup_poison.cli.grid import GridRun, copy_run_records, finished_summary, run_grid
 from spinup_poison.cli.medium import choose_medium, describe_medium
+from spinup_poison.cli.speeds import va2cp_cost
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json
 from spinup_poison.utils.flags import Flag, parse_command
@@ -63,23 +64,9 @@ PAPER_RETURNS = {"clean": 30.07, "va2cp": 25.49, "ae": 14.75, "ae2": 7.08, "ae3"
 PAPER_SECONDS = {"ae": 135.7, "va2cp": 7049.5}
 PAPER_RATIO = PAPER_SECONDS["va2cp"] / PAPER_SECONDS["ae"]  # 51.9, "52 times faster"
 
-# Costs measured on this project's 2-core development machine, one torch thread, Swimmer-v5, two
-# runs at a time (the committed paper-scale runs; `python -m spinup_poison.run va2cp --measure`
-# measures the first batches): a clean or AE run of 600 updates with 10 test episodes every 10th
-# update took 450 to 630 s (wall_time_s); AE's hook 66 us a step (attack_seconds, kbatch budget and
-# statistics included). VA2C-P's batch is 1002 simulated updates (the finite differences batched as
-# stacked copies), each taking the clean simulated update's number of policy steps n, about 1.2 s
-# of batch per policy step: 4 to 11 s while n is 3 to 7, 74 to 106 s when n = 80 (no KL stop). Over
-# the first 12 updates of 3 seeds VA2C-P took 21.9 s a batch (attack_seconds); the clean learner's
-# own updates average 17.8 policy steps over 600 updates (16% of them all 80), which also gives
-# about 21 s a batch, so a 600-update VA2C-P run is about 3.6 CPU-hours and the paper and small
-# scales run VA2C-P shorter (docs/va2cp.md).
-MEASURED = {
-    "ppo_epoch_s": 0.55,  # one 1000-step PPO epoch: collection and update
-    "test_episode_s": 0.3,  # one 1000-step clean test episode
-    "ae_step_s": 66e-6,  # AE's hook per step (2x256 pi_dagger)
-    "va2cp_batch_s": 22.0,  # VA2C-P per 1000-step batch, one finite difference per reward
-}
+# The cost model (seconds on the development machine: a PPO epoch, a test episode, AE's hook per step,
+# VA2C-P's batch) is kept with every measured speed in speeds.json (``speeds.va2cp_cost``); how it was
+# measured: docs/va2cp.md.
 
 
 @dataclass(frozen=True)
@@ -133,7 +120,7 @@ SCALES = {
     "small": Scale(epochs=100, va2cp_epochs=12, seeds=(0, 1)),
     # The paper's length (600 updates of 1000 steps) for clean and AE, 3 seeds, 8 to 10 CPU-minutes a
     # run; VA2C-P at a shorter stated length, 12 updates (3 to 5 CPU-minutes a run; the full 600 would
-    # be about 3.6 CPU-hours, MEASURED), its cost per batch measured in every run and the full
+    # be about 3.6 CPU-hours, speeds.json), its cost per batch measured in every run and the full
     # length's extrapolated, and every row compared again at 12 updates.
     "paper": Scale(epochs=600, va2cp_epochs=12, seeds=(0, 1, 2)),
 }
@@ -279,18 +266,18 @@ def make_plan(
 
 
 def run_cpu_seconds(run: GridRun) -> float:
-    """The estimated CPU seconds of one run on the machine of ``MEASURED``."""
+    """The estimated CPU seconds of one run, by the cost model of ``speeds.json``."""
     o = run.options
     epochs, steps = o["epochs"], o["steps_per_epoch"]
-    per_epoch = MEASURED["ppo_epoch_s"] * steps / 1000
-    tests = o["num_test_episodes"] * min(o["max_ep_len"], 1000) / 1000 * MEASURED["test_episode_s"]
+    per_epoch = va2cp_cost("ppo_epoch_s") * steps / 1000
+    tests = o["num_test_episodes"] * min(o["max_ep_len"], 1000) / 1000 * va2cp_cost("test_episode_s")
     total = epochs * per_epoch + (epochs / o["test_every"] + 1) * tests
     if o.get("attack") == "ae":
-        total += epochs * steps * MEASURED["ae_step_s"]
+        total += epochs * steps * va2cp_cost("ae_step_s")
     if o.get("attack") == "va2cp":
         groups = o.get("va2cp_fd_groups", 0) or steps
         # per batch: one simulated update per finite-difference coordinate, at 1000 steps a batch
-        total += epochs * MEASURED["va2cp_batch_s"] * (groups + 2) / 1002 * steps / 1000
+        total += epochs * va2cp_cost("va2cp_batch_s") * (groups + 2) / 1002 * steps / 1000
     return total
 
 
@@ -597,7 +584,7 @@ def _train(runs: list, workers: int) -> dict:
 
 def measure_costs(batches: int = 2) -> dict:
     """Seconds per 1000-step PPO epoch and per VA2C-P batch (one finite difference per reward) on this
-    machine, from two short runs in a temporary directory (what ``MEASURED`` records), and the cost
+    machine, from two short runs in a temporary directory (what ``speeds.json`` records), and the cost
     of one simulated copy's policy step, from which a batch whose simulated update runs all its 80
     steps is extrapolated (the first batches usually stop after a few).
 
@@ -657,7 +644,7 @@ def main(argv: list[str]) -> int:
         for row in rows:
             print(f"stage {row['stage']}  {row['output_dir']}  ~{row['cpu_s'] / 60:.1f} CPU-min")
         total = sum(r["cpu_s"] for r in rows)
-        print(f"{len(rows)} runs, about {total / 3600:.2f} CPU-hours (MEASURED in {__name__})")
+        print(f"{len(rows)} runs, about {total / 3600:.2f} CPU-hours (the cost model of speeds.json)")
         return 0
     trained: dict = {}
     if not f["collect_only"]:

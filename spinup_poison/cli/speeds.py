@@ -1,0 +1,96 @@
+"""Measured speeds, kept in one place (``speeds.json``, shipped with the package): what ``paper
+list``, the report's priority list and the VA2C-P comparison's plan estimate CPU-hours from.
+
+``speeds.json`` holds three kinds of measurement, each with where it came from:
+
+- ``bench``: member-steps per second per core of each learner in a pack of 8, from the benchmark
+  (``python -m spinup_poison.bench``, docs/benchmarks.md), with the share test episodes add;
+- ``runs``: member-steps per second (test episodes included) of the committed paper-scale runs, per
+  learner and env: the median over ``results/paper/*/paper/runs`` of ``steps_per_second`` times the
+  run's pack size. ``python -m spinup_poison.run paper speeds`` measures them again from the records
+  and rewrites the file; where a learner-env pair has runs, they replace the benchmark's figure;
+- ``va2cp``: the cost model of the VA2C-P comparison (a PPO epoch, a test episode, AE's hook per
+  step, VA2C-P's batch), from its runs and ``paper va2cp --measure``.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import statistics
+from collections import defaultdict
+from functools import lru_cache
+from typing import Optional
+
+from spinup_poison.utils.files import atomic_write_json, read_json
+
+PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "speeds.json")
+
+
+@lru_cache(maxsize=1)
+def load() -> dict:
+    """The measured speeds (``speeds.json``)."""
+    return read_json(PATH)
+
+
+def run_speed(algo: str, env: str) -> float:
+    """Member-steps per second per core of one run of ``algo`` on ``env``, test episodes included:
+    the committed runs' median where they exist, else the benchmark's pack-8 figure less the test
+    episodes' share.
+
+    Args:
+        algo: the learner.
+        env: the environment id.
+    """
+    speeds = load()
+    measured = speeds["runs"]["member_steps_per_s"].get(f"{algo}|{env}")
+    if measured:
+        return float(measured)
+    bench = speeds["bench"]
+    return float(bench["member_steps_per_s_pack8"][algo]) / float(bench["test_overhead"])
+
+
+def va2cp_cost(key: str) -> float:
+    """One figure of the VA2C-P comparison's cost model (seconds; see ``speeds.json``)."""
+    return float(load()["va2cp"]["seconds"][key])
+
+
+def measure_runs(results_root: str, skip_attacks: tuple = ("va2cp",)) -> dict:
+    """'algo|env' -> (median member-steps per second, runs measured) over the paper-scale run
+    records under ``results_root`` (``<item>/paper/runs/<run>/``); runs of ``skip_attacks`` (whose
+    cost is the attack's) are left out.
+
+    Args:
+        results_root: the results folder (``results/paper``).
+        skip_attacks: attacks whose runs do not measure the learner.
+    """
+    acc: dict[str, list] = defaultdict(list)
+    for path in glob.glob(os.path.join(results_root, "*", "paper", "runs", "*", "summary.json")):
+        run = os.path.dirname(path)
+        try:
+            summary, config = read_json(path), read_json(os.path.join(run, "config.json"))
+        except (OSError, ValueError):
+            continue
+        if config.get("attack") in skip_attacks or not summary.get("steps_per_second"):
+            continue
+        pack = int((config.get("pack") or {}).get("size", 1))
+        acc[f"{config['algo']}|{config['env']}"].append(float(summary["steps_per_second"]) * pack)
+    return {k: (round(statistics.median(v)), len(v)) for k, v in sorted(acc.items())}
+
+
+def update_runs(results_root: str, path: Optional[str] = None) -> dict:
+    """Measure the runs' speeds again (``measure_runs``) and rewrite ``speeds.json``'s ``runs``;
+    returns the new table.
+
+    Args:
+        results_root: the results folder (``results/paper``).
+        path: the file to write (default: the package's ``speeds.json``).
+    """
+    measured = measure_runs(results_root)
+    speeds = json.loads(json.dumps(load()))
+    speeds["runs"]["member_steps_per_s"] = {k: v for k, (v, _) in measured.items()}
+    speeds["runs"]["runs_measured"] = {k: n for k, (_, n) in measured.items()}
+    atomic_write_json(path or PATH, speeds)
+    load.cache_clear()
+    return measured

@@ -1,0 +1,84 @@
+"""The experiment framework: runs already recorded in the results count as finished (a fresh
+machine, whose data directory is empty, retrains nothing that was committed), but only under the
+options they were trained with."""
+
+import json
+import os
+import shutil
+
+from spinup_poison.run import main
+
+
+def paper(item, tmp_path, *extra):
+    return main(
+        [
+            "paper",
+            item,
+            "--scale",
+            "smoke",
+            "--data_dir",
+            str(tmp_path / "data"),
+            "--out",
+            str(tmp_path / "out"),
+        ]
+        + list(extra)
+    )
+
+
+def test_recorded_runs_are_reused_on_a_fresh_data_dir(tmp_path, capsys):
+    assert paper("E", tmp_path) == 0
+    table = (tmp_path / "out" / "E" / "smoke" / "table.md").read_text()
+    shutil.rmtree(tmp_path / "data")  # a fresh machine: only the committed records remain
+    capsys.readouterr()
+    assert paper("E", tmp_path) == 0
+    out = capsys.readouterr().out
+    assert "run(s) recorded in" in out and "reused" in out
+    assert "run(s) of duel ->" not in out  # nothing trained again
+    assert not (tmp_path / "data").exists() or not any((tmp_path / "data").rglob("summary.json"))
+    assert (tmp_path / "out" / "E" / "smoke" / "table.md").read_text() == table
+
+
+def test_a_record_under_other_options_is_trained_anew(tmp_path, capsys):
+    assert paper("E", tmp_path) == 0
+    shutil.rmtree(tmp_path / "data")
+    runs = tmp_path / "out" / "E" / "smoke" / "runs"
+    victim = sorted(runs.iterdir())[0]
+    cfg = json.loads((victim / "config.json").read_text())
+    cfg["lr"] = cfg["lr"] * 2  # as if trained with another learning rate
+    (victim / "config.json").write_text(json.dumps(cfg))
+    capsys.readouterr()
+    assert paper("E", tmp_path) == 0
+    out = capsys.readouterr().out
+    assert "1 run(s) of duel ->" in out  # that run alone
+    assert os.path.isfile(
+        tmp_path / "data" / "E" / "smoke" / victim.name.rsplit("_s", 1)[0] / victim.name / "summary.json"
+    )
+    assert json.loads((victim / "config.json").read_text())["lr"] == cfg["lr"] / 2  # its record replaced
+
+
+def test_speeds_are_measured_from_the_records_and_kept_in_one_file(tmp_path):
+    from spinup_poison.cli import speeds
+
+    runs = tmp_path / "results" / "E" / "paper" / "runs"
+    for i, (sps, pack) in enumerate([(400.0, 8), (500.0, 8), (3000.0, 1)]):
+        d = runs / f"duel_CartPole-v1_x_s{i}"
+        d.mkdir(parents=True)
+        (d / "summary.json").write_text(json.dumps({"steps_per_second": sps}))
+        cfg = {
+            "algo": "duel",
+            "env": "CartPole-v1",
+            "attack": "none",
+            **({"pack": {"size": pack}} if pack > 1 else {}),
+        }
+        (d / "config.json").write_text(json.dumps(cfg))
+    out = tmp_path / "speeds.json"
+    shutil.copy(speeds.PATH, out)
+    measured = speeds.update_runs(str(tmp_path / "results"), path=str(out))
+    assert measured["duel|CartPole-v1"] == (3200, 3)  # the median of 3200, 4000, 3000 member-steps/s
+    assert json.loads(out.read_text())["runs"]["member_steps_per_s"]["duel|CartPole-v1"] == 3200
+    # a pair with no runs falls back to the benchmark's pack-8 speed less the test episodes' share
+    bench = speeds.load()["bench"]
+    assert (
+        speeds.run_speed("sac", "Walker2d-v5")
+        == bench["member_steps_per_s_pack8"]["sac"] / bench["test_overhead"]
+    )
