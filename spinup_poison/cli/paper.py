@@ -302,9 +302,48 @@ def sweep_value(item: Item, run: GridRun):
     return run.options[item.sweep]
 
 
+def paper_label(label: str) -> str:
+    """The label the paper prints a cell's number under: UR for both signs (the paper reports the
+    stronger of Delta = +B and -B), the label itself otherwise."""
+    return "UR" if label in ("UR+", "UR-") else label
+
+
+def attack_facts(runs: list) -> dict:
+    """What makes an attacked cell's claim testable, from its runs' records (means over seeds):
+    the share of the action space the attack acts on at visited states (``PunishedShareOfSpace``;
+    1 = every action: a constant reward shift), and the share of C spent inside the learner's
+    uniform-random warm-up (``start_steps``), where the agent's actions cannot respond to it.
+
+    Args:
+        runs: (run, summary) of the cell's finished runs.
+    """
+    shares, warmup = [], []
+    for run, summary in runs:
+        try:
+            prog = read_progress(run.output_dir)
+        except (OSError, ValueError):
+            continue
+        if "PunishedShareOfSpace" in prog and np.isfinite(prog["PunishedShareOfSpace"]).any():
+            shares.append(float(np.nanmean(prog["PunishedShareOfSpace"])))
+        start = run.options.get("start_steps")
+        start = start[0] if isinstance(start, list) else start
+        if start is None:
+            start = getattr(config_class(summary["algo"])(), "start_steps", None)
+        total = prog.get("CorruptedTotal")
+        if start and total is not None and len(total) and total[-1] > 0:
+            steps = prog["TotalEnvInteracts"]
+            by_warmup = total[np.searchsorted(steps, start)] if steps[-1] >= start else total[-1]
+            warmup.append(float(by_warmup / total[-1]))
+    return {
+        "punished_share_of_space": float(np.mean(shares)) if shares else None,
+        "C_share_spent_in_warmup": float(np.mean(warmup)) if warmup else None,
+    }
+
+
 def cell_stats(item: Item, done: list[tuple[Grid, list, list]]) -> list[dict]:
-    """One row per (env, learner, label, sweep value): V over seeds (mean, std with ddof 1, 95%
-    bootstrap CI), the paper's number, and the budget use."""
+    """One row per (env, learner, label, sweep value): the item's metric (V) over seeds (mean, std
+    with ddof 1, 95% bootstrap CI), the paper's number (its UR number beside both UR signs), the
+    budget use, and the attack's facts (``attack_facts``)."""
     cells: dict[tuple, list] = defaultdict(list)
     for g, runs, sums in done:
         if g.role == "expert":
@@ -315,8 +354,9 @@ def cell_stats(item: Item, done: list[tuple[Grid, list, list]]) -> list[dict]:
     for (env, algo, label, x), members in cells.items():
         finished = [s for _, s in members if s is not None]
         v = seed_stats(s["V"] for s in finished)
-        paper = item.paper_values.get((env, algo, label, x)) or item.paper_values.get(
-            (env, algo, label, None)
+        printed = paper_label(label)
+        paper = item.paper_values.get((env, algo, printed, x)) or item.paper_values.get(
+            (env, algo, printed, None)
         )
         rows.append(
             {
@@ -336,6 +376,8 @@ def cell_stats(item: Item, done: list[tuple[Grid, list, list]]) -> list[dict]:
                 else math.nan,
                 "paper_mean": paper[0] if paper else None,
                 "paper_std": paper[1] if paper else None,
+                "paper_label": printed,
+                **attack_facts([(r, s) for r, s in members if s is not None]),
                 "runs": [os.path.basename(r.output_dir) for r, _ in members],
             }
         )
