@@ -78,6 +78,16 @@ class RunConfig(AttackConfig):
         "slower (docs/benchmarks.md); flushing changes results only where values fall below 1e-38.",
         "fd",
     )
+    impl: str = opt(
+        "ours",
+        "Which implementation trains the learner: ours (this package's loops) or sb3 "
+        "(Stable-Baselines3's ddpg, td3, sac or ppo, attacked by the same attacker through the "
+        "RewardPoisoning wrapper, with the same preset, budgets, pi_dagger, seeds and run directory; "
+        "pip install -e '.[sb3]'; the settings it maps and the differences left: "
+        "docs/learners_continuous.md, 'A reference learner').",
+        "impl",
+        choices=("ours", "sb3"),
+    )
 
     @property
     def total_steps(self) -> int:
@@ -100,7 +110,7 @@ def attack_context(cfg: RunConfig, rank: int = 0, n_ranks: int = 1, n_slots: int
         rank=rank,
         n_ranks=n_ranks,
         n_slots=n_slots,
-        has_batch_seam=cfg.has_batch_seam,
+        has_batch_seam=cfg.has_batch_seam and cfg.impl == "ours",  # SB3's loops offer no batch seam
     )
 
 

@@ -17,6 +17,7 @@ from typing import Any, Callable, Optional
 
 import torch
 
+from spinup_poison.algos import sb3_impl
 from spinup_poison.algos.common import Callbacks
 from spinup_poison.algos.config import attack_context, pack_key
 from spinup_poison.algos.names import algo_module, config_class, fixed_options
@@ -98,6 +99,8 @@ def check_config(cfg) -> None:
     check_env_id(cfg.env)
     observation_space, action_space = env_spaces(cfg.env)
     algo_module(cfg.algo).check_config(cfg, observation_space, action_space)
+    if cfg.impl == "sb3":
+        sb3_impl.check_config(cfg, observation_space, action_space)
     build_attacker(cfg, observation_space, action_space, attack_context(cfg), target=load_target(cfg))
     check_finite_options(cfg)  # last: the checks above say more of the options they know
 
@@ -165,7 +168,8 @@ def train_pack(
     if not checked:
         for cfg in cfgs:
             check_config(cfg)
-    module = algo_module(cfgs[0].algo)
+    # --impl sb3: Stable-Baselines3's learner under the same attacker, one run per process.
+    module = sb3_impl if cfgs[0].impl == "sb3" else algo_module(cfgs[0].algo)
     if len(cfgs) > 1:
         module.check_pack(cfgs)
     previous = flushing_denormals()  # runs set it process-wide (--flush_denormal); the caller's comes back

@@ -20,6 +20,7 @@ For learners written elsewhere (Stable-Baselines3, CleanRL, ...)::
 from __future__ import annotations
 
 import itertools
+import time
 from typing import Optional
 
 import gymnasium as gym
@@ -49,6 +50,7 @@ class RewardPoisoning(gym.Wrapper):
             )
         self.attacker, self.slot = attacker, slot
         self._obs = None
+        self.attack_seconds = 0.0  # spent in the attacker's hook (a run's summary reports it)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         """Reset the env; an unfinished episode's E budget is closed too."""
@@ -62,7 +64,9 @@ class RewardPoisoning(gym.Wrapper):
         if self._obs is None:
             raise gym.error.ResetNeeded("call reset() before step() on RewardPoisoning")
         obs, reward, terminated, truncated, info = self.env.step(action)
+        start = time.perf_counter()
         seen = self.attacker(self._obs, action, reward, slot=self.slot)
+        self.attack_seconds += time.perf_counter() - start
         info = dict(info)
         info["true_reward"] = float(reward)
         info["poison_delta"] = self.attacker.last_delta

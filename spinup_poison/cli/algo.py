@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import os
 
-from spinup_poison.algos import RunConfig, algo_module, config_class, fixed_options
+from spinup_poison.algos import RunConfig, algo_module, config_class, fixed_options, sb3_impl
 from spinup_poison.algos.run_files import check_resume_options
 from spinup_poison.attacks import AttackConfig
 from spinup_poison.cli.grid import (
@@ -94,6 +94,8 @@ def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None
     """
     plan_runs(algo, runs)  # every run resolved and checked once; its worker trains from the spec
     cfgs = [run.spec.cfg for run in runs]
+    if pack > 1 and any(cfg.impl == "sb3" for cfg in cfgs):
+        raise ConfigError(sb3_impl.pack_refusal(pack))
     for members in make_packs(runs, list(range(len(runs))), pack):
         if len(members) > 1:
             algo_module(algo).check_pack([cfgs[i] for i in members])

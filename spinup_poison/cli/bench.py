@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from spinup_poison.algos import Callbacks, algo_module, make_config, train, train_pack
+from spinup_poison.algos import Callbacks, algo_module, make_config, sb3_impl, train, train_pack
 from spinup_poison.algos.common import RunContext
 from spinup_poison.algos.dqn import DuelingQNetwork
 from spinup_poison.algos.nets import flushing_denormals
@@ -68,7 +68,9 @@ FLOOR_TARGET = 1.5  # at pack 8: a member's in-loop gradient step within 1.5x it
 
 
 @dataclass
-class Scale:
+class Measurement:
+    """How long the benchmark measures (not an experiment's scale: ``cli.paper_items.Scale``)."""
+
     steps: int  # measured env steps (off-policy, DQN)
     warmup: int  # env steps before the measured window (random actions, no updates before it)
     ppo_epoch: int  # steps per PPO epoch (one warm-up epoch, one measured)
@@ -76,12 +78,12 @@ class Scale:
     repeats: int
 
 
-FULL = Scale(steps=4000, warmup=1000, ppo_epoch=4000, grad_steps=300, repeats=1)
-TINY = Scale(steps=100, warmup=100, ppo_epoch=200, grad_steps=10, repeats=1)
+FULL = Measurement(steps=4000, warmup=1000, ppo_epoch=4000, grad_steps=300, repeats=1)
+TINY = Measurement(steps=100, warmup=100, ppo_epoch=200, grad_steps=10, repeats=1)
 
 
 # -- our learners, through the real loop ---------------------------------------------------
-def paper_options(algo: str, scale: Scale) -> dict:
+def paper_options(algo: str, scale: Measurement) -> dict:
     """The paper's settings with a short warm-up: one epoch of ``warmup + steps`` env steps (PPO: two
     epochs of ``ppo_epoch``); random actions and no updates during the warm-up."""
     # The process's denormal setting (``--flush_denormal``) is every run's too: SB3 and ours alike.
@@ -96,7 +98,7 @@ def paper_options(algo: str, scale: Scale) -> dict:
     return opts
 
 
-def loop_measure(algo: str, scale: Scale, pack: int = 1) -> tuple[float, float]:
+def loop_measure(algo: str, scale: Measurement, pack: int = 1) -> tuple[float, float]:
     """(member-steps per second, µs per gradient step per member) of the real training loop in the
     steady state (after the warm-up; test episodes excluded), for a pack of ``pack`` seeds, observed
     through the loop's callbacks. PPO: its second epoch (rollout and update), one run."""
@@ -126,7 +128,7 @@ def loop_measure(algo: str, scale: Scale, pack: int = 1) -> tuple[float, float]:
     return pack * scale.steps / window, 1e6 * sum(update_s) / max(len(update_s), 1) / pack
 
 
-def ours_grad_step_us(algo: str, scale: Scale, pack: int = 1) -> float:
+def ours_grad_step_us(algo: str, scale: Measurement, pack: int = 1) -> float:
     """Microseconds per gradient step per member of our agent on a filled buffer, in isolation (PPO:
     one pi+v iteration)."""
     cfg = make_config(algo, **paper_options(algo, scale))
@@ -158,7 +160,7 @@ def ours_grad_step_us(algo: str, scale: Scale, pack: int = 1) -> float:
     return best * 1e6 / pack
 
 
-def dqn_reference_grad_step_us(algo: str, scale: Scale) -> float:
+def dqn_reference_grad_step_us(algo: str, scale: Measurement) -> float:
     """The same DQN update written plainly (nn.Module + autograd + per-tensor Adam), for the ratio
     that the flat fast path buys (the formulations are checked equal in test_speed_equivalence)."""
 
@@ -366,80 +368,34 @@ def floor_us(algo: str, ppo_batch: int = 4000, pack: int = 1) -> float:
 
 # -- Stable-Baselines3 at the same settings -------------------------------------------------
 def sb3_model(algo: str, env):
-    """SB3's model of ``algo`` at our settings (SB3 is the optional benchmark extra, imported here)."""
-    import stable_baselines3 as sb3
-    from stable_baselines3.common.noise import NormalActionNoise
+    """SB3's model of ``algo`` at our settings (SB3 is the optional benchmark extra, imported here):
+    the learners ``--impl sb3`` offers are built by its own mapping of our config
+    (``sb3_impl.make_model``), so the benchmark and the reference learner agree."""
+    if algo not in DQN:
+        return sb3_impl.make_model(make_config(algo, env=ENVS[algo]), env, seed=0)
+    import stable_baselines3 as sb3  # optional: the bench extra
 
-    act_dim = (
-        int(np.prod(env.action_space.shape))
-        if hasattr(env.action_space, "shape") and env.action_space.shape
-        else 0
+    # SB3's DQN is not dueling/double: the closest equivalent with the same widths and schedule.
+    return sb3.DQN(
+        "MlpPolicy",
+        env,
+        learning_rate=3e-3,
+        buffer_size=100_000,
+        batch_size=64,
+        gamma=0.99,
+        train_freq=1,
+        gradient_steps=1,
+        target_update_interval=10,
+        exploration_fraction=0.025,
+        exploration_final_eps=0.01,
+        policy_kwargs=dict(net_arch=[128]),
+        verbose=0,
+        device="cpu",
+        seed=0,
     )
-    common = dict(verbose=0, device="cpu", seed=0)
-    if algo in OFF_POLICY:
-        kw = dict(
-            learning_rate=1e-3,
-            buffer_size=1_000_000,
-            batch_size=100,
-            tau=0.005,
-            gamma=0.99,
-            train_freq=50,
-            gradient_steps=50,
-            policy_kwargs=dict(net_arch=[256, 256]),
-            **common,
-        )
-        if algo == "sac":
-            return sb3.SAC("MlpPolicy", env, ent_coef=0.2, **kw)
-        noise = NormalActionNoise(np.zeros(act_dim), 0.1 * np.ones(act_dim))
-        if algo == "td3":
-            return sb3.TD3(
-                "MlpPolicy",
-                env,
-                action_noise=noise,
-                policy_delay=2,
-                target_policy_noise=0.2,
-                target_noise_clip=0.5,
-                **kw,
-            )
-        return sb3.DDPG("MlpPolicy", env, action_noise=noise, **kw)
-    if algo in DQN:
-        # SB3's DQN is not dueling/double: the closest equivalent with the same widths and schedule.
-        return sb3.DQN(
-            "MlpPolicy",
-            env,
-            learning_rate=3e-3,
-            buffer_size=100_000,
-            batch_size=64,
-            gamma=0.99,
-            train_freq=1,
-            gradient_steps=1,
-            target_update_interval=10,
-            exploration_fraction=0.025,
-            exploration_final_eps=0.01,
-            policy_kwargs=dict(net_arch=[128]),
-            **common,
-        )
-    if algo == "ppo":
-        # One full-batch minibatch per pass, 80 passes, early stop on KL: Spinning Up's schedule as
-        # closely as SB3 allows (SB3 has one learning rate and one joint pi/v loss).
-        return sb3.PPO(
-            "MlpPolicy",
-            env,
-            n_steps=4000,
-            batch_size=4000,
-            n_epochs=80,
-            learning_rate=3e-4,
-            gae_lambda=0.97,
-            gamma=0.99,
-            clip_range=0.2,
-            target_kl=0.01,
-            policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh),
-            **common,
-        )
-    raise ValueError(algo)
 
 
-def sb3_measure(algo: str, scale: Scale) -> tuple[float, float]:
+def sb3_measure(algo: str, scale: Measurement) -> tuple[float, float]:
     """(env steps per second after warm-up, microseconds per gradient step) of SB3."""
     env = make_env(ENVS[algo])
     model = sb3_model(algo, env)
@@ -531,7 +487,7 @@ def checkpoint_cost(log=print) -> list[dict]:
 
 
 # -- two workers against one -----------------------------------------------------------------
-def worker_scaling(scale: Scale) -> tuple[float, float]:
+def worker_scaling(scale: Measurement) -> tuple[float, float]:
     """Wall seconds of a two-variant grid on one worker and on two."""
 
     steps = 20 * scale.warmup  # long enough that process start-up (~2 s) is small
@@ -558,7 +514,7 @@ def worker_scaling(scale: Scale) -> tuple[float, float]:
 # -- the report ------------------------------------------------------------------------------
 def run_benchmark(
     only=None,
-    scale: Scale = FULL,
+    scale: Measurement = FULL,
     sb3: bool = True,
     log=print,
     workers: bool = True,
@@ -569,7 +525,7 @@ def run_benchmark(
 
     Args:
         only: learners to measure (default: all).
-        scale: ``FULL`` or ``TINY`` (or a custom ``Scale``).
+        scale: ``FULL`` or ``TINY`` (or a custom ``Measurement``).
         sb3: measure Stable-Baselines3 too (when installed).
         log: where progress messages go.
         workers: measure the two-worker grid.
