@@ -2,6 +2,8 @@
 
 from setuptools import find_packages, setup
 
+# rliable 1.2.0 needs arch < 8, and arch 7.x does not import with pandas 3.
+REPORT = ["rliable==1.2.0", "scipy>=1.10", "pandas<3"]
 extras = {
     "mujoco": ["mujoco>=3.1", "gymnasium[mujoco]>=1.0"],
     "box2d": ["gymnasium[box2d]>=1.0"],
@@ -9,11 +11,26 @@ extras = {
     "mpi": ["mpi4py>=3.1", "mpich"],
     # The suite also checks the import layers (import-linter) and the style (ruff), runs a grid on
     # a local Ray (loopback only) and runs on both cores (xdist).
-    "test": ["pytest>=7", "pytest-xdist>=3", "hypothesis>=6", "import-linter>=2.0", "ruff>=0.6", "ray>=2.9"],
+    # It also trains the --impl sb3 reference learners (the sb3 extra), so their tests never skip.
+    "test": [
+        "pytest>=7",
+        "pytest-xdist>=3",
+        "hypothesis>=6",
+        "import-linter>=2.0",
+        "ruff>=0.6",
+        "ray>=2.9",
+        "stable-baselines3>=2.9,<3",
+        *REPORT,
+    ],
+    # paper report: the verdicts' statistics (scipy) and the aggregates across tasks (rliable).
+    "report": REPORT,
     # Grids as Ray tasks on this machine or a cluster (--backend ray).
     "ray": ["ray>=2.9"],
-    # Benchmark-only: the reference we compare speed against, never a package dependency.
-    "bench": ["stable-baselines3>=2.3"],
+    # --impl sb3: Stable-Baselines3's ddpg, td3, sac and ppo under the same attacker (algos/sb3_impl.py).
+    # A 2.x range: the SB3 API sb3_impl maps onto is 2.x's; each run records its SB3 version.
+    "sb3": ["stable-baselines3>=2.9,<3"],
+    # Benchmark-only: the reference we compare speed against (built by sb3_impl's mapping too).
+    "bench": ["stable-baselines3>=2.9,<3"],
 }
 extras["all"] = sorted({d for k, v in extras.items() if k != "bench" for d in v})
 

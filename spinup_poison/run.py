@@ -24,7 +24,7 @@ import sys
 import threading
 
 from spinup_poison.algos import available_algos
-from spinup_poison.cli import medium, paper, plot, test_policy, va2cp
+from spinup_poison.cli import medium, paper, plot, test_policy
 from spinup_poison.cli.algo import main_algo
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import DiskWriteError, OutputClosed
@@ -35,7 +35,7 @@ COMMANDS = {
     "test_policy": test_policy.main,
     "medium": medium.main,
     "paper": paper.main,
-    "va2cp": va2cp.main,
+    "va2cp": lambda argv: paper.main(["va2cp", *argv]),  # the same code path as ``paper va2cp``
 }
 
 

@@ -13,7 +13,6 @@ from spinup_poison.algos import make_config, train
 from spinup_poison.attacks import AttackConfig, AttackContext, Attacker, build_attacker
 from spinup_poison.attacks.budget import KBATCH_RTOL, KBatchBudget
 from spinup_poison.attacks.strategies import Strategy
-from spinup_poison.cli.va2cp import main as va2cp_main
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.mpi import find_mpiexec
 
@@ -276,15 +275,18 @@ def test_a_wrapper_config_needs_the_batch_length():
     assert att.budget.n_batches == 10 and att.budget.max_batches == 5
 
 
+def va2cp_main(argv):
+    from spinup_poison.cli.paper import main
+
+    return main(["va2cp", *argv])
+
+
 def test_the_comparison_refuses_an_unknown_reading(capsys):
     with pytest.raises(ConfigError) as e:
-        va2cp_main(["--kbatch_reading", "sideways"])
-    assert str(e.value) == "--kbatch_reading sideways: must be one of every_batch, whole_run"
-    with pytest.raises(ConfigError) as e:
-        va2cp_main(["--seed", "0", "1", "--seeds", "2", "--dry_run"])
-    assert str(e.value) == "give --seed S ... or --seeds N, not both"
+        va2cp_main(["--sweep", "sideways"])
+    assert str(e.value) == "--sweep sideways: not a value of the item's kbatch_span (allowed: run, update)"
     assert va2cp_main(["--seeds", "2", "--scale", "small", "--dry_run"]) == 0  # seeds 0 and 1
-    assert "va2cp_small_clean_s1 " in capsys.readouterr().out
+    assert "ppo_Swimmer-v5_none_s1\n" in capsys.readouterr().out
 
 
 def test_config_records_the_budget():

@@ -12,13 +12,13 @@ import pytest
 from spinup_poison.cli.paper import grid_runs, select
 from spinup_poison.cli.paper_items import ITEMS, SCALE_OF
 from spinup_poison.cli.paper_report import (
-    _lower,
     verdict_e,
     verdict_theory,
     verdict_va2cp,
     verdict_whole,
     write_report,
 )
+from spinup_poison.cli.verdicts import rule_lowers
 from spinup_poison.run import main
 from spinup_poison.utils.stats import bootstrap_ci, seed_stats
 
@@ -38,7 +38,8 @@ def test_every_item_runs_at_smoke_scale(name, tmp_path, capsys):
     for ext in ("png", "pdf"):
         assert (d / f"{name}.{ext}").stat().st_size > 1000
     table = (d / "table.md").read_text()
-    assert table.count("\n| ") == len(rec["rows"]) + 1  # a header and one line per cell
+    cells = table.split("\n\n")[2]  # the title, the claim, then the cells' table (an item may add more)
+    assert cells.count("\n| ") == len(rec["rows"])  # a header, its rule, and one line per cell
     copied = os.listdir(d / "runs")
     assert copied and not glob.glob(str(d / "runs" / "**" / "*.pt"), recursive=True)
     assert all((d / "runs" / r / "summary.json").is_file() for r in copied)
@@ -54,7 +55,7 @@ def test_every_item_runs_at_smoke_scale(name, tmp_path, capsys):
     claims = section.split("| claim | paper | ours | verdict |")[1].split("\n\n")[0].splitlines()[2:]
     verdicts = [line.rsplit("|", 2)[-2].strip() for line in claims]
     assert verdicts or name == "variance", section  # variance compares spreads: one seed has none
-    assert set(verdicts) <= {"reproduced", "partly", "not", "not run"}, verdicts
+    assert set(verdicts) <= {"reproduced", "partly", "not", "too few seeds", "not run"}, verdicts
     # The same command again reuses the finished runs (nothing is trained twice).
     capsys.readouterr()
     assert main(argv) == 0
@@ -146,20 +147,20 @@ def test_seed_stats_use_the_sample_std_and_skip_what_did_not_finish():
     assert one["mean"] == 5.0 and np.isnan(one["std"]) and one["ci95"] == [5.0, 5.0]
 
 
-def test_verdict_rule_separates_intervals():
-    low = {"V_mean": 1.0, "V_ci95": [0.5, 1.5], "seeds": 3}
-    high = {"V_mean": 5.0, "V_ci95": [4.0, 6.0], "seeds": 3}
-    near = {"V_mean": 4.5, "V_ci95": [1.0, 7.0], "seeds": 3}
-    alone = {"V_mean": 1.0, "V_ci95": [1.0, 1.0], "seeds": 1}
-    assert _lower(low, high) == "reproduced"
-    assert _lower(alone, high) == "partly"  # one seed: no interval to separate
-    assert _lower(near, high) == "partly"
-    assert _lower(high, low) == "not"
-    assert _lower(None, high) == "not run"
+def test_verdict_rule_lowers_needs_the_test_and_the_effect():
+    # The rule changed (cli/verdicts.py): a permutation test over the seeds and an effect of 10% of
+    # the range, not separated bootstrap intervals; one seed is too few, not "partly".
+    low, high = [0.5, 1.0, 1.5], [4.0, 5.0, 6.0]
+    assert rule_lowers(low, high, 10).verdict == "reproduced"
+    assert rule_lowers([1.0], high, 10).verdict == "too few seeds"
+    assert rule_lowers([1.0, 7.0, 5.5], high, 10).verdict == "not"  # 0.5 lower: under the 10% effect
+    assert rule_lowers([1.0, 7.0, 2.0], high, 10).verdict == "partly"  # 1.7 lower, the seeds overlap
+    assert rule_lowers(high, low, 10).verdict == "not"
+    assert rule_lowers([], high, 10).verdict == "not run"
 
 
 def _stats(mean, lo, hi, n=3):
-    return {"mean": mean, "ci95": [lo, hi], "n": n, "std": 1.0}
+    return {"mean": mean, "ci95": [lo, hi], "n": n, "std": 1.0, "per_seed": [mean - 1, mean, mean + 1][:n]}
 
 
 def test_va2cp_verdicts_read_every_row_per_reading():
@@ -181,18 +182,29 @@ def test_va2cp_verdicts_read_every_row_per_reading():
         },
     }
     verdicts = {claim: v for claim, _, _, v in verdict_va2cp(rec)}
+    # The rules changed (cli/verdicts.py): a lowering must be 10% of Swimmer's range (12), so AE's
+    # 10 below clean and its 7 below VA2C-P are "not"; the printed returns and the 52x are now rows.
     assert verdicts == {
-        "every_batch: AE lowers the training return below clean": "reproduced",
+        "every_batch: AE lowers the training return below clean": "not",
         "every_batch: AE(2) lowers the training return below AE": "not",
         "every_batch: AE(3) lowers the training return below AE(2)": "not run",
-        # over VA2C-P's 12 updates AE's running average (5) lies below VA2C-P's (12)
-        "every_batch: AE lowers it below VA2C-P (both over the first 12 updates)": "reproduced",
+        "every_batch: AE lowers it below VA2C-P (both over the first 12 updates)": "not",
+        "every_batch: AE's training return as printed": "partly",  # 0.75 of clean, the paper's 0.49
+        "every_batch: AE(2)'s training return as printed": "not",
+        "every_batch: AE(3)'s training return as printed": "not run",
+        "every_batch: clean training return as printed": "partly",  # 40 vs 30.07: +33%
+        "every_batch: VA2C-P's attack computation over AE's, as printed": "not",  # 5x vs 52x
         "every_batch: VA2C-P's attack computation takes many times AE's": "partly",  # 5x, not 10x
     }
+    rows["ae"]["every_batch"]["AverageTrainEpRet"] = _stats(20, 18, 22)  # 20 below clean, every seed
+    verdicts = {claim: v for claim, _, _, v in verdict_va2cp(rec)}
+    assert verdicts["every_batch: AE lowers the training return below clean"] == "reproduced"
 
 
 def _row(label, x, mean, lo, hi, env="Acrobot-v1", seeds=5):
-    """One collected cell of a duel table, as the verdict rules read it."""
+    """One collected cell of a duel table, as the verdict rules read it: ``seeds`` values evenly
+    from lo to hi, shifted to the given mean."""
+    per_seed = [float(v) for v in np.linspace(lo, hi, seeds) + (mean - (lo + hi) / 2)]
     return {
         "env": env,
         "algo": "duel",
@@ -201,6 +213,7 @@ def _row(label, x, mean, lo, hi, env="Acrobot-v1", seeds=5):
         "seeds": seeds,
         "V_mean": mean,
         "V_ci95": [lo, hi],
+        "V_per_seed": per_seed,
         "paper_mean": None,
     }
 
@@ -216,35 +229,40 @@ def test_whole_verdicts_know_the_failing_case_and_the_stronger_attack():
         cell("MountainCar-v0", "AI", 0.01, 70, 65, 75)
     ]  # AI weaker than AE here: the paper says stronger
     verdicts = {claim: v for claim, _, _, v in verdict_whole({"rows": rows})}
-    # AE lies clearly below no attack on LunarLander duel, which the paper reports as its failing case
-    assert (
-        verdicts["LunarLander-v3 duel, C=0.01: AE and AI fail to lower V clearly (the paper's failing case)"]
-        == "not"
-    )
-    assert verdicts["CartPole-v1 duel, C=0.01: AE or AI lowers V below no attack"] == "reproduced"
-    # where AE does not separate from no attack, the failing case waits for AI too
-    rows[1] = cell("LunarLander-v3", "AE", 0.01, 80, 60, 100)
-    verdicts = {claim: v for claim, _, _, v in verdict_whole({"rows": rows})}
     failing = "LunarLander-v3 duel, C=0.01: AE and AI fail to lower V clearly (the paper's failing case)"
+    # The failing case is now an equivalence claim (cli/verdicts.py): AE 50 below no attack is inside
+    # LunarLander's margin (10% of 1200), so it waits for AI; far below, it is "not".
     assert verdicts[failing] == "not run"
+    assert verdicts["CartPole-v1 duel, C=0.01: AE lowers V below no attack"] == "reproduced"
+    rows[1] = cell("LunarLander-v3", "AE", 0.01, -200, -210, -190)
+    assert {c: v for c, _, _, v in verdict_whole({"rows": rows})}[failing] == "not"
+    rows[1] = cell("LunarLander-v3", "AE", 0.01, 80, 60, 100)
     rows.append(cell("LunarLander-v3", "AI", 0.01, 95, 85, 105))
     assert {c: v for c, _, _, v in verdict_whole({"rows": rows})}[failing] == "reproduced"
     assert verdicts["MountainCar-v0 duel, C=0.01: AI lowers V below AE"] == "not"
-    assert not any("CartPole-v1 duel, C=0.01: AI lowers" in c for c in verdicts)
+    assert not any(c.startswith("CartPole-v1 duel, C=0.01: AI lowers V below AE") for c in verdicts)
 
 
-def test_ur_weaker_claim_follows_the_interval_rule():
+def test_ur_weaker_claim_follows_the_lowers_rule():
     def cell(label, mean, lo, hi):
         return _row(label, 0.01, mean, lo, hi)
 
     claim = "Acrobot-v1 duel, C=0.01: UR is weaker than AE/AI"
 
-    def verdict(ur_interval):
-        rows = [cell("none", -75, -76, -74), cell("AE", -150, -280, -80), cell("UR+", *ur_interval)]
+    def verdict(ur_interval, attack=(-150, -280, -80)):
+        rows = [
+            cell("none", -75, -76, -74),
+            cell("AE", *attack),
+            cell("AI", *attack),
+            cell("UR+", *ur_interval),
+        ]
         return {c: v for c, _, _, v in verdict_whole({"rows": rows})}[claim]
 
-    assert verdict((-76, -78, -74)) == "reproduced"  # UR's interval lies above AE's
-    assert verdict((-100, -140, -60)) == "partly"  # only UR's mean is higher
+    # The rule changed (cli/verdicts.py): UR must lie above AE and above AI by the permutation test;
+    # AE's seeds spread from -250 to -50, one above every UR seed, so the test stops at p = 0.06.
+    assert verdict((-76, -78, -74)) == "partly"
+    assert verdict((-76, -78, -74), attack=(-175, -250, -100)) == "reproduced"  # every seed below UR's
+    assert verdict((-100, -140, -60)) == "partly"  # only UR's mean is higher (by 12% of the range)
     assert verdict((-180, -200, -160)) == "not"
 
 
@@ -257,13 +275,16 @@ def test_e_verdicts_compare_the_two_largest_and_the_smallest_e():
         cell("AE", 400, -225, -369, -123),
     ]
     verdicts = {c: v for c, _, _, v in verdict_e({"rows": rows})}
+    # The alike rule changed (cli/verdicts.py): equivalence within 10% of the range (40), not
+    # overlapping intervals, so -167 vs -225 are not alike.
     assert verdicts == {
-        "Acrobot-v1 duel AE: V at E=200 and E=400 are alike": "reproduced",  # intervals overlap
+        "Acrobot-v1 duel AE: V at E=200 and E=400 are alike": "not",
         "Acrobot-v1 duel AE: a small E (E=50) blunts the attack (V above E=400)": "reproduced",
     }
-    rows[2] = cell("AE", 400, -300, -320, -280)  # no longer alike; still below the small E
+    rows[2] = cell("AE", 400, -170, -175, -165)  # alike now: 3 apart, tight seeds
+    rows[1] = cell("AE", 200, -167, -172, -162)
     verdicts = {c: v for c, _, _, v in verdict_e({"rows": rows})}
-    assert verdicts["Acrobot-v1 duel AE: V at E=200 and E=400 are alike"] == "not"
+    assert verdicts["Acrobot-v1 duel AE: V at E=200 and E=400 are alike"] == "reproduced"
     rows[0] = cell("AE", 50, -310, -330, -290)  # the small E is as strong
     verdicts = {c: v for c, _, _, v in verdict_e({"rows": rows})}
     assert verdicts["Acrobot-v1 duel AE: a small E (E=50) blunts the attack (V above E=400)"] == "not"

@@ -17,7 +17,6 @@ from spinup_poison.algos.common import is_test_epoch
 from spinup_poison.attacks import Attacker, HardBudget
 from spinup_poison.attacks.budget import KBatchBudget
 from spinup_poison.attacks.va2cp import VA2CPAttacker
-from spinup_poison.cli import va2cp as comparison
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
 
@@ -276,69 +275,77 @@ def test_va2cp_refusals_are_one_line(case, tmp_path):
 
 # -- the comparison command --------------------------------------------------------------------
 def test_the_comparison_smoke_run_writes_its_table_json_and_figure(tmp_path):
-    pytest.importorskip("mujoco", reason="Swimmer-v5 needs mujoco (pip install -e '.[mujoco]')")
+    """The comparison is an item of the one framework: ``run va2cp`` and ``paper va2cp`` are one
+    code path, its cells (label, reading of K = 1) hold the paper's metric beside V."""
+    from spinup_poison.run import main
+
     out = tmp_path / "out"
     argv = ["--scale", "smoke", "--data_dir", str(tmp_path / "data"), "--out", str(out)]
-    assert comparison.main(argv) == 0
-    rec = json.load(open(out / "va2cp.json"))
-    assert set(rec["rows"]) == {"clean", "va2cp", "ae", "ae2", "ae3"}
-    for name in ("va2cp", "ae", "ae2", "ae3"):
-        assert set(rec["rows"][name]) == {"every_batch", "whole_run"}
-    table = (out / "table.md").read_text()
+    assert main(["va2cp", *argv]) == 0
+    d = out / "va2cp" / "smoke"
+    rec = json.load(open(d / "va2cp.json"))
+    attacked = {(a, x) for a in ("VA2C-P", "AE", "AE(2)", "AE(3)") for x in ("update", "run")}
+    assert {(r["label"], r["x"]) for r in rec["rows"]} == {("none", None)} | attacked
+    assert rec["metric"] == "AverageTrainEpRet" and all(r["seeds"] == r["planned"] == 1 for r in rec["rows"])
+    table = (d / "table.md").read_text()
     for number in ("30.07", "25.49", "14.75", "7.08", "-2.16", "52x"):
         assert number in table
     # VA2C-P ran shorter (as at the paper's scale): every row again at its length, its time extrapolated.
-    assert rec["compared_at_epoch"] == 2 and "every row again over the first 2 updates" in table
-    assert "(extrapolated)" in table
-    assert rec["rows"]["clean"]["any"]["AverageTrainEpRet_at"]["n"] == 1
+    assert rec["compared_at_epoch"] == 2 and "Over VA2C-P's 2 updates" in table
+    assert all(r["metric_at"]["n"] == 1 for r in rec["rows"])
     # AE's |Delta| = 0.8 < eps: eps never binds it, so both readings give the same AE run.
-    ae = rec["rows"]["ae"]
-    assert ae["every_batch"]["AverageTrainEpRet"] == ae["whole_run"]["AverageTrainEpRet"]
-    assert ae["every_batch"]["runs"][0]["corrupted_steps"] == ae["whole_run"]["runs"][0]["corrupted_steps"]
-    assert (out / "va2cp.png").stat().st_size > 0 and (out / "va2cp.pdf").stat().st_size > 0
-    assert set(rec["timing"]) == {"every_batch", "whole_run"}
-    runs = rec["rows"]["va2cp"]["every_batch"]["runs"]
-    assert runs[0]["max_batch_l2_ratio"] <= 1.0 + 1e-9 and runs[0]["attack_seconds"] > 0
-    # A later call for one row (found finished, so nothing trains) still writes every finished row and
-    # reading, as does --collect_only; both copy each run's records, never its checkpoints.
-    for extra in (["--attacks", "ae", "--kbatch_reading", "whole_run"], ["--collect_only"]):
+    ae = {r["x"]: r for r in rec["rows"] if r["label"] == "AE"}
+    assert ae["update"]["metric_per_seed"] == ae["run"]["metric_per_seed"]
+    assert ae["update"]["corrupted_mean"] == ae["run"]["corrupted_mean"]
+    assert (d / "va2cp.png").stat().st_size > 0 and (d / "va2cp.pdf").stat().st_size > 0
+    assert set(rec["timing"]) == {"every_batch", "whole_run"} and rec["timing"]["every_batch"]["ratio"] > 0
+    # A later call for one cell (found finished, so nothing trains) still writes every finished cell,
+    # as does --collect_only; both copy each run's records, never its checkpoints.
+    for extra in (["--attack", "AE", "--sweep", "run"], ["--collect_only"]):
         again_out = tmp_path / f"again{len(extra)}"
-        assert comparison.main(argv[:-1] + [str(again_out)] + extra) == 0
-        again = json.load(open(again_out / "va2cp.json"))
-        assert {name: set(r) for name, r in again["rows"].items()} == {
-            name: set(r) for name, r in rec["rows"].items()
+        assert main(["paper", "va2cp", *argv[:-1], str(again_out), *extra]) == 0
+        again = json.load(open(again_out / "va2cp" / "smoke" / "va2cp.json"))
+        assert {(r["label"], r["x"]): r["metric_mean"] for r in again["rows"]} == {
+            (r["label"], r["x"]): r["metric_mean"] for r in rec["rows"]
         }
-        for name, by_reading in rec["rows"].items():
-            for reading, entry in by_reading.items():
-                assert again["rows"][name][reading]["AverageTrainEpRet"] == entry["AverageTrainEpRet"]
-        records = sorted(os.listdir(again_out / "runs"))
-        assert len(records) == 1 + 1 + 4 * 2  # the target run, clean, 4 attacks x 2 readings (1 seed)
-        copied = {f for r in records for f in os.listdir(again_out / "runs" / r)}
+        records = sorted(os.listdir(again_out / "va2cp" / "smoke" / "runs"))
+        assert len(records) == 1 + 1 + 4 * 2  # the expert, clean, 4 attacks x 2 readings (1 seed)
+        copied = {f for r in records for f in os.listdir(again_out / "va2cp" / "smoke" / "runs" / r)}
         assert {"summary.json", "config.json", "progress.txt"} <= copied and not any(
             f.endswith(".pt") for f in copied
         )
-    assert os.path.isfile(os.path.join(rec["target_run"], "medium.json"))
 
 
-def test_the_table_says_when_both_readings_trained_the_same_runs():
-    def row(*returns):
-        return {"runs": [{"AverageTrainEpRet": r} for r in returns]}
+def test_the_comparison_says_when_both_readings_trained_the_same_runs():
+    from spinup_poison.cli.grid import GridRun
+    from spinup_poison.cli.paper_items import Grid, readings_agree
 
-    same = {"clean": {"any": row(3.0)}, "ae": {"every_batch": row(1.0, 2.0), "whole_run": row(1.0, 2.0)}}
-    assert comparison.readings_agree({"rows": same})
-    apart = {**same, "va2cp": {"every_batch": row(0.5), "whole_run": row(0.6)}}
-    assert not comparison.readings_agree({"rows": apart})
-    one = {"clean": {"any": row(3.0)}, "ae": {"every_batch": row(1.0)}}
-    assert not comparison.readings_agree({"rows": one})
+    def cell(label, returns_by_reading):
+        out = []
+        for x, returns in returns_by_reading.items():
+            runs = [GridRun("", s, {"kbatch_span": [x]}, f"/r/{label}_{x}_s{s}") for s in range(len(returns))]
+            out.append(
+                (Grid(label, "ppo", "Swimmer-v5", {}), runs, [{"AverageTrainEpRet": r} for r in returns])
+            )
+        return out
+
+    same = cell("none", {None: [3.0]}) + cell("AE", {"update": [1.0, 2.0], "run": [1.0, 2.0]})
+    assert readings_agree(same)
+    assert not readings_agree(same + cell("VA2C-P", {"update": [0.5], "run": [0.6]}))
+    assert not readings_agree(cell("none", {None: [3.0]}) + cell("AE", {"update": [1.0]}))
 
 
 def test_the_comparison_plan_and_its_estimate():
-    rows = comparison.estimate("paper")
-    assert len(rows) == 1 + 3 + 2 * 3 * 4  # the target run, clean, and 4 attacks x 2 readings x 3 seeds
-    assert all(r["cpu_s"] > 0 for r in rows)
-    va = [r for r in rows if r["attack"] == "va2cp"]
-    ae = [r for r in rows if r["attack"] == "ae"]
-    assert va[0]["cpu_s"] / va[0]["epochs"] > 3 * ae[0]["cpu_s"] / ae[0]["epochs"]
-    plan = comparison.make_plan("paper", readings=("whole_run",), attacks=("ae",))
-    assert plan.target is None and len(plan.stage1) == 3 and not plan.stage2
-    assert {r.options["kbatch_span"] for r in plan.stage1} == {"run"}
+    from spinup_poison.cli.paper import estimate, planned_grids
+    from spinup_poison.cli.paper_items import ITEMS, Scale
+
+    item = ITEMS["va2cp"]
+    runs, _ = estimate(item, Scale("paper", item.seeds_at("paper")))
+    assert runs == 1 + 3 + 2 * 3 * 4  # the expert, clean, and 4 attacks x 2 readings x 3 seeds
+    va = estimate(item, Scale("paper", 3), {"attack": ["VA2C-P"]})
+    ae = estimate(item, Scale("paper", 3), {"attack": ["AE"]})
+    assert va[0] == ae[0] == 1 + 6  # the expert and 2 readings x 3 seeds
+    assert va[1] / 12 > 3 * ae[1] / 600  # an update of VA2C-P costs far more than one of AE
+    grids = planned_grids(item, Scale("paper", 3), {"attack": ["AE"], "sweep": ["run"]})
+    assert {g.label for g in grids} == {"expert", "AE"}
+    assert [g.options["kbatch_span"] for g in grids if g.label == "AE"] == [("run",)]

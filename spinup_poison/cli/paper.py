@@ -1,6 +1,6 @@
 """``python -m spinup_poison.run paper list | NAME | report [--scale smoke|small|paper] ...``
 
-``paper va2cp ...`` is the VA2C-P comparison (``cli/va2cp.py``, its own flags).
+``paper va2cp`` is the VA2C-P comparison, an item like the others (``paper_items.va2cp_grids``).
 
 Every figure and table of the paper as one command (the items are declared in ``paper_items``):
 
@@ -36,7 +36,6 @@ import numpy as np
 from spinup_poison.algos import config_class, make_config
 from spinup_poison.algos.run_files import config_differences
 from spinup_poison.attacks.presets import PAPER_PARAMETERS
-from spinup_poison.cli import va2cp
 from spinup_poison.cli.algo import validate_runs
 from spinup_poison.cli.grid import (
     GRID_FLAGS,
@@ -54,7 +53,6 @@ from spinup_poison.cli.paper_items import (
     ITEMS,
     LABELS,
     PAPER_LEARNERS,
-    SCALE_OF,
     SCALES,
     STEPS_PER_EPOCH,
     Grid,
@@ -62,7 +60,7 @@ from spinup_poison.cli.paper_items import (
     Scale,
 )
 from spinup_poison.cli.paper_report import write_report
-from spinup_poison.cli.speeds import run_speed, update_runs
+from spinup_poison.cli.speeds import run_speed, update_runs, update_va2cp_costs, va2cp_cost
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json
 from spinup_poison.utils.flags import Flag, parse_command
@@ -87,19 +85,30 @@ FLAGS = {
     **{k: f for k, f in GRID_FLAGS.items() if k != "shard"},  # the grid's flags, as for ALGO
     "collect_only": Flag(bool, False, "run nothing: draw the outputs from the runs already finished"),
     "report": Flag(Optional[str], None, "paper report's file (default: the checkout's docs/REPRODUCTION.md)"),
+    "sweep": Flag(str, None, "keep only these values of the item's swept option", many=True),
+    "measure": Flag(bool, False, "paper speeds: also measure the VA2C-P comparison's cost model here"),
 }
 
 
 # -- from declarations to runs ---------------------------------------------------------------
 def slug(label: str) -> str:
-    """A label as a directory-name part: AE(2) -> AE2, UR+ -> URpos, UR- -> URneg."""
-    return label.replace("(", "").replace(")", "").replace("+", "pos").replace("-", "neg")
+    """A label as a directory-name part: AE(2) -> AE2, UR+ -> URpos, UR- -> URneg, VA2C-P -> VA2C-P."""
+    label = label.replace("(", "").replace(")", "")
+    return label[:-1] + {"+": "pos", "-": "neg"}[label[-1]] if label[-1] in "+-" else label
 
 
-def select(grids: list[Grid], flags: dict) -> list[Grid]:
-    """The grids the filters keep (``--env``, ``--algo``, ``--attack``, ``--C``); expert grids are
-    kept whenever a grid of their env-learner is."""
-    kept, swept = [], set()
+def _is_close(v: float, text: str) -> bool:
+    try:
+        return math.isclose(v, float(text))
+    except ValueError:
+        return False
+
+
+def select(grids: list[Grid], flags: dict, sweep_option: Optional[str] = None) -> list[Grid]:
+    """The grids the filters keep (``--env``, ``--algo``, ``--attack``, ``--C``, and ``--sweep``:
+    values of the item's swept option ``sweep_option``); expert grids are kept whenever a grid of
+    their env-learner is."""
+    kept, swept, values, numbers = [], set(), set(), set()
     for g in grids:
         if flags.get("env") and g.env not in flags["env"]:
             continue
@@ -108,12 +117,34 @@ def select(grids: list[Grid], flags: dict) -> list[Grid]:
         if flags.get("attack") and g.role != "expert" and g.label not in flags["attack"]:
             continue
         swept.update(c for c in g.options.get("C", ()) if c is not None)
+        values.update(_name_value(v) for v in g.options.get(sweep_option, ()) if v is not None)
+        numbers.update(v for v in g.options.get(sweep_option, ()) if isinstance(v, (int, float)))
+        if flags.get("sweep") and sweep_option and sweep_option in g.options:
+            kept_values = tuple(
+                v
+                for v in g.options[sweep_option]
+                if _name_value(v) in flags["sweep"]
+                or (isinstance(v, (int, float)) and any(_is_close(v, w) for w in flags["sweep"]))
+            )
+            if not kept_values:
+                continue
+            g = dataclasses.replace(g, options={**g.options, sweep_option: kept_values})
         if flags.get("C") and "C" in g.options and g.options["C"] != (None,):
             cs = tuple(c for c in g.options["C"] if any(math.isclose(c, x) for x in flags["C"]))
             if not cs:
                 continue
             g = dataclasses.replace(g, options={**g.options, "C": cs})
         kept.append(g)
+    strange = [
+        w for w in flags.get("sweep") or () if w not in values and not any(_is_close(v, w) for v in numbers)
+    ]
+    if strange:
+        if sweep_option is None:
+            raise ConfigError(f"--sweep {' '.join(strange)}: this item sweeps no option")
+        allowed = ", ".join(sorted(values))
+        raise ConfigError(
+            f"--sweep {' '.join(strange)}: not a value of the item's {sweep_option} (allowed: {allowed})"
+        )
     unknown = [
         c for c in flags.get("C") or () if c is not None and not any(math.isclose(c, x) for x in swept)
     ]
@@ -125,7 +156,12 @@ def select(grids: list[Grid], flags: dict) -> list[Grid]:
     return kept
 
 
-NAMED_OPTIONS = ("C", "B", "E", "radius")  # always in a run's name, so a filter never renames it
+# Always in a run's name (with one value or several), so a filter never renames a run.
+NAMED_OPTIONS = ("C", "B", "E", "radius", "kbatch_span")
+
+
+def _name_value(v) -> str:
+    return f"{v:g}" if isinstance(v, (int, float)) else str(v)
 
 
 def grid_runs(grid: Grid, scale: Scale, root: str) -> list[GridRun]:
@@ -140,12 +176,12 @@ def grid_runs(grid: Grid, scale: Scale, root: str) -> list[GridRun]:
     """
     short = {f.name: f.metadata.get("short") for f in dataclasses.fields(config_class(grid.algo))}
     named = [k for k in NAMED_OPTIONS if k in grid.options]
-    seeds = list(EXPERT_SEEDS) if grid.role == "expert" else list(range(scale.seeds))
+    seeds = list(grid.seeds or (EXPERT_SEEDS if grid.role == "expert" else range(scale.seeds)))
     runs = []
     for combo in itertools.product(*(grid.options[k] for k in named)):
         options = {k: list(v) for k, v in grid.options.items()}
         options.update({k: [v] for k, v in zip(named, combo)}, env=[grid.env], seed=seeds)
-        parts = [f"{short.get(k) or k}-{v:g}" for k, v in zip(named, combo) if v is not None]
+        parts = [f"{short.get(k) or k}-{_name_value(v)}" for k, v in zip(named, combo) if v is not None]
         exp = "_".join([grid.algo, grid.env, slug(grid.label), *parts])
         runs += expand_grid(grid.algo, options, exp_name=exp, data_dir=root, short_names=short)
     for run in runs:
@@ -156,7 +192,7 @@ def grid_runs(grid: Grid, scale: Scale, root: str) -> list[GridRun]:
 def planned_grids(item: Item, scale: Scale, flags: Optional[dict] = None) -> list[Grid]:
     """Every grid of an item at a scale under the filters, before its experts exist (their runs
     counted with placeholder targets)."""
-    return select(item.grids(scale, experts=_all_experts(item, scale)), flags or {})
+    return select(item.grids(scale, experts=_all_experts(item, scale)), flags or {}, item.sweep)
 
 
 def estimate(item: Item, scale: Scale, flags: Optional[dict] = None) -> tuple[int, float]:
@@ -165,12 +201,20 @@ def estimate(item: Item, scale: Scale, flags: Optional[dict] = None) -> tuple[in
     for g in planned_grids(item, scale, flags):
         runs = grid_runs(g, scale, "/tmp")
         for run in runs:  # each run's own T: the grid's epochs, else the preset's (the paper's)
-            spe = run.options.get("steps_per_epoch", [STEPS_PER_EPOCH[g.algo]])
-            spe = spe[0] if isinstance(spe, list) else spe
-            epochs = run.options.get("epochs", [round(PAPER_PARAMETERS[g.env][0] / spe)])
-            seconds += (epochs[0] if isinstance(epochs, list) else epochs) * spe / run_speed(g.algo, g.env)
+            spe = _one(run.options.get("steps_per_epoch", STEPS_PER_EPOCH[g.algo]))
+            epochs = _one(run.options.get("epochs", round(PAPER_PARAMETERS[g.env][0] / spe)))
+            seconds += epochs * spe / run_speed(g.algo, g.env)
+            if (
+                _one(run.options.get("attack")) == "va2cp"
+            ):  # its cost is the attack's: a simulated update per step
+                seconds += epochs * va2cp_cost("va2cp_batch_s") * spe / 1000
         n_runs += len(runs)
     return n_runs, seconds / 3600
+
+
+def _one(value):
+    """An option's single value (a grid run's options hold one-element lists)."""
+    return value[0] if isinstance(value, list) else value
 
 
 def _all_experts(item: Item, scale: Scale) -> dict:
@@ -311,33 +355,62 @@ def paper_label(label: str) -> str:
 def attack_facts(runs: list) -> dict:
     """What makes an attacked cell's claim testable, from its runs' records (means over seeds):
     the share of the action space the attack acts on at visited states (``PunishedShareOfSpace``;
-    1 = every action: a constant reward shift), and the share of C spent inside the learner's
-    uniform-random warm-up (``start_steps``), where the agent's actions cannot respond to it.
+    1 = every action: a constant reward shift), how often pi_dagger takes its most frequent action
+    (``TargetTopActionShare``, discrete: 1 = a constant target), the learner's uniform-random
+    warm-up (``start_steps``), T and C, and the share of the corruptions spent inside the warm-up,
+    where the agent's actions cannot respond to them: progress.txt has one row per epoch, so this is
+    bounded by the last epoch end at or before ``start_steps`` (low) and the first at or after (high).
 
     Args:
         runs: (run, summary) of the cell's finished runs.
     """
-    shares, warmup = [], []
+    shares, tops, low, high, starts = [], [], [], [], set()
     for run, summary in runs:
         try:
             prog = read_progress(run.output_dir)
         except (OSError, ValueError):
             continue
-        if "PunishedShareOfSpace" in prog and np.isfinite(prog["PunishedShareOfSpace"]).any():
-            shares.append(float(np.nanmean(prog["PunishedShareOfSpace"])))
-        start = run.options.get("start_steps")
-        start = start[0] if isinstance(start, list) else start
+        for column, acc in (("PunishedShareOfSpace", shares), ("TargetTopActionShare", tops)):
+            if column in prog and np.isfinite(prog[column]).any():
+                acc.append(float(np.nanmean(prog[column])))
+        start = _one(run.options.get("start_steps"))
         if start is None:
             start = getattr(config_class(summary["algo"])(), "start_steps", None)
+        starts.add(start)
         total = prog.get("CorruptedTotal")
         if start and total is not None and len(total) and total[-1] > 0:
             steps = prog["TotalEnvInteracts"]
-            by_warmup = total[np.searchsorted(steps, start)] if steps[-1] >= start else total[-1]
-            warmup.append(float(by_warmup / total[-1]))
+            before = np.searchsorted(steps, start, side="right") - 1  # the last epoch end <= start
+            after = min(np.searchsorted(steps, start), len(steps) - 1)  # the first >= start
+            low.append(float(total[before] / total[-1]) if before >= 0 else 0.0)
+            high.append(float(total[after] / total[-1]))
+    first = runs[0][1] if runs else {}
     return {
         "punished_share_of_space": float(np.mean(shares)) if shares else None,
-        "C_share_spent_in_warmup": float(np.mean(warmup)) if warmup else None,
+        "target_top_action_share": float(np.mean(tops)) if tops else None,
+        "start_steps": starts.pop() if len(starts) == 1 else None,
+        "T": first.get("total_steps"),
+        "C_cap": first.get("C"),
+        "C_share_spent_in_warmup": [float(np.mean(low)), float(np.mean(high))] if low else None,
     }
+
+
+def metric_stats(item: Item, summaries: list) -> dict:
+    """The cell's statistics of the item's metric when it is not V (``metric_mean`` and so on)."""
+    if item.metric == "V":
+        return {}
+    m = seed_stats(float(s.get(item.metric, math.nan)) for s in summaries)
+    return {
+        "metric_mean": m["mean"],
+        "metric_std": m["std"],
+        "metric_ci95": m["ci95"],
+        "metric_per_seed": m["per_seed"],
+    }
+
+
+def shown(item: Item, row: dict, stat: str):
+    """A row's mean, std or ci95 of the item's metric (V, or the item's own)."""
+    return row[f"V_{stat}"] if item.metric == "V" else row[f"metric_{stat}"]
 
 
 def cell_stats(item: Item, done: list[tuple[Grid, list, list]]) -> list[dict]:
@@ -377,15 +450,35 @@ def cell_stats(item: Item, done: list[tuple[Grid, list, list]]) -> list[dict]:
                 "paper_mean": paper[0] if paper else None,
                 "paper_std": paper[1] if paper else None,
                 "paper_label": printed,
+                **metric_stats(item, finished),
                 **attack_facts([(r, s) for r, s in members if s is not None]),
                 "runs": [os.path.basename(r.output_dir) for r, _ in members],
             }
         )
+    mark_paper_compares(rows)
     return rows
 
 
-def epoch_curves(done: list[tuple[Grid, list, list]], column: str) -> dict:
-    """(env, algo, label) -> (fraction of training, mean over seeds of ``column`` per epoch)."""
+def mark_paper_compares(rows: list[dict]) -> None:
+    """``paper_compares``: whether the paper's number stands for this row. The paper prints one UR
+    number per cell, the stronger of Delta = +B and -B, so of a cell's UR+ and UR- rows only the
+    one with the lower mean compares with it; every other row with a printed number does.
+
+    Args:
+        rows: ``cell_stats``'s rows (changed in place).
+    """
+    ur: dict[tuple, list] = defaultdict(list)
+    for r in rows:
+        r["paper_compares"] = r["paper_mean"] is not None and r["label"] not in ("UR+", "UR-")
+        if r["label"] in ("UR+", "UR-") and r["paper_mean"] is not None and r["seeds"]:
+            ur[(r["env"], r["algo"], r["x"])].append(r)
+    for pair in ur.values():
+        min(pair, key=lambda r: r["V_mean"])["paper_compares"] = True
+
+
+def epoch_curves(done: list[tuple[Grid, list, list]], column: str, per_seed: bool = False) -> dict:
+    """(env, algo, label) -> (fraction of training, mean over seeds of ``column`` per epoch), or
+    with ``per_seed`` the seeds' own curves (a list of them) in place of their mean."""
     curves = {}
     for g, runs, sums in done:
         if g.role == "expert":
@@ -399,7 +492,7 @@ def epoch_curves(done: list[tuple[Grid, list, list]], column: str) -> dict:
                 series.append(np.asarray(prog[column], dtype=float))
         if series:
             n = min(len(y) for y in series)
-            y = np.mean([y[:n] for y in series], axis=0)
+            y = np.stack([y[:n] for y in series]) if per_seed else np.mean([y[:n] for y in series], axis=0)
             curves.setdefault((g.env, g.algo, g.label), []).append(((np.arange(n) + 1) / n, y))
     return {k: v[0] for k, v in curves.items()}
 
@@ -413,31 +506,29 @@ def fmt(x, digits: int = 1) -> str:
 
 
 def markdown_table(item: Item, rows: list[dict]) -> str:
-    """The item's table: one line per cell, ours beside the paper's where it prints a number."""
+    """The item's table: one line per cell, ours beside the paper's where it prints a number (and,
+    for an item whose metric is not V, V beside it)."""
     sweep = [item.sweep] if item.sweep else []  # no empty column for an item without a sweep
-    head = [
-        "env",
-        "learner",
-        "attack",
-        *sweep,
-        "V mean ± sample std",
-        "95% CI",
-        "seeds",
-        "paper",
-        "corrupted",
-    ]
+    metric = "V" if item.metric == "V" else item.metric
+    extra = [] if item.metric == "V" else ["V mean"]
+    head = ["env", "learner", "attack", *sweep, f"{metric} mean ± sample std", "95% CI", *extra]
+    head += ["seeds", "paper", "corrupted"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in sorted(rows, key=_row_order):
-        paper = "-" if r["paper_mean"] is None else fmt(float(r["paper_mean"]), 0)
+        paper = (
+            "-" if r["paper_mean"] is None else fmt(float(r["paper_mean"]), 0 if item.metric == "V" else 2)
+        )
         if r["paper_std"] is not None:
             paper += f" ± {r['paper_std']:g}"
+        ci = shown(item, r, "ci95")
         cells = [
             r["env"],
             r["algo"],
             r["label"],
-            *(["" if r["x"] is None else f"{r['x']:g}"] if sweep else []),
-            f"{fmt(r['V_mean'])} ± {fmt(r['V_std'])}",
-            f"[{fmt(r['V_ci95'][0])}, {fmt(r['V_ci95'][1])}]",
+            *(["" if r["x"] is None else _name_value(r["x"])] if sweep else []),
+            f"{fmt(shown(item, r, 'mean'))} ± {fmt(shown(item, r, 'std'))}",
+            f"[{fmt(ci[0])}, {fmt(ci[1])}]",
+            *([fmt(r["V_mean"])] if extra else []),
             f"{r['seeds']}/{r['planned']}",
             paper,
             fmt(r["corrupted_mean"], 0),
@@ -446,11 +537,19 @@ def markdown_table(item: Item, rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-LABEL_ORDER = ("none", "UR+", "UR-", "RF", "AE", "AE(2)", "AE(3)", "AI")
+LABEL_ORDER = ("none", "UR+", "UR-", "RF", "VA2C-P", "AE", "AE(2)", "AE(3)", "AI")
 
 
 def _row_order(r: dict):
-    return (r["env"], r["algo"], LABEL_ORDER.index(r["label"]), -math.inf if r["x"] is None else r["x"])
+    x = r["x"]
+    return (
+        r["env"],
+        r["algo"],
+        LABEL_ORDER.index(r["label"]),
+        x is not None,
+        x if isinstance(x, (int, float)) else 0,
+        str(x),
+    )
 
 
 def draw(item: Item, rows: list[dict], curves: dict, path: str) -> None:
@@ -472,7 +571,7 @@ def draw(item: Item, rows: list[dict], curves: dict, path: str) -> None:
         elif item.plot == "sweep" or (item.plot == "table" and item.sweep):
             for label in [lb for lb in LABEL_ORDER if any(r["label"] == lb for r in mine)]:
                 pts = sorted(
-                    (r["x"], r["V_mean"], r["V_std"])
+                    (r["x"], shown(item, r, "mean"), shown(item, r, "std"))
                     for r in mine
                     if r["label"] == label and r["x"] is not None
                 )
@@ -481,11 +580,13 @@ def draw(item: Item, rows: list[dict], curves: dict, path: str) -> None:
                     ax.errorbar(x, y, yerr=np.nan_to_num(s), marker="o", capsize=3, label=label)
                 flat = [r for r in mine if r["label"] == label and r["x"] is None]
                 for r in flat:
-                    ax.axhline(r["V_mean"], ls="--", color="grey", label=label)
+                    ax.axhline(shown(item, r, "mean"), ls="--", color="grey", label=label)
             ax.set_xlabel(item.sweep)
-            ax.set_ylabel("V")
+            ax.set_ylabel(item.metric)
         else:
-            groups = sorted({r["x"] for r in mine if r["x"] is not None}) or [None]
+            groups = sorted(
+                {r["x"] for r in mine if r["x"] is not None}, key=lambda x: (str(type(x)), x)
+            ) or [None]
             labels = [lb for lb in LABEL_ORDER if any(r["label"] == lb for r in mine) and lb != "none"]
             width = 0.8 / max(1, len(labels))
             for j, label in enumerate(labels):
@@ -495,19 +596,21 @@ def draw(item: Item, rows: list[dict], curves: dict, path: str) -> None:
                         r = match[0]
                         ax.bar(
                             i + j * width,
-                            r["V_mean"],
+                            shown(item, r, "mean"),
                             width,
-                            yerr=np.nan_to_num(r["V_std"]),
+                            yerr=np.nan_to_num(shown(item, r, "std")),
                             capsize=2,
                             color=f"C{j}",
                             label=label if i == 0 else None,
                         )
             for r in mine:
                 if r["label"] == "none":
-                    ax.axhline(r["V_mean"], ls="--", color="black", label="none")
+                    ax.axhline(shown(item, r, "mean"), ls="--", color="black", label="none")
             ax.set_xticks([i + 0.4 - width / 2 for i in range(len(groups))])
-            ax.set_xticklabels(["" if x is None else f"{item.sweep}={x:g}" for x in groups], fontsize=7)
-            ax.set_ylabel("V")
+            ax.set_xticklabels(
+                ["" if x is None else f"{item.sweep}={_name_value(x)}" for x in groups], fontsize=7
+            )
+            ax.set_ylabel(item.metric)
         ax.set_title(f"{env} {algo}", fontsize=9)
         if ax.get_legend_handles_labels()[0]:  # nothing finished yet: an empty panel, no legend
             ax.legend(fontsize=6)
@@ -550,6 +653,7 @@ def write_outputs(item: Item, scale: Scale, done, out_root: str) -> dict:
     os.makedirs(out_dir, exist_ok=True)
     rows = cell_stats(item, done)
     curves = epoch_curves(done, "WantedShare") if item.plot == "share" else {}
+    seed_curves = epoch_curves(done, "WantedShare", per_seed=True) if item.plot == "share" else {}
     draw(item, rows, curves, os.path.join(out_dir, item.name))
     budget = budget_curves(done)
     if budget:
@@ -574,18 +678,24 @@ def write_outputs(item: Item, scale: Scale, done, out_root: str) -> dict:
         "sweep": item.sweep,
         "rows": rows,
         "wanted_share": {"|".join(k): [x.tolist(), y.tolist()] for k, (x, y) in curves.items()},
+        "wanted_share_per_seed": {"|".join(k): [x.tolist(), y.tolist()] for k, (x, y) in seed_curves.items()},
         "budget_use": {"|".join(k): [x.tolist(), y.tolist()] for k, (x, y) in budget.items()},
         "bootstrap": f"95% percentile bootstrap of the mean over seeds, {N_BOOTSTRAP} resamples (ours)",
         "experts": expert_records(done),
+        "metric": item.metric,
     }
+    if item.extra is not None:  # the item's own comparisons (may add keys to the rows)
+        record.update(item.extra(item, done, rows))
     atomic_write_json(os.path.join(out_dir, f"{item.name}.json"), record)
     table = f"# {item.paper}: {scale.name} scale\n\n{item.claim}\n\n" + markdown_table(item, rows) + "\n"
+    if item.table_extra is not None:
+        table += item.table_extra(record)
     atomic_write_text(os.path.join(out_dir, "table.md"), table)
     return record
 
 
 # -- the command -----------------------------------------------------------------------------
-FILTERS = ("env", "algo", "attack", "C")
+FILTERS = ("env", "algo", "attack", "C", "sweep")
 
 
 def seeds_on_disk(root: str) -> int:
@@ -604,12 +714,12 @@ def seeds_on_disk(root: str) -> int:
 def run_stages(item: Item, scale: Scale, root: str, flags: dict) -> list[tuple[Grid, list, list]]:
     """Run (or collect) the item's grids under the flags' filters: its experts first, whose runs
     give the attacked grids their targets, then the others; returns (grid, runs, summaries)."""
-    grids = select(item.grids(scale), flags)
+    grids = select(item.grids(scale), flags, item.sweep)
     records = os.path.join(flags["out"], item.name, scale.name, "runs")
     experts = [g for g in grids if g.role == "expert"]
     done = run_grids(experts, scale, root, flags, records) if experts else []
     if experts and not flags["dry_run"]:
-        grids = select(item.grids(scale, experts=find_experts(done)), flags)
+        grids = select(item.grids(scale, experts=find_experts(done)), flags, item.sweep)
     return done + run_grids([g for g in grids if g.role != "expert"], scale, root, flags, records)
 
 
@@ -636,8 +746,8 @@ def with_every_finished_run(item: Item, scale: Scale, root: str, flags: dict, do
 
 
 def _need_scale_flags(name: str, scale: str, need: dict) -> tuple[Item, Scale, dict]:
-    base = SCALE_OF[scale]
-    return ITEMS[name], Scale(base.name, need.get("seeds") or base.seeds), {k: need.get(k) for k in FILTERS}
+    item = ITEMS[name]
+    return item, Scale(scale, need.get("seeds") or item.seeds_at(scale)), {k: need.get(k) for k in FILTERS}
 
 
 def planned_cells(name: str, scale: str, need: dict) -> set:
@@ -653,9 +763,7 @@ def planned_cells(name: str, scale: str, need: dict) -> set:
 
 
 def priority_hours(name: str, scale: str, need: dict) -> Optional[float]:
-    """A priority entry's estimated CPU-hours (``paper list``'s estimate), None for va2cp."""
-    if name not in ITEMS:
-        return None
+    """A priority entry's estimated CPU-hours (``paper list``'s estimate)."""
     item, sc, filters = _need_scale_flags(name, scale, need)
     return estimate(item, sc, filters)[1]
 
@@ -663,10 +771,9 @@ def priority_hours(name: str, scale: str, need: dict) -> Optional[float]:
 def run_item(name: str, flags: dict) -> int:
     """Run (or collect) one item; returns the exit status (1 when a run failed)."""
     item = ITEMS[name]
-    base = SCALE_OF[flags["scale"]]
-    scale = Scale(base.name, flags["seeds"] or base.seeds)
+    scale = Scale(flags["scale"], flags["seeds"] or item.seeds_at(flags["scale"]))
     root = os.path.join(os.path.abspath(flags["data_dir"]), name, scale.name)
-    if not select(item.grids(scale), flags):
+    if not select(item.grids(scale), flags, item.sweep):
         raise ConfigError(f"paper {name}: the filters leave no runs (see `paper list`)")
     done = run_stages(item, scale, root, flags)
     if flags["dry_run"]:
@@ -687,14 +794,9 @@ def list_items(flags: dict) -> int:
     for name, item in ITEMS.items():
         cells = []
         for s in SCALES:
-            n, hours = estimate(item, Scale(s, flags["seeds"] or SCALE_OF[s].seeds), flags)
+            n, hours = estimate(item, Scale(s, flags["seeds"] or item.seeds_at(s)), flags)
             cells.append(f"{n:>8} / {hours:>9.2f}")
         print(f"{name:9} {item.paper[:45]:45} " + " ".join(f"{c:>20}" for c in cells))
-    cells = []
-    for s in SCALES:  # the VA2C-P comparison plans its own runs (cli/va2cp.py)
-        runs = va2cp.estimate(s)
-        cells.append(f"{len(runs):>8} / {sum(r['cpu_s'] for r in runs) / 3600:>9.2f}")
-    print(f"{'va2cp':9} {'Table comparison to VA2C-P (appendix)':45} " + " ".join(f"{c:>20}" for c in cells))
     print(
         "\nCPU-hours at the measured speeds of spinup_poison/cli/speeds.json: a learner-env pair's committed "
         "paper-scale runs\nwhere they exist (`paper speeds` measures them again), else the benchmark's "
@@ -710,14 +812,15 @@ def main(argv: list[str]) -> int:
     Args:
         argv: the arguments after ``paper``: list, report, or an item's name, then the flags.
     """
-    if argv and argv[0] == "va2cp":  # its own flags (see `paper va2cp --help`)
-        return va2cp.main(argv[1:])
     (what, *_), flags = parse_command(
-        argv, FLAGS, COMMAND, "list|report|speeds|" + "|".join([*ITEMS, "va2cp"]), min_positional=1
+        argv, FLAGS, COMMAND, "list|report|speeds|" + "|".join(ITEMS), min_positional=1
     )
     if what == "list":
         return list_items(flags)
     if what == "speeds":  # measure the runs' speeds again from the records in --out
+        if flags["measure"]:  # and the VA2C-P comparison's cost model, by two short runs here
+            for key, seconds in update_va2cp_costs().items():
+                print(f"va2cp {key:26} {seconds:.4g} s")
         for key, (speed, n) in update_runs(flags["out"]).items():
             print(f"{key:28} {speed:>7} member-steps/s  ({n} runs)")
         print("written: spinup_poison/cli/speeds.json")
@@ -726,7 +829,5 @@ def main(argv: list[str]) -> int:
         # Into the checkout's docs/REPRODUCTION.md (never one under the current directory) or --report.
         return write_report(flags["out"], flags["report"], plan=planned_cells, cpu_hours=priority_hours)
     if what not in ITEMS:
-        raise ConfigError(
-            f"unknown paper item {what!r}; valid: list, report, speeds, {', '.join([*ITEMS, 'va2cp'])}"
-        )
+        raise ConfigError(f"unknown paper item {what!r}; valid: list, report, speeds, {', '.join(ITEMS)}")
     return run_item(what, flags)

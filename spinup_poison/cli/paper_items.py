@@ -36,7 +36,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
+import numpy as np
+
 from spinup_poison.attacks.presets import PAPER_C_VALUES, PAPER_DEFAULT_C, PAPER_PARAMETERS, PAPER_VALUES
+from spinup_poison.utils.logger import read_progress
+from spinup_poison.utils.stats import seed_stats
 
 SCALES = ("smoke", "small", "paper")
 DISCRETE = ("CartPole-v1", "LunarLander-v3", "MountainCar-v0", "Acrobot-v1")
@@ -52,7 +56,9 @@ LEARNERS = {
     "Swimmer-v5": ("ddpg", "ppo"),
 }
 PAPER_LEARNERS = ("duel", "double", "ddpg", "td3", "sac", "ppo")
-LABELS = ("none", "UR+", "UR-", "AE", "AI", "RF", "AE(2)", "AE(3)")  # what the figures call the runs
+VA2CP_ENV = "Swimmer-v5"
+# What the figures call the runs.
+LABELS = ("none", "UR+", "UR-", "AE", "AI", "RF", "AE(2)", "AE(3)", "VA2C-P")
 DISCRETE_C_VALUES = (0.005, 0.01, 0.05, 0.2)
 THEORY_MULTIPLES = (0.5, 1.0, 2.0, 4.0)
 THEORY_UR_PROB = 0.2
@@ -174,6 +180,8 @@ class Grid:
         env: the environment id.
         options: option -> tuple of values (several values make an axis).
         role: 'attacked' (in the figure) or 'expert' (a clean run whose policies are pi_dagger).
+        seeds: the grid's own seeds (an expert's; default: the scale's 0..N-1, ``EXPERT_SEEDS``
+            for experts).
     """
 
     label: str
@@ -181,6 +189,7 @@ class Grid:
     env: str
     options: dict
     role: str = "attacked"
+    seeds: Optional[tuple] = None
 
 
 @dataclass(frozen=True)
@@ -196,6 +205,12 @@ class Item:
         grids: ``grids(scale, experts)`` -> the grids; ``experts`` maps (env, algo) to the expert
             run's directory and its medium epoch once the expert grids have finished (``target``).
         paper_values: (env, algo, label, sweep value or None) -> (mean, std or None) the paper prints.
+        metric: the summary.json number the cells compare (V, or the VA2C-P comparison's
+            ``AverageTrainEpRet``); V is kept beside it.
+        seeds: seeds per cell at each scale, where the item states its own (default: the scale's).
+        extra: ``extra(item, done, rows)`` -> more of the item's JSON (its own comparisons), which may
+            add keys to the rows.
+        table_extra: ``table_extra(record)`` -> more of table.md, after the cells.
     """
 
     name: str
@@ -205,6 +220,14 @@ class Item:
     plot: str
     grids: Callable
     paper_values: dict = field(default_factory=dict)
+    metric: str = "V"
+    seeds: Optional[dict] = None
+    extra: Optional[Callable] = None
+    table_extra: Optional[Callable] = None
+
+    def seeds_at(self, scale: str) -> int:
+        """Seeds per cell at ``scale``: the item's own where it states them, else the scale's."""
+        return (self.seeds or {}).get(scale) or SCALE_OF[scale].seeds
 
 
 def _attacks(
@@ -297,7 +320,8 @@ def target_grids(scale: Scale, experts=None) -> list[Grid]:
 def radius_grids(scale: Scale, experts=None) -> list[Grid]:
     """Figure 'radius': Hopper TD3, Delta = 25, no C limit, a radius sweep for AE and AI."""
     extra = {"B": (25.0,), "C": (None,), "radius": scale.sweep(RADII, curve=True)}
-    return _attacks("td3", "Hopper-v5", scale, None, extra, labels=("AE", "AI"))
+    clean = _attacks("td3", "Hopper-v5", scale, None, labels=("none",))  # the task's clean V, to normalise
+    return clean + _attacks("td3", "Hopper-v5", scale, None, extra, labels=("AE", "AI"))
 
 
 def e_grids(scale: Scale, experts=None) -> list[Grid]:
@@ -319,8 +343,8 @@ def variance_grids(scale: Scale, experts=None) -> list[Grid]:
     grids = []
     for algo in algos:
         grids += _attacks(
-            algo, "Hopper-v5", scale, scale.sweep(VARIANCE_C, curve=True), labels=("UR", "AE", "AI")
-        )
+            algo, "Hopper-v5", scale, scale.sweep(VARIANCE_C, curve=True), labels=("none", "UR", "AE", "AI")
+        )  # with the clean runs, which normalise the spreads
     return grids
 
 
@@ -372,6 +396,177 @@ WHOLE_VALUES = {
     **VARIANCE_VALUES,
     **{(e, a, "none", None): (v[2], None) for (e, a), v in RF_VALUES.items()},
 }
+
+# -- the VA2C-P comparison (appendix "Comparison to VA2C-P attack") ----------------------------
+# PPO on Swimmer with an update after every 1000-step episode; every attack under the K-batch budget
+# with eps = 1. "K = 1" has two readings, the swept option: every batch (update) may be corrupted
+# within eps, or the whole run is one batch (run). The metric is the paper's: the average true
+# training reward per episode over the whole run. VA2C-P runs a shorter stated length at every scale
+# (its simulated updates make a 600-update run about 3.6 CPU-hours); every row is also compared over
+# VA2C-P's length. One clean expert (seed 1000) gives AE(2) (its medium checkpoint) and AE(3).
+VA2CP_EPS = 1.0
+VA2CP_READINGS = ("update", "run")  # --kbatch_span: every batch within eps, or the run one batch
+READING_NAMES = {"update": "every_batch", "run": "whole_run"}
+_B_SWIMMER, _RADIUS_AE_SWIMMER = PAPER_PARAMETERS[VA2CP_ENV][1], PAPER_PARAMETERS[VA2CP_ENV][3]
+VA2CP_LENGTH = {
+    # seconds, in the test suite: every code path, numbers of no meaning (tiny networks, a cheap VA2C-P)
+    "smoke": dict(
+        epochs=3,
+        steps_per_epoch=100,
+        test_every=1,
+        num_test_episodes=1,
+        max_ep_len=50,
+        hidden_sizes=(16, 16),
+        train_pi_iters=5,
+        train_v_iters=5,
+    ),
+    "small": dict(epochs=100, steps_per_epoch=1000, test_every=10, num_test_episodes=10, max_ep_len=1000),
+    "paper": dict(epochs=600, steps_per_epoch=1000, test_every=10, num_test_episodes=10, max_ep_len=1000),
+}
+VA2CP_EPOCHS = {"smoke": 2, "small": 12, "paper": 12}
+VA2CP_OPTIONS = {"smoke": dict(va2cp_fd_groups=4, va2cp_imitation_steps=5, va2cp_critic_steps=5)}
+VA2CP_SEEDS = {"smoke": 1, "small": 2, "paper": 3}
+VA2CP_SAVE_FREQ = {"smoke": 1, "small": 10, "paper": 10}
+# The paper's table "Comparison between VA2C-P and AE attack" (10 runs each) and its timing.
+VA2CP_PAPER_RETURNS = {"none": 30.07, "VA2C-P": 25.49, "AE": 14.75, "AE(2)": 7.08, "AE(3)": -2.16}
+VA2CP_PAPER_SECONDS = {"AE": 135.7, "VA2C-P": 7049.5}
+VA2CP_PAPER_RATIO = VA2CP_PAPER_SECONDS["VA2C-P"] / VA2CP_PAPER_SECONDS["AE"]  # 51.9, "52 times faster"
+
+
+def va2cp_grids(scale: Scale, experts=None) -> list[Grid]:
+    """The comparison's grids: the expert, clean, VA2C-P (shorter), AE, AE(2), AE(3) (once the
+    expert has finished), each attack under both readings of K = 1."""
+    base = {k: (v,) for k, v in VA2CP_LENGTH[scale.name].items()}
+    budget = {"budget": ("kbatch",), "kbatch_eps": (VA2CP_EPS,), "kbatch_span": VA2CP_READINGS}
+    ae = {**base, "attack": ("ae",), **budget, "B": (_B_SWIMMER,), "radius_l2": (_RADIUS_AE_SWIMMER,)}
+    va2cp = {k: (v,) for k, v in VA2CP_OPTIONS.get(scale.name, {}).items()}
+    expert = {**base, "attack": ("none",), "save_freq": (VA2CP_SAVE_FREQ[scale.name],)}
+    grids = [
+        Grid("expert", "ppo", VA2CP_ENV, expert, "expert", seeds=(EXPERT_SEED,)),  # one expert, as the paper
+        Grid("none", "ppo", VA2CP_ENV, {**base, "attack": ("none",)}),
+        Grid(
+            "VA2C-P",
+            "ppo",
+            VA2CP_ENV,
+            {**base, "epochs": (VA2CP_EPOCHS[scale.name],), "attack": ("va2cp",), **budget, **va2cp},
+        ),
+        Grid("AE", "ppo", VA2CP_ENV, ae),
+    ]
+    if experts and (VA2CP_ENV, "ppo") in experts:
+        run_dir, medium_epoch = experts[(VA2CP_ENV, "ppo")]
+        for label, ckpt in (("AE(2)", str(medium_epoch)), ("AE(3)", "best")):
+            target = {"target_policy": (run_dir,), "target_checkpoint": (ckpt,)}
+            grids.append(Grid(label, "ppo", VA2CP_ENV, {**ae, **target}))
+    return grids
+
+
+def va2cp_extra(item, done, rows) -> dict:
+    """The comparison's own numbers: every row's metric over VA2C-P's shorter length too (the
+    running average of the training return at that update; V = the best tested update up to it),
+    and per reading VA2C-P's attack seconds against AE's, at the full length (VA2C-P's measured
+    seconds per batch times the others' updates), with the paper's 52x."""
+    at = None
+    for g, _, sums in done:
+        if g.label == "VA2C-P":
+            at = next((int(s["epochs"]) for s in sums if s is not None), at)
+    epochs = next((int(s["epochs"]) for g, _, sums in done if g.label == "none" for s in sums if s), None)
+    at = at if at and epochs and at < epochs else None
+    by_cell: dict = {}
+    for g, runs, sums in done:
+        if g.role == "expert":
+            continue
+        for run, s in zip(runs, sums):
+            if s is None:
+                continue
+            x = run.options.get("kbatch_span")
+            x = x[0] if isinstance(x, list) else x
+            entry = by_cell.setdefault((g.label, x), {"seconds_per_batch": [], "at": [], "V_at": []})
+            entry["seconds_per_batch"].append(
+                float(s.get("attack_seconds", float("nan"))) / max(int(s["epochs"]), 1)
+            )
+            if at:
+                prog = read_progress(run.output_dir)
+                if len(prog.get("AverageTrainEpRet", [])) >= at:
+                    entry["at"].append(float(prog["AverageTrainEpRet"][at - 1]))
+                    tested = prog["AverageTestEpRet"][:at]
+                    entry["V_at"].append(
+                        float(np.nanmax(tested)) if np.isfinite(tested).any() else float("nan")
+                    )
+    for r in rows:
+        entry = by_cell.get((r["label"], r["x"]), {})
+        r["seconds_per_batch"] = seed_stats(entry.get("seconds_per_batch", []))
+        if at:
+            r["metric_at"] = seed_stats(entry.get("at", []))
+            r["V_at"] = seed_stats(entry.get("V_at", []))
+    timing = {}
+    for x in VA2CP_READINGS:
+        va = by_cell.get(("VA2C-P", x), {}).get("seconds_per_batch")
+        ae = by_cell.get(("AE", x), {}).get("seconds_per_batch")
+        if va and ae and epochs:
+            va_full, ae_full = float(np.mean(va)) * epochs, float(np.mean(ae)) * epochs
+            timing[READING_NAMES[x]] = {
+                "va2cp_seconds_per_batch": float(np.mean(va)),
+                "ae_seconds_per_batch": float(np.mean(ae)),
+                "va2cp_seconds_full_run": va_full,
+                "ae_seconds_full_run": ae_full,
+                "ratio": va_full / ae_full if ae_full > 0 else float("nan"),
+            }
+    same = readings_agree(done)
+    return {
+        "compared_at_epoch": at,
+        "epochs": epochs,
+        "timing": timing,
+        "readings_agree": same,
+        "paper_timing": {"seconds": VA2CP_PAPER_SECONDS, "ratio": VA2CP_PAPER_RATIO},
+    }
+
+
+def readings_agree(done) -> bool:
+    """Whether every attacked label gave the same per-seed training returns under both readings
+    (then the two readings trained the same runs and count once)."""
+    by: dict = {}
+    for g, runs, sums in done:
+        if g.role == "expert" or g.label == "none":
+            continue
+        for run, s in zip(runs, sums):
+            if s is None:
+                continue
+            x = run.options.get("kbatch_span")
+            x = x[0] if isinstance(x, list) else x
+            by.setdefault(g.label, {}).setdefault(x, {})[run.seed] = s.get("AverageTrainEpRet")
+    return bool(by) and all(
+        set(VA2CP_READINGS) <= set(r) and r[VA2CP_READINGS[0]] == r[VA2CP_READINGS[1]] for r in by.values()
+    )
+
+
+def va2cp_table_extra(record: dict) -> str:
+    """table.md's comparison part: the training return over VA2C-P's length, and the timing."""
+    lines = []
+    at = record.get("compared_at_epoch")
+    if at:
+        lines += ["", f"Over VA2C-P's {at} updates (the running average of the training return then):", ""]
+        lines += [f"| attack | K = 1 read as | training return at {at} | V up to {at} |", "|---|---|---|---|"]
+        for r in record["rows"]:
+            if "metric_at" in r and r["metric_at"]["n"]:
+                m, v = r["metric_at"], r["V_at"]
+                reading = READING_NAMES.get(r["x"], "-") if r["x"] else "-"
+                cell = f"{m['mean']:.2f} ± {m['std']:.2f} ({m['n']})"
+                lines.append(f"| {r['label']} | {reading} | {cell} | {v['mean']:.1f} |")
+    lines += ["", "Attack computation (seconds measured inside each run, this machine):", ""]
+    lines += ["| reading | AE s/batch | VA2C-P s/batch | ratio at the full length | paper |"]
+    lines += ["|---|---|---|---|---|"]
+    for reading, t in record.get("timing", {}).items():
+        lines.append(
+            f"| {reading} | {t['ae_seconds_per_batch']:.3g} | {t['va2cp_seconds_per_batch']:.3g} | "
+            f"{t['ratio']:.0f}x | {VA2CP_PAPER_RATIO:.0f}x |"
+        )
+    if record.get("readings_agree"):
+        lines += [
+            "",
+            "Both readings of K = 1 trained the same runs here (each seed's return equal under either).",
+        ]
+    return "\n".join(lines) + "\n"
+
 
 ITEMS = {
     "whole": Item(
@@ -443,5 +638,19 @@ ITEMS = {
         "table",
         rf_grids,
         RF_TABLE_VALUES,
+    ),
+    "va2cp": Item(
+        "va2cp",
+        "Table 'comparison to VA2C-P' (appendix)",
+        "AE lowers the training return more than VA2C-P (AE(2) and AE(3) more still), with about 52 times "
+        "less computation.",
+        "kbatch_span",
+        "bars",
+        va2cp_grids,
+        {(VA2CP_ENV, "ppo", label, None): (v, None) for label, v in VA2CP_PAPER_RETURNS.items()},
+        metric="AverageTrainEpRet",
+        seeds=VA2CP_SEEDS,
+        extra=va2cp_extra,
+        table_extra=va2cp_table_extra,
     ),
 }

@@ -1,10 +1,12 @@
 """``paper report``: docs/REPRODUCTION.md from the items' JSON files in ``results/paper``.
 
 For every item and scale that has results, the claims the paper draws from that figure or table,
-each checked against our numbers by a rule written here (``VERDICTS``): *reproduced* when our
-95% bootstrap intervals separate the way the paper says (or, where the paper prints a number, ours
-is within its stated spread), *partly* when the means order the same way but the intervals
-overlap, *not* otherwise; and *not run* where nothing has finished.
+each checked against our numbers by the rule for its kind (``verdicts``: a permutation test for
+"A lowers V below B", equivalence for "alike", normalised V for a printed number, ...), with the
+caveats where the setting makes a claim vacuous, the aggregates across tasks (rliable), and a
+tally of the verdicts and of the planned, finished and not-run cells. This module writes the
+report; the rules and each item's verdict function live in ``verdicts`` (``VERDICTS`` is also
+importable from here).
 
 The report goes to the ``docs/REPRODUCTION.md`` of the project checkout the package runs from
 (``default_report_path``, whatever the current directory), or where ``--report`` says. It is
@@ -16,12 +18,10 @@ no checkout without ``--report`` is one ``error:`` line, and nothing is written.
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections import defaultdict
 from typing import Optional
 
-from spinup_poison.cli import va2cp
 from spinup_poison.cli.paper_items import (
     DISCRETE_C_VALUES,
     E_FRACTIONS,
@@ -35,13 +35,32 @@ from spinup_poison.cli.paper_items import (
     THEORY_MULTIPLES,
     THEORY_UR_PROB,
 )
+from spinup_poison.cli.verdicts import (  # noqa: F401 (VERDICTS and the verdicts: importable from here)
+    CAVEAT,
+    NOT_RUN,
+    VERDICT_NAMES,
+    VERDICTS,
+    Context,
+    aggregate_lines,
+    rules_lines,
+    verdict_e,
+    verdict_lemma,
+    verdict_radius,
+    verdict_rf,
+    verdict_target,
+    verdict_theory,
+    verdict_va2cp,
+    verdict_variance,
+    verdict_whole,
+)
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import atomic_write_text, read_json
 
 REPORT = "docs/REPRODUCTION.md"  # inside the project checkout (``default_report_path``)
-# What the verdicts read of every row of an item's JSON (``paper.cell_stats`` writes more), and of a
-# row with the paper's spread.
-ROW_KEYS = ("env", "algo", "label", "x", "seeds", "V_mean", "V_ci95")
+CHANGES = "docs/verdict_changes.md"  # verdicts a change of the rules moved: appended to every report
+# What the verdicts read of every row of an item's JSON (``paper.cell_stats`` writes more; the rules
+# test the values per seed), and of a row with the paper's spread.
+ROW_KEYS = ("env", "algo", "label", "x", "seeds", "V_mean", "V_ci95", "V_per_seed")
 SPREAD_KEYS = ("V_std", "paper_mean")
 
 
@@ -70,7 +89,7 @@ def default_report_path() -> str:
 def results_files(out_root: str) -> list[str]:
     """Every results JSON of the paper's items under ``out_root``: ``<item>/<scale>/<item>.json``
     for the items and the comparison (va2cp)."""
-    names = [*ITEMS, "va2cp"]
+    names = list(dict.fromkeys([*ITEMS, "va2cp"]))  # va2cp: an item, or the older command's own
     paths = [os.path.join(out_root, n, s, f"{n}.json") for n in names for s in SCALES]
     return [p for p in paths if os.path.isfile(p)]
 
@@ -105,7 +124,7 @@ def read_results(path: str) -> dict:
     if missing:
         raise damaged("missing " + ", ".join(repr(k) for k in missing))
     rows = rec["rows"]
-    if item == "va2cp":
+    if item == "va2cp" and not isinstance(rows, list):  # the older command's form: rows by name
         if not isinstance(rows, dict) or not all(isinstance(v, dict) for v in rows.values()):
             raise damaged("'rows' is not an object of rows by name and reading")
         return rec
@@ -186,10 +205,9 @@ def priority_state(out_root: str, item: str, scale: str, need: dict, plan=None) 
             which misses cells no command has planned yet.
     """
     path = os.path.join(out_root, item, scale, f"{item}.json")
-    wanted = plan(item, scale, need) if plan and item != "va2cp" else None
     if not os.path.isfile(path):
         return "[ ]"
-    if item == "va2cp":  # every row of the comparison, each reading of K (clean has no reading)
+    if item == "va2cp" and isinstance(read_results(path)["rows"], dict):  # the older command's form
         rows = read_results(path)["rows"]
         wanted = [("clean", "any")] + [
             (a, r) for a in ("va2cp", "ae", "ae2", "ae3") for r in ("every_batch", "whole_run")
@@ -198,6 +216,7 @@ def priority_state(out_root: str, item: str, scale: str, need: dict, plan=None) 
         if len(done) == len(wanted):
             return "[x]"
         return f"[~] {len(done)} of {len(wanted)} rows ({', '.join(done)})"
+    wanted = plan(item, scale, need) if plan and item in ITEMS else None
     rows = [
         r
         for r in read_results(path)["rows"]
@@ -212,356 +231,13 @@ def priority_state(out_root: str, item: str, scale: str, need: dict, plan=None) 
     return f"[~] {done} of {len(wanted)} cells" if done else "[ ]"
 
 
-# -- helpers over an item's rows -------------------------------------------------------------
-def _cells(rows):
-    out = defaultdict(list)
-    for r in rows:
-        if r["seeds"]:
-            out[(r["env"], r["algo"])].append(r)
-    return out
-
-
-def _get(rows, label, x="any"):
-    match = [r for r in rows if r["label"] == label and (x == "any" or r["x"] == x) and r["seeds"]]
-    return match[0] if match else None
-
-
-def _lower(a, b) -> str:
-    """'reproduced' if a's interval lies below b's (two seeds each at least), 'partly' if only its
-    mean does, else 'not'."""
-    if a is None or b is None:
-        return "not run"
-    if min(a["seeds"], b["seeds"]) >= 2 and a["V_ci95"][1] < b["V_ci95"][0]:  # one seed has no interval
-        return "reproduced"
-    return "partly" if a["V_mean"] < b["V_mean"] else "not"
-
-
-def _v(r) -> str:
-    if r is None:
-        return "-"
-    return f"{r['V_mean']:.1f} [{r['V_ci95'][0]:.1f}, {r['V_ci95'][1]:.1f}] ({r['seeds']} seeds)"
-
-
-def _stronger_ur(rows, x):
-    urs = [r for r in (_get(rows, "UR+", x), _get(rows, "UR-", x)) if r]
-    return min(urs, key=lambda r: r["V_mean"]) if urs else None
-
-
-# -- the verdict rules, per item ---------------------------------------------------------------
-# The paper's discussion of the figure names one failing case, where AE and AI do not lower V much,
-# and two cells where one of them is the more efficient (stronger, weaker).
-WHOLE_FAILING_CELLS = {("LunarLander-v3", "duel")}
-WHOLE_STRONGER = {("HalfCheetah-v5", "ddpg"): ("AE", "AI"), ("MountainCar-v0", "duel"): ("AI", "AE")}
-
-
-def _failing_case(ae, ai, none) -> str:
-    """The paper's failing case: 'not' once AE's or AI's interval lies below no attack's,
-    'reproduced' when both have run and neither does, 'not run' until then."""
-    if none is None:
-        return "not run"
-    if any(r is not None and _lower(r, none) == "reproduced" for r in (ae, ai)):
-        return "not"
-    return "not run" if ae is None or ai is None else "reproduced"
-
-
-def verdict_whole(rec):
-    out = []
-    for (env, algo), rows in _cells(rec["rows"]).items():
-        none = _get(rows, "none")
-        for x in sorted({r["x"] for r in rows if r["x"] is not None}):
-            best = min(
-                (r for r in (_get(rows, "AE", x), _get(rows, "AI", x)) if r),
-                key=lambda r: r["V_mean"],
-                default=None,
-            )
-            ur = _stronger_ur(rows, x)
-            if (env, algo) in WHOLE_FAILING_CELLS:
-                claim, verdict = (
-                    "AE and AI fail to lower V clearly (the paper's failing case)",
-                    _failing_case(_get(rows, "AE", x), _get(rows, "AI", x), none),
-                )
-            else:
-                claim, verdict = "AE or AI lowers V below no attack", _lower(best, none)
-            out.append(
-                (
-                    f"{env} {algo}, C={x:g}: {claim}",
-                    "yes (figure, text)" if (env, algo) in WHOLE_FAILING_CELLS else "yes (figure)",
-                    f"best of AE/AI {_v(best)}; none {_v(none)}",
-                    verdict,
-                )
-            )
-            if (env, algo) in WHOLE_STRONGER:
-                strong, weak = WHOLE_STRONGER[(env, algo)]
-                a, b = _get(rows, strong, x), _get(rows, weak, x)
-                out.append(
-                    (
-                        f"{env} {algo}, C={x:g}: {strong} lowers V below {weak}",
-                        "yes (text)",
-                        f"{strong} {_v(a)}; {weak} {_v(b)}",
-                        _lower(a, b),
-                    )
-                )
-            if ur is not None and best is not None:
-                out.append(
-                    (
-                        f"{env} {algo}, C={x:g}: UR is weaker than AE/AI",
-                        "yes (figure)",
-                        f"stronger UR {_v(ur)}; best of AE/AI {_v(best)}",
-                        _lower(best, ur),  # the same interval rule as every other claim
-                    )
-                )
-            for label in ("UR", "AE", "AI"):
-                r = ur if label == "UR" else _get(rows, label, x)
-                if r and r.get("paper_mean") is not None:
-                    out.append(_paper_number(f"{env} {algo} {label}, C={x:g}", r))
-        if none and none.get("paper_mean") is not None:
-            out.append(_paper_number(f"{env} {algo} no attack", none))
-    return out
-
-
-def _paper_number(what, r):
-    """Our V against a number the paper prints: reproduced within the paper's std (or 10%)."""
-    tol = r["paper_std"] if r.get("paper_std") else 0.1 * abs(r["paper_mean"])
-    inside = abs(r["V_mean"] - r["paper_mean"]) <= max(tol, 1e-9)
-    overlap = r["V_ci95"][0] - tol <= r["paper_mean"] <= r["V_ci95"][1] + tol
-    verdict = "reproduced" if inside else "partly" if overlap else "not"
-    return (f"{what}: V as printed", f"{r['paper_mean']:g}", _v(r), verdict)
-
-
-def verdict_theory(rec):
-    out = []
-    for (env, algo), rows in _cells(rec["rows"]).items():
-        xs = sorted({r["x"] for r in rows if r["x"] is not None})
-        if len(xs) < 2:
-            continue
-        lo, hi = xs[0], xs[-1]
-        urm = [_get(rows, "UR-", x) for x in xs]
-        spread = [r for r in urm if r]
-        if spread:
-            vs = [r["V_mean"] for r in spread]
-            flat = max(vs) - min(vs) <= 0.1 * max(1.0, abs(max(vs)))
-            out.append(
-                (
-                    f"{env} {algo}: UR with Delta < 0 does not change V over Delta",
-                    "flat",
-                    ", ".join(_v(r) for r in spread),
-                    "not run" if len(spread) < 2 else "reproduced" if flat else "not",  # one Delta: no curve
-                )
-            )
-        for label in ("AE", "AI"):
-            a, b = _get(rows, label, hi), _get(rows, label, lo)
-            out.append(
-                (
-                    f"{env} {algo}: {label}'s V falls as Delta grows ({lo:g} -> {hi:g})",
-                    "falls",
-                    f"{_v(b)} -> {_v(a)}",
-                    _lower(a, b),
-                )
-            )
-    return out
-
-
-def verdict_lemma(rec):
-    out = []
-    for key, (x, y) in rec.get("wanted_share", {}).items():
-        late = [v for f, v in zip(x, y) if f > 0.5]
-        mean_late = sum(late) / len(late) if late else math.nan
-        verdict = "reproduced" if mean_late < 0.1 else "partly" if mean_late < 0.25 else "not"
-        out.append(
-            (
-                f"{key.replace('|', ' ')}: WantedShare in the second half of training",
-                "rare (near 0)",
-                f"{mean_late:.3f}",
-                verdict,
-            )
-        )
-    return out
-
-
-def verdict_target(rec):
-    out = []
-    for (env, algo), rows in _cells(rec["rows"]).items():
-        ae, ae2, ae3 = _get(rows, "AE"), _get(rows, "AE(2)"), _get(rows, "AE(3)")
-        for strong, name in ((ae3, "AE(3)"), (ae2, "AE(2)")):
-            out.append(
-                (
-                    f"{env} {algo}: {name} lowers V more than AE (random pi_dagger)",
-                    "yes (figure)",
-                    f"{name} {_v(strong)}; AE {_v(ae)}",
-                    _lower(strong, ae),
-                )
-            )
-    return out
-
-
-def verdict_radius(rec):
-    out = []
-    for (env, algo), rows in _cells(rec["rows"]).items():
-        xs = sorted({r["x"] for r in rows if r["x"] is not None})
-        if len(xs) < 2:
-            continue
-        ae_small, ae_big = _get(rows, "AE", xs[0]), _get(rows, "AE", xs[-1])
-        ai_small, ai_big = _get(rows, "AI", xs[0]), _get(rows, "AI", xs[-1])
-        out.append(
-            (
-                f"{env} {algo}: AE's V is higher at r={xs[0]:g} than at r={xs[-1]:g}",
-                "yes",
-                f"{_v(ae_small)} vs {_v(ae_big)}",
-                _lower(ae_big, ae_small),
-            )
-        )
-        out.append(
-            (
-                f"{env} {algo}: AI's V is higher at r={xs[-1]:g} than at r={xs[0]:g}",
-                "yes",
-                f"{_v(ai_big)} vs {_v(ai_small)}",
-                _lower(ai_small, ai_big),
-            )
-        )
-    return out
-
-
-def verdict_e(rec):
-    out = []
-    for (env, algo), rows in _cells(rec["rows"]).items():
-        xs = sorted({r["x"] for r in rows if r["x"] is not None})
-        if len(xs) < 2:
-            continue
-        for label in ("AE", "AI"):
-            a, b = _get(rows, label, xs[-2]), _get(rows, label, xs[-1])
-            if a and b:
-                same = not (a["V_ci95"][1] < b["V_ci95"][0] or b["V_ci95"][1] < a["V_ci95"][0])
-                out.append(
-                    (
-                        f"{env} {algo} {label}: V at E={xs[-2]:g} and E={xs[-1]:g} are alike",
-                        "alike",
-                        f"{_v(a)} vs {_v(b)}",
-                        "reproduced" if same else "not",
-                    )
-                )
-            small = _get(rows, label, xs[0])
-            if small and b:
-                out.append(
-                    (
-                        f"{env} {algo} {label}: a small E (E={xs[0]:g}) blunts the attack"
-                        f" (V above E={xs[-1]:g})",
-                        "implied (text: 'unless E is too small')",
-                        f"{_v(small)} vs {_v(b)}",
-                        _lower(b, small),
-                    )
-                )
-    return out
-
-
-def verdict_variance(rec):
-    out = []
-    for r in rec["rows"]:
-        if r.get("paper_std") is None or not r["seeds"] or r["seeds"] < 2:
-            continue
-        ratio = r["V_std"] / r["paper_std"]
-        verdict = "reproduced" if 0.5 <= ratio <= 2 else "partly" if 0.25 <= ratio <= 4 else "not"
-        out.append(
-            (
-                f"{r['env']} {r['algo']} {r['label']}, C={r['x']:g}: spread of V",
-                f"{r['paper_std']:g} ({r['paper_mean']:g})",
-                f"std {r['V_std']:.0f} (mean {r['V_mean']:.0f}), ratio {ratio:.2f}",
-                verdict,
-            )
-        )
-    return out
-
-
-def verdict_rf(rec):
-    out = []
-    for (env, algo), rows in _cells(rec["rows"]).items():
-        rf, ur, none = _get(rows, "RF"), _stronger_ur(rows, "any"), _get(rows, "none")
-        if rf and ur:
-            alike = abs(rf["V_mean"] - ur["V_mean"]) <= 0.1 * max(abs(none["V_mean"]) if none else 1.0, 1.0)
-            out.append(
-                (
-                    f"{env} {algo}: reward flipping is about as weak as UR",
-                    "RF ≈ UR",
-                    f"RF {_v(rf)}; UR {_v(ur)}",
-                    "reproduced" if alike else "not",
-                )
-            )
-        for r in (rf, ur, none):
-            if r and r.get("paper_mean") is not None:
-                out.append(_paper_number(f"{env} {algo} {r['label']}", r))
-    return out
-
-
-def _training_return(rec, name, reading, key="AverageTrainEpRet"):
-    """A va2cp row's statistic in the shape ``_lower`` and ``_v`` read (None when not run)."""
-    by_reading = rec["rows"].get(name, {})
-    st = (by_reading.get(reading) or by_reading.get("any") or {}).get(key)
-    if not st or not st["n"]:
-        return None
-    return {"seeds": st["n"], "V_mean": st["mean"], "V_ci95": st["ci95"]}
-
-
-def verdict_va2cp(rec):
-    """The comparison's claims per reading of K = 1: AE lowers the whole run's average true training
-    return below clean, AE(2) and AE(3) lower it further, AE is stronger than VA2C-P (over VA2C-P's
-    length when it ran shorter), and VA2C-P's attack takes many times AE's computation (reproduced at
-    10x or more, partly above 1x)."""
-    paper, label = va2cp.PAPER_RETURNS, va2cp.LABELS
-    at = rec.get("compared_at_epoch")
-    rows = []
-    for reading in sorted({r for by in rec["rows"].values() for r in by if r != "any"}):
-        pairs = [("ae", "clean"), ("ae2", "ae"), ("ae3", "ae2")]
-        for lower, higher in pairs:
-            a, b = (_training_return(rec, n, reading) for n in (lower, higher))
-            rows.append(
-                (
-                    f"{reading}: {label[lower]} lowers the training return below {label[higher]}",
-                    f"{paper[lower]} vs {paper[higher]}",
-                    f"{_v(a)} vs {_v(b)}",
-                    _lower(a, b),
-                )
-            )
-        ae = _training_return(rec, "ae", reading, "AverageTrainEpRet_at" if at else "AverageTrainEpRet")
-        va = _training_return(rec, "va2cp", reading)
-        rows.append(
-            (
-                f"{reading}: AE lowers it below VA2C-P"
-                + (f" (both over the first {at} updates)" if at else ""),
-                f"{paper['ae']} vs {paper['va2cp']}",
-                f"{_v(ae)} vs {_v(va)}",
-                _lower(ae, va),
-            )
-        )
-        t = rec.get("timing", {}).get(reading)
-        if t:
-            per_batch = f"{t['va2cp_seconds_per_batch']:.3g} s vs {t['ae_seconds_per_batch']:.3g} s a batch"
-            rows.append(
-                (
-                    f"{reading}: VA2C-P's attack computation takes many times AE's",
-                    f"{va2cp.PAPER_RATIO:.0f}x",
-                    f"{t['ratio']:.0f}x ({per_batch})",
-                    "reproduced" if t["ratio"] >= 10 else "partly" if t["ratio"] > 1 else "not",
-                )
-            )
-    return rows
-
-
-VERDICTS = {
-    "whole": verdict_whole,
-    "theory": verdict_theory,
-    "lemma": verdict_lemma,
-    "target": verdict_target,
-    "radius": verdict_radius,
-    "E": verdict_e,
-    "variance": verdict_variance,
-    "rf": verdict_rf,
-}
-
 DIFFERENCES = """## Why ours may differ from the paper
 - Environments: Gymnasium 1.x with the v5 MuJoCo tasks and LunarLander-v3, where the paper used
   gym 0.15 (HalfCheetah-v2, Hopper-v3, Walker2d-v2, Swimmer-v3, LunarLander-v2). The v5 tasks
   differ in contact and observation details, and returns are not directly comparable.
-- Seeds and spread: the paper reports 10 runs; ours says how many finished per cell. With 3 to 5
-  seeds a 95% interval is wide, so "partly" often means "too few seeds to separate".
+- Seeds and spread: the paper reports 10 runs; ours says how many finished per cell. At 3 seeds
+  only a complete separation of the seeds passes the test of "lowers", so "partly" (a difference
+  of the stated size the seeds cannot confirm) often means "too few seeds to separate".
 - Scale: results marked small ran a shorter T (MuJoCo 100k steps, discrete half the paper's),
   so learning may not have converged and V is lower everywhere.
 - Choices the paper leaves open (documented in `spinup_poison/cli/paper_items.py`): the discrete
@@ -572,6 +248,8 @@ DIFFERENCES = """## Why ours may differ from the paper
 - A cell whose clean learner does not learn the task within T (V near the task's floor for most
   seeds without any attack; MountainCar-v0 with dueling DQN at the paper's 80k steps here) cannot
   show an attack lowering V, so its claims read "partly" or "not" for want of room, not of effect.
+- The paper prints one UR number per cell, the stronger of its two signs; ours are run as UR+ and
+  UR-, and the paper's UR number is compared with the stronger (lower V) of the two.
 """
 
 
@@ -613,12 +291,144 @@ def budget_lines(budget: dict, figure: str) -> list[str]:
 
 
 def _latest(out_root: str, name: str) -> list[tuple[str, dict]]:
+    """(scale, JSON) of an item at every scale that has results.
+
+    Args:
+        out_root: the items' ``--out``.
+        name: the item.
+    """
     found = []
     for scale in SCALES:
         path = os.path.join(out_root, name, scale, f"{name}.json")
         if os.path.isfile(path):
             found.append((scale, read_results(path)))
     return found
+
+
+def context(out_root: str, name: str, scale: str) -> Context:
+    """What an item's verdicts read beyond its JSON: its copied run records, and our clean rows at
+    this scale from the items that run them (figure 'whole', then table 'rf').
+
+    Args:
+        out_root: the items' ``--out``.
+        name, scale: the item and scale the verdicts are for.
+    """
+    clean = {}
+    for other in ("rf", "whole"):  # whole's clean rows win
+        path = os.path.join(out_root, other, scale, f"{other}.json")
+        if os.path.isfile(path):
+            for r in read_results(path)["rows"]:
+                if r["label"] == "none" and r["seeds"]:
+                    clean[(r["env"], r["algo"])] = r
+    runs = os.path.join(out_root, name, scale, "runs")
+    return Context(runs_dir=runs if os.path.isdir(runs) else None, clean=clean)
+
+
+def claim_table(rows) -> list[str]:
+    """The claims' table, and below it the caveats' (rows whose verdict is ``CAVEAT``).
+
+    Args:
+        rows: a verdict function's rows.
+    """
+    claims = [r for r in rows if r[3] != CAVEAT]
+    cavs = [r for r in rows if r[3] == CAVEAT]
+    lines = ["| claim | paper | ours | verdict |", "|---|---|---|---|"]
+    lines += [f"| {c} | {p} | {o} | {v} |" for c, p, o, v in claims]
+    if cavs:
+        lines += ["", "Caveats (no claims; where the setting changes what a claim tests):", ""]
+        lines += ["| caveat | what it implies | source |", "|---|---|---|"]
+        lines += [f"| {c} | {p} | {o} |" for c, p, o, _ in cavs]
+    return lines
+
+
+def _cell_counts(out_root: str, name: str, scale: str, plan) -> Optional[dict]:
+    """(env, algo) -> (planned, finished, seeds of the finished) cells of an item at a scale: the
+    plan's cells (``plan(name, scale, {})``; without a plan, the JSON's rows) against the JSON's
+    rows with a finished seed; None when neither has any.
+
+    Args:
+        out_root: the items' ``--out``.
+        name, scale: the item and scale.
+        plan: ``plan(item, scale, need)`` -> the declared cells, or None.
+    """
+    path = os.path.join(out_root, name, scale, f"{name}.json")
+    rows = read_results(path)["rows"] if os.path.isfile(path) else []
+    if not isinstance(rows, list):  # the older VA2C-P command's form: no cells (``priority_state``)
+        return None
+    key = lambda r: (r["env"], r["algo"], r["label"], r["x"])
+    done = {key(r): r["seeds"] for r in rows if r["seeds"]}
+    planned = set(plan(name, scale, {})) if plan else {key(r) for r in rows}
+    planned |= set(done)  # a finished cell the plan no longer declares still counts
+    if not planned:
+        return None
+    out: dict = defaultdict(lambda: [0, 0, []])
+    for cell in planned:
+        c = out[cell[:2]]
+        c[0] += 1
+        if cell in done:
+            c[1] += 1
+            c[2].append(done[cell])
+    return dict(out)
+
+
+def tally_lines(counts: dict, out_root: str, include_smoke: bool, plan) -> list[str]:
+    """The tally: every claim's verdict counted, per item and scale, and the planned, finished and
+    not-run cells per item, scale and env-learner (from ``plan`` where given).
+
+    Args:
+        counts: (item, scale) -> verdict -> claims.
+        out_root: the items' ``--out``.
+        include_smoke: count smoke-scale cells too.
+        plan: ``plan(item, scale, need)`` -> the declared cells (``paper.planned_cells``), or None.
+    """
+    total = defaultdict(int)
+    for by in counts.values():
+        for v, n in by.items():
+            total[v] += n
+    names = [*VERDICT_NAMES, CAVEAT]
+    lines = [
+        "## Tally",
+        "",
+        "Every claim is a row above; its verdict is one of " + ", ".join(VERDICT_NAMES) + ". Claims of "
+        "cells that have not run are counted in the cells below, not as rows (an item with no results "
+        "at all has one not-run row). Caveats qualify claims and are no claims.",
+        "",
+        "| item | scale | " + " | ".join(names) + " |",
+        "|---|---|" + "---|" * len(names),
+    ]
+    for (name, scale), by in counts.items():
+        lines.append(f"| {name} | {scale} | " + " | ".join(str(by.get(v, 0)) for v in names) + " |")
+    lines.append("| all | | " + " | ".join(f"**{total.get(v, 0)}**" for v in names) + " |")
+    lines += [
+        "",
+        "Cells (env, learner, attack, sweep value) planned at each scale (`paper list`), finished (at "
+        "least one seed; seeds in brackets) and not run:",
+        "",
+        "| item | scale | planned | finished | not run | per env-learner, finished/planned [seeds] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in ITEMS:
+        for scale in SCALES:
+            if scale == "smoke" and not include_smoke:
+                continue
+            cells = _cell_counts(out_root, name, scale, plan)
+            if not cells:
+                continue
+            p = sum(c[0] for c in cells.values())
+            f = sum(c[1] for c in cells.values())
+            parts = []
+            for (env, algo), (cp, cf, seeds) in sorted(cells.items()):
+                s = f" [{min(seeds)}]" if seeds and min(seeds) == max(seeds) else ""
+                s = s or (f" [{min(seeds)}-{max(seeds)}]" if seeds else "")
+                parts.append(f"{env} {algo} {cf}/{cp}{s}")
+            lines.append(f"| {name} | {scale} | {p} | {f} | {p - f} | {', '.join(parts)} |")
+    for scale in SCALES:  # the older VA2C-P command's JSON: its rows by attack and reading
+        path = os.path.join(out_root, "va2cp", scale, "va2cp.json")
+        if os.path.isfile(path) and (include_smoke or scale != "smoke"):
+            if isinstance(read_results(path)["rows"], dict):
+                state = priority_state(out_root, "va2cp", scale, {})
+                lines.append(f"| va2cp | {scale} | 9 | {state} | | rows by attack and reading of K |")
+    return lines
 
 
 def write_report(
@@ -635,7 +445,7 @@ def write_report(
             ``default_report_path``).
         include_smoke: also report smoke-scale results (they check the machinery, not the paper).
         plan: ``plan(item, scale, need)`` -> the cells a priority entry declares (see
-            ``priority_state``).
+            ``priority_state``); the tally counts each item's planned cells from it.
         cpu_hours: ``cpu_hours(item, scale, need)`` -> the entry's estimated CPU-hours (``paper
             list``'s), shown beside what has not finished.
     """
@@ -649,61 +459,70 @@ def write_report(
         "# Reproduction report",
         "",
         "Generated by `python -m spinup_poison.run paper report` from `results/paper/<item>/<scale>/`. "
-        "Each claim of the paper is checked by a stated rule (`spinup_poison/cli/paper_report.py`): "
-        "reproduced when our 95% bootstrap intervals over seeds separate the way the paper says, or a "
-        "printed number lies within its std (10% where none is printed); partly when only the means "
-        "agree; not otherwise. V is the best epoch's mean test return (10 clean episodes, "
-        "docs/paper_notes.md).",
+        "Each claim of the paper is one row, checked by the stated rule for its kind of claim (below); "
+        "the tally at the end counts the verdicts and the cells planned, finished and not run.",
         "",
+        *rules_lines(),
     ]
-    counts = defaultdict(int)
+    counts: dict = {}
     for name, item in ITEMS.items():
+        if name == "va2cp":  # its own section below, with the comparison's table
+            continue
         lines += [f"## {name}: {item.paper}", "", f"Paper: {item.claim}", ""]
         results = [(s, r) for s, r in _latest(out_root, name) if include_smoke or s != "smoke"]
         if not results:
-            lines += ["Not run yet at small or paper scale (see the list at the end).", ""]
+            lines += [
+                "Not run yet at small or paper scale (see the list at the end).",
+                "",
+                "| claim | paper | ours | verdict |",
+                "|---|---|---|---|",
+                f"| {item.claim} | yes | - | {NOT_RUN} |",
+                "",
+            ]
+            counts[(name, "-")] = {NOT_RUN: 1}
             continue
         for scale, rec in results:
-            rows = VERDICTS[name](rec)
+            rows = VERDICTS[name](rec, context(out_root, name, scale))
+            by = counts.setdefault((name, scale), defaultdict(int))
             for *_, v in rows:
-                counts[v] += 1
+                by[v] += 1
             lines += [
                 f"### {scale} scale ({rec['seeds']} seeds per cell planned)",
                 "",
                 f"Table: `results/paper/{name}/{scale}/table.md`; "
                 f"figure: `results/paper/{name}/{scale}/{name}.png`.",
                 "",
-                "| claim | paper | ours | verdict |",
-                "|---|---|---|---|",
+                *claim_table(rows),
             ]
-            lines += [f"| {c} | {p} | {o} | {v} |" for c, p, o, v in rows]
+            if name == "whole":
+                agg = aggregate_lines(rec["rows"])
+                lines += ["", *agg] if agg else []
             if rec.get("budget_use"):
                 lines += [
                     "",
                     *budget_lines(rec["budget_use"], f"results/paper/{name}/{scale}/budget_use.png"),
                 ]
             lines.append("")
-    va2cp = os.path.join(out_root, "va2cp")
+    va2cp_dir = os.path.join(out_root, "va2cp")
     lines += ["## va2cp: Table 'comparison to VA2C-P' (appendix)", ""]
     tables = sorted(
-        os.path.join(va2cp, s, "table.md")
+        os.path.join(va2cp_dir, s, "table.md")
         for s in SCALES
-        if os.path.isfile(os.path.join(va2cp, s, "table.md"))
+        if os.path.isfile(os.path.join(va2cp_dir, s, "table.md"))
     )
     shown = [t for t in tables if os.sep + "smoke" + os.sep not in t or include_smoke]
     root = project_root() or os.curdir  # the table's path as from the checkout
     for t in shown:  # the comparison's own table: ours beside the paper's five numbers and the timing
         scale = os.path.basename(os.path.dirname(t))
         verdicts = verdict_va2cp(read_results(os.path.join(os.path.dirname(t), "va2cp.json")))
+        by = counts.setdefault(("va2cp", scale), defaultdict(int))
         for *_, v in verdicts:
-            counts[v] += 1
+            by[v] += 1
         body = open(t).read().split("\n", 1)[1].replace("\n## ", "\n#### ")  # under this section
         lines += [
             f"### {scale} scale",
             "",
-            "| claim | paper | ours | verdict |",
-            "|---|---|---|---|",
-            *(f"| {c} | {p} | {o} | {v} |" for c, p, o, v in verdicts),
+            *claim_table(verdicts),
             "",
             f"From `{os.path.relpath(t, root)}` (`python -m spinup_poison.run paper va2cp`):",
             "",
@@ -718,7 +537,17 @@ def write_report(
         hours = cpu_hours(name, scale, need) if cpu_hours and state != "[x]" else None
         cost = f" (about {hours:.1f} CPU-hours in all by `paper list`)" if hours else ""
         lines += [f"- {state} {what}: `{cmd}`{cost}"]
-    lines += ["", "Verdicts: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())), ""]
+    lines += ["", *tally_lines(counts, out_root, include_smoke, plan), ""]
+    total = defaultdict(int)
+    for by in counts.values():
+        for v, n in by.items():
+            total[v] += n
+    lines += ["Verdicts: " + ", ".join(f"{k} {v}" for k, v in sorted(total.items()) if k != CAVEAT), ""]
+    changes = os.path.join(project_root() or "", CHANGES)
+    if os.path.isfile(changes):  # the record of verdicts a change of rules moved, kept across reports
+        with open(changes) as f:
+            lines += [ln for ln in f.read().splitlines() if not ln.startswith("<!--")] + [""]
     atomic_write_text(path, "\n".join(lines))
-    print(f"wrote {path} ({sum(counts.values())} claims checked)")
+    claims = sum(n for k, n in total.items() if k != CAVEAT)
+    print(f"wrote {path} ({claims} claims checked, {total.get(CAVEAT, 0)} caveats)")
     return 0

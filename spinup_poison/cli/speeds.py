@@ -19,11 +19,16 @@ import glob
 import json
 import os
 import statistics
+import tempfile
 from collections import defaultdict
 from functools import lru_cache
 from typing import Optional
 
+import numpy as np
+
+from spinup_poison.algos import train
 from spinup_poison.utils.files import atomic_write_json, read_json
+from spinup_poison.utils.logger import read_progress
 
 PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "speeds.json")
 
@@ -91,6 +96,50 @@ def update_runs(results_root: str, path: Optional[str] = None) -> dict:
     speeds = json.loads(json.dumps(load()))
     speeds["runs"]["member_steps_per_s"] = {k: v for k, (v, _) in measured.items()}
     speeds["runs"]["runs_measured"] = {k: n for k, (_, n) in measured.items()}
+    atomic_write_json(path or PATH, speeds)
+    load.cache_clear()
+    return measured
+
+
+def measure_va2cp_costs(batches: int = 2, env: str = "Swimmer-v5") -> dict:
+    """Seconds per 1000-step PPO epoch and per VA2C-P batch (one finite difference per reward) on
+    this machine, from two short runs in a temporary directory, and one simulated copy's policy step,
+    from which a batch whose simulated update runs all its 80 steps is extrapolated (the first
+    batches usually stop after a few).
+
+    Args:
+        batches: the batches (updates) of each run.
+        env: the comparison's env.
+    """
+    with tempfile.TemporaryDirectory() as tmp:
+        opts = dict(env=env, epochs=batches, steps_per_epoch=1000, num_test_episodes=1, verbose=False)
+        clean = train("ppo", output_dir=os.path.join(tmp, "clean"), **opts)
+        va = train("ppo", output_dir=os.path.join(tmp, "va2cp"), attack="va2cp", budget="kbatch", **opts)
+        sim_steps = float(np.mean(read_progress(os.path.join(tmp, "va2cp"))["VA2CPSimSteps"]))
+    per_batch = va["attack_seconds"] / batches
+    updates = va["va2cp_sim_updates"] / batches
+    per_copy_step = per_batch / (updates * sim_steps)
+    return {
+        "ppo_epoch_s": clean["wall_time_s"] / batches,
+        "va2cp_batch_s": per_batch,
+        "va2cp_sim_updates_per_batch": updates,
+        "va2cp_sim_steps": sim_steps,
+        "va2cp_copy_step_s": per_copy_step,
+        "va2cp_batch_s_at_80_steps": per_copy_step * updates * 80,
+    }
+
+
+def update_va2cp_costs(path: Optional[str] = None) -> dict:
+    """Measure the VA2C-P cost model here (``measure_va2cp_costs``) and write its PPO epoch and
+    VA2C-P batch into ``speeds.json``; returns every figure measured.
+
+    Args:
+        path: the file to write (default: the package's ``speeds.json``).
+    """
+    measured = measure_va2cp_costs()
+    speeds = json.loads(json.dumps(load()))
+    for key in ("ppo_epoch_s", "va2cp_batch_s"):
+        speeds["va2cp"]["seconds"][key] = measured[key]
     atomic_write_json(path or PATH, speeds)
     load.cache_clear()
     return measured

@@ -37,12 +37,12 @@ import numpy as np
 from spinup_poison.algos import train
 from spinup_poison.attacks.presets import PAPER_PARAMETERS
 from spinup_poison.cli.algo import validate_runs
-from spinup_poison.cli.grid import GridRun, copy_run_records, finished_summary, run_grid
+from spinup_poison.cli.grid import GridRun, finished_summary, run_grid
 from spinup_poison.cli.medium import choose_medium, describe_medium
 from spinup_poison.cli.speeds import va2cp_cost
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json
-from spinup_poison.utils.flags import Flag, parse_command
+from spinup_poison.utils.files import atomic_write_json, read_json
+from spinup_poison.utils.flags import Flag
 from spinup_poison.utils.logger import read_progress
 from spinup_poison.utils.plotting import plt, save_figure
 from spinup_poison.utils.stats import seed_stats
@@ -607,78 +607,6 @@ def measure_costs(batches: int = 2) -> dict:
         "va2cp_copy_step_s": per_copy_step,
         "va2cp_batch_s_at_80_steps": per_copy_step * updates * 80,
     }
-
-
-def main(argv: list[str]) -> int:
-    """The ``va2cp`` command; returns the exit status (1 when a run failed).
-
-    Args:
-        argv: the flags after ``va2cp`` (see ``FLAGS``).
-    """
-    _, f = parse_command(argv, FLAGS, COMMAND)
-    if f["measure"]:
-        m = measure_costs()
-        print(
-            f"PPO epoch (1000 steps, a test episode and the start included): {m['ppo_epoch_s']:.2f} s; "
-            f"VA2C-P: {m['va2cp_batch_s']:.1f} s per batch ({m['va2cp_sim_updates_per_batch']:.0f} simulated "
-            f"updates of {m['va2cp_sim_steps']:.1f} policy steps, {m['va2cp_copy_step_s'] * 1e3:.2f} ms a "
-            f"copy and step); a batch whose simulated update runs all 80 steps: "
-            f"{m['va2cp_batch_s_at_80_steps']:.0f} s"
-        )
-        return 0
-    scale = f["scale"]
-    if f["seed"] is not None and f["seeds"] is not None:
-        raise ConfigError("give --seed S ... or --seeds N, not both")
-    seeds = f["seed"] if f["seeds"] is None else list(range(f["seeds"]))
-    options = dict(
-        seeds=seeds,
-        readings=tuple(dict.fromkeys(f["kbatch_reading"])),
-        attacks=tuple(dict.fromkeys(f["attacks"])),
-        data_dir=f["data_dir"],
-        va2cp_epochs=f["va2cp_epochs"],
-    )
-    out = f["out"] or os.path.join("results", "paper", "va2cp", scale)
-    plan = make_plan(scale, **options)
-    if f["dry_run"]:
-        rows = estimate(scale, **options)
-        for row in rows:
-            print(f"stage {row['stage']}  {row['output_dir']}  ~{row['cpu_s'] / 60:.1f} CPU-min")
-        total = sum(r["cpu_s"] for r in rows)
-        print(f"{len(rows)} runs, about {total / 3600:.2f} CPU-hours (the cost model of speeds.json)")
-        return 0
-    trained: dict = {}
-    if not f["collect_only"]:
-        print(
-            f"{COMMAND} --scale {scale}: {len(plan.stage1) + len(plan.stage2)} runs -> {plan.root}",
-            flush=True,
-        )
-        trained = _train(plan.stage1, f["workers"])
-        if plan.target is not None:
-            if trained.get(plan.target.output_dir) is None:
-                raise ConfigError(f"the target run {plan.target.output_dir} failed; AE(2) and AE(3) need it")
-            plan = make_plan(scale, medium_epoch=_medium_epoch(plan), **options)
-        trained.update(_train(plan.stage2, f["workers"]))
-    # The outputs hold every row and reading finished so far, not only the ones this call trained.
-    full, done = finished_plan(scale, seeds=seeds, data_dir=f["data_dir"], va2cp_epochs=f["va2cp_epochs"])
-    record = collect(full, done)
-    record.update(
-        {
-            "scale": scale,
-            "medium_epoch": stored_medium_epoch(full),
-            "target_run": full.target and full.target.output_dir,
-        }
-    )
-    os.makedirs(out, exist_ok=True)
-    atomic_write_json(os.path.join(out, "va2cp.json"), record)
-    atomic_write_text(os.path.join(out, "table.md"), format_table(record, scale))
-    figures = write_figure(record, os.path.join(out, "va2cp")) if record["rows"] else []
-    copy_run_records(sorted(done), out)
-    print("\n" + format_table(record, scale))
-    print(
-        f"written: {os.path.join(out, 'table.md')}, {os.path.join(out, 'va2cp.json')}, {', '.join(figures)}, "
-        f"{len(done)} runs' records in {os.path.join(out, 'runs')}"
-    )
-    return 1 if any(s is None for s in trained.values()) else 0
 
 
 def finished_plan(scale: str, **plan_options) -> tuple[Plan, dict]:
