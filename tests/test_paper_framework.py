@@ -82,3 +82,20 @@ def test_speeds_are_measured_from_the_records_and_kept_in_one_file(tmp_path):
         speeds.run_speed("sac", "Walker2d-v5")
         == bench["member_steps_per_s_pack8"]["sac"] / bench["test_overhead"]
     )
+
+
+def test_a_reference_learner_is_one_more_axis_beside_ours(tmp_path, capsys):
+    """--impl ours sb3 trains Stable-Baselines3's learner beside ours in the same cells (sb3 alone,
+    never packed); only its runs' names say sb3, the report judges ours and shows sb3 beside it."""
+    from spinup_poison.cli.paper_report import reference_lines
+
+    flags = ["--env", "HalfCheetah-v5", "--algo", "ddpg", "--attack", "none", "AE", "--pack", "4"]
+    assert paper("whole", tmp_path, *flags, "--impl", "ours", "sb3") == 0
+    rec = json.loads((tmp_path / "out" / "whole" / "smoke" / "whole.json").read_text())
+    cells = {(r["label"], r["impl"]) for r in rec["rows"]}
+    assert cells == {("none", "ours"), ("AE", "ours"), ("none", "sb3"), ("AE", "sb3")}
+    names = sorted(os.listdir(tmp_path / "out" / "whole" / "smoke" / "runs"))
+    assert "ddpg_HalfCheetah-v5_none_s0" in names and "ddpg_HalfCheetah-v5_none_impl-sb3_s0" in names
+    lines = "\n".join(reference_lines(rec["rows"]))
+    assert "| HalfCheetah-v5 | ddpg | AE | 0.005 |" in lines and "recovered" in lines
+    assert "| impl |" in (tmp_path / "out" / "whole" / "smoke" / "table.md").read_text()

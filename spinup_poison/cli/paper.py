@@ -86,6 +86,14 @@ FLAGS = {
     "collect_only": Flag(bool, False, "run nothing: draw the outputs from the runs already finished"),
     "report": Flag(Optional[str], None, "paper report's file (default: the checkout's docs/REPRODUCTION.md)"),
     "sweep": Flag(str, None, "keep only these values of the item's swept option", many=True),
+    "impl": Flag(
+        str,
+        ["ours"],
+        "the implementations to train: ours and/or sb3 (Stable-Baselines3 under the same attacker, for "
+        "ddpg, td3, sac and ppo cells; one more axis, named in the runs' names only as sb3)",
+        many=True,
+        choices=("ours", "sb3"),
+    ),
     "measure": Flag(bool, False, "paper speeds: also measure the VA2C-P comparison's cost model here"),
 }
 
@@ -117,6 +125,12 @@ def select(grids: list[Grid], flags: dict, sweep_option: Optional[str] = None) -
         if flags.get("attack") and g.role != "expert" and g.label not in flags["attack"]:
             continue
         swept.update(c for c in g.options.get("C", ()) if c is not None)
+        impls = tuple(dict.fromkeys(flags.get("impl") or ("ours",)))
+        if g.role != "expert" and impls != ("ours",):  # experts stay ours: their policies are pi_dagger
+            impls = tuple(i for i in impls if i == "ours" or g.algo in SB3_LEARNERS)
+            if not impls:
+                continue
+            g = dataclasses.replace(g, options={**g.options, "impl": impls})
         values.update(_name_value(v) for v in g.options.get(sweep_option, ()) if v is not None)
         numbers.update(v for v in g.options.get(sweep_option, ()) if isinstance(v, (int, float)))
         if flags.get("sweep") and sweep_option and sweep_option in g.options:
@@ -157,7 +171,8 @@ def select(grids: list[Grid], flags: dict, sweep_option: Optional[str] = None) -
 
 
 # Always in a run's name (with one value or several), so a filter never renames a run.
-NAMED_OPTIONS = ("C", "B", "E", "radius", "kbatch_span")
+NAMED_OPTIONS = ("C", "B", "E", "radius", "kbatch_span", "impl")
+SB3_LEARNERS = ("ddpg", "td3", "sac", "ppo")  # what --impl sb3 trains (algos.sb3_impl)
 
 
 def _name_value(v) -> str:
@@ -181,7 +196,11 @@ def grid_runs(grid: Grid, scale: Scale, root: str) -> list[GridRun]:
     for combo in itertools.product(*(grid.options[k] for k in named)):
         options = {k: list(v) for k, v in grid.options.items()}
         options.update({k: [v] for k, v in zip(named, combo)}, env=[grid.env], seed=seeds)
-        parts = [f"{short.get(k) or k}-{_name_value(v)}" for k, v in zip(named, combo) if v is not None]
+        parts = [  # impl is named only when it is not ours, so no earlier run is renamed
+            f"{short.get(k) or k}-{_name_value(v)}"
+            for k, v in zip(named, combo)
+            if v is not None and not (k == "impl" and v == "ours")
+        ]
         exp = "_".join([grid.algo, grid.env, slug(grid.label), *parts])
         runs += expand_grid(grid.algo, options, exp_name=exp, data_dir=root, short_names=short)
     for run in runs:
@@ -276,27 +295,34 @@ def run_grids(
     in_records = sum(1 for _, runs in planned for r in runs if records and r.output_dir.startswith(records))
     if in_records and not flags["collect_only"]:
         print(f"{in_records} run(s) recorded in {records}: reused", flush=True)
-    by_algo: dict[str, list[GridRun]] = defaultdict(list)
+    by_algo: dict[tuple, list[GridRun]] = defaultdict(list)  # (learner, implementation): sb3 never packs
     for g, runs in planned:
-        by_algo[g.algo] += [r for r in runs if not (records and r.output_dir.startswith(records))]
-    for algo, runs in by_algo.items():
+        for r in runs:
+            if not (records and r.output_dir.startswith(records)):
+                by_algo[(g.algo, _one(r.options.get("impl", "ours")))].append(r)
+
+    def pack_of(impl: str) -> int:
+        return flags["pack"] if impl == "ours" else 1
+
+    for (algo, impl), runs in by_algo.items():
         if not flags["collect_only"]:  # collecting reads finished runs only, even beside live ones
-            validate_runs(algo, runs, flags["pack"], flags["restart"])
+            validate_runs(algo, runs, pack_of(impl), flags["restart"])
     if flags["dry_run"]:
         for _, runs in planned:
             for run in runs:
                 print(run.output_dir)
         return []
     if not flags["collect_only"]:
-        for algo, runs in by_algo.items():
+        for (algo, impl), runs in by_algo.items():
             if not runs:
                 continue
-            print(f"{len(runs)} run(s) of {algo} -> {root}", flush=True)
+            who = algo if impl == "ours" else f"{algo} (--impl {impl})"
+            print(f"{len(runs)} run(s) of {who} -> {root}", flush=True)
             run_grid(
                 algo,
                 runs,
                 workers=flags["workers"],
-                pack=flags["pack"],
+                pack=pack_of(impl),
                 backend=flags["backend"],
                 ray_address=flags["ray_address"],
                 restart=flags["restart"],
@@ -422,9 +448,10 @@ def cell_stats(item: Item, done: list[tuple[Grid, list, list]]) -> list[dict]:
         if g.role == "expert":
             continue
         for run, s in zip(runs, sums):
-            cells[(g.env, g.algo, g.label, sweep_value(item, run))].append((run, s))
+            impl = _one(run.options.get("impl", "ours"))
+            cells[(g.env, g.algo, g.label, sweep_value(item, run), impl)].append((run, s))
     rows = []
-    for (env, algo, label, x), members in cells.items():
+    for (env, algo, label, x, impl), members in cells.items():
         finished = [s for _, s in members if s is not None]
         v = seed_stats(s["V"] for s in finished)
         printed = paper_label(label)
@@ -436,6 +463,7 @@ def cell_stats(item: Item, done: list[tuple[Grid, list, list]]) -> list[dict]:
                 "env": env,
                 "algo": algo,
                 "label": label,
+                "impl": impl,
                 item.sweep or "sweep": x,
                 "x": x,
                 "seeds": len(finished),
@@ -471,7 +499,7 @@ def mark_paper_compares(rows: list[dict]) -> None:
     for r in rows:
         r["paper_compares"] = r["paper_mean"] is not None and r["label"] not in ("UR+", "UR-")
         if r["label"] in ("UR+", "UR-") and r["paper_mean"] is not None and r["seeds"]:
-            ur[(r["env"], r["algo"], r["x"])].append(r)
+            ur[(r["env"], r["algo"], r["x"], r.get("impl", "ours"))].append(r)
     for pair in ur.values():
         min(pair, key=lambda r: r["V_mean"])["paper_compares"] = True
 
@@ -511,7 +539,8 @@ def markdown_table(item: Item, rows: list[dict]) -> str:
     sweep = [item.sweep] if item.sweep else []  # no empty column for an item without a sweep
     metric = "V" if item.metric == "V" else item.metric
     extra = [] if item.metric == "V" else ["V mean"]
-    head = ["env", "learner", "attack", *sweep, f"{metric} mean ± sample std", "95% CI", *extra]
+    impl = ["impl"] if any(r.get("impl", "ours") != "ours" for r in rows) else []  # a reference learner ran
+    head = ["env", "learner", *impl, "attack", *sweep, f"{metric} mean ± sample std", "95% CI", *extra]
     head += ["seeds", "paper", "corrupted"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in sorted(rows, key=_row_order):
@@ -524,6 +553,7 @@ def markdown_table(item: Item, rows: list[dict]) -> str:
         cells = [
             r["env"],
             r["algo"],
+            *([r.get("impl", "ours")] if impl else []),
             r["label"],
             *(["" if r["x"] is None else _name_value(r["x"])] if sweep else []),
             f"{fmt(shown(item, r, 'mean'))} ± {fmt(shown(item, r, 'std'))}",
@@ -543,6 +573,7 @@ LABEL_ORDER = ("none", "UR+", "UR-", "RF", "VA2C-P", "AE", "AE(2)", "AE(3)", "AI
 def _row_order(r: dict):
     x = r["x"]
     return (
+        r.get("impl", "ours") != "ours",
         r["env"],
         r["algo"],
         LABEL_ORDER.index(r["label"]),

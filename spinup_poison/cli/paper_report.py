@@ -431,6 +431,57 @@ def tally_lines(counts: dict, out_root: str, include_smoke: bool, plan) -> list[
     return lines
 
 
+def reference_lines(rows: list[dict]) -> list[str]:
+    """The cells a reference learner (``--impl sb3``) trained, beside ours of the same cell: V (mean
+    ± sample std, seeds) and how many seeds recovered (V above half of the same implementation's
+    clean V, the decisive-cell rule of docs/REPRODUCTION.md)."""
+    ref = [r for r in rows if r.get("impl", "ours") != "ours" and r["seeds"]]
+    if not ref:
+        return []
+
+    def find(r, impl, label=None):
+        return next(
+            (
+                o
+                for o in rows
+                if (o["env"], o["algo"], o["label"], o["x"])
+                == (r["env"], r["algo"], label or r["label"], r["x"] if label is None else None)
+                and o.get("impl", "ours") == impl
+                and o["seeds"]
+            ),
+            None,
+        )
+
+    def cell(r, clean):
+        if r is None:
+            return "-"
+        per_seed = [v for v in r["V_per_seed"] if v == v]
+        text = (
+            f"{r['V_mean']:.0f} ± {r['V_std']:.0f} ({r['seeds']})"
+            if r["seeds"] > 1
+            else f"{r['V_mean']:.0f} (1)"
+        )
+        if clean is not None and r["label"] != "none":
+            up = sum(v > 0.5 * clean["V_mean"] for v in per_seed)
+            text += f", {up} of {len(per_seed)} recovered"
+        return text
+
+    lines = [
+        "",
+        "Beside a reference learner (`--impl sb3`, the same attacker; recovered: V above half of the "
+        "same implementation's clean V):",
+        "",
+    ]
+    lines += ["| env | learner | attack | x | ours | sb3 |", "|---|---|---|---|---|---|"]
+    for r in sorted(ref, key=lambda r: (r["env"], r["algo"], r["label"], str(r["x"]))):
+        mine = find(r, "ours")
+        lines.append(
+            f"| {r['env']} | {r['algo']} | {r['label']} | {'' if r['x'] is None else r['x']} | "
+            f"{cell(mine, find(r, 'ours', 'none'))} | {cell(r, find(r, r['impl'], 'none'))} |"
+        )
+    return lines
+
+
 def write_report(
     out_root: str, path: Optional[str] = None, include_smoke: bool = False, plan=None, cpu_hours=None
 ) -> int:
@@ -482,7 +533,9 @@ def write_report(
             counts[(name, "-")] = {NOT_RUN: 1}
             continue
         for scale, rec in results:
-            rows = VERDICTS[name](rec, context(out_root, name, scale))
+            # The claims are judged on our learner; a reference learner's cells stand beside them.
+            ours = {**rec, "rows": [r for r in rec["rows"] if r.get("impl", "ours") == "ours"]}
+            rows = VERDICTS[name](ours, context(out_root, name, scale))
             by = counts.setdefault((name, scale), defaultdict(int))
             for *_, v in rows:
                 by[v] += 1
@@ -494,8 +547,9 @@ def write_report(
                 "",
                 *claim_table(rows),
             ]
+            lines += reference_lines(rec["rows"])
             if name == "whole":
-                agg = aggregate_lines(rec["rows"])
+                agg = aggregate_lines(ours["rows"])
                 lines += ["", *agg] if agg else []
             if rec.get("budget_use"):
                 lines += [
