@@ -55,7 +55,9 @@ def test_every_item_runs_at_smoke_scale(name, tmp_path, capsys):
     claims = section.split("| claim | paper | ours | verdict |")[1].split("\n\n")[0].splitlines()[2:]
     verdicts = [line.rsplit("|", 2)[-2].strip() for line in claims]
     assert verdicts or name == "variance", section  # variance compares spreads: one seed has none
-    assert set(verdicts) <= {"reproduced", "partly", "not", "too few seeds", "not run"}, verdicts
+    assert set(verdicts) <= {"reproduced", "partly", "not", "too few seeds", "not run", "untestable"}, (
+        verdicts
+    )
     # The same command again reuses the finished runs (nothing is trained twice).
     capsys.readouterr()
     assert main(argv) == 0
@@ -374,7 +376,8 @@ def test_priority_list_counts_the_declared_cells_not_only_those_run(tmp_path):
     every = planned_cells("whole", "small", need)
     assert hopper and len(every) > len(hopper)
     rows = [
-        {**_row(label, x, 1.0, 0.0, 2.0, seeds=3), "env": env, "algo": algo} for env, algo, label, x in hopper
+        {**_row(label, x, 1.0, 0.0, 2.0, seeds=3), "env": env, "algo": algo, "impl": impl}
+        for env, algo, label, x, impl in hopper
     ]
     d = tmp_path / "out" / "whole" / "small"
     d.mkdir(parents=True)

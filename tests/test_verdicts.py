@@ -347,3 +347,24 @@ def test_stated_detectable_effects_hold():
             _, lo, hi = welch_interval(rng.normal(0, 1, n), rng.normal(0, 1, n))
             shown.append(-m <= lo and hi <= m)
         assert 0.72 <= np.mean(shown) <= 0.88, (n, np.mean(shown))
+
+
+def test_an_expert_that_did_not_learn_makes_ae2_and_ae3_untestable():
+    """The target item's AE(2)/AE(3) test nothing when the expert's V is below EXPERT_MIN_SHARE of
+    the task's range (its policies are no better a target than a random network)."""
+    rows = [
+        _cell("AE", None, [-170, -180, -175], env="MountainCar-v0", algo="duel"),
+        _cell("AE(2)", None, [-200, -200, -200], env="MountainCar-v0", algo="duel"),
+        _cell("AE(3)", None, [-200, -200, -200], env="MountainCar-v0", algo="duel"),
+    ]
+
+    def verdicts(expert_v):
+        rec = {"rows": rows, "experts": {"MountainCar-v0|duel": {"V_chosen": expert_v}}}
+        return {c: v for c, _, _, v in V.verdict_target(rec)}
+
+    low = verdicts(-200.0)  # V_min of MountainCar: never reached the flag
+    assert low["MountainCar-v0 duel: AE(3) lowers V more than AE (random pi_dagger)"] == V.UNTESTABLE
+    assert any(c.startswith("Caveat: MountainCar-v0 duel: the expert pi_dagger did not learn") for c in low)
+    high = verdicts(-110.0)  # above V_min + 0.5 x 100
+    assert high["MountainCar-v0 duel: AE(3) lowers V more than AE (random pi_dagger)"] == V.REPRODUCED
+    assert any(c.startswith("Caveat: MountainCar-v0 duel: the expert pi_dagger learned") for c in high)

@@ -469,6 +469,9 @@ def make_agent(cfg, observation_space, action_space, seeds):
     return PPOAgent(cfg, observation_space, action_space, seeds[0])
 
 
+TRAINS_IN_PACKS = False  # one run per process (``registry.trains_in_packs``)
+
+
 def check_pack(cfgs) -> None:
     """PPO trains one run per process (its cost is rollouts and large-batch passes; docs/packs.md)."""
     raise ConfigError(

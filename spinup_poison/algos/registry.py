@@ -105,6 +105,18 @@ def check_config(cfg) -> None:
     check_finite_options(cfg)  # last: the checks above say more of the options they know
 
 
+def trains_in_packs(name: str, impl: str = "ours") -> bool:
+    """Whether runs of learner ``name`` (by ``impl``) may train together in a pack: the off-policy
+    learners of this package do; PPO and ``--impl sb3`` train one run per process.
+
+    Args:
+        name: the learner.
+        impl: ours or sb3.
+    """
+    module = sb3_impl if impl == "sb3" else algo_module(name)
+    return getattr(module, "TRAINS_IN_PACKS", True)
+
+
 def train(
     name: str, attacker=None, callbacks: Optional[Callbacks] = None, restart: bool = False, **options
 ) -> dict:

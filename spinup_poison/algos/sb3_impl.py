@@ -123,6 +123,9 @@ def _check_ppo(cfg) -> None:
         raise ConfigError("--impl sb3 ppo needs --train_pi_iters >= 1 (SB3's passes over the batch)")
 
 
+TRAINS_IN_PACKS = False  # SB3 trains one run per process (``registry.trains_in_packs``)
+
+
 def check_pack(cfgs) -> None:
     """A ConfigError unless ``cfgs`` is one run: SB3 trains one run per process (no seed packs).
 

@@ -34,6 +34,7 @@ from typing import Optional
 import numpy as np
 
 from spinup_poison.algos import config_class, make_config
+from spinup_poison.algos.registry import trains_in_packs
 from spinup_poison.algos.run_files import config_differences
 from spinup_poison.attacks.presets import PAPER_PARAMETERS
 from spinup_poison.cli.algo import validate_runs
@@ -301,12 +302,12 @@ def run_grids(
             if not (records and r.output_dir.startswith(records)):
                 by_algo[(g.algo, _one(r.options.get("impl", "ours")))].append(r)
 
-    def pack_of(impl: str) -> int:
-        return flags["pack"] if impl == "ours" else 1
+    def pack_of(algo: str, impl: str) -> int:  # --pack is a largest pack: PPO and sb3 runs train alone
+        return flags["pack"] if trains_in_packs(algo, impl) else 1
 
     for (algo, impl), runs in by_algo.items():
         if not flags["collect_only"]:  # collecting reads finished runs only, even beside live ones
-            validate_runs(algo, runs, pack_of(impl), flags["restart"])
+            validate_runs(algo, runs, pack_of(algo, impl), flags["restart"])
     if flags["dry_run"]:
         for _, runs in planned:
             for run in runs:
@@ -322,7 +323,7 @@ def run_grids(
                 algo,
                 runs,
                 workers=flags["workers"],
-                pack=pack_of(impl),
+                pack=pack_of(algo, impl),
                 backend=flags["backend"],
                 ray_address=flags["ray_address"],
                 restart=flags["restart"],
@@ -726,7 +727,7 @@ def write_outputs(item: Item, scale: Scale, done, out_root: str) -> dict:
 
 
 # -- the command -----------------------------------------------------------------------------
-FILTERS = ("env", "algo", "attack", "C", "sweep")
+FILTERS = ("env", "algo", "attack", "C", "sweep", "impl")
 
 
 def seeds_on_disk(root: str) -> int:
@@ -782,11 +783,11 @@ def _need_scale_flags(name: str, scale: str, need: dict) -> tuple[Item, Scale, d
 
 
 def planned_cells(name: str, scale: str, need: dict) -> set:
-    """The (env, algo, label, sweep value) cells a priority entry of the report declares (its item's
-    grids at that scale under the entry's filters; experts are no cells)."""
+    """The (env, algo, label, sweep value, impl) cells a priority entry of the report declares (its
+    item's grids at that scale under the entry's filters; experts are no cells)."""
     item, sc, filters = _need_scale_flags(name, scale, need)
     return {
-        (g.env, g.algo, g.label, sweep_value(item, run))
+        (g.env, g.algo, g.label, sweep_value(item, run), _one(run.options.get("impl", "ours")))
         for g in planned_grids(item, sc, filters)
         if g.role != "expert"
         for run in grid_runs(g, sc, "/plan")

@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import os
 from collections import defaultdict
+from dataclasses import dataclass, field
 from typing import Optional
 
 from spinup_poison.cli.paper_items import (
@@ -141,55 +142,95 @@ def read_results(path: str) -> dict:
 # The paper's priority list of committed results (issue 13), each with the command that runs it.
 _DISCRETE = ["CartPole-v1", "LunarLander-v3", "MountainCar-v0", "Acrobot-v1"]
 _RUN = "python -m spinup_poison.run paper"
+
+
+@dataclass(frozen=True)
+class Priority:
+    """One entry of the priority list: what it is and the cells it needs (an item at a scale under
+    the paper command's filters, and seeds per cell); its command line is made from them.
+
+    Args:
+        what: what the entry is, in a few words.
+        item: the paper item.
+        scale: smoke, small or paper.
+        need: the filters (``env``, ``algo``, ``attack``, ``C``, ``sweep``, ``impl``: lists) and
+            ``seeds`` (seeds per cell).
+    """
+
+    what: str
+    item: str
+    scale: str
+    need: dict = field(default_factory=dict)
+
+    @property
+    def command(self) -> str:
+        """The command that runs (or resumes) the entry's cells, on two cores."""
+        parts = [_RUN, self.item, "--scale", self.scale]
+        for flag in ("env", "algo", "attack", "C", "sweep", "impl"):
+            if self.need.get(flag):
+                parts += [
+                    f"--{flag}",
+                    *(f"{v:g}" if isinstance(v, float) else str(v) for v in self.need[flag]),
+                ]
+        if self.need.get("seeds"):
+            parts += ["--seeds", str(self.need["seeds"])]
+        packs = ["--pack", "8"]  # the largest pack: PPO and sb3 runs train alone (paper.run_grids)
+        return " ".join(parts + ["--workers", "2", *packs])
+
+
+_HOPPER_TD3 = {"env": ["Hopper-v5"], "algo": ["td3"]}
 PRIORITY = [
-    # (what, item, scale, the cells it needs: env, learner and C filters, seeds per cell, command)
-    (
+    Priority(
         "whole, discrete tasks, paper T, none/UR+-/AE/AI at C = 0.01 and 0.05, 5 seeds",
         "whole",
         "paper",
         {"env": _DISCRETE, "C": [0.01, 0.05], "seeds": 5},
-        f"{_RUN} whole --scale paper --env {' '.join(_DISCRETE)} --C 0.01 0.05 --seeds 5 "
-        "--workers 2 --pack 8",
     ),
-    (
-        "lemma, paper T, 5 seeds",
-        "lemma",
-        "paper",
-        {"seeds": 5},
-        f"{_RUN} lemma --scale paper --seeds 5 --workers 2 --pack 8",
-    ),
-    (
-        "E, paper T, 5 seeds",
-        "E",
-        "paper",
-        {"seeds": 5},
-        f"{_RUN} E --scale paper --seeds 5 --workers 2 --pack 8",
-    ),
-    (
-        "Hopper TD3, 600k steps, none/UR+-/AE/AI at C = 0.01, 3 seeds",
+    Priority("lemma, paper T, 5 seeds", "lemma", "paper", {"seeds": 5}),
+    Priority("E, paper T, 5 seeds", "E", "paper", {"seeds": 5}),
+    Priority(
+        "Hopper TD3, 600k steps, AE at C = 0.01, 5 seeds (the decisive cell)",
         "whole",
         "paper",
-        {"env": ["Hopper-v5"], "algo": ["td3"], "C": [0.01], "seeds": 3},
-        f"{_RUN} whole --scale paper --env Hopper-v5 --algo td3 --C 0.01 --seeds 3 --workers 2 --pack 8",
+        {**_HOPPER_TD3, "attack": ["AE"], "C": [0.01], "seeds": 5},
     ),
-    (
-        "theory, paper T, 3 seeds",
-        "theory",
+    Priority(
+        "Hopper TD3, 600k steps, the same AE cell by the reference learner (--impl sb3), 5 seeds, and clean",
+        "whole",
         "paper",
-        {"seeds": 3},
-        f"{_RUN} theory --scale paper --seeds 3 --workers 2 --pack 8",
+        {**_HOPPER_TD3, "attack": ["none", "AE"], "C": [0.01], "impl": ["sb3"], "seeds": 5},
     ),
+    Priority(
+        "Hopper TD3, 600k steps, none/UR+-/AI at C = 0.01, 3 seeds",
+        "whole",
+        "paper",
+        {**_HOPPER_TD3, "attack": ["none", "UR+", "UR-", "AI"], "C": [0.01], "seeds": 3},
+    ),
+    Priority("theory, paper T, 3 seeds", "theory", "paper", {"seeds": 3}),
+    Priority(
+        "variance: Hopper TD3, C = 0.02, AE and AI, 3 seeds",
+        "variance",
+        "paper",
+        {**_HOPPER_TD3, "attack": ["AE", "AI"], "C": [0.02], "seeds": 3},
+    ),
+    Priority(
+        "HalfCheetah DDPG, 600k steps, none/AE/AI at C = 0.01, 3 seeds",
+        "whole",
+        "paper",
+        {
+            "env": ["HalfCheetah-v5"],
+            "algo": ["ddpg"],
+            "attack": ["none", "AE", "AI"],
+            "C": [0.01],
+            "seeds": 3,
+        },
+    ),
+    Priority("rf: Hopper TD3 at C = 0.01, 3 seeds", "rf", "paper", {**_HOPPER_TD3, "seeds": 3}),
     *[
-        (
-            f"{name} at small scale",
-            name,
-            "small",
-            {"seeds": 3},
-            f"{_RUN} {name} --scale small --workers 2 --pack 8",
-        )
+        Priority(f"{name} at small scale", name, "small", {"seeds": 3})
         for name in ("whole", "target", "radius", "variance", "rf")
     ],
-    ("va2cp comparison", "va2cp", "paper", {}, f"{_RUN} va2cp --scale paper --workers 2"),
+    Priority("va2cp comparison", "va2cp", "paper", {}),
 ]
 
 
@@ -200,7 +241,7 @@ def priority_state(out_root: str, item: str, scale: str, need: dict, plan=None) 
     Args:
         out_root: the items' ``--out``.
         item, scale, need: the priority entry's item, scale and needs (filters and seeds).
-        plan: ``plan(item, scale, need)`` -> the set of (env, algo, label, sweep value) cells the
+        plan: ``plan(item, scale, need)`` -> the set of (env, algo, label, sweep value, impl) cells the
             entry declares (``paper.planned_cells``); without it, the JSON's own rows are the plan,
             which misses cells no command has planned yet.
     """
@@ -222,7 +263,7 @@ def priority_state(out_root: str, item: str, scale: str, need: dict, plan=None) 
         for r in read_results(path)["rows"]
         if r["env"] in need.get("env", [r["env"]]) and r["algo"] in need.get("algo", [r["algo"]])
     ]
-    cell = lambda r: (r["env"], r["algo"], r["label"], r["x"])  # planned_cells' key
+    cell = lambda r: (r["env"], r["algo"], r["label"], r["x"], r.get("impl", "ours"))  # planned_cells' key
     finished = {cell(r) for r in rows if r["seeds"] >= need.get("seeds", 1)}
     wanted = wanted if wanted is not None else {cell(r) for r in rows}
     done = len(wanted & finished)
@@ -355,7 +396,7 @@ def _cell_counts(out_root: str, name: str, scale: str, plan) -> Optional[dict]:
     rows = read_results(path)["rows"] if os.path.isfile(path) else []
     if not isinstance(rows, list):  # the older VA2C-P command's form: no cells (``priority_state``)
         return None
-    key = lambda r: (r["env"], r["algo"], r["label"], r["x"])
+    key = lambda r: (r["env"], r["algo"], r["label"], r["x"], r.get("impl", "ours"))  # planned_cells' key
     done = {key(r): r["seeds"] for r in rows if r["seeds"]}
     planned = set(plan(name, scale, {})) if plan else {key(r) for r in rows}
     planned |= set(done)  # a finished cell the plan no longer declares still counts
@@ -586,11 +627,11 @@ def write_report(
     if not shown:
         lines.append("Not run yet.")
     lines += ["", DIFFERENCES, *choices_lines(), "## Priority list: what has run and what has not", ""]
-    for what, name, scale, need, cmd in PRIORITY:
-        state = priority_state(out_root, name, scale, need, plan)
-        hours = cpu_hours(name, scale, need) if cpu_hours and state != "[x]" else None
+    for p in PRIORITY:
+        state = priority_state(out_root, p.item, p.scale, p.need, plan)
+        hours = cpu_hours(p.item, p.scale, p.need) if cpu_hours and state != "[x]" else None
         cost = f" (about {hours:.1f} CPU-hours in all by `paper list`)" if hours else ""
-        lines += [f"- {state} {what}: `{cmd}`{cost}"]
+        lines += [f"- {state} {p.what}: `{p.command}`{cost}"]
     lines += ["", *tally_lines(counts, out_root, include_smoke, plan), ""]
     total = defaultdict(int)
     for by in counts.values():

@@ -51,11 +51,12 @@ import numpy as np
 
 from spinup_poison.algos import config_class
 from spinup_poison.attacks.presets import PAPER_PARAMETERS, PAPER_VALUES
-from spinup_poison.cli.paper_items import DISCRETE, ITEMS, SCALE_OF, STEPS_PER_EPOCH
+from spinup_poison.cli.paper_items import DISCRETE, EXPERT_MIN_SHARE, ITEMS, SCALE_OF, STEPS_PER_EPOCH
 from spinup_poison.utils.logger import read_progress
 
 REPRODUCED, PARTLY, NOT, FEW, NOT_RUN = "reproduced", "partly", "not", "too few seeds", "not run"
-VERDICT_NAMES = (REPRODUCED, PARTLY, NOT, FEW, NOT_RUN)
+UNTESTABLE = "untestable"  # the setting cannot test the claim (an expert pi_dagger that never learned)
+VERDICT_NAMES = (REPRODUCED, PARTLY, NOT, FEW, NOT_RUN, UNTESTABLE)
 CAVEAT = "caveat"  # a row that qualifies claims; no claim itself
 
 ALPHA = 0.05  # one-sided level of the "lowers" test
@@ -1046,18 +1047,51 @@ def verdict_target(rec, ctx: Optional[Context] = None):
     out = []
     for (env, algo), rows in _cells(rec["rows"]).items():
         ae = _get(rows, "AE")
+        expert = expert_v(rec, ctx, env, algo)
+        _, vmax, vmin = PAPER_VALUES[env]
+        floor = vmin + EXPERT_MIN_SHARE * (vmax - vmin)
+        if expert is not None:  # the setting, not a claim: whether AE(2)/AE(3) can test anything
+            learned = "learned" if expert >= floor else "did not learn"
+            what = (
+                f"Caveat: {env} {algo}: the expert pi_dagger {learned} (V {expert:.1f}; rule: >= {floor:g})"
+            )
+            out.append(
+                (what, f"V at least {EXPERT_MIN_SHARE:.0%} of the range above V_min", "its run", CAVEAT)
+            )
         for name in ("AE(3)", "AE(2)"):
             strong = _get(rows, name)
+            claim = f"{env} {algo}: {name} lowers V more than AE (random pi_dagger)"
+            if expert is not None and expert < floor:  # a pi_dagger close to a random one tests nothing
+                why = f"the expert's V {expert:.1f} < {floor:g}: no better a target than a random one"
+                out.append((claim, "yes (figure)", f"{_v(strong)} vs {_v(ae)}; {why}", UNTESTABLE))
+                continue
             check = rule_lowers(seeds_of(strong), seeds_of(ae), task_range(env))
-            out.append(
-                _row(
-                    f"{env} {algo}: {name} lowers V more than AE (random pi_dagger)",
-                    "yes (figure)",
-                    f"{_v(strong)} vs {_v(ae)}",
-                    check,
-                )
-            )
+            out.append(_row(claim, "yes (figure)", f"{_v(strong)} vs {_v(ae)}", check))
     return out + caveats(rec, ctx)
+
+
+def expert_v(rec: dict, ctx: Optional[Context], env: str, algo: str) -> Optional[float]:
+    """The V of the expert whose policies were pi_dagger for (env, algo): the item's JSON records
+    it (``experts``); for a JSON written before it did, the expert's run record (the best of its
+    seeds by V, as the item chooses). None when neither says.
+
+    Args:
+        rec: the item's JSON.
+        ctx: the run records (``ctx.runs_dir``).
+        env, algo: the cell.
+    """
+    chosen = (rec.get("experts") or {}).get(f"{env}|{algo}")
+    if chosen:
+        return float(chosen["V_chosen"])
+    if ctx is None or not ctx.runs_dir or not os.path.isdir(ctx.runs_dir):
+        return None
+    vs = []
+    for name in os.listdir(ctx.runs_dir):
+        path = os.path.join(ctx.runs_dir, name, "summary.json")
+        if name.startswith(f"{algo}_{env}_expert_s") and os.path.isfile(path):
+            with open(path) as f:
+                vs.append(float(json.load(f)["V"]))
+    return max(vs) if vs else None
 
 
 def verdict_radius(rec, ctx: Optional[Context] = None):
