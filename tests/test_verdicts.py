@@ -368,3 +368,14 @@ def test_an_expert_that_did_not_learn_makes_ae2_and_ae3_untestable():
     high = verdicts(-110.0)  # above V_min + 0.5 x 100
     assert high["MountainCar-v0 duel: AE(3) lowers V more than AE (random pi_dagger)"] == V.REPRODUCED
     assert any(c.startswith("Caveat: MountainCar-v0 duel: the expert pi_dagger learned") for c in high)
+
+
+def test_the_aggregates_are_the_same_every_time():
+    """The report regenerates byte for byte: the bootstrap of the aggregates is seeded, whatever
+    numpy's global generator held before."""
+    rows = _whole_rows([10, 20, 30, 40], [50, 60, 70, 80], [100] * 4, [50, 60, 100, 100])
+    V._AGG_CACHE.clear()
+    first = V.whole_aggregates(rows, reps=200)
+    V._AGG_CACHE.clear()
+    np.random.seed(12345)  # another global state
+    assert V.whole_aggregates(rows, reps=200) == first

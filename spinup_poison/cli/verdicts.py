@@ -526,6 +526,22 @@ def _v(r) -> str:
     return "-" if r is None else f"{r['label']} {_mean_sd(seeds_of(r))}"
 
 
+def _printed_clean_row(item: str, env: str, algo: str, none) -> list:
+    """The row comparing our clean V with the clean V the item's table prints (none if it prints
+    none, or the clean cell has not run).
+
+    Args:
+        item: the item whose printed values to read.
+        env, algo: the cell.
+        none: our clean row (or None).
+    """
+    printed = paper_number(item, env, algo, "none")
+    if none is None or printed is None:
+        return []
+    check = rule_printed_clean(seeds_of(none), printed)
+    return [_row(f"{env} {algo} no attack: V as printed", f"{printed:g}", _v(none), check)]
+
+
 def _row(claim, paper, ours, check: Check):
     """A claim's row of the report: (claim, the paper's side, ours with what the rule read, verdict).
 
@@ -764,6 +780,8 @@ def whole_aggregates(rows, reps: Optional[int] = None, seed: int = 0) -> dict:
             lab: np.stack([norm[lab][:k] for _, norm in found], axis=1) for lab in ("none", "UR", "AE", "AI")
         }
         pairs = {lab: (scores["UR"], scores[lab]) for lab in ("AE", "AI")}
+        saved = np.random.get_state()  # arch may draw from numpy's global generator: seed it too
+        np.random.seed(seed)
         with warnings.catch_warnings():  # arch's notice that rliable hands it a RandomState
             warnings.simplefilter("ignore", FutureWarning)
             iqm_pt, iqm_ci = library.get_interval_estimates(
@@ -775,6 +793,7 @@ def whole_aggregates(rows, reps: Optional[int] = None, seed: int = 0) -> dict:
             _, poi_ci = library.get_interval_estimates(
                 pairs, _poi_fast, reps=reps, random_state=np.random.RandomState(seed)
             )
+        np.random.set_state(saved)
         out[fam] = {
             "tasks": [t for t, _ in found],
             "seeds": k,
@@ -934,16 +953,7 @@ def verdict_whole(rec, ctx: Optional[Context] = None):
                 )
             )
             out += _printed_rows("whole", env, algo, rows, x, none)
-        printed = paper_number("whole", env, algo, "none")
-        if none and printed is not None:
-            out.append(
-                _row(
-                    f"{env} {algo} no attack: V as printed",
-                    f"{printed:g}",
-                    _v(none),
-                    rule_printed_clean(seeds_of(none), printed),
-                )
-            )
+        out += _printed_clean_row("whole", env, algo, none)
     out += aggregate_rows(rec["rows"])
     return out + caveats(rec, ctx)
 
@@ -1238,16 +1248,7 @@ def verdict_rf(rec, ctx: Optional[Context] = None):
                 )
             )
         out += _printed_rows("rf", env, algo, rows, "any", none)
-        printed = paper_number("rf", env, algo, "none")
-        if none and printed is not None:
-            out.append(
-                _row(
-                    f"{env} {algo} no attack: V as printed",
-                    f"{printed:g}",
-                    _v(none),
-                    rule_printed_clean(seeds_of(none), printed),
-                )
-            )
+        out += _printed_clean_row("rf", env, algo, none)
     return out + caveats(rec, ctx)
 
 
