@@ -99,3 +99,4 @@ def test_a_reference_learner_is_one_more_axis_beside_ours(tmp_path, capsys):
     lines = "\n".join(reference_lines(rec["rows"]))
     assert "| HalfCheetah-v5 | ddpg | AE | 0.005 |" in lines and "recovered" in lines
     assert "| impl |" in (tmp_path / "out" / "whole" / "smoke" / "table.md").read_text()
+    assert (tmp_path / "out" / "whole" / "smoke" / "reference_curves.png").stat().st_size > 1000

@@ -655,6 +655,62 @@ def draw(item: Item, rows: list[dict], curves: dict, path: str) -> None:
     plt.close(fig)
 
 
+def draw_reference(done: list[tuple[Grid, list, list]], path: str) -> bool:
+    """Where a reference learner (``--impl sb3``) ran an attacked cell: one panel per cell, every
+    seed's per-epoch test return, ours beside sb3's, and each implementation's clean mean dashed
+    (the decisive cell's figure: which seeds recover, and when). PNG and PDF; False if none ran.
+
+    Args:
+        done: (grid, runs, summaries) of the item.
+        path: the figure's path without its extension.
+    """
+    curves: dict[tuple, dict] = defaultdict(lambda: defaultdict(list))
+    for g, runs, sums in done:
+        for run, s in zip(runs, sums):
+            if s is None or g.role == "expert":
+                continue
+            prog = read_progress(run.output_dir)
+            if "AverageTestEpRet" not in prog:
+                continue
+            impl = _one(run.options.get("impl", "ours"))
+            key = (g.env, g.algo, g.label, _one(run.options.get("C")))
+            curves[key][impl].append((prog["TotalEnvInteracts"], prog["AverageTestEpRet"]))
+    cells = [k for k, by in curves.items() if k[2] != "none" and len(by) > 1]
+    if not cells:
+        return False
+    fig, axes = plt.subplots(1, len(cells), figsize=(5.5 * len(cells), 3.6), squeeze=False)
+    for ax, (env, algo, label, c) in zip(axes.flat, sorted(cells, key=str)):
+        for j, (impl, series) in enumerate(sorted(curves[(env, algo, label, c)].items())):
+            for i, (x, y) in enumerate(series):
+                ax.plot(
+                    x,
+                    y,
+                    color=f"C{j}",
+                    lw=0.9,
+                    alpha=0.8,
+                    label=f"{impl} ({len(series)} seeds)" if i == 0 else None,
+                )
+            clean = [  # (steps, returns) of each clean seed of this implementation
+                xy
+                for (e, a, lab, _), by in curves.items()
+                if (e, a, lab) == (env, algo, "none")
+                for xy in by.get(impl, [])
+            ]
+            if clean:
+                n = min(len(y) for _, y in clean)
+                mean = np.mean([y[:n] for _, y in clean], axis=0)
+                ax.plot(clean[0][0][:n], mean, color=f"C{j}", ls="--", lw=1.2, label=f"{impl} clean")
+        ax.set_title(f"{env} {algo}: {label}" + (f", C={c:g}" if c is not None else ""), fontsize=9)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("test return")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    for ext in ("png", "pdf"):
+        save_figure(fig, f"{path}.{ext}")
+    plt.close(fig)
+    return True
+
+
 def copy_records(done: list[tuple[Grid, list, list]], out_dir: str) -> None:
     """Copy each finished run's records (``grid.RUN_RECORD_FILES``) to ``out_dir/runs/<run>/``."""
     copy_run_records((run.output_dir for _, runs, sums in done for run, s in zip(runs, sums) if s), out_dir)
@@ -687,6 +743,7 @@ def write_outputs(item: Item, scale: Scale, done, out_root: str) -> dict:
     curves = epoch_curves(done, "WantedShare") if item.plot == "share" else {}
     seed_curves = epoch_curves(done, "WantedShare", per_seed=True) if item.plot == "share" else {}
     draw(item, rows, curves, os.path.join(out_dir, item.name))
+    draw_reference(done, os.path.join(out_dir, "reference_curves"))
     budget = budget_curves(done)
     if budget:
         fig, axes = plt.subplots(1, len({k[0] for k in budget}), figsize=(5, 3.2), squeeze=False)
