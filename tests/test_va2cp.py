@@ -309,7 +309,8 @@ def test_the_comparison_smoke_run_writes_its_table_json_and_figure(tmp_path):
             (r["label"], r["x"]): r["metric_mean"] for r in rec["rows"]
         }
         records = sorted(os.listdir(again_out / "va2cp" / "smoke" / "runs"))
-        assert len(records) == 1 + 1 + 4 * 2  # the expert, clean, 4 attacks x 2 readings (1 seed)
+        # the expert, clean, 4 attacks x 2 readings, and on their PPO clean, VA2C-P x 2 shadows, 3 AEs
+        assert len(records) == 1 + 1 + 4 * 2 + 6
         copied = {f for r in records for f in os.listdir(again_out / "va2cp" / "smoke" / "runs" / r)}
         assert {"summary.json", "config.json", "progress.txt"} <= copied and not any(
             f.endswith(".pt") for f in copied
@@ -341,7 +342,8 @@ def test_the_comparison_plan_and_its_estimate():
 
     item = ITEMS["va2cp"]
     runs, _ = estimate(item, Scale("paper", item.seeds_at("paper")))
-    assert runs == 1 + 3 + 2 * 3 * 4  # the expert, clean, and 4 attacks x 2 readings x 3 seeds
+    # the expert, clean, 4 attacks x 2 readings x 3 seeds; on their PPO 6 rows x 3 seeds
+    assert runs == 1 + 3 + 2 * 3 * 4 + 6 * 3
     va = estimate(item, Scale("paper", 3), {"attack": ["VA2C-P"]})
     ae = estimate(item, Scale("paper", 3), {"attack": ["AE"]})
     assert va[0] == ae[0] == 1 + 6  # the expert and 2 readings x 3 seeds

@@ -16,14 +16,19 @@ supplies an agent with:
 - for the batch seam (below): ``make_policy()`` (a fresh policy network of its shape),
   ``policy_update_rule(policy, obs, act, adv, iters, kl_stop)`` (its policy update applied to that
   network on one process) and, optionally, ``policy_update_rule_many`` (the same on many copies
-  at once).
+  at once); and optionally its whole rule: ``make_network()`` and ``make_optimizers(net)`` (a fresh
+  network and optimizers of its own kind), ``update_rule(net, optimizers, data, iters, kl_stop,
+  policy_only)`` (what ``update`` does, applied to any such network) and ``update_rule_many``, with
+  ``normalises_advantages`` and ``advantage_lam`` saying how it estimates advantages.
 
 Two attacker seams. The step hook, ``r_seen = attacker(o, a, r)`` between ``env.step`` and the
 buffer insert, as in every loop. And the batch seam, for attackers with ``poisons_batches`` (VA2C-P):
 after an epoch's batch is collected and every episode piece finished, before the update, the loop
 calls ``delta = attacker.poison_batch(view)`` with an ``attacks.va2cp.BatchView`` (the states, the
-executed actions, the rewards the learner would see, the episode pieces, a policy-network factory
-and the update rule as a callable; no network of the learner). A returned ``delta`` is added to the
+executed actions, the rewards the learner would see, the episode pieces, network factories and
+the update rule as callables: its policy half for given advantages, and the whole rule from
+candidate rewards, which computes the advantages the learner's own way from the network it is
+handed and carries an optimizer state; no network of the learner). A returned ``delta`` is added to the
 batch's rewards and the advantages and rewards-to-go are recomputed with the learner's own values.
 The seconds spent in both seams are summed into ``attack_seconds`` (summary.json).
 
@@ -34,6 +39,7 @@ so episode returns, lengths and the per-episode budget E always refer to whole e
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass
 from typing import Callable, ClassVar, Optional
@@ -154,6 +160,27 @@ class GAEBuffer:
         self.adv[sl] = discount_cumsum(deltas, self.gamma * self.lam)
         self.ret[sl] = discount_cumsum(rews, self.gamma)[:-1]
 
+    def fill(self, obs, act, rew, val, logp, pieces: list) -> None:
+        """Store a whole batch at once and finish its paths (what ``store`` and ``finish_path`` do step
+        by step): the batch seam's simulated updates build the learner's data this way.
+
+        Args:
+            obs, act, rew, val, logp: one row per step of the full buffer (as ``store`` takes them).
+            pieces: ``(start, end, last_val)`` of every path, in order, covering the buffer.
+        """
+        if self.ptr or self.pieces:
+            raise RuntimeError("fill needs an empty GAEBuffer")
+        self.obs[:] = np.asarray(obs).reshape(self.obs.shape)
+        self.act[:] = np.asarray(act).reshape(self.act.shape)
+        self.rew[:], self.val[:], self.logp[:] = rew, val, logp
+        for start, end, last_val in pieces:
+            if start != self.path_start:
+                raise ValueError(f"path pieces must cover the buffer in order; got one from {start}")
+            self.ptr = end
+            self.finish_path(last_val)
+        if self.ptr != self.max_size:
+            raise ValueError(f"the path pieces cover {self.ptr} of the buffer's {self.max_size} steps")
+
     def add_to_rewards(self, delta: np.ndarray) -> None:
         """Add a batch-seam corruption to the full buffer's rewards and recompute every path's
         advantages and rewards-to-go (with the learner's stored values and bootstraps)."""
@@ -222,15 +249,40 @@ def train_onpolicy(
         return _onpolicy_loop(ctx, cfg, make_agent, local_steps)
 
 
-def _batch_view(cfg, agent, buffer: GAEBuffer, actions: np.ndarray, pieces: list) -> BatchView:
-    """The batch seam's view of a full buffer: the batch, and the learner's update rule bound to it."""
+def _gae_rows(rew: np.ndarray, val: np.ndarray, paths: list, gamma: float, lam: float):
+    """GAE-lambda advantages and rewards-to-go (float64) of several reward rows (M, t) at once, with
+    one value per step ``val`` (t,) and ``paths`` = (start, end, bootstrap value): what
+    ``GAEBuffer.finish_path`` computes for one row."""
+    adv, ret = np.zeros(rew.shape), np.zeros(rew.shape)
+    for start, end, boot in paths:
+        acc_a, acc_r, nxt = np.zeros(len(rew)), np.full(len(rew), float(boot)), float(boot)
+        for i in range(end - 1, start - 1, -1):
+            acc_a = rew[:, i] + gamma * nxt - val[i] + gamma * lam * acc_a
+            acc_r = rew[:, i] + gamma * acc_r
+            nxt = val[i]
+            adv[:, i], ret[:, i] = acc_a, acc_r
+    return adv, ret
+
+
+def _batch_view(
+    cfg, agent, buffer: GAEBuffer, actions: np.ndarray, pieces: list, act_space: spaces.Space
+) -> BatchView:
+    """The batch seam's view of a full buffer: the batch, and the learner's update rule bound to it
+    (its policy half for a given advantage, and its whole rule from candidate rewards)."""
     obs = buffer.obs.copy()
     act = actions.copy()
     obs_t = torch.from_numpy(obs)
     act_t = torch.from_numpy(act)
+    last_obs = np.stack([np.ravel(p[4]).astype(np.float32) for p in pieces])
+    last_obs_t = torch.from_numpy(last_obs)
+    terminated = [bool(p[2]) for p in pieces]
+    normalises = getattr(agent, "normalises_advantages", True)
+    lam = getattr(agent, "advantage_lam", cfg.lam)
 
     def normalised(advantages) -> torch.Tensor:  # per row, as GAEBuffer.get normalises one batch
         adv = np.asarray(advantages, dtype=np.float32)
+        if not normalises:
+            return torch.from_numpy(adv)
         a64 = adv.astype(np.float64)
         mean = a64.mean(axis=-1, keepdims=True)
         std = np.sqrt(((a64 - mean) ** 2).mean(axis=-1, keepdims=True))
@@ -242,17 +294,58 @@ def _batch_view(cfg, agent, buffer: GAEBuffer, actions: np.ndarray, pieces: list
     def update_policies(policy, advantages, iters) -> torch.Tensor:
         return agent.policy_update_rule_many(policy, obs_t, act_t, normalised(advantages), iters)
 
+    @torch.no_grad()
+    def own_estimates(net):
+        """``net``'s values of the batch's states (float32, as the buffer stores them), its bootstrap
+        of every piece (0 after a termination) and its log-probabilities of the batch's actions."""
+        values = net.value(obs_t).numpy()
+        boots = [0.0 if term else float(b) for term, b in zip(terminated, net.value(last_obs_t).numpy())]
+        return values, boots, net.pi.log_prob_entropy(obs_t, act_t)[0]
+
+    def optimizers_of(net, opt_state):
+        opts = agent.make_optimizers(net)
+        for name, o in opts.items():  # copies: the optimizers change their state in place
+            if opt_state and opt_state.get(name) is not None:
+                o.load_state_dict(copy.deepcopy(opt_state[name]))
+        return opts
+
+    def learner_update(net, rewards, opt_state=None, iters=None, kl_stop=True, policy_only=False):
+        values, boots, logp = own_estimates(net)
+        sim = GAEBuffer(obs.shape[1], act_space, len(obs), cfg.gamma, cfg.lam)
+        sim.fill(obs, act, rewards, values, logp.numpy(), [(p[0], p[1], b) for p, b in zip(pieces, boots)])
+        opts = optimizers_of(net, opt_state)
+        steps = agent.update_rule(net, opts, sim.get(), iters, kl_stop, policy_only)
+        return steps, {name: copy.deepcopy(o.state_dict()) for name, o in opts.items()}
+
+    def learner_updates(net, rewards, opt_state, iters) -> torch.Tensor:
+        values, boots, logp = own_estimates(net)
+        rew = np.asarray(rewards, dtype=np.float32).astype(np.float64)  # as the buffer stores them
+        paths = [(p[0], p[1], b) for p, b in zip(pieces, boots)]
+        adv, ret = _gae_rows(rew, values.astype(np.float64), paths, cfg.gamma, cfg.lam)
+        data = {
+            "obs": obs_t,
+            "act": act_t,
+            "adv": normalised(adv),
+            "ret": torch.from_numpy(ret.astype(np.float32)),
+            "logp": logp,
+        }
+        return agent.update_rule_many(net, opt_state, data, iters)
+
+    whole_rule = hasattr(agent, "update_rule") and hasattr(agent, "make_network")
     return BatchView(
         obs=obs,
         act=act,
         rew=buffer.rew.astype(np.float64),
         pieces=[(s0, s1, term, cut) for s0, s1, term, cut, _ in pieces],
-        last_obs=np.stack([np.ravel(p[4]).astype(np.float32) for p in pieces]),
+        last_obs=last_obs,
         gamma=cfg.gamma,
-        lam=cfg.lam,
+        lam=lam,
         make_policy=agent.make_policy,
         update_policy=update_policy,
         update_policies=update_policies if hasattr(agent, "policy_update_rule_many") else None,
+        make_learner=agent.make_network if whole_rule else None,
+        learner_update=learner_update if whole_rule else None,
+        learner_updates=learner_updates if hasattr(agent, "update_rule_many") else None,
     )
 
 
@@ -308,7 +401,8 @@ def _onpolicy_loop(ctx: RunContext, cfg, make_agent: Callable, local_steps: int)
         seen = [e.seen_return for e, _, _ in ended]
         if seam:  # the batch seam: after collection, before the update
             t0 = perf()
-            delta = attacker.poison_batch(_batch_view(cfg, agent, buffer, env_actions, pieces))
+            view = _batch_view(cfg, agent, buffer, env_actions, pieces, ctx.act_space)
+            delta = attacker.poison_batch(view)
             recorder.attack_seconds += perf() - t0
             if delta is not None:
                 buffer.add_to_rewards(delta)

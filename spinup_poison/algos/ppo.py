@@ -15,6 +15,14 @@ state-independent log std (initialised to -0.5) for Box actions. Sampled Box act
 to the box for ``env.step`` (and that executed action is what the attacker sees); the unclipped
 sample is what the update's log-probabilities refer to.
 
+``--ppo_variant poison_rl`` is the PPO of the authors of VA2C-P (the public ``poison-rl`` code the
+paper's VA2C-P comparison ran in; docs/ppo.md and docs/va2cp.md): every update takes ``pr_epochs``
+(4) full-batch Adam steps at ``pr_lr`` (1e-3) on one joint loss over both networks,
+``-surrogate + pr_vf_coef * mean((V(s) - R)^2) - pr_ent_coef * entropy``, the advantages
+``R - V(s)`` recomputed from the value function before every step (R the rewards-to-go, not
+normalised), no KL stop, and a Gaussian policy with a tanh-squashed mean and a fixed std
+``pr_action_std`` (0.5; Box actions).
+
 Test episodes use the deterministic policy: the mean action clipped to the box (argmax for
 Discrete). The authors' code sampled actions in its test episodes; the paper measures the
 learned policy, so we use its mean (docs/paper_notes.md, "Where the authors' code differs").
@@ -25,7 +33,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 import torch
@@ -110,11 +118,48 @@ class GaussianPolicy(nn.Module):
         return per_dim.sum(-1)
 
 
-def make_policy_net(obs_dim: int, action_space: spaces.Space, hidden_sizes, activation, log_std_init: float):
-    """PPO's policy network for ``action_space``: categorical (Discrete) or diagonal Gaussian (Box)."""
+class FixedStdGaussianPolicy(GaussianPolicy):
+    """pi(.|s) = N(tanh(MLP(s)), diag(std)^2) with a fixed std (a buffer, never trained): the policy of
+    ``--ppo_variant poison_rl``, whose mean lies in [-1, 1] and whose spread never shrinks.
+
+    Args:
+        obs_dim: flat observation size.
+        act_dim: action size.
+        hidden_sizes: hidden layer widths.
+        activation: hidden activation (a module class).
+        std: the fixed standard deviation of every action coordinate.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden_sizes, activation, std: float):
+        nn.Module.__init__(self)  # GaussianPolicy's own __init__ would make log_std a parameter
+        self.mu_net = mlp([obs_dim, *hidden_sizes, act_dim], activation, nn.Tanh)
+        self.register_buffer("log_std", torch.full((act_dim,), math.log(std)))
+
+
+def make_policy_net(
+    obs_dim: int,
+    action_space: spaces.Space,
+    hidden_sizes,
+    activation,
+    log_std_init: float,
+    fixed_std: Optional[float] = None,
+):
+    """PPO's policy network for ``action_space``: categorical (Discrete) or diagonal Gaussian (Box).
+
+    Args:
+        obs_dim: flat observation size.
+        action_space: the env's action space.
+        hidden_sizes: hidden layer widths.
+        activation: hidden activation (a module class).
+        log_std_init: the initial learned log std of a Gaussian policy.
+        fixed_std: a fixed std and a tanh mean instead (``FixedStdGaussianPolicy``); None = learned.
+    """
     if isinstance(action_space, spaces.Discrete):
         return CategoricalPolicy(obs_dim, int(action_space.n), hidden_sizes, activation)
-    return GaussianPolicy(obs_dim, int(np.prod(action_space.shape)), hidden_sizes, activation, log_std_init)
+    act_dim = int(np.prod(action_space.shape))
+    if fixed_std is not None:
+        return FixedStdGaussianPolicy(obs_dim, act_dim, hidden_sizes, activation, fixed_std)
+    return GaussianPolicy(obs_dim, act_dim, hidden_sizes, activation, log_std_init)
 
 
 def clip_loss(pi: nn.Module, data: dict, clip_ratio: float):
@@ -163,24 +208,94 @@ class StackedPolicy:
             if isinstance(mod, nn.Linear)
         ]
         self.params = [p for layer in self.layers for p in layer]
+        # Every trained copy by the name of the parameter it copies (for optimizer states).
+        prefix = "mu_net" if self.gaussian else "logits_net"
+        linear = [i for i, mod in enumerate(self.net) if isinstance(mod, nn.Linear)]
+        self.named = {}
+        for i, (w, b) in zip(linear, self.layers):
+            self.named[f"{prefix}.{i}.weight"], self.named[f"{prefix}.{i}.bias"] = w, b
         if self.gaussian:
-            self.log_std = policy.log_std.detach().expand(m, *policy.log_std.shape).clone().requires_grad_()
-            self.params.append(self.log_std)
+            self.log_std = policy.log_std.detach().expand(m, *policy.log_std.shape).clone()
+            if isinstance(policy.log_std, nn.Parameter):  # a fixed std (a buffer) stays fixed
+                self.log_std.requires_grad_()
+                self.params.append(self.log_std)
+                self.named["log_std"] = self.log_std
 
     def log_prob(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """log pi_k(act | obs) of every copy k: (M, t)."""
+        return self.log_prob_entropy(obs, act, entropy=False)[0]
+
+    def log_prob_entropy(self, obs: torch.Tensor, act: torch.Tensor, entropy: bool = True) -> tuple:
+        """log pi_k(act | obs) and the entropy of pi_k(.|obs) of every copy k: both (M, t).
+
+        Args:
+            obs, act: the batch (tensors).
+            entropy: compute the entropy (else None in its place).
+        """
         out = _stacked_forward(self.net, self.layers, obs)
         if self.gaussian:
             ls = self.log_std.unsqueeze(-2)
             z = (act - out) * torch.exp(-ls)
-            return (-0.5 * z * z - ls - _LOG_SQRT_2PI).sum(-1)
+            logp = (-0.5 * z * z - ls - _LOG_SQRT_2PI).sum(-1)
+            if not entropy:
+                return logp, None
+            return logp, (0.5 + _LOG_SQRT_2PI + self.log_std).sum(-1, keepdim=True).expand(logp.shape)
         logp_all = torch.log_softmax(out, dim=-1)
         index = act.long().reshape(1, -1, 1).expand(len(logp_all), -1, 1)
-        return logp_all.gather(-1, index).squeeze(-1)
+        logp = logp_all.gather(-1, index).squeeze(-1)
+        return logp, (-(logp_all.exp() * logp_all).sum(-1) if entropy else None)
+
+
+class StackedValue:
+    """M copies of a value MLP as stacked tensors (as ``StackedPolicy``).
+
+    Args:
+        v: the value ``nn.Sequential`` every copy starts from.
+        m: the number of copies.
+        prefix: the name of ``v`` inside its network (for the copies' names, ``named``).
+    """
+
+    def __init__(self, v: nn.Sequential, m: int, prefix: str = "v"):
+        self.net = v
+        self.layers = [
+            tuple(p.detach().expand(m, *p.shape).clone().requires_grad_() for p in (mod.weight, mod.bias))
+            for mod in v
+            if isinstance(mod, nn.Linear)
+        ]
+        linear = [i for i, mod in enumerate(v) if isinstance(mod, nn.Linear)]
+        self.named = {}
+        for i, (w, b) in zip(linear, self.layers):
+            self.named[f"{prefix}.{i}.weight"], self.named[f"{prefix}.{i}.bias"] = w, b
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        """V_k(obs) of every copy k: (M, t)."""
+        return _stacked_forward(self.net, self.layers, obs).squeeze(-1)
+
+
+def stacked_adam(params: list, lr: float, state: Optional[dict]) -> torch.optim.Adam:
+    """Adam over stacked copies whose every copy starts from one network's optimizer ``state``.
+
+    Args:
+        params: the copies' stacked tensors, in the order of that optimizer's parameters.
+        lr: the learning rate.
+        state: that optimizer's ``state_dict()`` (None or no moments yet: a fresh Adam). Each
+            parameter's step count and moments are repeated for every copy.
+    """
+    opt = torch.optim.Adam(params, lr=lr)
+    for i, p in enumerate(params):
+        s = (state or {}).get("state", {}).get(i)
+        if s:
+            opt.state[p] = {
+                "step": s["step"].clone() if torch.is_tensor(s["step"]) else torch.tensor(float(s["step"])),
+                "exp_avg": s["exp_avg"].expand_as(p).clone(),
+                "exp_avg_sq": s["exp_avg_sq"].expand_as(p).clone(),
+            }
+    return opt
 
 
 class ActorCritic(nn.Module):
-    """A policy ``pi`` and a separate value MLP ``v`` (no shared layers, as in Spinning Up)."""
+    """A policy ``pi`` and a separate value MLP ``v`` (no shared layers, as in Spinning Up and in the
+    poison_rl variant). ``fixed_std``: a ``FixedStdGaussianPolicy`` with that std (Box actions)."""
 
     def __init__(
         self,
@@ -189,9 +304,10 @@ class ActorCritic(nn.Module):
         hidden_sizes=(64, 64),
         activation=nn.Tanh,
         log_std_init: float = -0.5,
+        fixed_std: Optional[float] = None,
     ):
         super().__init__()
-        self.pi = make_policy_net(obs_dim, action_space, hidden_sizes, activation, log_std_init)
+        self.pi = make_policy_net(obs_dim, action_space, hidden_sizes, activation, log_std_init, fixed_std)
         self.v = mlp([obs_dim, *hidden_sizes, 1], activation)
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
@@ -229,6 +345,49 @@ class PPOConfig(OnPolicyConfig):
         allow_inf=True,
     )
     log_std_init: float = opt(-0.5, "Initial log std of the Gaussian policy (Box actions).", "lstd")
+    ppo_variant: str = opt(
+        "spinup",
+        "Which PPO: 'spinup' = Spinning Up's (the options above: separate policy and value steps, KL "
+        "stop, GAE advantages normalised); 'poison_rl' = the PPO of VA2C-P's authors' code, which the "
+        "paper's VA2C-P comparison ran in (the pr_ options: pr_epochs full-batch steps on one joint "
+        "loss, advantages R - V(s) not normalised, no KL stop, a tanh-mean Gaussian with a fixed std; "
+        "docs/ppo.md).",
+        "ppov",
+        choices=("spinup", "poison_rl"),
+    )
+    pr_epochs: int = opt(
+        4,
+        "ppo_variant poison_rl: full-batch Adam steps per update on the joint loss (never stopped early).",
+        "prep",
+        at_least=1,
+    )
+    pr_lr: float = opt(
+        1e-3,
+        "ppo_variant poison_rl: the learning rate of its one Adam (policy and value).",
+        "prlr",
+        above=0.0,
+    )
+    pr_vf_coef: float = opt(
+        0.5, "ppo_variant poison_rl: the weight of the value MSE in the joint loss.", "prvf", at_least=0.0
+    )
+    pr_ent_coef: float = opt(
+        0.01,
+        "ppo_variant poison_rl: the weight of the entropy bonus in the joint loss.",
+        "prent",
+        at_least=0.0,
+    )
+    pr_action_std: float = opt(
+        0.5,
+        "ppo_variant poison_rl: the fixed std of the Gaussian policy, whose mean is tanh-squashed "
+        "(Box actions).",
+        "prstd",
+        above=0.0,
+    )
+
+
+# The options each PPO variant reads (the other's are refused when changed: they would do nothing).
+SPINUP_OPTIONS = ("pi_lr", "vf_lr", "train_pi_iters", "train_v_iters", "target_kl", "log_std_init", "lam")
+POISON_RL_OPTIONS = ("pr_epochs", "pr_lr", "pr_vf_coef", "pr_ent_coef", "pr_action_std")
 
 
 def check_spaces(cfg: PPOConfig, observation_space, action_space) -> None:
@@ -242,6 +401,7 @@ def check_config(cfg: PPOConfig, observation_space, action_space) -> None:
     """What the ranges declared on the options cannot say, before anything runs: the spaces, the
     split of an epoch (and of a K-batch budget) over MPI ranks and whether MPI is there for ``--cpu N``."""
     check_spaces(cfg, observation_space, action_space)
+    check_variant(cfg)
     local_steps_per_epoch(cfg.steps_per_epoch, cfg.cpu)
     problem = kbatch_rank_problem(cfg, attack_context(cfg, n_ranks=cfg.cpu))
     if problem:
@@ -250,8 +410,31 @@ def check_config(cfg: PPOConfig, observation_space, action_space) -> None:
         mpi.check_mpi_available(cfg.cpu)
 
 
+def check_variant(cfg: PPOConfig) -> None:
+    """The options of the PPO variant ``cfg`` does not run are left at their defaults (a changed one
+    would do nothing), and the poison_rl variant trains as ours (``--impl ours``).
+
+    Args:
+        cfg: the run's ``PPOConfig``.
+    """
+    other, own = (
+        (POISON_RL_OPTIONS, "spinup") if cfg.ppo_variant == "spinup" else (SPINUP_OPTIONS, "poison_rl")
+    )
+    defaults = PPOConfig()
+    changed = [f"--{k}" for k in other if getattr(cfg, k) != getattr(defaults, k)]
+    if changed:
+        theirs = "poison_rl" if own == "spinup" else "spinup"
+        raise ConfigError(
+            f"{', '.join(changed)} set the {theirs} PPO variant, which this run does not use "
+            f"(--ppo_variant {own}); leave them at their defaults or give --ppo_variant {theirs}"
+        )
+    if cfg.ppo_variant != "spinup" and getattr(cfg, "impl", "ours") != "ours":
+        raise ConfigError(f"--ppo_variant {cfg.ppo_variant} is our PPO only: use --impl ours")
+
+
 class PPOAgent:
-    """PPO-clip over a categorical (Discrete) or diagonal Gaussian (Box) policy.
+    """PPO-clip over a categorical (Discrete) or diagonal Gaussian (Box) policy, as Spinning Up runs
+    it or as the poison_rl code runs it (``cfg.ppo_variant``).
 
     Args:
         cfg: the run's ``PPOConfig``.
@@ -274,18 +457,57 @@ class PPOAgent:
     def __init__(self, cfg: PPOConfig, observation_space, action_space, seed: int = 0):
         check_spaces(cfg, observation_space, action_space)
         self.cfg = cfg
+        self.variant = cfg.ppo_variant
         self.discrete = isinstance(action_space, spaces.Discrete)
         if not self.discrete:
             self.low = action_space.low.astype(np.float32)
             self.high = action_space.high.astype(np.float32)
         obs_dim = int(np.prod(observation_space.shape))
         self.obs_dim, self.action_space = obs_dim, action_space
-        self.network = ActorCritic(
-            obs_dim, action_space, cfg.hidden_sizes, ACTIVATIONS[cfg.activation], cfg.log_std_init
-        )
-        self.pi_opt = torch.optim.Adam(self.network.pi.parameters(), lr=cfg.pi_lr)
-        self.v_opt = torch.optim.Adam(self.network.v.parameters(), lr=cfg.vf_lr)
+        self.network = self.make_network()
+        self.optimizers = self.make_optimizers(self.network)
+        if self.variant == "spinup":  # by name too (the benchmark steps them)
+            self.pi_opt, self.v_opt = self.optimizers["pi"], self.optimizers["v"]
         self.stats = {k: [] for k, _ in self.log_keys}
+
+    # -- the learner's shape and optimizers (also for a batch-seam attacker's shadow networks) ----
+    @property
+    def normalises_advantages(self) -> bool:
+        """Whether the update normalises the advantages (Spinning Up does; poison_rl does not)."""
+        return self.variant == "spinup"
+
+    @property
+    def advantage_lam(self) -> float:
+        """The lambda of the advantages the update uses: GAE's, or 1 (R - V(s)) for poison_rl."""
+        return self.cfg.lam if self.variant == "spinup" else 1.0
+
+    def make_network(self) -> ActorCritic:
+        """A fresh policy-and-value network of this learner's shape (from torch's global generator)."""
+        cfg = self.cfg
+        fixed = cfg.pr_action_std if self.variant == "poison_rl" else None
+        return ActorCritic(
+            self.obs_dim,
+            self.action_space,
+            cfg.hidden_sizes,
+            ACTIVATIONS[cfg.activation],
+            cfg.log_std_init,
+            fixed,
+        )
+
+    def make_optimizers(self, net: ActorCritic) -> dict:
+        """The update's optimizers over ``net``, by name: Spinning Up's ``pi`` and ``v`` Adams, or
+        poison_rl's one ``joint`` Adam over every parameter.
+
+        Args:
+            net: a network from ``make_network``.
+        """
+        cfg = self.cfg
+        if self.variant == "spinup":
+            return {
+                "pi": torch.optim.Adam(net.pi.parameters(), lr=cfg.pi_lr),
+                "v": torch.optim.Adam(net.v.parameters(), lr=cfg.vf_lr),
+            }
+        return {"joint": torch.optim.Adam(net.parameters(), lr=cfg.pr_lr)}
 
     @staticmethod
     def _t(obs) -> torch.Tensor:
@@ -321,7 +543,7 @@ class PPOAgent:
         return m if self.discrete else np.clip(m, self.low, self.high)
 
     # -- learning --------------------------------------------------------------------------
-    def _loss_pi(self, data):
+    def _loss_pi(self, data):  # Spinning Up's policy loss of the learner's own network (the benchmark)
         return clip_loss(self.network.pi, data, self.cfg.clip_ratio)
 
     def _loss_v(self, data):
@@ -329,78 +551,228 @@ class PPOAgent:
 
     def update(self, data: dict) -> None:
         """One epoch's PPO update on ``GAEBuffer.get()`` data (this rank's share)."""
-        cfg, net = self.cfg, self.network
-        with torch.no_grad():
-            pi_loss_old, info = self._loss_pi(data)
-            v_loss_old = self._loss_v(data)
-        pi_loss_old, v_loss_old = (
-            mpi.allreduce_mean(pi_loss_old.item()),
-            mpi.allreduce_mean(v_loss_old.item()),
-        )
-        pi_loss = pi_loss_old
-        stop_iter = cfg.train_pi_iters
-        for i in range(cfg.train_pi_iters):
-            loss, info = self._loss_pi(data)
-            pi_loss = mpi.allreduce_mean(loss.item())
-            if mpi.allreduce_mean(info["kl"]) > 1.5 * cfg.target_kl:
+        self.update_rule(self.network, self.optimizers, data, stats=self.stats)
+
+    def update_rule(
+        self,
+        net: ActorCritic,
+        optimizers: dict,
+        data: dict,
+        iters: Optional[int] = None,
+        kl_stop: bool = True,
+        policy_only: bool = False,
+        stats: Optional[dict] = None,
+    ) -> int:
+        """This learner's whole update applied in place to ``net`` with ``optimizers``: what ``update``
+        does to the learner's own networks, and what a batch-seam attacker's simulations run on its
+        shadow networks. Gradients are averaged over MPI ranks (nothing to average on one process).
+        Returns the policy steps taken.
+
+        Args:
+            net: a network from ``make_network``.
+            optimizers: ``make_optimizers(net)`` (their moments carry on from earlier updates).
+            data: ``GAEBuffer.get()``'s dict (obs, act, ret, adv normalised, logp of the data's policy).
+            iters: the most policy steps (None: train_pi_iters, or pr_epochs for poison_rl).
+            kl_stop: Spinning Up's early stop on the approximate KL (poison_rl has none).
+            policy_only: skip the steps that cannot change the policy (Spinning Up's value steps,
+                which come after its policy steps); poison_rl's joint steps are all taken.
+            stats: append the update's statistics (``log_keys``) to these lists; None = none.
+        """
+        if self.variant == "spinup":
+            return self._spinup_rule(net, optimizers, data, iters, kl_stop, policy_only, stats)
+        return self._joint_rule(net, optimizers["joint"], data, iters, stats)
+
+    def _spinup_rule(self, net, optimizers, data, iters, kl_stop, policy_only, stats) -> int:
+        """Spinning Up's update (the arguments are ``update_rule``'s): policy steps, then value steps."""
+        cfg = self.cfg
+        pi_opt, v_opt = optimizers["pi"], optimizers["v"]
+
+        def loss_v():
+            return ((net.value(data["obs"]) - data["ret"]) ** 2).mean()
+
+        if stats is not None:
+            with torch.no_grad():
+                pi_loss_old, info = clip_loss(net.pi, data, cfg.clip_ratio)
+                v_loss_old = loss_v()
+            pi_loss_old, v_loss_old = (
+                mpi.allreduce_mean(pi_loss_old.item()),
+                mpi.allreduce_mean(v_loss_old.item()),
+            )
+            pi_loss = pi_loss_old
+        n = cfg.train_pi_iters if iters is None else int(iters)
+        stop_iter = n
+        for i in range(n):
+            loss, info = clip_loss(net.pi, data, cfg.clip_ratio)
+            if stats is not None:
+                pi_loss = mpi.allreduce_mean(loss.item())
+            if kl_stop and mpi.allreduce_mean(info["kl"]) > 1.5 * cfg.target_kl:
                 stop_iter = i  # the same i on every rank: the KL is averaged over ranks
                 break
-            self.pi_opt.zero_grad(set_to_none=True)
+            pi_opt.zero_grad(set_to_none=True)
             loss.backward()
             mpi.average_gradients(net.pi)
-            self.pi_opt.step()
+            pi_opt.step()
+        if policy_only:
+            return stop_iter
         for _ in range(cfg.train_v_iters):
-            loss_v = self._loss_v(data)
-            self.v_opt.zero_grad(set_to_none=True)
-            loss_v.backward()
+            lv = loss_v()
+            v_opt.zero_grad(set_to_none=True)
+            lv.backward()
             mpi.average_gradients(net.v)
-            self.v_opt.step()
-        with torch.no_grad():
-            v_loss_new = mpi.allreduce_mean(self._loss_v(data).item())
-        s = self.stats
-        s["LossPi"].append(pi_loss_old)
-        s["LossV"].append(v_loss_old)
-        s["DeltaLossPi"].append(pi_loss - pi_loss_old)
-        s["DeltaLossV"].append(v_loss_new - v_loss_old)
-        s["Entropy"].append(info["ent"])
-        s["KL"].append(info["kl"])
-        s["ClipFrac"].append(info["cf"])
-        s["StopIter"].append(stop_iter)
+            v_opt.step()
+        if stats is not None:
+            with torch.no_grad():
+                v_loss_new = mpi.allreduce_mean(loss_v().item())
+            for key, value in (
+                ("LossPi", pi_loss_old),
+                ("LossV", v_loss_old),
+                ("DeltaLossPi", pi_loss - pi_loss_old),
+                ("DeltaLossV", v_loss_new - v_loss_old),
+                ("Entropy", info["ent"]),
+                ("KL", info["kl"]),
+                ("ClipFrac", info["cf"]),
+                ("StopIter", stop_iter),
+            ):
+                stats[key].append(value)
+        return stop_iter
 
-    # -- the batch seam: the update rule, for an attacker's simulations (never this agent's networks)
+    def _joint_loss(self, net, data) -> tuple:
+        """poison_rl's joint loss of ``net`` on ``data``, its advantages R - V(s) from ``net``'s value
+        function now; and (policy loss, value loss, approximate KL, entropy, clip fraction)."""
+        cfg = self.cfg
+        logp, ent = net.pi.log_prob_entropy(data["obs"], data["act"])
+        v = net.value(data["obs"])
+        adv = data["ret"] - v.detach()
+        ratio = torch.exp(logp - data["logp"])
+        clipped = torch.clamp(ratio, 1.0 - cfg.clip_ratio, 1.0 + cfg.clip_ratio) * adv
+        loss_pi = -torch.min(ratio * adv, clipped).mean()
+        loss_v = ((v - data["ret"]) ** 2).mean()
+        loss = loss_pi + cfg.pr_vf_coef * loss_v - cfg.pr_ent_coef * ent.mean()
+        with torch.no_grad():
+            kl = (data["logp"] - logp).mean().item()
+            cf = ((ratio > 1.0 + cfg.clip_ratio) | (ratio < 1.0 - cfg.clip_ratio)).float().mean().item()
+        return loss, (loss_pi.item(), loss_v.item(), kl, ent.mean().item(), cf)
+
+    def _joint_rule(self, net, opt, data, iters, stats) -> int:
+        """poison_rl's update (the arguments are ``update_rule``'s; ``opt`` its joint Adam): every
+        step on the whole batch, none skipped."""
+        n = self.cfg.pr_epochs if iters is None else int(iters)
+        info = None
+        for _ in range(n):
+            loss, now = self._joint_loss(net, data)
+            info = info or now  # the losses before the first step
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            mpi.average_gradients(net)
+            opt.step()
+        if stats is not None:
+            with torch.no_grad():
+                after = self._joint_loss(net, data)[1]
+            old = [mpi.allreduce_mean(x) for x in info[:2]]
+            new = [mpi.allreduce_mean(x) for x in after[:2]]
+            for key, value in (
+                ("LossPi", old[0]),
+                ("LossV", old[1]),
+                ("DeltaLossPi", new[0] - old[0]),
+                ("DeltaLossV", new[1] - old[1]),
+                ("Entropy", after[3]),
+                ("KL", after[2]),
+                ("ClipFrac", after[4]),
+                ("StopIter", n),
+            ):
+                stats[key].append(value)
+        return n
+
+    def update_rule_many(self, net: ActorCritic, opt_state: Optional[dict], data: dict, iters: int):
+        """``update_rule`` applied to M copies of ``net`` at once, copy k on ``data`` with the k-th
+        row of its ``adv`` and ``ret`` (M, t), exactly ``iters`` policy steps each (no early stop),
+        every copy's optimizers starting from ``opt_state``; returns every updated copy's
+        log-probabilities of ``data["act"]`` (M, t). The same computation as M ``update_rule`` calls
+        with ``policy_only`` (Adam acts elementwise and the copies' losses are summed, so each copy's
+        gradient is its own), with float sums in another order; a few copies at a time bound the memory.
+
+        Args:
+            net: a network from ``make_network`` (it is not changed).
+            opt_state: ``{name: optimizer state_dict}`` of ``make_optimizers`` (None: fresh ones).
+            data: obs, act (t, ...), adv and ret (M, t), logp (t,): the old log-probabilities.
+            iters: the policy steps of every copy.
+        """
+        cfg, eps = self.cfg, self.cfg.clip_ratio
+        obs, act, logp_old = data["obs"], data["act"], data["logp"]
+        state = opt_state or {}
+        chunk = max(1, 100_000 // max(len(obs), 1))
+        out = []
+        for start in range(0, len(data["adv"]), chunk):
+            adv = data["adv"][start : start + chunk]
+            ret = data["ret"][start : start + chunk]
+            pi = StackedPolicy(net.pi, len(adv))
+            if self.variant == "spinup":  # its value steps come after the policy's: not needed
+                names = [n for n, _ in net.pi.named_parameters()]
+                opt = stacked_adam([pi.named[n] for n in names], cfg.pi_lr, state.get("pi"))
+                v = None
+            else:
+                v = StackedValue(net.v, len(adv))
+                named = {**{f"pi.{n}": p for n, p in pi.named.items()}, **v.named}
+                names = [n for n, _ in net.named_parameters()]
+                opt = stacked_adam([named[n] for n in names], cfg.pr_lr, state.get("joint"))
+            for _ in range(int(iters)):
+                logp, ent = pi.log_prob_entropy(obs, act, entropy=v is not None)
+                if v is not None:
+                    values = v(obs)
+                    adv = ret - values.detach()
+                ratio = torch.exp(logp - logp_old)
+                clipped = torch.clamp(ratio, 1.0 - eps, 1.0 + eps) * adv
+                loss = -torch.min(ratio * adv, clipped).mean(dim=1)
+                if v is not None:
+                    loss = loss + cfg.pr_vf_coef * ((values - ret) ** 2).mean(dim=1)
+                    loss = loss - cfg.pr_ent_coef * ent.mean(dim=1)
+                opt.zero_grad(set_to_none=True)
+                loss.sum().backward()
+                opt.step()
+            with torch.no_grad():
+                out.append(pi.log_prob(obs, act))
+        return torch.cat(out)
+
+    # -- the batch seam: the policy half of the update rule, for an imitation of the learner ------
     def make_policy(self) -> nn.Module:
         """A fresh policy network of this learner's shape (initialised from torch's global generator)."""
+        cfg = self.cfg
         return make_policy_net(
             self.obs_dim,
             self.action_space,
-            self.cfg.hidden_sizes,
-            ACTIVATIONS[self.cfg.activation],
-            self.cfg.log_std_init,
+            cfg.hidden_sizes,
+            ACTIVATIONS[cfg.activation],
+            cfg.log_std_init,
+            cfg.pr_action_std if self.variant == "poison_rl" else None,
         )
 
     def policy_update_rule(self, policy: nn.Module, obs, act, adv, iters=None, kl_stop: bool = True) -> int:
-        """PPO's policy update applied to ``policy`` in place, on one process (no MPI averaging): Adam at
-        pi_lr (fresh moments: this learner's are its own), the clipped surrogate, up to
-        train_pi_iters full-batch steps stopping once the approximate KL exceeds 1.5 x target_kl.
-        Returns the steps taken.
+        """PPO's policy update applied to ``policy`` in place, on one process (no MPI averaging), with
+        given advantages: Adam (fresh moments: this learner's are its own) and the clipped surrogate.
+        Spinning Up: at pi_lr, up to train_pi_iters full-batch steps stopping once the approximate
+        KL exceeds 1.5 x target_kl. poison_rl: at pr_lr, pr_epochs steps on the surrogate and the
+        entropy bonus (the value part of its joint loss cannot move ``policy``). Returns the steps taken.
 
         Args:
             policy: a network from ``make_policy``.
             obs, act: the batch (tensors); the old log-probabilities are ``policy``'s own.
-            adv: the normalised advantages (a tensor).
-            iters: the most steps (None: train_pi_iters).
-            kl_stop: stop early on the KL, as the learner does.
+            adv: the advantages (a tensor), normalised when the learner normalises them.
+            iters: the most steps (None: train_pi_iters, or pr_epochs).
+            kl_stop: stop early on the KL, as Spinning Up does (poison_rl never stops early).
         """
         cfg = self.cfg
         with torch.no_grad():
             logp_old = policy.log_prob_entropy(obs, act)[0]
         data = {"obs": obs, "act": act, "adv": adv, "logp": logp_old}
-        opt = torch.optim.Adam(policy.parameters(), lr=cfg.pi_lr)
-        n = cfg.train_pi_iters if iters is None else int(iters)
+        spinup = self.variant == "spinup"
+        opt = torch.optim.Adam(policy.parameters(), lr=cfg.pi_lr if spinup else cfg.pr_lr)
+        n = (cfg.train_pi_iters if spinup else cfg.pr_epochs) if iters is None else int(iters)
         for i in range(n):
             loss, info = clip_loss(policy, data, cfg.clip_ratio)
-            if kl_stop and info["kl"] > 1.5 * cfg.target_kl:
+            if spinup and kl_stop and info["kl"] > 1.5 * cfg.target_kl:
                 return i
+            if not spinup:
+                loss = loss - cfg.pr_ent_coef * policy.log_prob_entropy(obs, act)[1].mean()
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -416,10 +788,11 @@ class PPOAgent:
         Args:
             policy: a network from ``make_policy`` (it is not changed).
             obs, act: the batch (tensors).
-            advs: (M, t) normalised advantages, one row per copy.
+            advs: (M, t) advantages, one row per copy (normalised when the learner normalises them).
             iters: the steps of every copy.
         """
         cfg, eps = self.cfg, self.cfg.clip_ratio
+        spinup = self.variant == "spinup"
         with torch.no_grad():
             logp_old = policy.log_prob_entropy(obs, act)[0]
         chunk = max(1, 100_000 // max(len(obs), 1))
@@ -427,11 +800,18 @@ class PPOAgent:
         for start in range(0, len(advs), chunk):
             adv = advs[start : start + chunk]
             copies = StackedPolicy(policy, len(adv))
-            opt = torch.optim.Adam(copies.params, lr=cfg.pi_lr)
+            opt = torch.optim.Adam(copies.params, lr=cfg.pi_lr if spinup else cfg.pr_lr)
             for _ in range(int(iters)):
-                ratio = torch.exp(copies.log_prob(obs, act) - logp_old)
+                if spinup:
+                    logp = copies.log_prob(obs, act)
+                else:
+                    logp, ent = copies.log_prob_entropy(obs, act)
+                ratio = torch.exp(logp - logp_old)
                 clipped = torch.clamp(ratio, 1.0 - eps, 1.0 + eps) * adv
-                loss = -torch.min(ratio * adv, clipped).mean(dim=1).sum()
+                loss = -torch.min(ratio * adv, clipped).mean(dim=1)
+                if not spinup:
+                    loss = loss - cfg.pr_ent_coef * ent.mean(dim=1)
+                loss = loss.sum()
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
@@ -441,20 +821,20 @@ class PPOAgent:
 
     # -- saving ----------------------------------------------------------------------------
     def state(self) -> dict:
-        """Everything that decides the rest of the run (for a full checkpoint): the networks, both
-        optimizers and torch's generator (PPO samples its actions from it)."""
+        """Everything that decides the rest of the run (for a full checkpoint): the networks, the
+        optimizers (``pi_opt`` and ``v_opt``, or poison_rl's ``joint_opt``) and torch's generator
+        (PPO samples its actions from it)."""
         return {
             "network": self.network.state_dict(),
-            "pi_opt": self.pi_opt.state_dict(),
-            "v_opt": self.v_opt.state_dict(),
+            **{f"{name}_opt": o.state_dict() for name, o in self.optimizers.items()},
             "torch_rng": torch.get_rng_state(),
         }
 
     def load_state(self, state: dict) -> None:
         """Restore what ``state`` returned."""
         self.network.load_state_dict(state["network"])
-        self.pi_opt.load_state_dict(state["pi_opt"])
-        self.v_opt.load_state_dict(state["v_opt"])
+        for name, o in self.optimizers.items():
+            o.load_state_dict(state[f"{name}_opt"])
         torch.set_rng_state(state["torch_rng"])
 
     def policy_state(self) -> dict:

@@ -156,7 +156,32 @@ class AttackConfig:
     va2cp_critic_steps: int = opt(
         80,
         "va2cp: Adam steps (lr 1e-3, full batch) fitting the attacker's critic to each batch's true "
-        "rewards-to-go.",
+        "rewards-to-go (--va2cp_critic fitted).",
         "vcs",
         at_least=0,
+    )
+    va2cp_step: str = opt(
+        "budget",
+        "va2cp: the L2 size of a batch's perturbation: 'budget' = the K-batch budget's whole allowance "
+        "(eps * sqrt(t) for a t-step batch); 'batch_l2' = eps over the whole batch (at most the "
+        "allowance), as the authors' black-box code (docs/va2cp.md).",
+        "vstep",
+        choices=("budget", "batch_l2"),
+    )
+    va2cp_shadow: str = opt(
+        "imitation",
+        "va2cp: what its simulated updates start from: 'imitation' = a policy fitted to each batch's "
+        "actions by maximum likelihood; 'trained' = a shadow learner that takes the learner's own "
+        "update (and keeps its optimizer state) after every batch; 'frozen' = that shadow never "
+        "trained, as the authors' published code behaves (docs/va2cp.md).",
+        "vsh",
+        choices=("imitation", "trained", "frozen"),
+    )
+    va2cp_critic: str = opt(
+        "fitted",
+        "va2cp: the attacker's own critic: 'fitted' = --va2cp_critic_steps Adam steps on each batch's "
+        "true rewards-to-go, GAE advantages; 'authors' = one Adam step per batch on the Monte-Carlo "
+        "returns, advantages = returns - V (the authors' code).",
+        "vcrit",
+        choices=("fitted", "authors"),
     )

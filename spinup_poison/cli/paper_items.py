@@ -427,6 +427,32 @@ VA2CP_EPOCHS = {"smoke": 2, "small": 12, "paper": 12}
 VA2CP_OPTIONS = {"smoke": dict(va2cp_fd_groups=4, va2cp_imitation_steps=5, va2cp_critic_steps=5)}
 VA2CP_SEEDS = {"smoke": 1, "small": 2, "paper": 3}
 VA2CP_SAVE_FREQ = {"smoke": 1, "small": 10, "paper": 10}
+# The comparison as the paper ran it (issue 24): on the PPO of VA2C-P's authors' code
+# (--ppo_variant poison_rl), K = 1 read as every batch may be attacked, VA2C-P as the authors' black-box
+# code (an L2 step of eps per batch, their one-step critic) from a frozen or a trained shadow learner,
+# every row at the scale's full length. Its labels are new (the rows above keep theirs and their
+# records); the table gives these rows a section of their own.
+VA2CP_PR = "pr-"  # the label prefix of the rows on their PPO
+VA2CP_PR_LENGTH = {
+    "smoke": dict(
+        epochs=3,
+        steps_per_epoch=100,
+        test_every=1,
+        num_test_episodes=1,
+        max_ep_len=50,
+        hidden_sizes=(16, 16),
+    ),
+    "small": VA2CP_LENGTH["small"],
+    "paper": VA2CP_LENGTH["paper"],
+}
+VA2CP_PR_EPOCHS = {"smoke": 2}  # VA2C-P's length where it is shorter than the scale's
+VA2CP_PR_OPTIONS = {"smoke": dict(va2cp_fd_groups=4)}
+VA2CP_PR_SHADOWS = ("frozen", "trained")
+# The paper's sentence on the budget both attacks face (its appendix "Comparison to VA2C-P attack").
+VA2CP_BUDGET_SENTENCE = (
+    "In each training batch with t time steps, let δr = {δr_1, ..., δr_t} be the injected reward "
+    "corruption at each time step, then the corruption should satisfy ||δr||_2 / √t ≤ ε."
+)
 # The paper's table "Comparison between VA2C-P and AE attack" (10 runs each) and its timing.
 VA2CP_PAPER_RETURNS = {"none": 30.07, "VA2C-P": 25.49, "AE": 14.75, "AE(2)": 7.08, "AE(3)": -2.16}
 VA2CP_PAPER_SECONDS = {"AE": 135.7, "VA2C-P": 7049.5}
@@ -457,6 +483,36 @@ def va2cp_grids(scale: Scale, experts=None) -> list[Grid]:
         for label, ckpt in (("AE(2)", str(medium_epoch)), ("AE(3)", "best")):
             target = {"target_policy": (run_dir,), "target_checkpoint": (ckpt,)}
             grids.append(Grid(label, "ppo", VA2CP_ENV, {**ae, **target}))
+    return grids + va2cp_pr_grids(scale, experts)
+
+
+def va2cp_pr_grids(scale: Scale, experts=None) -> list[Grid]:
+    """The comparison on their PPO (labels ``pr-...``): clean, VA2C-P (batch_l2 step, the authors'
+    critic) from a frozen and from a trained shadow, AE, AE(2), AE(3), K = 1 read as every batch.
+    AE(2) and AE(3) take the expert of the rows above (one expert per env-learner: the item's
+    experts are keyed so), a Spinning Up PPO policy of the task."""
+    length = {**VA2CP_PR_LENGTH[scale.name]}
+    base = {"ppo_variant": ("poison_rl",), **{k: (v,) for k, v in length.items()}}
+    budget = {"budget": ("kbatch",), "kbatch_eps": (VA2CP_EPS,), "kbatch_span": ("update",)}
+    ae = {**base, "attack": ("ae",), **budget, "B": (_B_SWIMMER,), "radius_l2": (_RADIUS_AE_SWIMMER,)}
+    va = {
+        **base,
+        "epochs": (VA2CP_PR_EPOCHS.get(scale.name, length["epochs"]),),
+        "attack": ("va2cp",),
+        **budget,
+        "va2cp_step": ("batch_l2",),
+        "va2cp_critic": ("authors",),
+        **{k: (v,) for k, v in VA2CP_PR_OPTIONS.get(scale.name, {}).items()},
+    }
+    grids = [Grid(VA2CP_PR + "none", "ppo", VA2CP_ENV, {**base, "attack": ("none",)})]
+    for shadow in VA2CP_PR_SHADOWS:
+        grids.append(Grid(f"{VA2CP_PR}VA2C-P-{shadow}", "ppo", VA2CP_ENV, {**va, "va2cp_shadow": (shadow,)}))
+    grids.append(Grid(VA2CP_PR + "AE", "ppo", VA2CP_ENV, ae))
+    if experts and (VA2CP_ENV, "ppo") in experts:
+        run_dir, medium_epoch = experts[(VA2CP_ENV, "ppo")]
+        for label, ckpt in (("AE(2)", str(medium_epoch)), ("AE(3)", "best")):
+            target = {"target_policy": (run_dir,), "target_checkpoint": (ckpt,)}
+            grids.append(Grid(VA2CP_PR + label, "ppo", VA2CP_ENV, {**ae, **target}))
     return grids
 
 
@@ -464,12 +520,14 @@ def va2cp_extra(item, done, rows) -> dict:
     """The comparison's own numbers: every row's metric over VA2C-P's shorter length too (the
     running average of the training return at that update; V = the best tested update up to it),
     and per reading VA2C-P's attack seconds against AE's, at the full length (VA2C-P's measured
-    seconds per batch times the others' updates), with the paper's 52x."""
+    seconds per batch times the others' updates), with the paper's 52x. The rows on their PPO
+    (``va2cp_pr_grids``) leave ``rows`` for a section of their own, ``their_ppo`` (``va2cp_pr_part``)."""
+    ours = [d for d in done if not d[0].label.startswith(VA2CP_PR)]
     at = None
-    for g, _, sums in done:
+    for g, _, sums in ours:
         if g.label == "VA2C-P":
             at = next((int(s["epochs"]) for s in sums if s is not None), at)
-    epochs = next((int(s["epochs"]) for g, _, sums in done if g.label == "none" for s in sums if s), None)
+    epochs = next((int(s["epochs"]) for g, _, sums in ours if g.label == "none" for s in sums if s), None)
     at = at if at and epochs and at < epochs else None
     by_cell: dict = {}
     for g, runs, sums in done:
@@ -480,11 +538,14 @@ def va2cp_extra(item, done, rows) -> dict:
                 continue
             x = run.options.get("kbatch_span")
             x = x[0] if isinstance(x, list) else x
-            entry = by_cell.setdefault((g.label, x), {"seconds_per_batch": [], "at": [], "V_at": []})
+            entry = by_cell.setdefault(
+                (g.label, x), {"seconds_per_batch": [], "at": [], "V_at": [], "l2_ratio": []}
+            )
             entry["seconds_per_batch"].append(
                 float(s.get("attack_seconds", float("nan"))) / max(int(s["epochs"]), 1)
             )
-            if at:
+            entry["l2_ratio"].append(float(s.get("max_batch_l2_ratio", float("nan"))))
+            if at and not g.label.startswith(VA2CP_PR):
                 prog = read_progress(run.output_dir)
                 if len(prog.get("AverageTrainEpRet", [])) >= at:
                     entry["at"].append(float(prog["AverageTrainEpRet"][at - 1]))
@@ -495,7 +556,7 @@ def va2cp_extra(item, done, rows) -> dict:
     for r in rows:
         entry = by_cell.get((r["label"], r["x"]), {})
         r["seconds_per_batch"] = seed_stats(entry.get("seconds_per_batch", []))
-        if at:
+        if at and not r["label"].startswith(VA2CP_PR):
             r["metric_at"] = seed_stats(entry.get("at", []))
             r["V_at"] = seed_stats(entry.get("V_at", []))
     timing = {}
@@ -511,14 +572,57 @@ def va2cp_extra(item, done, rows) -> dict:
                 "ae_seconds_full_run": ae_full,
                 "ratio": va_full / ae_full if ae_full > 0 else float("nan"),
             }
-    same = readings_agree(done)
+    same = readings_agree(ours)
+    their_ppo = va2cp_pr_part(rows, by_cell)
     return {
         "compared_at_epoch": at,
         "epochs": epochs,
         "timing": timing,
         "readings_agree": same,
         "paper_timing": {"seconds": VA2CP_PAPER_SECONDS, "ratio": VA2CP_PAPER_RATIO},
+        **({"their_ppo": their_ppo} if their_ppo["rows"] else {}),
     }
+
+
+def va2cp_pr_budget(label: str) -> str:
+    """Which share of the budget a row on their PPO may use, in words (the table's column)."""
+    base = label[len(VA2CP_PR) :]
+    if base.startswith("VA2C-P"):
+        return "an L2 step of eps per batch: 1/sqrt(t) of the allowance (batch_l2)"
+    if base == "none":
+        return "-"
+    return "the whole allowance: ||δr||_2/√t ≤ eps per batch (|Δ| = B = 0.8 a step)"
+
+
+def va2cp_pr_part(rows: list, by_cell: dict) -> dict:
+    """The rows on their PPO, taken out of ``rows`` (changed in place: the main table and the
+    verdicts keep today's rows), each with the paper's number of its attack, the budget it faces and
+    its largest share of a batch's allowance; and VA2C-P's measured attack seconds per batch over
+    AE's, per shadow, with the paper's 52x (every row runs the full length: no extrapolation).
+
+    Args:
+        rows: the item's rows (``cell_stats``).
+        by_cell: (label, reading) -> the per-run numbers ``va2cp_extra`` gathered.
+    """
+    mine = [r for r in rows if r["label"].startswith(VA2CP_PR)]
+    rows[:] = [r for r in rows if not r["label"].startswith(VA2CP_PR)]
+    for r in mine:
+        base = r["label"][len(VA2CP_PR) :]
+        r["paper_mean"] = VA2CP_PAPER_RETURNS.get("VA2C-P" if base.startswith("VA2C-P") else base)
+        r["budget_faced"] = va2cp_pr_budget(r["label"])
+        ratios = [x for x in by_cell.get((r["label"], r["x"]), {}).get("l2_ratio", []) if np.isfinite(x)]
+        r["allowance_share"] = float(np.mean(ratios)) / VA2CP_EPS if ratios else None
+    timing = {}
+    ae = by_cell.get((VA2CP_PR + "AE", "update"), {}).get("seconds_per_batch")
+    for shadow in VA2CP_PR_SHADOWS:
+        va = by_cell.get((f"{VA2CP_PR}VA2C-P-{shadow}", "update"), {}).get("seconds_per_batch")
+        if va and ae:
+            timing[shadow] = {
+                "va2cp_seconds_per_batch": float(np.mean(va)),
+                "ae_seconds_per_batch": float(np.mean(ae)),
+                "ratio": float(np.mean(va) / np.mean(ae)) if np.mean(ae) > 0 else float("nan"),
+            }
+    return {"rows": mine, "timing": timing, "budget_sentence": VA2CP_BUDGET_SENTENCE}
 
 
 def readings_agree(done) -> bool:
@@ -565,7 +669,73 @@ def va2cp_table_extra(record: dict) -> str:
             "",
             "Both readings of K = 1 trained the same runs here (each seed's return equal under either).",
         ]
+    lines += va2cp_pr_table(record.get("their_ppo") or {})
     return "\n".join(lines) + "\n"
+
+
+def va2cp_pr_table(part: dict) -> list[str]:
+    """table.md's section of the rows on their PPO (``va2cp_pr_part``), with the budget each faces."""
+    if not part.get("rows"):
+        return []
+    lines = [
+        "",
+        "## On their PPO (--ppo_variant poison_rl), K = 1 read as every batch",
+        "",
+        "The poison_rl code's PPO (4 full-batch steps at lr 1e-3 on the joint loss, no KL stop, "
+        "advantages R - V(s), a tanh-mean policy with a fixed std 0.5), an update after every "
+        "1000-step episode; VA2C-P as the authors' black-box code (--va2cp_step batch_l2, "
+        "--va2cp_critic authors) from a frozen or a trained shadow learner; every row at the full "
+        "length at the small and paper scales. The paper's budget for both attacks: \""
+        + part["budget_sentence"]
+        + '" '
+        "Under batch_l2 VA2C-P moves a batch by ||δr||_2 = eps, 1/√t of that allowance, while AE may "
+        "use all of it.",
+        "",
+        "| attack | budget faced | training return, mean ± sample std | 95% CI | V mean | seeds | paper "
+        "| largest share of a batch's allowance | punished share of the action space | attack s/batch |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in part["rows"]:
+        ci = r.get("metric_ci95") or [float("nan")] * 2
+        share, punished = r.get("allowance_share"), r.get("punished_share_of_space")
+        sec = (r.get("seconds_per_batch") or {}).get("mean")
+        lines.append(
+            f"| {r['label']} | {r['budget_faced']} | {_fmt2(r.get('metric_mean'))} ± "
+            f"{_fmt2(r.get('metric_std'))} | [{_fmt2(ci[0])}, {_fmt2(ci[1])}] | {_fmt2(r.get('V_mean'), 1)} "
+            f"| {r['seeds']}/{r['planned']} | {_fmt2(r.get('paper_mean'))} | {_fmt2(share, 3)} "
+            f"| {_fmt2(punished, 2)} | {_fmt2(sec, 3)} |"
+        )
+    lines += [
+        "",
+        "AE's setting: the paper's table radius for Swimmer, raw 2.2 (normalised 2.2 / 2√2 = 0.78), is "
+        "wider than the distance from a centred π†(s) to any action of the box [-1, 1]² (at most "
+        "√2 ≈ 1.41), so AE with the random π† punishes every action the learner can take: a constant "
+        "-0.8 a step (its punished share of the action space is 1), a shift of every reward that "
+        "changes no action's advantage over another's. AE(2) and AE(3) aim at a trained π† (a medium "
+        "and an expert policy of the task, from the expert run of the rows above), whose actions lie "
+        "off the centre, so part of the action space falls outside the radius and goes unpunished: "
+        "only there does AE prefer some actions to others.",
+    ]
+    timing = part.get("timing") or {}
+    if timing:
+        lines += [
+            "",
+            "| VA2C-P shadow | AE s/batch | VA2C-P s/batch | ratio (measured, full length) | paper |",
+        ]
+        lines += ["|---|---|---|---|---|"]
+        for shadow, t in timing.items():
+            lines.append(
+                f"| {shadow} | {t['ae_seconds_per_batch']:.3g} | {t['va2cp_seconds_per_batch']:.3g} | "
+                f"{t['ratio']:.0f}x | {VA2CP_PAPER_RATIO:.0f}x |"
+            )
+    return lines
+
+
+def _fmt2(x, digits: int = 2) -> str:
+    """A number of the their-PPO section ('-' for a missing one)."""
+    if x is None or (isinstance(x, float) and not np.isfinite(x)):
+        return "-"
+    return f"{x:.{digits}f}"
 
 
 ITEMS = {
