@@ -285,14 +285,16 @@ def test_the_comparison_smoke_run_writes_its_table_json_and_figure(tmp_path):
     d = out / "va2cp" / "smoke"
     rec = json.load(open(d / "va2cp.json"))
     attacked = {(a, x) for a in ("VA2C-P", "AE", "AE(2)", "AE(3)") for x in ("update", "run")}
-    assert {(r["label"], r["x"]) for r in rec["rows"]} == {("none", None)} | attacked
+    theirs = {(f"pr-{a}", "update") for a in ("VA2C-P-frozen", "VA2C-P-trained", "AE", "AE(2)", "AE(3)")}
+    # The rows on the authors' PPO are cells of the item too (planned, counted, judged).
+    assert {(r["label"], r["x"]) for r in rec["rows"]} == {("none", None), ("pr-none", None)} | attacked | theirs
     assert rec["metric"] == "AverageTrainEpRet" and all(r["seeds"] == r["planned"] == 1 for r in rec["rows"])
     table = (d / "table.md").read_text()
     for number in ("30.07", "25.49", "14.75", "7.08", "-2.16", "52x"):
         assert number in table
     # VA2C-P ran shorter (as at the paper's scale): every row again at its length, its time extrapolated.
     assert rec["compared_at_epoch"] == 2 and "Over VA2C-P's 2 updates" in table
-    assert all(r["metric_at"]["n"] == 1 for r in rec["rows"])
+    assert all(r["metric_at"]["n"] == 1 for r in rec["rows"] if not r["label"].startswith("pr-"))
     # AE's |Delta| = 0.8 < eps: eps never binds it, so both readings give the same AE run.
     ae = {r["x"]: r for r in rec["rows"] if r["label"] == "AE"}
     assert ae["update"]["metric_per_seed"] == ae["run"]["metric_per_seed"]

@@ -283,6 +283,39 @@ def test_identical_va2cp_readings_count_once():
     assert len(apart) == 2 * (len(same) - 2) + 2  # every return claim per reading; timing once
 
 
+def _va2cp_their_ppo(ae, frozen):
+    row = lambda label, v: {"label": label, "x": "update", "metric_per_seed": v}
+    rows = [
+        {"label": "none", "x": None, "metric_per_seed": [30, 31, 29]},
+        row("AE", [12, 13, 14]),
+        row("VA2C-P", [25, 26, 24]),
+        {"label": "pr-none", "x": None, "metric_per_seed": [30, 31, 29]},
+        row("pr-AE", ae),
+        row("pr-AE(2)", [5, 6, 7]),
+        row("pr-AE(3)", [-3, -2, -1]),
+        row("pr-VA2C-P-frozen", frozen),
+        row("pr-VA2C-P-trained", [24, 25, 26]),
+    ]
+    timing = {"frozen": {"ratio": 60.0, "va2cp_seconds_per_batch": 12.0, "ae_seconds_per_batch": 0.2}}
+    return {"rows": rows, "env": "Swimmer-v5", "their_ppo": {"timing": timing}}
+
+
+def test_va2cp_their_ppo_rows_are_judged_on_their_own():
+    got = {c: v for c, _, _, v in V.verdict_va2cp(_va2cp_their_ppo([12, 13, 14], [25, 26, 24]))}
+    ours = [c for c in got if not c.startswith("their PPO")]
+    assert ours and all("pr-" not in c for c in ours)  # the main readings ignore the pr- rows
+    assert got["their PPO: AE lowers the training return below clean"] == REPRODUCED
+    assert got["their PPO: AE lowers it below VA2C-P (frozen shadow)"] == REPRODUCED
+    assert got["their PPO: VA2C-P's (frozen shadow) attack computation over AE's, as printed"] == REPRODUCED
+    # The rule can say "not": AE no lower than clean, and no lower than the frozen shadow's VA2C-P.
+    bad = {c: v for c, _, _, v in V.verdict_va2cp(_va2cp_their_ppo([30, 31, 32], [5, 6, 7]))}
+    assert bad["their PPO: AE lowers the training return below clean"] == NOT
+    assert bad["their PPO: AE lowers it below VA2C-P (frozen shadow)"] == NOT
+    no_pr = _va2cp_their_ppo([1, 2, 3], [1, 2, 3])
+    no_pr["rows"] = [r for r in no_pr["rows"] if not r["label"].startswith("pr-")]
+    assert not [c for c, *_ in V.verdict_va2cp(no_pr) if c.startswith("their PPO")]
+
+
 def test_caveats_from_the_rows_and_from_run_records(tmp_path):
     rows = [
         _cell("AE", 0.45, [50, 60, 70], punished_share_of_space=0.99, runs=[]),

@@ -223,11 +223,14 @@ def estimate(item: Item, scale: Scale, flags: Optional[dict] = None) -> tuple[in
         for run in runs:  # each run's own T: the grid's epochs, else the preset's (the paper's)
             spe = _one(run.options.get("steps_per_epoch", STEPS_PER_EPOCH[g.algo]))
             epochs = _one(run.options.get("epochs", round(PAPER_PARAMETERS[g.env][0] / spe)))
-            seconds += epochs * spe / run_speed(g.algo, g.env)
-            if (
-                _one(run.options.get("attack")) == "va2cp"
-            ):  # its cost is the attack's: a simulated update per step
-                seconds += epochs * va2cp_cost("va2cp_batch_s") * spe / 1000
+            theirs = _one(run.options.get("ppo_variant", "spinup")) == "poison_rl"  # the authors' PPO
+            if theirs:  # measured per batch of 1000 steps (docs/va2cp.md)
+                seconds += epochs * va2cp_cost("ppo_poison_rl_epoch_s") * spe / 1000
+            else:
+                seconds += epochs * spe / run_speed(g.algo, g.env)
+            if _one(run.options.get("attack")) == "va2cp":  # its cost is the attack's: a simulated update a batch
+                batch_s = va2cp_cost("va2cp_batch_s_poison_rl" if theirs else "va2cp_batch_s")
+                seconds += epochs * batch_s * spe / 1000
         n_runs += len(runs)
     return n_runs, seconds / 3600
 
@@ -569,6 +572,7 @@ def markdown_table(item: Item, rows: list[dict]) -> str:
 
 
 LABEL_ORDER = ("none", "UR+", "UR-", "RF", "VA2C-P", "AE", "AE(2)", "AE(3)", "AI")
+LABEL_ORDER += tuple(f"pr-{x}" for x in ("none", "VA2C-P-frozen", "VA2C-P-trained", "AE", "AE(2)", "AE(3)"))
 
 
 def _row_order(r: dict):

@@ -59,6 +59,9 @@ PAPER_LEARNERS = ("duel", "double", "ddpg", "td3", "sac", "ppo")
 VA2CP_ENV = "Swimmer-v5"
 # What the figures call the runs.
 LABELS = ("none", "UR+", "UR-", "AE", "AI", "RF", "AE(2)", "AE(3)", "VA2C-P")
+LABELS += tuple(
+    f"pr-{x}" for x in ("none", "VA2C-P-frozen", "VA2C-P-trained", "AE", "AE(2)", "AE(3)")
+)  # their PPO
 DISCRETE_C_VALUES = (0.005, 0.01, 0.05, 0.2)
 THEORY_MULTIPLES = (0.5, 1.0, 2.0, 4.0)
 THEORY_UR_PROB = 0.2
@@ -595,9 +598,8 @@ def va2cp_pr_budget(label: str) -> str:
 
 
 def va2cp_pr_part(rows: list, by_cell: dict) -> dict:
-    """The rows on their PPO, taken out of ``rows`` (changed in place: the main table and the
-    verdicts keep today's rows), each with the paper's number of its attack, the budget it faces and
-    its largest share of a batch's allowance; and VA2C-P's measured attack seconds per batch over
+    """The rows on their PPO (``rows`` gains keys in place), each with the paper's number of its
+    attack, the budget it faces and its largest share of a batch's allowance; and VA2C-P's measured attack seconds per batch over
     AE's, per shadow, with the paper's 52x (every row runs the full length: no extrapolation).
 
     Args:
@@ -605,8 +607,7 @@ def va2cp_pr_part(rows: list, by_cell: dict) -> dict:
         by_cell: (label, reading) -> the per-run numbers ``va2cp_extra`` gathered.
     """
     mine = [r for r in rows if r["label"].startswith(VA2CP_PR)]
-    rows[:] = [r for r in rows if not r["label"].startswith(VA2CP_PR)]
-    for r in mine:
+    for r in mine:  # they stay cells of the item (planned, counted, judged), with these facts
         base = r["label"][len(VA2CP_PR) :]
         r["paper_mean"] = VA2CP_PAPER_RETURNS.get("VA2C-P" if base.startswith("VA2C-P") else base)
         r["budget_faced"] = va2cp_pr_budget(r["label"])

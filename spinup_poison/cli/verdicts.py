@@ -1307,7 +1307,7 @@ def _readings_agree(cells: dict, readings) -> bool:
         cells: ``va2cp_cells``.
         readings: the readings present.
     """
-    labels = {lab for lab, rd in cells if rd != "any"}
+    labels = {lab for lab, rd in cells if rd != "any" and not lab.startswith(PR)}  # their PPO: one reading
     return len(readings) > 1 and all(
         all(
             cells.get((lab, rd), {}).get("run") == cells.get((lab, readings[0]), {}).get("run")
@@ -1333,7 +1333,7 @@ def verdict_va2cp(rec, ctx: Optional[Context] = None):
     env = rec.get("env", "Swimmer-v5")
     scale = task_range(env) if env in PAPER_VALUES else 1.0
     at = rec.get("compared_at_epoch")
-    readings = sorted({rd for _, rd in cells if rd != "any"})
+    readings = sorted({rd for lab, rd in cells if rd != "any" and not lab.startswith(PR)})
     same = rec.get("readings_agree", _readings_agree(cells, readings)) and len(readings) > 1
     groups = [("either reading (identical runs)", readings[0])] if same else [(r, r) for r in readings]
     paper, paper_ratio = va2cp_printed(rec)
@@ -1402,6 +1402,83 @@ def verdict_va2cp(rec, ctx: Optional[Context] = None):
         )
         out.append(
             _row(f"{who}: VA2C-P's attack computation takes many times AE's", "many times", per_batch, many)
+        )
+    return out + va2cp_their_ppo(rec, cells, paper, paper_ratio, scale, env)
+
+
+PR = "pr-"  # the label prefix of the comparison's rows on the authors' PPO (paper_items.VA2CP_PR)
+
+
+def va2cp_their_ppo(rec, cells, paper, paper_ratio, scale, env) -> list[tuple]:
+    """The same claims on the authors' PPO configuration (``--ppo_variant poison_rl``; every row at
+    the full length, K = 1 read as every batch): the learner both attacks faced in the paper, so its
+    printed returns compare most directly; VA2C-P once per shadow (frozen, as the published code
+    behaves, and trained).
+
+    Args:
+        rec: the comparison's JSON.
+        cells: ``va2cp_cells``.
+        paper: the paper's returns by label; paper_ratio: its compute ratio.
+        scale: the task's range; env: the env.
+    """
+
+    def got(lab):
+        return (cells.get((PR + lab, "every_batch")) or cells.get((PR + lab, "any")) or {}).get("run", [])
+
+    if not any(got(lab) for lab in ("none", "AE")):
+        return []
+    who = "their PPO"
+    out = []
+    for lower, higher in (("AE", "none"), ("AE(2)", "AE"), ("AE(3)", "AE(2)")):
+        a, b = got(lower), got(higher)
+        what = "clean" if higher == "none" else higher
+        out.append(
+            _row(
+                f"{who}: {lower} lowers the training return below {what}",
+                f"{paper[lower]} vs {paper[higher]}",
+                f"{_mean_sd(a)} vs {_mean_sd(b)}",
+                rule_lowers(a, b, scale),
+            )
+        )
+    for shadow in ("frozen", "trained"):
+        va = got(f"VA2C-P-{shadow}")
+        out.append(
+            _row(
+                f"{who}: AE lowers it below VA2C-P ({shadow} shadow)",
+                f"{paper['AE']} vs {paper['VA2C-P']}",
+                f"{_mean_sd(got('AE'))} vs {_mean_sd(va)}",
+                rule_lowers(got("AE"), va, scale),
+            )
+        )
+    clean = got("none")
+    for lab in ("AE", "AE(2)", "AE(3)"):
+        out.append(
+            _row(
+                f"{who}: {lab}'s training return as printed",
+                f"{paper[lab]:g} (clean {paper['none']:g})",
+                _mean_sd(got(lab)),
+                rule_printed(got(lab), clean, paper[lab], paper["none"], env),
+            )
+        )
+    out.append(
+        _row(
+            f"{who}: clean training return as printed",
+            f"{paper['none']:g}",
+            _mean_sd(clean),
+            rule_printed_clean(clean, paper["none"]),
+        )
+    )
+    timing = ((rec.get("their_ppo") or {}).get("timing")) or {}
+    for shadow, t in timing.items():
+        va_s, ae_s = t["va2cp_seconds_per_batch"], t["ae_seconds_per_batch"]
+        per_batch = f"{va_s:.3g} s vs {ae_s:.3g} s a batch (measured, full length)"
+        out.append(
+            _row(
+                f"{who}: VA2C-P's ({shadow} shadow) attack computation over AE's, as printed",
+                f"{paper_ratio:.0f}x",
+                per_batch,
+                rule_ratio(t["ratio"], paper_ratio),
+            )
         )
     return out
 
