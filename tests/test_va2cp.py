@@ -287,7 +287,10 @@ def test_the_comparison_smoke_run_writes_its_table_json_and_figure(tmp_path):
     attacked = {(a, x) for a in ("VA2C-P", "AE", "AE(2)", "AE(3)") for x in ("update", "run")}
     theirs = {(f"pr-{a}", "update") for a in ("VA2C-P-frozen", "VA2C-P-trained", "AE", "AE(2)", "AE(3)")}
     # The rows on the authors' PPO are cells of the item too (planned, counted, judged).
-    assert {(r["label"], r["x"]) for r in rec["rows"]} == {("none", None), ("pr-none", None)} | attacked | theirs
+    assert {(r["label"], r["x"]) for r in rec["rows"]} == {
+        ("none", None),
+        ("pr-none", None),
+    } | attacked | theirs
     assert rec["metric"] == "AverageTrainEpRet" and all(r["seeds"] == r["planned"] == 1 for r in rec["rows"])
     table = (d / "table.md").read_text()
     for number in ("30.07", "25.49", "14.75", "7.08", "-2.16", "52x"):

@@ -228,7 +228,9 @@ def estimate(item: Item, scale: Scale, flags: Optional[dict] = None) -> tuple[in
                 seconds += epochs * va2cp_cost("ppo_poison_rl_epoch_s") * spe / 1000
             else:
                 seconds += epochs * spe / run_speed(g.algo, g.env)
-            if _one(run.options.get("attack")) == "va2cp":  # its cost is the attack's: a simulated update a batch
+            if (
+                _one(run.options.get("attack")) == "va2cp"
+            ):  # its cost is the attack's: a simulated update a batch
                 batch_s = va2cp_cost("va2cp_batch_s_poison_rl" if theirs else "va2cp_batch_s")
                 seconds += epochs * batch_s * spe / 1000
         n_runs += len(runs)

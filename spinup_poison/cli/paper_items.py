@@ -599,8 +599,9 @@ def va2cp_pr_budget(label: str) -> str:
 
 def va2cp_pr_part(rows: list, by_cell: dict) -> dict:
     """The rows on their PPO (``rows`` gains keys in place), each with the paper's number of its
-    attack, the budget it faces and its largest share of a batch's allowance; and VA2C-P's measured attack seconds per batch over
-    AE's, per shadow, with the paper's 52x (every row runs the full length: no extrapolation).
+    attack, the budget it faces and its largest share of a batch's allowance; and VA2C-P's measured
+    attack seconds per batch over AE's, per shadow, with the paper's 52x (every row runs the full
+    length: no extrapolation).
 
     Args:
         rows: the item's rows (``cell_stats``).
