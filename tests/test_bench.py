@@ -10,7 +10,7 @@ import math
 
 from spinup_poison.cli.bench import dqn_matmuls, main, mlp_matmuls, update_matmuls
 
-LEARNER_KEYS = {"algo", "env", "pack", "steps_per_s", "sb3_steps_per_s", "reference_grad_step_us",
+LEARNER_KEYS = {"algo", "env", "pack", "device", "steps_per_s", "sb3_steps_per_s", "reference_grad_step_us",
                 "ratio_vs_sb3", "target_ratio", "loop_grad_step_us", "grad_step_us", "sb3_grad_step_us",
                 "floor_us", "ratio_vs_floor"}  # fmt: skip
 

@@ -36,6 +36,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from spinup_poison.algos.device import host_numpy, run_device
 from spinup_poison.algos.nets import PackState, make_adam, mlp
 from spinup_poison.algos.offpolicy import OffPolicyConfig
 from spinup_poison.utils.config import opt
@@ -314,7 +315,7 @@ class PackGaussianActor(nn.Module):
         if deterministic:
             return self.act_limit * torch.tanh(mu), None
         log_std = out[..., self.act_dim :].clamp(LOG_STD_MIN, LOG_STD_MAX)
-        eps = member_normal(generators, mu.shape[1:], mu.dtype)
+        eps = member_normal(generators, mu.shape[1:], mu.dtype, mu.device)
         u = mu + log_std.exp() * eps  # reparameterised sample
         logp = None
         if with_logp:
@@ -511,19 +512,23 @@ def seeded_members(seeds: Sequence[int], build: Callable[[], object]) -> tuple[l
     return built, generators
 
 
-def member_normal(generators: Sequence[torch.Generator], shape, dtype=torch.float32) -> torch.Tensor:
+def member_normal(
+    generators: Sequence[torch.Generator], shape, dtype=torch.float32, device: Optional[torch.device] = None
+) -> torch.Tensor:
     """Standard normal draws of shape (M, *shape); slot k comes from ``generators[k]`` alone (member
     k draws exactly what ``torch.randn(shape, generator=generators[k])`` would).
 
     Args:
-        generators: one generator per member.
+        generators: one (host) generator per member.
         shape: one member's shape.
         dtype: the draws' dtype (the networks').
+        device: where the draws are used: drawn on the host, then moved (no copy on the CPU), so a
+            member draws the same numbers on any device.
     """
     out = torch.empty((len(generators), *shape), dtype=dtype)
     for k, g in enumerate(generators):
         out[k].normal_(generator=g)
-    return out
+    return out if device is None else out.to(device)
 
 
 # -- update helpers --------------------------------------------------------------------------
@@ -606,11 +611,11 @@ class ActorCriticAgent(PackState):
         self.low, self.high = -self.act_limit, self.act_limit
         self.rngs = [np.random.default_rng(s) for s in self.seeds]
         self.stats = [{key: [] for key, _ in self.log_keys} for _ in self.seeds]
+        self.device = run_device(cfg)
 
-    @staticmethod
-    def _obs_tensor(obs) -> torch.Tensor:
+    def _obs_tensor(self, obs) -> torch.Tensor:
         # No copy when the env already gives float32 (one dtype cast otherwise, e.g. MuJoCo's float64).
-        return torch.from_numpy(np.asarray(obs, dtype=np.float32))
+        return torch.from_numpy(np.asarray(obs, dtype=np.float32)).to(self.device)
 
     def explore(self, obs: np.ndarray, t: int) -> np.ndarray:
         """Behaviour actions of shape (M, act_dim), float32 in the box: uniform random ones (member k
@@ -635,7 +640,7 @@ class ActorCriticAgent(PackState):
         """
         with torch.no_grad():
             x = self._obs_tensor(obs).reshape(1, 1, self.obs_dim)
-            return self._deterministic(x, member).reshape(self.act_dim).numpy()
+            return host_numpy(self._deterministic(x, member).reshape(self.act_dim))
 
     def act_batch(self, obs: np.ndarray, member: int = 0) -> np.ndarray:
         """Member ``member``'s deterministic actions for a batch of observations, shape (n, act_dim).
@@ -646,7 +651,7 @@ class ActorCriticAgent(PackState):
         """
         with torch.no_grad():
             x = self._obs_tensor(obs).reshape(1, len(obs), self.obs_dim)
-            return self._deterministic(x, member)[0].numpy()
+            return host_numpy(self._deterministic(x, member)[0])
 
     def policy_state(self, member: int = 0) -> dict:
         """Member ``member``'s policy as ``{"pi": state_dict}`` of the plain actor class (the format
@@ -722,7 +727,8 @@ class DeterministicAgent(ActorCriticAgent):
         for k, (pi_k, q_k) in enumerate(members):
             self.pi.load_member(k, pi_k)
             self.q.load_member(k, q_k)
-        self._plain_pi = members[0][0]
+        self._plain_pi = members[0][0]  # stays on the host: the saved models' format
+        self.pi, self.q = self.pi.to(self.device), self.q.to(self.device)
         self.pi_targ, self.q_targ = frozen_copy(self.pi), frozen_copy(self.q)
         self.pi_opt = make_adam(self.pi.parameters(), cfg.pi_lr)
         self.q_opt = make_adam(self.q.parameters(), cfg.q_lr)
@@ -734,7 +740,7 @@ class DeterministicAgent(ActorCriticAgent):
         return self.pi(obs, member)
 
     def _explore_action(self, obs: torch.Tensor) -> np.ndarray:
-        a = self.pi(obs)[:, 0].numpy()
+        a = host_numpy(self.pi(obs)[:, 0])
         noise = np.stack([rng.standard_normal(self.act_dim) for rng in self.rngs]).astype(np.float32)
         a += self.cfg.act_noise * noise
         return np.clip(a, self.low, self.high, out=a)

@@ -78,6 +78,14 @@ class RunConfig(AttackConfig):
         "slower (docs/benchmarks.md); flushing changes results only where values fall below 1e-38.",
         "fd",
     )
+    device: str = opt(
+        "cpu",
+        "Where the learner's networks, optimizer states and sampled minibatches live: cpu (the "
+        "reference; every recorded number), cuda or cuda:N. Environments, the attacker, pi_dagger "
+        "and every random stream stay on the host, so a member draws the same numbers on any device "
+        "(docs/packs.md, 'Devices'). Batch attacks (va2cp) run on cpu only.",
+        "dev",
+    )
     impl: str = opt(
         "ours",
         "Which implementation trains the learner: ours (this package's loops) or sb3 "

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+from spinup_poison.algos.device import host_numpy, run_device
 from spinup_poison.algos.nets import PackState, make_adam, mlp
 from spinup_poison.algos.offpolicy import OffPolicyConfig, check_pack, entry_points
 from spinup_poison.algos.registry import user_function
@@ -88,23 +89,33 @@ class MemberDuelingQ:
     allocation-free acting. ``tests/test_speed_equivalence.py`` checks losses and gradients against
     the autograd reference, member by member.
 
+    On an accelerator (``--device cuda``) theta lives there and acting reads a host copy refreshed
+    after every change (``refresh_host``), so acting stays a numpy computation on the host.
+
     Args:
         references: one ``DuelingQNetwork`` per member, whose weights (and sizes) to take.
+        device: where theta lives (the run's ``torch.device``).
     """
 
-    def __init__(self, references: list):
+    def __init__(self, references: list, device: torch.device = torch.device("cpu")):
         first = references[0]
         linears = [m for m in first.features if isinstance(m, nn.Linear)]
         self.sizes = [linears[0].in_features] + [m.out_features for m in linears]
         self.n_actions = first.advantage.out_features
         self.n_members = len(references)
         self.shapes = list(zip(self.sizes[:-1], self.sizes[1:])) + [(self.sizes[-1], 1 + self.n_actions)]
-        self.theta = torch.zeros(self.n_members, sum(i * o + o for i, o in self.shapes))
+        self.theta = torch.zeros(self.n_members, sum(i * o + o for i, o in self.shapes), device=device)
         # (W (M, in, out), b (M, 1, out)) views; the last layer is the joint value/advantage head.
         self.layers = self.views(self.theta)
-        self.np_layers = [(W.numpy(), b.numpy()) for W, b in self.layers]  # live views, no copies
+        self.host = self.theta if device.type == "cpu" else torch.zeros_like(self.theta, device="cpu")
+        self.np_layers = [(W.numpy(), b.numpy()) for W, b in self.views(self.host)]  # live views
         for k, ref in enumerate(references):
             self.load_state_dict(ref.state_dict(), k)
+
+    def refresh_host(self) -> None:
+        """Copy theta to the host copy acting reads (nothing to do on the CPU: they are one tensor)."""
+        if self.host is not self.theta:
+            self.host.copy_(self.theta)
 
     def views(self, flat: torch.Tensor) -> list:
         """(W, b) views into an (M, P) tensor of this network's layout (parameters or gradients)."""
@@ -128,20 +139,21 @@ class MemberDuelingQ:
             W[member, :, 1:].copy_(sd["advantage.weight"].t())
             b[member, 0, :1].copy_(sd["value.bias"])
             b[member, 0, 1:].copy_(sd["advantage.bias"])
+        self.refresh_host()
 
     def state_dict(self, member: int = 0) -> dict:
         """``member``'s weights in ``DuelingQNetwork``'s format (what model files hold)."""
         sd = {}
         for j, (W, b) in enumerate(self.layers[:-1]):
-            sd[f"features.{2 * j}.weight"] = W[member].t().clone()
-            sd[f"features.{2 * j}.bias"] = b[member, 0].clone()
+            sd[f"features.{2 * j}.weight"] = W[member].t().cpu().clone()
+            sd[f"features.{2 * j}.bias"] = b[member, 0].cpu().clone()
         W, b = self.layers[-1]
         sd.update(
             {
-                "value.weight": W[member, :, :1].t().clone(),
-                "value.bias": b[member, 0, :1].clone(),
-                "advantage.weight": W[member, :, 1:].t().clone(),
-                "advantage.bias": b[member, 0, 1:].clone(),
+                "value.weight": W[member, :, :1].t().cpu().clone(),
+                "value.bias": b[member, 0, :1].cpu().clone(),
+                "advantage.weight": W[member, :, 1:].t().cpu().clone(),
+                "advantage.bias": b[member, 0, 1:].cpu().clone(),
             }
         )
         return sd
@@ -217,7 +229,8 @@ class DQNAgent(PackState):
             torch.manual_seed(s)
             online.append(DuelingQNetwork(obs_dim, self.n_actions, cfg.hidden_sizes))
             target.append(DuelingQNetwork(obs_dim, self.n_actions, cfg.hidden_sizes))
-        self.q, self.q_target = MemberDuelingQ(online), MemberDuelingQ(target)
+        self.device = run_device(cfg)
+        self.q, self.q_target = MemberDuelingQ(online, self.device), MemberDuelingQ(target, self.device)
         self.q_target.theta.copy_(self.q.theta)
         self.param = nn.Parameter(self.q.theta, requires_grad=False)  # shares theta's storage
         self.param.grad = torch.zeros_like(self.q.theta)
@@ -288,6 +301,7 @@ class DQNAgent(PackState):
         """
         loss, q = self.loss_and_grad(batch)
         self.opt.step()
+        self.q.refresh_host()
         self.n_updates += 1
         if self.n_updates % self.cfg.target_update == 0:
             self.q_target.theta.copy_(self.q.theta)
@@ -311,16 +325,20 @@ class DQNAgent(PackState):
     def load_policy_state(self, state: dict, member: int = 0) -> None:
         self.q.load_state_dict(state["q"], member)
 
+    def load_member_state(self, k: int, state: dict) -> None:
+        super().load_member_state(k, state)
+        self.q.refresh_host()
+
     @torch.no_grad()
     def act_batch(self, obs: np.ndarray, member: int = 0) -> np.ndarray:
         """Member k's greedy actions for observations stacked on a leading axis."""
-        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32)).to(self.device)
         W_all = self.q.layers
         h = x
         for W, b in W_all[:-1]:
             h = torch.addmm(b[member, 0], h, W[member]).clamp_(min=0.0)
         W, b = W_all[-1]
-        return torch.addmm(b[member, 0], h, W[member])[:, 1:].argmax(dim=1).numpy()
+        return host_numpy(torch.addmm(b[member, 0], h, W[member])[:, 1:].argmax(dim=1))
 
 
 def check_config(cfg: DQNConfig, observation_space, action_space) -> None:

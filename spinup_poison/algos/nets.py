@@ -43,6 +43,18 @@ def flushing_denormals() -> bool:
     return float(torch.tensor([1e-39]) * torch.tensor([1.0])) == 0.0
 
 
+def scalar_state_device(opt: torch.optim.Optimizer, p: torch.Tensor) -> torch.device:
+    """Where ``opt`` keeps a scalar state (Adam's step) of parameter ``p``: beside it for a fused or
+    capturable optimizer, on the host otherwise (torch's own placement; checkpoints load on the host).
+
+    Args:
+        opt: the optimizer.
+        p: one of its parameters.
+    """
+    on_device = opt.defaults.get("fused") or opt.defaults.get("capturable")
+    return p.device if on_device else torch.device("cpu")
+
+
 class PackState:
     """Member k's slice of a pack agent's training state, for full checkpoints (a mixin).
 
@@ -121,7 +133,7 @@ class PackState:
                         st.setdefault(key, torch.zeros_like(p))
                         self.member_rows(st[key], k).copy_(v)
                     else:  # shared by the members (Adam's step count: the pack updates in lockstep)
-                        st[key] = v.clone()
+                        st[key] = v.to(scalar_state_device(opt, p), copy=True)
         self.rngs[k].bit_generator.state = state["rng"]
         if state["generator"] is not None:
             self.generators[k].set_state(state["generator"])

@@ -29,6 +29,7 @@ from gymnasium import spaces
 
 from spinup_poison.algos.common import Callbacks, LoopView, RunContext
 from spinup_poison.algos.config import RunConfig, check_same_pack
+from spinup_poison.algos.device import run_device
 from spinup_poison.algos.run_files import default_output_dir
 from spinup_poison.utils.config import ConfigError, opt
 
@@ -110,6 +111,70 @@ class ReplayBuffer:
         return {k: getattr(self, k).index_select(0, idx) for k in ("obs", "obs2", "act", "rew", "done")}
 
 
+class DeviceReplayBuffer(ReplayBuffer):
+    """A ``ReplayBuffer`` whose minibatches are gathered on an accelerator (``--device cuda``).
+
+    Transitions are stored on the host as on the CPU path (one numpy write a step); before each
+    sample the rows written since the last one are copied to a mirror on the device in one or two
+    slices (a ring may wrap), the indices are drawn from the same host generator, and the gather
+    runs on the device: the same minibatches as the CPU buffer, without a host-to-device copy of
+    every batch.
+
+    Args: as ``ReplayBuffer``, and
+        device: the ``torch.device`` of the mirror.
+    """
+
+    KEYS = ("obs", "obs2", "act", "rew", "done")
+
+    def __init__(self, obs_dim: int, act_space: spaces.Space, size: int, seed: int = 0, device="cuda"):
+        super().__init__(obs_dim, act_space, size, seed)
+        self.device = torch.device(device)
+        self.mirror = {k: torch.zeros_like(getattr(self, k), device=self.device) for k in self.KEYS}
+        self.unsynced_from, self.unsynced = 0, 0
+
+    def store(self, obs, act, rew: float, obs2, terminated: bool) -> None:
+        if self.unsynced == 0:
+            self.unsynced_from = self.ptr
+        self.unsynced = min(self.unsynced + 1, self.max_size)
+        super().store(obs, act, rew, obs2, terminated)
+
+    def load_state(self, state: dict) -> None:
+        super().load_state(state)
+        self.unsynced_from, self.unsynced = 0, self.size
+
+    def sync(self) -> None:
+        """Copy the rows written since the last sync to the device mirror."""
+        start, n = self.unsynced_from, self.unsynced
+        pieces = [(start, min(start + n, self.max_size))]
+        if start + n > self.max_size:  # wrapped past the end of the ring
+            pieces.append((0, start + n - self.max_size))
+        for a, b in pieces:
+            for k in self.KEYS:
+                self.mirror[k][a:b].copy_(getattr(self, k)[a:b], non_blocking=True)
+        self.unsynced = 0
+
+    def sample(self, batch_size: int) -> dict:
+        if self.unsynced:
+            self.sync()
+        idx = torch.from_numpy(self.rng.integers(0, self.size, size=batch_size)).to(self.device)
+        return {k: self.mirror[k].index_select(0, idx) for k in self.KEYS}
+
+
+def make_buffer(obs_dim: int, act_space: spaces.Space, size: int, seed: int, device: torch.device):
+    """The replay buffer of a member: ``ReplayBuffer`` on the CPU, ``DeviceReplayBuffer`` elsewhere.
+
+    Args:
+        obs_dim: flat observation size.
+        act_space: the action space.
+        size: capacity.
+        seed: seed of the sampling generator.
+        device: the run's ``torch.device``.
+    """
+    if device.type == "cpu":
+        return ReplayBuffer(obs_dim, act_space, size, seed=seed)
+    return DeviceReplayBuffer(obs_dim, act_space, size, seed=seed, device=device)
+
+
 def train_offpolicy(
     cfgs: Sequence[OffPolicyConfig],
     make_agent: Callable,
@@ -165,7 +230,8 @@ def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> l
     agent = make_agent(cfg, obs_space, act_space, [ctx.seed for ctx in ctxs])
     obs_dim = int(np.prod(obs_space.shape))
     size = min(cfg.replay_size, cfg.total_steps)
-    buffers = [ReplayBuffer(obs_dim, act_space, size, seed=ctx.seed) for ctx in ctxs]
+    device = run_device(cfg)
+    buffers = [make_buffer(obs_dim, act_space, size, ctx.seed, device) for ctx in ctxs]
     callbacks = ctxs[0].callbacks
     if callbacks.on_start is not None:
         for k, ctx in enumerate(ctxs):

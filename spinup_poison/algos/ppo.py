@@ -402,6 +402,11 @@ def check_config(cfg: PPOConfig, observation_space, action_space) -> None:
     split of an epoch (and of a K-batch budget) over MPI ranks and whether MPI is there for ``--cpu N``."""
     check_spaces(cfg, observation_space, action_space)
     check_variant(cfg)
+    if cfg.device != "cpu" and cfg.impl == "ours":
+        raise ConfigError(
+            f"--device {cfg.device}: this package's ppo trains on cpu only so far (per-step acting "
+            f"and small batches; docs/packs.md, 'Devices'); use --device cpu, or --impl sb3"
+        )
     local_steps_per_epoch(cfg.steps_per_epoch, cfg.cpu)
     problem = kbatch_rank_problem(cfg, attack_context(cfg, n_ranks=cfg.cpu))
     if problem:

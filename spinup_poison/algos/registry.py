@@ -20,6 +20,7 @@ import torch
 from spinup_poison.algos import sb3_impl
 from spinup_poison.algos.common import Callbacks
 from spinup_poison.algos.config import attack_context, pack_key
+from spinup_poison.algos.device import check_device
 from spinup_poison.algos.names import algo_module, config_class, fixed_options
 from spinup_poison.algos.nets import flushing_denormals
 from spinup_poison.algos.policies import load_target
@@ -96,6 +97,7 @@ def check_config(cfg) -> None:
         cfg: a learner's config (from ``make_config``).
     """
     check_ranges(cfg)
+    check_device(cfg)
     check_env_id(cfg.env)
     observation_space, action_space = env_spaces(cfg.env)
     algo_module(cfg.algo).check_config(cfg, observation_space, action_space)

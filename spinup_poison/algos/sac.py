@@ -38,6 +38,7 @@ from spinup_poison.algos.actor_critic import (
     polyak_update,
     seeded_members,
 )
+from spinup_poison.algos.device import host_numpy
 from spinup_poison.algos.offpolicy import check_pack, entry_points
 from spinup_poison.algos.registry import user_function
 from spinup_poison.utils.config import ConfigError, opt
@@ -101,7 +102,8 @@ class SACAgent(ActorCriticAgent):
         for k, (pi_k, q_k) in enumerate(members):
             self.pi.load_member(k, pi_k)
             self.q.load_member(k, q_k)
-        self._plain_pi = members[0][0]
+        self._plain_pi = members[0][0]  # stays on the host: the saved models' format
+        self.pi, self.q = self.pi.to(self.device), self.q.to(self.device)
         self.q_targ = frozen_copy(self.q)
         self.pi_opt = make_adam(self.pi.parameters(), cfg.pi_lr)
         self.q_opt = make_adam(self.q.parameters(), cfg.q_lr)
@@ -111,18 +113,19 @@ class SACAgent(ActorCriticAgent):
             self.target_entropy = (
                 -float(self.act_dim) if cfg.target_entropy is None else float(cfg.target_entropy)
             )
-            self.log_alpha = torch.full((m,), math.log(cfg.alpha_init), requires_grad=True)
+            log_alpha = math.log(cfg.alpha_init)
+            self.log_alpha = torch.full((m,), log_alpha, device=self.device, requires_grad=True)
             self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.alpha_lr)  # elementwise: per member
-            self.alpha = torch.full((m,), float(cfg.alpha_init))
+            self.alpha = torch.full((m,), float(cfg.alpha_init), device=self.device)
         else:
-            self.alpha = torch.full((m,), fixed_alpha)
+            self.alpha = torch.full((m,), fixed_alpha, device=self.device)
 
     # -- acting ------------------------------------------------------------------------------
     def _deterministic(self, obs: torch.Tensor, member: Optional[int] = None) -> torch.Tensor:
         return self.pi(obs, deterministic=True, member=member)[0]
 
     def _explore_action(self, obs: torch.Tensor) -> np.ndarray:
-        return self.pi(obs, self.generators, with_logp=False)[0][:, 0].numpy()
+        return host_numpy(self.pi(obs, self.generators, with_logp=False)[0][:, 0])
 
     # -- losses ------------------------------------------------------------------------------
     def loss_q(self, batch) -> tuple[torch.Tensor, torch.Tensor]:

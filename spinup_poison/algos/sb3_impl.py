@@ -173,7 +173,7 @@ def make_model(cfg, env, seed: Optional[int] = None):
     from stable_baselines3.common.noise import NormalActionNoise  # optional dependency (sb3 extra)
 
     cls = sb3_class(cfg.algo)
-    common = dict(verbose=0, device="cpu", seed=cfg.seed if seed is None else seed, gamma=cfg.gamma)
+    common = dict(verbose=0, device=cfg.device, seed=cfg.seed if seed is None else seed, gamma=cfg.gamma)
     if cfg.algo == "ppo":
         return cls(
             "MlpPolicy",
@@ -483,7 +483,7 @@ def _train(ctx: RunContext, cfg) -> dict:
     else:
         first_epoch = ctx.resume["epoch"] + 1
         learner, _ = ctx.restore()  # the attacker's state, the run's bookkeeping, the logger's rows
-        model = sb3_class(cfg.algo).load(io.BytesIO(learner["sb3_model"]), env=venv, device="cpu")
+        model = sb3_class(cfg.algo).load(io.BytesIO(learner["sb3_model"]), env=venv, device=cfg.device)
         if learner.get("sb3_replay_buffer") is not None:
             model.load_replay_buffer(io.BytesIO(learner["sb3_replay_buffer"]))
         model.set_random_seed(resume_seed(cfg.seed, first_epoch - 1))  # also the env's next reset

@@ -66,9 +66,9 @@ class TD3Agent(DeterministicAgent):
             obs2: next observations, shape (M, batch, obs_dim).
         """
         a2 = self.pi_targ(obs2)
-        noise = (member_normal(self.generators, a2.shape[1:], a2.dtype) * self.cfg.target_noise).clamp(
-            -self.cfg.noise_clip, self.cfg.noise_clip
-        )
+        noise = (
+            member_normal(self.generators, a2.shape[1:], a2.dtype, a2.device) * self.cfg.target_noise
+        ).clamp(-self.cfg.noise_clip, self.cfg.noise_clip)
         return torch.max(torch.min(a2 + noise, self.pi_targ.act_limit), -self.pi_targ.act_limit)
 
     def loss_q(self, batch) -> tuple[torch.Tensor, torch.Tensor]:

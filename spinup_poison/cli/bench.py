@@ -38,7 +38,8 @@ from spinup_poison.algos import Callbacks, algo_module, make_config, sb3_impl, t
 from spinup_poison.algos.common import RunContext
 from spinup_poison.algos.dqn import DuelingQNetwork
 from spinup_poison.algos.nets import flushing_denormals
-from spinup_poison.algos.offpolicy import ReplayBuffer, sample_pack
+from spinup_poison.algos.device import check_device, run_device
+from spinup_poison.algos.offpolicy import ReplayBuffer, make_buffer, sample_pack
 from spinup_poison.algos.onpolicy import GAEBuffer
 from spinup_poison.attacks import AttackConfig, AttackContext, build_attacker
 from spinup_poison.attacks.presets import preset_values
@@ -83,13 +84,16 @@ TINY = Measurement(steps=100, warmup=100, ppo_epoch=200, grad_steps=10, repeats=
 
 
 # -- our learners, through the real loop ---------------------------------------------------
-def paper_options(algo: str, scale: Measurement) -> dict:
+def paper_options(algo: str, scale: Measurement, device: str = "cpu") -> dict:
     """The paper's settings with a short warm-up: one epoch of ``warmup + steps`` env steps (PPO: two
-    epochs of ``ppo_epoch``); random actions and no updates during the warm-up."""
+    epochs of ``ppo_epoch``); random actions and no updates during the warm-up; our learner on
+    ``device``."""
     # The process's denormal setting (``--flush_denormal``) is every run's too: SB3 and ours alike.
     opts = dict(
         env=ENVS[algo], verbose=False, num_test_episodes=1, seed=0, flush_denormal=flushing_denormals()
     )
+    if device != "cpu":
+        opts["device"] = device
     if algo == "ppo":
         return {**opts, "epochs": 2, "steps_per_epoch": scale.ppo_epoch}
     opts.update(epochs=1, steps_per_epoch=scale.warmup + scale.steps)
@@ -98,11 +102,12 @@ def paper_options(algo: str, scale: Measurement) -> dict:
     return opts
 
 
-def loop_measure(algo: str, scale: Measurement, pack: int = 1) -> tuple[float, float]:
+def loop_measure(algo: str, scale: Measurement, pack: int = 1, device: str = "cpu") -> tuple[float, float]:
     """(member-steps per second, µs per gradient step per member) of the real training loop in the
-    steady state (after the warm-up; test episodes excluded), for a pack of ``pack`` seeds, observed
-    through the loop's callbacks. PPO: its second epoch (rollout and update), one run."""
-    opts = paper_options(algo, scale)
+    steady state (after the warm-up; test episodes excluded), for a pack of ``pack`` seeds on
+    ``device``, observed through the loop's callbacks. PPO: its second epoch (rollout and update),
+    one run."""
+    opts = paper_options(algo, scale, device)
     with tempfile.TemporaryDirectory() as d:
         if algo == "ppo":  # the second epoch: its rollout and update, without its test episodes
             train(algo, output_dir=d, **opts)
@@ -128,16 +133,16 @@ def loop_measure(algo: str, scale: Measurement, pack: int = 1) -> tuple[float, f
     return pack * scale.steps / window, 1e6 * sum(update_s) / max(len(update_s), 1) / pack
 
 
-def ours_grad_step_us(algo: str, scale: Measurement, pack: int = 1) -> float:
-    """Microseconds per gradient step per member of our agent on a filled buffer, in isolation (PPO:
-    one pi+v iteration)."""
-    cfg = make_config(algo, **paper_options(algo, scale))
+def ours_grad_step_us(algo: str, scale: Measurement, pack: int = 1, device: str = "cpu") -> float:
+    """Microseconds per gradient step per member of our agent on a filled buffer (on ``device``), in
+    isolation (PPO: one pi+v iteration)."""
+    cfg = make_config(algo, **paper_options(algo, scale, device))
     env = make_env(cfg.env)
     agent = algo_module(algo).make_agent(cfg, env.observation_space, env.action_space, list(range(pack)))
     if algo == "ppo":
         return _ppo_grad_step_us(agent, env, cfg, scale)
     buffers = [
-        ReplayBuffer(int(np.prod(env.observation_space.shape)), env.action_space, 10000, seed=k)
+        make_buffer(int(np.prod(env.observation_space.shape)), env.action_space, 10000, k, run_device(cfg))
         for k in range(pack)
     ]
     o, _ = env.reset(seed=0)
@@ -520,6 +525,7 @@ def run_benchmark(
     workers: bool = True,
     learners: bool = True,
     packs=(1,),
+    device: str = "cpu",
 ) -> dict:
     """Measure and return the report (learners by pack size, the attacker's share, two workers).
 
@@ -531,6 +537,8 @@ def run_benchmark(
         workers: measure the two-worker grid.
         learners: measure the learners.
         packs: pack sizes to measure (PPO: 1 only).
+        device: where our learners run (``--device``; SB3 stays on one CPU core). Off the CPU the
+            floor (CPU matmuls) is not measured.
     """
     torch.set_num_threads(1)
     have_sb3 = sb3 and _have_sb3()
@@ -546,15 +554,16 @@ def run_benchmark(
         ref_us = dqn_reference_grad_step_us(algo, scale) if algo in DQN else float("nan")
         for pack in [p for p in packs if algo != "ppo" or p == 1]:
             log(f"measuring {algo} on {ENVS[algo]}, pack {pack} ...")
-            sps, loop_us = max(loop_measure(algo, scale, pack) for _ in range(scale.repeats))
-            g_ours = ours_grad_step_us(algo, scale, pack)
-            floor = floor_us(algo, scale.ppo_epoch, pack)
+            sps, loop_us = max(loop_measure(algo, scale, pack, device) for _ in range(scale.repeats))
+            g_ours = ours_grad_step_us(algo, scale, pack, device)
+            floor = floor_us(algo, scale.ppo_epoch, pack) if device == "cpu" else float("nan")
             in_loop = loop_us if np.isfinite(loop_us) else g_ours
             rows.append(
                 {
                     "algo": algo,
                     "env": ENVS[algo],
                     "pack": pack,
+                    "device": device,
                     "steps_per_s": sps,
                     "sb3_steps_per_s": s_sps,
                     "ratio_vs_sb3": sps / s_sps,
@@ -673,6 +682,7 @@ FLAGS = {
     "skip_workers": Flag(bool, False, "leave out the two-worker grid"),
     "workers_only": Flag(bool, False, "measure only the two-worker grid"),
     "checkpoint_cost": Flag(bool, False, "measure only what writing a full checkpoint costs"),
+    "device": Flag(str, "cpu", "where our learners run: cpu, cuda or cuda:N (SB3 stays on one CPU core)"),
     "flush_denormal": Flag(
         bool, True, "flush denormal floats to zero (ours and SB3 alike; our runs' default); false keeps them"
     ),
@@ -704,6 +714,7 @@ def _measure(f: dict) -> int:
     if f["checkpoint_cost"]:
         checkpoint_cost()
         return 0
+    check_device(make_config("td3", env=ENVS["td3"], device=f["device"]))  # one line, before measuring
     scale = TINY if f["tiny"] else FULL
     if f["steps"] is not None:
         scale = dataclasses.replace(scale, steps=f["steps"])
@@ -717,6 +728,7 @@ def _measure(f: dict) -> int:
         log=lambda m: print(m, flush=True),
         workers=not f["skip_workers"],
         learners=not f["workers_only"],
+        device=f["device"],
     )
     print(format_report(rep))
     if f["out"]:
