@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
+from test_golden import GOLDEN, GOLDEN_DIR, RTOL
 
 from spinup_poison.algos import train
 from spinup_poison.algos.common import Callbacks
@@ -17,8 +18,6 @@ from spinup_poison.algos.offpolicy import DeviceReplayBuffer, ReplayBuffer
 from spinup_poison.algos.registry import make_config, plan_run
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
-
-from test_golden import GOLDEN, GOLDEN_DIR, RTOL
 
 SHORT = dict(epochs=1, steps_per_epoch=200, start_steps=50, update_after=50, update_every=50, verbose=False)
 

@@ -11,7 +11,7 @@ every 10 gradient steps, 800 steps per epoch, 100 epochs.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 import torch
@@ -97,7 +97,8 @@ class MemberDuelingQ:
         device: where theta lives (the run's ``torch.device``).
     """
 
-    def __init__(self, references: list, device: torch.device = torch.device("cpu")):
+    def __init__(self, references: list, device: Optional[torch.device] = None):
+        device = torch.device("cpu") if device is None else device
         first = references[0]
         linears = [m for m in first.features if isinstance(m, nn.Linear)]
         self.sizes = [linears[0].in_features] + [m.out_features for m in linears]

@@ -36,9 +36,9 @@ import torch
 
 from spinup_poison.algos import Callbacks, algo_module, make_config, sb3_impl, train, train_pack
 from spinup_poison.algos.common import RunContext
+from spinup_poison.algos.device import check_device, run_device
 from spinup_poison.algos.dqn import DuelingQNetwork
 from spinup_poison.algos.nets import flushing_denormals
-from spinup_poison.algos.device import check_device, run_device
 from spinup_poison.algos.offpolicy import ReplayBuffer, make_buffer, sample_pack
 from spinup_poison.algos.onpolicy import GAEBuffer
 from spinup_poison.attacks import AttackConfig, AttackContext, build_attacker
