@@ -223,3 +223,32 @@ def test_steps_per_epoch_must_split_over_ranks():
         local_steps_per_epoch(4001, 2)
     with pytest.raises(ConfigError, match="too small"):
         local_steps_per_epoch(3, 4)
+
+
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"activation": "relu"}, {"ppo_variant": "poison_rl"}],
+    ids=["tanh", "relu", "poison_rl"],
+)
+def test_lean_acting_draws_the_modules_bits(options):
+    """The rollout's module-free acting path (``LeanMLP``) gives exactly what the policy module's
+    ``sample`` and the value module give, for the same torch stream (a faster path, not another one)."""
+    from spinup_poison.algos.ppo import PPOAgent
+    from spinup_poison.algos.registry import make_config
+    from spinup_poison.utils.envs import env_spaces
+
+    cfg = make_config("ppo", env="Hopper-v5", **options)
+    agent = PPOAgent(cfg, *env_spaces("Hopper-v5"), seed=3)
+    obs = np.random.default_rng(0).normal(size=(20, 11))
+    for o in obs:
+        state = torch.get_rng_state()
+        _, a, v, logp = agent.step(o)
+        torch.set_rng_state(state)
+        with torch.no_grad():
+            x = torch.as_tensor(o, dtype=torch.float32)
+            a_ref, logp_ref = agent.network.pi.sample(x)
+            v_ref = float(agent.network.value(x))
+        assert np.array_equal(a, a_ref.numpy()) and v == v_ref and logp == float(logp_ref)
+        with torch.no_grad():
+            mode = np.clip(agent.network.pi.mode(x).numpy(), agent.low, agent.high)
+        assert np.array_equal(agent.act(o), mode)

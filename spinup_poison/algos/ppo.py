@@ -38,6 +38,7 @@ from typing import Optional, Tuple
 import numpy as np
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 from gymnasium import spaces
 
 from spinup_poison.algos.config import attack_context
@@ -134,6 +135,31 @@ class FixedStdGaussianPolicy(GaussianPolicy):
         nn.Module.__init__(self)  # GaussianPolicy's own __init__ would make log_std a parameter
         self.mu_net = mlp([obs_dim, *hidden_sizes, act_dim], activation, nn.Tanh)
         self.register_buffer("log_std", torch.full((act_dim,), math.log(std)))
+
+
+class LeanMLP:
+    """An ``nn.Sequential`` MLP (``nets.mlp``) called without ``nn.Module``'s per-call machinery, for
+    acting on one state: the same ``F.linear`` and activation calls on the same parameter tensors,
+    so the same bits, in about 0.7 of the time (docs/benchmarks.md). The parameters are the module's
+    own (the update changes them in place), so nothing is ever synced.
+
+    Args:
+        net: the MLP (Linear layers with tanh or ReLU between them; a tanh after the last, or none).
+    """
+
+    def __init__(self, net: nn.Sequential):
+        mods = list(net)
+        self.layers = [(m.weight, m.bias) for m in mods[0::2]]
+        self.hidden = torch.tanh if len(mods) < 3 or isinstance(mods[1], nn.Tanh) else torch.relu
+        self.out_tanh = isinstance(mods[-1], nn.Tanh)
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        last = len(self.layers) - 1
+        for i, (W, b) in enumerate(self.layers):
+            x = F.linear(x, W, b)
+            if i < last:
+                x = self.hidden(x)
+        return torch.tanh(x) if self.out_tanh else x
 
 
 def make_policy_net(
@@ -470,6 +496,7 @@ class PPOAgent:
         obs_dim = int(np.prod(observation_space.shape))
         self.obs_dim, self.action_space = obs_dim, action_space
         self.network = self.make_network()
+        self._lean = None  # module-free callers for acting (``_lean_nets``)
         self.optimizers = self.make_optimizers(self.network)
         if self.variant == "spinup":  # by name too (the benchmark steps them)
             self.pi_opt, self.v_opt = self.optimizers["pi"], self.optimizers["v"]
@@ -518,18 +545,31 @@ class PPOAgent:
     def _t(obs) -> torch.Tensor:
         return torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(-1))
 
+    def _lean_nets(self) -> tuple:
+        """(pi's mean, v) as ``LeanMLP`` callers, made once (the parameters change in place)."""
+        if self._lean is None:
+            self._lean = (LeanMLP(self.network.pi.mu_net), LeanMLP(self.network.v))
+        return self._lean
+
     # -- acting ----------------------------------------------------------------------------
     @torch.no_grad()
     def step(self, obs):
-        """(action for env.step, action to store, V(obs), log pi(stored action | obs)) for one obs."""
+        """(action for env.step, action to store, V(obs), log pi(stored action | obs)) for one obs.
+
+        A Gaussian policy acts through ``LeanMLP`` with ``GaussianPolicy.sample``'s arithmetic (the
+        same bits, less overhead); a categorical one through its module."""
         o = self._t(obs)
-        a, logp = self.network.pi.sample(o)
-        v = float(self.network.value(o))
         if self.discrete:
+            a, logp = self.network.pi.sample(o)
             a_int = int(a)
-            return a_int, a_int, v, float(logp)
+            return a_int, a_int, float(self.network.value(o)), float(logp)
+        mu_net, v_net = self._lean_nets()
+        mu, log_std = mu_net(o), self.network.pi.log_std
+        a = mu + torch.exp(log_std) * torch.randn_like(mu)
+        z = (a - mu) * torch.exp(-log_std)
+        logp = (-0.5 * z * z - log_std - _LOG_SQRT_2PI).sum(-1)
         a_np = a.numpy()
-        return np.clip(a_np, self.low, self.high), a_np, v, float(logp)
+        return np.clip(a_np, self.low, self.high), a_np, float(v_net(o).squeeze(-1)), float(logp)
 
     @torch.no_grad()
     def value(self, obs) -> float:
@@ -538,8 +578,9 @@ class PPOAgent:
     @torch.no_grad()
     def act(self, obs):
         """The deterministic action: argmax, or the mean clipped to the box."""
-        m = self.network.pi.mode(self._t(obs))
-        return int(m) if self.discrete else np.clip(m.numpy(), self.low, self.high)
+        if self.discrete:
+            return int(self.network.pi.mode(self._t(obs)))
+        return np.clip(self._lean_nets()[0](self._t(obs)).numpy(), self.low, self.high)
 
     @torch.no_grad()
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
