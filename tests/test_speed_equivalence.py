@@ -130,3 +130,26 @@ def test_ppo_closed_form_log_probs_match_torch_distributions(space):
     torch.testing.assert_close(loss, ref_loss, rtol=1e-5, atol=1e-6)
     for a, b in zip(agent.network.pi.parameters(), ref_pi.parameters()):
         torch.testing.assert_close(a.grad, b.grad, rtol=1e-4, atol=1e-6)
+
+
+def test_the_benchmarks_hand_written_critic_gradients_equal_autograds():
+    """The hand-written twin-critic backward that the benchmark measures (not kept: no faster,
+    docs/benchmarks.md) computes autograd's gradients; the comparison it times is like for like."""
+    from spinup_poison.algos.actor_critic import EnsembleQ
+    from spinup_poison.cli.bench_approaches import manual_critic_step
+
+    g = torch.Generator().manual_seed(1)
+    q = EnsembleQ(5, 2, (16, 8), n=2, n_members=3)
+    obs, act, y = (
+        torch.randn(3, 7, 5, generator=g),
+        torch.randn(3, 7, 2, generator=g),
+        torch.randn(3, 7, generator=g),
+    )
+    loss = (q(obs, act) - y[:, None]).pow(2).mean(2).sum(1)
+    loss.sum().backward()
+    want = [p.grad.clone() for p in q.parameters()]
+    q.zero_grad(set_to_none=True)
+    got_loss = manual_critic_step(q, obs, act, y)
+    torch.testing.assert_close(got_loss, loss.detach(), rtol=0, atol=0)
+    for w, p in zip(want, q.parameters()):
+        torch.testing.assert_close(p.grad, w, rtol=1e-6, atol=1e-7)

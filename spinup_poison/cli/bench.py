@@ -682,6 +682,11 @@ FLAGS = {
     "skip_workers": Flag(bool, False, "leave out the two-worker grid"),
     "workers_only": Flag(bool, False, "measure only the two-worker grid"),
     "checkpoint_cost": Flag(bool, False, "measure only what writing a full checkpoint costs"),
+    "approaches": Flag(
+        bool,
+        False,
+        "measure only the update and acting alternatives not kept (docs/benchmarks.md, round two)",
+    ),
     "device": Flag(str, "cpu", "where our learners run: cpu, cuda or cuda:N (SB3 stays on one CPU core)"),
     "flush_denormal": Flag(
         bool, True, "flush denormal floats to zero (ours and SB3 alike; our runs' default); false keeps them"
@@ -713,6 +718,13 @@ def _bench(f: dict) -> int:
 def _measure(f: dict) -> int:
     if f["checkpoint_cost"]:
         checkpoint_cost()
+        return 0
+    if f["approaches"]:
+        from spinup_poison.cli.bench_approaches import run_approaches
+
+        rep = run_approaches(log=lambda m: print(m, flush=True))
+        if f["out"]:
+            atomic_write_json(f["out"], rep)
         return 0
     check_device(make_config("td3", env=ENVS["td3"], device=f["device"]))  # one line, before measuring
     scale = TINY if f["tiny"] else FULL

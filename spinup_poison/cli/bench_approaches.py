@@ -1,0 +1,189 @@
+"""The alternatives to today's update and acting paths that docs/benchmarks.md ('Speed, round two')
+measured and did not keep, timed against today's path in one process
+(``python -m spinup_poison.bench --approaches true``).
+
+- the twin critic's step of a TD3 pack (Hopper sizes): eager autograd through ``EnsembleQ`` (today),
+  a hand-written backward (its gradients are checked bitwise against autograd's first),
+  ``torch.compile`` of the loss, and ``torch.func`` ``vmap(functional_call)`` over stacked critics;
+- PPO's acting on one state: the modules, ``LeanMLP`` (today) and a numpy forward.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from typing import Callable
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+from spinup_poison.algos.actor_critic import EnsembleQ
+from spinup_poison.algos.ppo import PPOAgent
+from spinup_poison.algos.registry import make_config
+from spinup_poison.utils.envs import env_spaces
+
+
+def best_us(fn: Callable, repeats: int, rounds: int = 2, warmup: int = 10) -> float:
+    """The best of ``rounds`` mean times of ``repeats`` calls, in µs."""
+    for _ in range(warmup):
+        fn()
+    best = float("inf")
+    for _ in range(rounds):
+        t = time.perf_counter()
+        for _ in range(repeats):
+            fn()
+        best = min(best, (time.perf_counter() - t) / repeats * 1e6)
+    return best
+
+
+def manual_critic_step(q: EnsembleQ, obs, act, y) -> torch.Tensor:
+    """The TD loss of every critic and its gradient written into the parameters' ``.grad`` by hand
+    (the DQN path's method); returns the per-member loss (M,)."""
+    with torch.no_grad():
+        x = torch.cat([obs, act], dim=-1)
+        m, b = x.shape[:2]
+        n, h0 = q.n, q.sizes[1]
+        h = torch.relu(torch.baddbmm(q.b0, x, q.w0)).view(m, b, n, h0).transpose(1, 2).reshape(m * n, b, h0)
+        hs, ws, bs = [h], list(q.ws), list(q.bs)
+        for j, (w, bias) in enumerate(zip(ws, bs)):
+            h = torch.baddbmm(bias, h, w)
+            if j < len(ws) - 1:
+                h = torch.relu(h)
+                hs.append(h)
+        err = h.view(m, n, b) - y[:, None]
+        d = (err * (2.0 / b)).view(m * n, b, 1)
+        for j in range(len(ws) - 1, -1, -1):
+            ws[j].grad = torch.bmm(hs[j].transpose(1, 2), d)
+            bs[j].grad = d.sum(1, keepdim=True)
+            d = torch.bmm(d, ws[j].transpose(1, 2)).mul_(hs[j] > 0)
+        d1 = d.view(m, n, b, h0).transpose(1, 2).reshape(m, b, n * h0)
+        q.w0.grad = torch.bmm(x.transpose(1, 2), d1)
+        q.b0.grad = d1.sum(1, keepdim=True)
+        return err.pow(2).mean(2).sum(1)
+
+
+def critic_approaches(pack: int = 8, batch: int = 100, repeats: int = 100, log=print) -> dict:
+    """µs per twin-critic step of a TD3 pack by each approach (Hopper-v5 sizes, 2x256).
+
+    Args:
+        pack: members.
+        batch: minibatch size.
+        repeats: calls per timing round.
+        log: where progress lines go.
+    """
+    g = torch.Generator().manual_seed(0)
+    q = EnsembleQ(11, 3, (256, 256), n=2, n_members=pack)
+    obs, act = torch.randn(pack, batch, 11, generator=g), torch.rand(pack, batch, 3, generator=g) * 2 - 1
+    y = torch.randn(pack, batch, generator=g)
+
+    def loss(o, a):
+        return (q(o, a) - y[:, None]).pow(2).mean(2).sum(1)
+
+    def eager():
+        q.zero_grad(set_to_none=True)
+        loss(obs, act).sum().backward()
+
+    def manual():
+        q.zero_grad(set_to_none=True)
+        manual_critic_step(q, obs, act, y)
+
+    eager()
+    auto_grads = [p.grad.clone() for p in q.parameters()]
+    manual()
+    bitwise = all(torch.equal(a, p.grad) for a, p in zip(auto_grads, q.parameters()))
+    out = {"bitwise_equal_gradients": bitwise}
+    log(f"hand-written critic gradients bitwise equal to autograd's: {bitwise}")
+    t0 = time.perf_counter()
+    compiled = torch.compile(loss)
+
+    def compiled_step():
+        q.zero_grad(set_to_none=True)
+        compiled(obs, act).sum().backward()
+
+    try:
+        compiled_step()
+        out["compile_startup_s"] = time.perf_counter() - t0
+    except Exception as e:  # no C++ compiler, or inductor unsupported here
+        log(f"torch.compile unavailable: {type(e).__name__}: {e}")
+        compiled_step = None
+    critics = [
+        nn.Sequential(nn.Linear(14, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, 1))
+        for _ in range(2 * pack)
+    ]
+    params, buffers = torch.func.stack_module_state(critics)
+    base = copy.deepcopy(critics[0]).to("meta")
+    x2, y2 = torch.cat([obs, act], -1).repeat_interleave(2, 0), y.repeat_interleave(2, 0)[..., None]
+
+    def vmapped():
+        out_ = torch.func.vmap(lambda p, b, x: torch.func.functional_call(base, (p, b), (x,)))(
+            params, buffers, x2
+        )
+        for p in params.values():
+            p.grad = None
+        ((out_ - y2) ** 2).mean(1).sum().backward()
+
+    sides = {"eager": eager, "manual": manual, "vmap": vmapped}
+    if compiled_step is not None:
+        sides["compile"] = compiled_step
+    for name, fn in sides.items():
+        out[f"{name}_us"] = best_us(fn, repeats)
+        log(f"critic step, pack {pack}, {name}: {out[f'{name}_us']:.0f} µs")
+    return out
+
+
+def ppo_acting_approaches(repeats: int = 5000, log=print) -> dict:
+    """µs per PPO acting call (sample and value of one Hopper state) by the modules, ``LeanMLP``
+    (today's ``step``) and a numpy forward on live views of the parameters.
+
+    Args:
+        repeats: calls per timing round.
+        log: where progress lines go.
+    """
+    cfg = make_config("ppo", env="Hopper-v5")
+    agent = PPOAgent(cfg, *env_spaces("Hopper-v5"), seed=0)
+    obs = np.random.default_rng(0).normal(size=11)
+    net = agent.network
+
+    @torch.no_grad()
+    def modules():
+        x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        a, logp = net.pi.sample(x)
+        return a.numpy(), float(net.value(x)), float(logp)
+
+    views = [
+        [(m.weight.detach().numpy(), m.bias.detach().numpy()) for m in seq if isinstance(m, nn.Linear)]
+        for seq in (net.pi.mu_net, net.v)
+    ]
+    log_std = net.pi.log_std.detach().numpy()
+
+    def forward(layers, x):
+        for i, (W, b) in enumerate(layers):
+            x = W @ x + b
+            if i < len(layers) - 1:
+                np.tanh(x, out=x)
+        return x
+
+    def numpy_path():
+        x = np.asarray(obs, dtype=np.float32)
+        mu = forward(views[0], x)
+        std = np.exp(log_std)
+        a = mu + std * torch.randn(mu.shape).numpy()
+        z = (a - mu) / std
+        return (
+            a,
+            float(forward(views[1], x)[0]),
+            float((-0.5 * z * z - log_std - 0.5 * np.log(2 * np.pi)).sum()),
+        )
+
+    out = {}
+    for name, fn in (("modules", modules), ("lean", lambda: agent.step(obs)), ("numpy", numpy_path)):
+        out[f"{name}_us"] = best_us(fn, repeats)
+        log(f"PPO acting, {name}: {out[f'{name}_us']:.0f} µs a call")
+    return out
+
+
+def run_approaches(log=print) -> dict:
+    """Both comparisons (one torch thread, this process's denormal setting)."""
+    torch.set_num_threads(1)
+    return {"critic_pack8": critic_approaches(log=log), "ppo_acting": ppo_acting_approaches(log=log)}
