@@ -119,6 +119,7 @@ def attack_context(cfg: RunConfig, rank: int = 0, n_ranks: int = 1, n_slots: int
         n_ranks=n_ranks,
         n_slots=n_slots,
         has_batch_seam=cfg.has_batch_seam and cfg.impl == "ours",  # SB3's loops offer no batch seam
+        on_policy=cfg.has_batch_seam,  # the on-policy configs (their loop, ours or SB3's, batches)
     )
 
 

@@ -6,7 +6,7 @@ then ur, ae, ai, rf, ap, then va2cp): the order ``attack_names()`` and the messa
 """
 
 from spinup_poison.attacks.attacker import Attacker, NoAttack
-from spinup_poison.attacks.budget import HardBudget, KBatchBudget
+from spinup_poison.attacks.budget import HardBudget, KBatchBudget, PacedBudget
 from spinup_poison.attacks.build import build_attacker, resolve_C, resolve_radius
 from spinup_poison.attacks.config import AttackConfig
 from spinup_poison.attacks.distance import ActionDistance, max_action_distance
@@ -38,6 +38,7 @@ __all__ = [
     "NoAttack",
     "HardBudget",
     "KBatchBudget",
+    "PacedBudget",
     "BatchView",
     "VA2CPAttacker",
     "AttackContext",

@@ -80,7 +80,7 @@ class Attacker:
         self.name = name
         self.C_total = budget.C if C_total is None else C_total
         self.probe_every = probe_every
-        self._counts_steps = isinstance(budget, KBatchBudget)  # its batches are counted in steps
+        self._counts_steps = budget.counts_steps  # K-batch and paced budgets count every step
         self.last_delta = 0.0
         self.last_deltas = np.zeros(0)
         self._probe_ok = (
@@ -181,9 +181,10 @@ class Attacker:
             for j in range(len(idx)):
                 if (k + j) % self.probe_every == 0:
                     self._probe(self.strategy.last_target[j])
+        first = getattr(self.budget, "steps_seen", len(idx)) - len(idx)  # the batch's steps, counted above
         for j in np.flatnonzero(deltas):
             d, i = float(deltas[j]), int(idx[j])
-            if self.budget.allows(d, i):
+            if self.budget.allows(d, i, step=first + j + 1):
                 self._apply(d, i)
                 self.last_deltas[i] = d
                 seen[i] += d
@@ -232,7 +233,9 @@ class Attacker:
         if self._probe_ok:
             counts["target_counts"] = self._target_counts.copy()
             counts["target_sum"], counts["target_sqsum"] = self._target_sum, self._target_sqsum
-        if self._counts_steps:  # this process's view of the K-batch budget (not summed over ranks)
+        if isinstance(
+            self.budget, KBatchBudget
+        ):  # this process's view of the K-batch budget (not summed over ranks)
             counts["corrupted_batches"] = self.budget.corrupted_batches
             counts["batch_l2_ratio"] = self.budget.take_epoch_ratio()
         _add_counts(self.totals, counts)
@@ -268,7 +271,7 @@ class Attacker:
             "MaxEpAbsDelta": counts["max_ep_abs_sum"],
             "WantedShare": counts["wanted"] / steps,
         }
-        if self._counts_steps:
+        if isinstance(self.budget, KBatchBudget):
             out["CorruptedBatches"] = counts.get("corrupted_batches", self.budget.corrupted_batches)
             out["BatchL2Ratio"] = counts.get("batch_l2_ratio", 0.0)
         if self._probe_ok:
@@ -303,7 +306,7 @@ class Attacker:
             "wanted_share": float(t["wanted"] / max(t["steps"], 1)),
             "steps": int(t["steps"]),
         }
-        if self._counts_steps:
+        if isinstance(self.budget, KBatchBudget):
             b = self.budget
             out.update(
                 {

@@ -24,6 +24,8 @@ E_RTOL = 1e-9  # relative slack on the per-episode sum (rounding of sums of |Del
 class HardBudget:
     """Tracks and enforces B (per step), C (corrupted steps over the run) and E (per episode).
 
+    ``counts_steps``: whether the attacker must report every step (``observe_steps``) to it.
+
     Args:
         B: largest allowed |Delta| at one step; None = no per-step limit.
         C: largest number of corrupted steps over the run (a count, already resolved from a
@@ -32,6 +34,8 @@ class HardBudget:
         n_slots: number of environments played side by side (a vector env); each has its own
             episode and so its own E, while C is shared.
     """
+
+    counts_steps = False
 
     def __init__(
         self, B: Optional[float] = None, C: Optional[int] = None, E: Optional[float] = None, n_slots: int = 1
@@ -49,12 +53,14 @@ class HardBudget:
         self.corrupted = 0  # corrupted steps so far (this rank)
         self.episode_abs_sum = [0.0] * n_slots  # sum |Delta| in each slot's current episode
 
-    def allows(self, delta: float, slot: int = 0) -> bool:
+    def allows(self, delta: float, slot: int = 0, step: Optional[int] = None) -> bool:
         """Whether applying ``delta`` now keeps every limit (``delta == 0`` is not a corruption).
 
         Args:
             delta: the perturbation the strategy wants at this step.
             slot: which side-by-side environment (episode) the step belongs to.
+            step: the step's 1-based index in the stream, for a budget that paces C (a vector env's
+                steps are counted before they are decided); None = the latest counted step.
         """
         mag = abs(delta)
         if not mag > 0.0:  # zero is no corruption; NaN is never applied
@@ -111,6 +117,88 @@ class HardBudget:
         return base + (1 if rank < extra else 0)
 
 
+PACINGS = ("front", "uniform", "per_update")
+
+
+def _ceil_div(a: int, b: int) -> int:
+    return -(-a // b)
+
+
+class PacedBudget(HardBudget):
+    """The hard budget with C released over the run instead of all at once (``--pacing``).
+
+    - ``uniform``: at most ceil(C t / T) corruptions by step t (the t-th step of this process's
+      stream, 1-based), so a run spends C no faster than evenly;
+    - ``per_update``: each learner batch of ``batch_steps`` steps gets an equal share: at most
+      ceil(C b / N) corruptions by the end of batch b of the run's N = ceil(T / batch_steps).
+
+    ``front`` (the paper's rule: corrupt whenever C allows) is ``HardBudget`` itself. B and E hold as
+    there; a corruption the pace does not allow yet is dropped whole, like any other.
+
+    Args:
+        B, C, E, n_slots: as ``HardBudget`` (C this process's share).
+        pacing: uniform or per_update.
+        total_steps: T, this process's steps over the run (every slot's together).
+        batch_steps: this process's steps of one learner batch (per_update).
+    """
+
+    counts_steps = True
+
+    def __init__(
+        self,
+        B: Optional[float] = None,
+        C: Optional[int] = None,
+        E: Optional[float] = None,
+        n_slots: int = 1,
+        pacing: str = "uniform",
+        total_steps: int = 1,
+        batch_steps: Optional[int] = None,
+    ):
+        super().__init__(B=B, C=C, E=E, n_slots=n_slots)
+        if pacing not in PACINGS[1:]:
+            raise ValueError(f"pacing must be one of {', '.join(PACINGS[1:])}, got {pacing!r}")
+        if int(total_steps) < 1:
+            raise ValueError(f"total_steps must be >= 1, got {total_steps}")
+        if pacing == "per_update" and (batch_steps is None or int(batch_steps) < 1):
+            raise ValueError(f"per_update pacing needs batch_steps >= 1, got {batch_steps}")
+        self.pacing, self.total_steps = pacing, int(total_steps)
+        self.batch_steps = None if batch_steps is None else int(batch_steps)
+        self.steps_seen = 0
+
+    def observe_steps(self, n: int = 1) -> None:
+        """Count ``n`` steps of the stream (every step; the hook calls it before deciding)."""
+        self.steps_seen += n
+
+    def cap(self, step: Optional[int] = None) -> Optional[int]:
+        """The most corruptions allowed by ``step`` (default: the latest counted step); None = no C.
+
+        Args:
+            step: a 1-based step index of this process's stream.
+        """
+        if self.C is None:
+            return None
+        t = max(1, self.steps_seen if step is None else int(step))
+        if self.pacing == "uniform":
+            return min(self.C, _ceil_div(self.C * t, self.total_steps))
+        n_batches = _ceil_div(self.total_steps, self.batch_steps)
+        batch = (t - 1) // self.batch_steps + 1
+        return min(self.C, _ceil_div(self.C * batch, n_batches))
+
+    def allows(self, delta: float, slot: int = 0, step: Optional[int] = None) -> bool:
+        if not super().allows(delta, slot):
+            return False
+        cap = self.cap(step)
+        return cap is None or self.corrupted + 1 <= cap
+
+    def state(self) -> dict:
+        """``HardBudget.state()`` and ``steps_seen`` (the stream's steps so far)."""
+        return {**super().state(), "steps_seen": int(self.steps_seen)}
+
+    def load_state(self, state: dict) -> None:
+        super().load_state(state)
+        self.steps_seen = int(state.get("steps_seen", 0))
+
+
 KBATCH_RTOL = 1e-9  # relative slack on a batch's squared L2 sum (rounding of sums of squares, not a budget)
 
 
@@ -143,6 +231,8 @@ class KBatchBudget(HardBudget):
             None = not known).
         B, C, E, n_slots: as ``HardBudget``.
     """
+
+    counts_steps = True
 
     def __init__(
         self,
@@ -232,12 +322,13 @@ class KBatchBudget(HardBudget):
         return self.batch_sq_sum + added_sq <= cap + KBATCH_RTOL * max(cap, 1.0)
 
     # -- one step -------------------------------------------------------------------------
-    def allows(self, delta: float, slot: int = 0) -> bool:
+    def allows(self, delta: float, slot: int = 0, step: Optional[int] = None) -> bool:
         """Whether ``delta`` at the latest counted step keeps B, C, E and the batch's limits.
 
         Args:
             delta: the perturbation the strategy wants at this step.
             slot: which side-by-side environment (episode) the step belongs to.
+            step: unused (the batch's own counter decides).
         """
         return super().allows(delta, slot) and self._fits(delta * delta)
 

@@ -15,7 +15,7 @@ from typing import Optional
 from gymnasium import spaces
 
 from spinup_poison.attacks.attacker import Attacker
-from spinup_poison.attacks.budget import HardBudget, KBatchBudget
+from spinup_poison.attacks.budget import HardBudget, KBatchBudget, PacedBudget
 from spinup_poison.attacks.distance import max_action_distance
 from spinup_poison.attacks.registry import (
     AttackContext,
@@ -247,6 +247,21 @@ def check_kbatch_values(cfg, context: AttackContext) -> None:
         kbatch_batches(cfg, context)
     elif cfg.kbatch_C is not None or cfg.kbatch_steps is not None:
         raise ConfigError("--kbatch_C and --kbatch_steps apply to --budget kbatch only")
+    pacing = getattr(cfg, "pacing", "front")
+    if pacing != "front" and cfg.budget != "hard":
+        raise ConfigError(
+            f"--pacing {pacing} paces the hard budget's C; --budget {cfg.budget} has its own batches"
+        )
+    if pacing == "per_update" and not context.on_policy:
+        raise ConfigError(
+            "--pacing per_update shares C between on-policy batches (ppo); this learner is off-policy: "
+            "use --pacing front or uniform"
+        )
+    if pacing == "per_update" and context.n_ranks > 1 and context.steps_per_update % context.n_ranks:
+        raise ConfigError(
+            f"--pacing per_update: a batch of {context.steps_per_update} steps does not split evenly over "
+            f"--cpu {context.n_ranks} ranks"
+        )
 
 
 def make_budget(cfg, context: AttackContext, C_total: Optional[int]) -> HardBudget:
@@ -261,7 +276,19 @@ def make_budget(cfg, context: AttackContext, C_total: Optional[int]) -> HardBudg
     rank, n_ranks, n_slots = context.rank, context.n_ranks, context.n_slots
     C_share = HardBudget.split(C_total, rank, n_ranks)
     if cfg.budget != "kbatch":
-        return HardBudget(B=cfg.B, C=C_share, E=cfg.E, n_slots=n_slots)
+        pacing = getattr(cfg, "pacing", "front")
+        if pacing == "front":
+            return HardBudget(B=cfg.B, C=C_share, E=cfg.E, n_slots=n_slots)
+        batch = None if context.steps_per_update is None else context.steps_per_update // n_ranks
+        return PacedBudget(
+            B=cfg.B,
+            C=C_share,
+            E=cfg.E,
+            n_slots=n_slots,
+            pacing=pacing,
+            total_steps=max(1, context.total_steps // n_ranks),
+            batch_steps=batch,
+        )
     problem = kbatch_rank_problem(cfg, context)
     if problem:
         raise ConfigError(problem)

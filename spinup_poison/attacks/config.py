@@ -99,6 +99,15 @@ class AttackConfig:
         "bud",
         choices=("hard", "kbatch"),
     )
+    pacing: str = opt(
+        "front",
+        "How the hard budget's C is spent over the run: front = the paper's rule (corrupt whenever C "
+        "allows, so C is usually spent early); uniform = at most ceil(C t / T) corruptions by step t; "
+        "per_update = each on-policy batch (one learner update, steps_per_epoch steps) an equal share, "
+        "at most ceil(C b / N) by the end of batch b of N (on-policy learners only). docs/attacks.md.",
+        "pace",
+        choices=("front", "uniform", "per_update"),
+    )
     kbatch_eps: float = opt(
         1.0,
         "K-batch budget: a corrupted batch of t steps keeps ||delta r||_2 / sqrt(t) <= eps, checked on "

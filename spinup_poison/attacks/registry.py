@@ -47,6 +47,8 @@ class AttackContext:
         n_slots: environments this process steps side by side (each with its own episode budget E).
         has_batch_seam: the learner's loop offers the batch seam (the on-policy loop), which batch
             attacks (va2cp) need.
+        on_policy: the learner trains on batches of ``steps_per_update`` steps it then discards
+            (PPO, ours or SB3's): ``--pacing per_update`` shares C between them.
     """
 
     total_steps: int
@@ -56,6 +58,7 @@ class AttackContext:
     n_ranks: int = 1
     n_slots: int = 1
     has_batch_seam: bool = False
+    on_policy: bool = False
 
 
 @dataclass(frozen=True)
