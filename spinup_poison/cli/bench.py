@@ -44,6 +44,7 @@ from spinup_poison.algos.onpolicy import GAEBuffer
 from spinup_poison.attacks import AttackConfig, AttackContext, build_attacker
 from spinup_poison.attacks.presets import preset_values
 from spinup_poison.attacks.registry import attack_entries
+from spinup_poison.cli.bench_approaches import run_approaches
 from spinup_poison.cli.grid import expand_grid, run_grid
 from spinup_poison.utils.envs import make_env
 from spinup_poison.utils.files import atomic_write_json
@@ -720,8 +721,6 @@ def _measure(f: dict) -> int:
         checkpoint_cost()
         return 0
     if f["approaches"]:
-        from spinup_poison.cli.bench_approaches import run_approaches
-
         rep = run_approaches(log=lambda m: print(m, flush=True))
         if f["out"]:
             atomic_write_json(f["out"], rep)
