@@ -149,7 +149,28 @@ def test_the_benchmarks_hand_written_critic_gradients_equal_autograds():
     loss.sum().backward()
     want = [p.grad.clone() for p in q.parameters()]
     q.zero_grad(set_to_none=True)
-    got_loss = manual_critic_step(q, obs, act, y)
+    got_loss, got_q = manual_critic_step(q, obs, act, y)
+    torch.testing.assert_close(got_q, q(obs, act).detach(), rtol=0, atol=0)
     torch.testing.assert_close(got_loss, loss.detach(), rtol=0, atol=0)
     for w, p in zip(want, q.parameters()):
         torch.testing.assert_close(p.grad, w, rtol=1e-6, atol=1e-7)
+
+
+def test_the_benchmarks_hand_written_td3_update_trains_the_same_run(tmp_path, monkeypatch):
+    """In the real loop, TD3 with the hand-written critic step writes the same progress file (the
+    benchmark's in-loop comparison is like for like)."""
+    from spinup_poison.algos import train
+    from spinup_poison.algos.td3 import TD3Agent
+    from spinup_poison.cli.bench_approaches import manual_td3_update
+    from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
+
+    opts = dict(
+        env="Pendulum-v1", epochs=2, steps_per_epoch=300, start_steps=100, update_after=100,
+        update_every=50, hidden_sizes=(16, 16), num_test_episodes=1, seed=0, verbose=False,
+    )  # fmt: skip
+    train("td3", output_dir=str(tmp_path / "eager"), **opts)
+    monkeypatch.setattr(TD3Agent, "update", manual_td3_update)
+    train("td3", output_dir=str(tmp_path / "manual"), **opts)
+    a, b = read_progress(str(tmp_path / "eager")), read_progress(str(tmp_path / "manual"))
+    for c in (c for c in a if c not in TIME_COLUMNS):
+        np.testing.assert_allclose(b[c], a[c], rtol=1e-6, err_msg=c)

@@ -720,17 +720,18 @@ def _measure(f: dict) -> int:
     if f["checkpoint_cost"]:
         checkpoint_cost()
         return 0
-    if f["approaches"]:
-        rep = run_approaches(log=lambda m: print(m, flush=True))
-        if f["out"]:
-            atomic_write_json(f["out"], rep)
-        return 0
     check_device(make_config("td3", env=ENVS["td3"], device=f["device"]))  # one line, before measuring
     scale = TINY if f["tiny"] else FULL
     if f["steps"] is not None:
         scale = dataclasses.replace(scale, steps=f["steps"])
     if f["repeats"] is not None:
         scale = dataclasses.replace(scale, repeats=f["repeats"])
+    if f["approaches"]:  # the in-loop comparison at --steps (default 1000 measured steps)
+        in_loop = dataclasses.replace(scale, steps=f["steps"] or 1000)
+        rep = run_approaches(loop_measure, in_loop, log=lambda m: print(m, flush=True))
+        if f["out"]:
+            atomic_write_json(f["out"], rep)
+        return 0
     rep = run_benchmark(
         packs=f["pack"],
         only=f["only"],

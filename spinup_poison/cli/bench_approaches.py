@@ -18,9 +18,10 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from spinup_poison.algos.actor_critic import EnsembleQ
+from spinup_poison.algos.actor_critic import EnsembleQ, gradient_step, polyak_update
 from spinup_poison.algos.ppo import PPOAgent
 from spinup_poison.algos.registry import make_config
+from spinup_poison.algos.td3 import TD3Agent
 from spinup_poison.utils.envs import env_spaces
 
 
@@ -37,9 +38,9 @@ def best_us(fn: Callable, repeats: int, rounds: int = 2, warmup: int = 10) -> fl
     return best
 
 
-def manual_critic_step(q: EnsembleQ, obs, act, y) -> torch.Tensor:
+def manual_critic_step(q: EnsembleQ, obs, act, y) -> tuple[torch.Tensor, torch.Tensor]:
     """The TD loss of every critic and its gradient written into the parameters' ``.grad`` by hand
-    (the DQN path's method); returns the per-member loss (M,)."""
+    (the DQN path's method); returns the per-member loss (M,) and Q(s, a) (M, n, batch)."""
     with torch.no_grad():
         x = torch.cat([obs, act], dim=-1)
         m, b = x.shape[:2]
@@ -60,7 +61,55 @@ def manual_critic_step(q: EnsembleQ, obs, act, y) -> torch.Tensor:
         d1 = d.view(m, n, b, h0).transpose(1, 2).reshape(m, b, n * h0)
         q.w0.grad = torch.bmm(x.transpose(1, 2), d1)
         q.b0.grad = d1.sum(1, keepdim=True)
-        return err.pow(2).mean(2).sum(1)
+        return err.pow(2).mean(2).sum(1), h.view(m, n, b)
+
+
+def manual_td3_update(agent: TD3Agent, batch) -> None:
+    """``TD3Agent.update`` with its critic step written by hand (``manual_critic_step``): the same
+    target, the same fused Adam step, the same delayed actor step and statistics."""
+    with torch.no_grad():
+        q_next = agent.q_targ(batch["obs2"], agent.target_action(batch["obs2"])).min(dim=1).values
+        y = batch["rew"] + agent.cfg.gamma * (1.0 - batch["done"]) * q_next
+    agent.q_opt.zero_grad(set_to_none=True)
+    loss_q, q = manual_critic_step(agent.q, batch["obs"], batch["act"], y)
+    agent.q_opt.step()
+    q_mean = q.mean(dim=2)
+    stats = dict(LossQ=loss_q, Q1Vals=q_mean[:, 0], Q2Vals=q_mean[:, 1])
+    if agent.n_updates % agent.cfg.policy_delay == 0:
+        loss_pi = agent.loss_pi(batch)
+        gradient_step(agent.pi_opt, loss_pi.sum())
+        polyak_update(agent._targ_params, agent._params, agent.cfg.polyak)
+        stats["LossPi"] = loss_pi
+    agent.n_updates += 1
+    agent._record(**stats)
+
+
+def loop_critic_comparison(loop_measure: Callable, scale, pack: int = 8, rounds: int = 2, log=print) -> dict:
+    """TD3's member-steps/s and in-loop µs per gradient step, through the real training loop, with
+    today's update and with ``manual_td3_update``, alternating ``rounds`` times.
+
+    Args:
+        loop_measure: ``bench.loop_measure``.
+        scale: its ``Measurement``.
+        pack: members.
+        rounds: alternations.
+        log: where progress lines go.
+    """
+    original = TD3Agent.update
+    out = {"eager": [], "manual": []}
+    for _ in range(rounds):
+        for name in out:
+            TD3Agent.update = original if name == "eager" else manual_td3_update
+            try:
+                sps, us = loop_measure("td3", scale, pack)
+            finally:
+                TD3Agent.update = original
+            out[name].append({"steps_per_s": sps, "loop_grad_step_us": us})
+            log(
+                f"in the loop, TD3 pack {pack}, {name} critic step: {sps:.0f} member-steps/s, "
+                f"{us:.0f} µs/grad step"
+            )
+    return out
 
 
 def critic_approaches(pack: int = 8, batch: int = 100, repeats: int = 100, log=print) -> dict:
@@ -183,7 +232,18 @@ def ppo_acting_approaches(repeats: int = 5000, log=print) -> dict:
     return out
 
 
-def run_approaches(log=print) -> dict:
-    """Both comparisons (one torch thread, this process's denormal setting)."""
+def run_approaches(loop_measure: Callable, scale, log=print) -> dict:
+    """Every comparison (one torch thread, this process's denormal setting): the critic step in
+    isolation, the hand-written one also in the real loop, and PPO's acting.
+
+    Args:
+        loop_measure: ``bench.loop_measure``.
+        scale: the ``Measurement`` of the in-loop comparison.
+        log: where progress lines go.
+    """
     torch.set_num_threads(1)
-    return {"critic_pack8": critic_approaches(log=log), "ppo_acting": ppo_acting_approaches(log=log)}
+    return {
+        "critic_pack8": critic_approaches(log=log),
+        "critic_pack8_in_loop": loop_critic_comparison(loop_measure, scale, log=log),
+        "ppo_acting": ppo_acting_approaches(log=log),
+    }
