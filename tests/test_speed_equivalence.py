@@ -161,7 +161,7 @@ def test_the_benchmarks_hand_written_td3_update_trains_the_same_run(tmp_path, mo
     benchmark's in-loop comparison is like for like)."""
     from spinup_poison.algos import train
     from spinup_poison.algos.td3 import TD3Agent
-    from spinup_poison.cli.bench_approaches import manual_td3_update
+    from spinup_poison.cli.bench_approaches import manual_critic_update
     from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
 
     opts = dict(
@@ -169,7 +169,7 @@ def test_the_benchmarks_hand_written_td3_update_trains_the_same_run(tmp_path, mo
         update_every=50, hidden_sizes=(16, 16), num_test_episodes=1, seed=0, verbose=False,
     )  # fmt: skip
     train("td3", output_dir=str(tmp_path / "eager"), **opts)
-    monkeypatch.setattr(TD3Agent, "update", manual_td3_update)
+    monkeypatch.setattr(TD3Agent, "critic_step", manual_critic_update)
     train("td3", output_dir=str(tmp_path / "manual"), **opts)
     a, b = read_progress(str(tmp_path / "eager")), read_progress(str(tmp_path / "manual"))
     for c in (c for c in a if c not in TIME_COLUMNS):

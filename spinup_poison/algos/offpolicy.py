@@ -64,6 +64,8 @@ class ReplayBuffer:
         seed: seed of the sampling generator.
     """
 
+    KEYS = ("obs", "obs2", "act", "rew", "done")  # one tensor each, rows = transitions
+
     def __init__(self, obs_dim: int, act_space: spaces.Space, size: int, seed: int = 0):
         size = int(size)
         self.discrete = isinstance(act_space, spaces.Discrete)
@@ -73,7 +75,7 @@ class ReplayBuffer:
         self.act = torch.zeros((size, *act_shape), dtype=torch.int64 if self.discrete else torch.float32)
         self.rew = torch.zeros(size, dtype=torch.float32)
         self.done = torch.zeros(size, dtype=torch.float32)
-        self._np = {k: getattr(self, k).numpy() for k in ("obs", "obs2", "act", "rew", "done")}
+        self._np = {k: getattr(self, k).numpy() for k in self.KEYS}
         self.ptr, self.size, self.max_size = 0, 0, size
         self.rng = np.random.default_rng(seed)
 
@@ -92,7 +94,7 @@ class ReplayBuffer:
         """Everything that decides the buffer's future: its filled part, write position and sampler."""
         n = self.size
         return {
-            "data": {k: getattr(self, k)[:n].clone() for k in ("obs", "obs2", "act", "rew", "done")},
+            "data": {k: getattr(self, k)[:n].clone() for k in self.KEYS},
             "ptr": self.ptr,
             "size": n,
             "rng": self.rng.bit_generator.state,
@@ -108,7 +110,7 @@ class ReplayBuffer:
 
     def sample(self, batch_size: int) -> dict:
         idx = torch.from_numpy(self.rng.integers(0, self.size, size=batch_size))
-        return {k: getattr(self, k).index_select(0, idx) for k in ("obs", "obs2", "act", "rew", "done")}
+        return {k: getattr(self, k).index_select(0, idx) for k in self.KEYS}
 
 
 class DeviceReplayBuffer(ReplayBuffer):
@@ -123,8 +125,6 @@ class DeviceReplayBuffer(ReplayBuffer):
     Args: as ``ReplayBuffer``, and
         device: the ``torch.device`` of the mirror.
     """
-
-    KEYS = ("obs", "obs2", "act", "rew", "done")
 
     def __init__(self, obs_dim: int, act_space: spaces.Space, size: int, seed: int = 0, device="cuda"):
         super().__init__(obs_dim, act_space, size, seed)

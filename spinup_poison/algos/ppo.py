@@ -99,7 +99,10 @@ class GaussianPolicy(nn.Module):
         return (-0.5 * z * z - self.log_std - _LOG_SQRT_2PI).sum(-1)
 
     def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        mu = self.mu_net(obs)
+        return self.sample_around(self.mu_net(obs))
+
+    def sample_around(self, mu: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(a ~ N(mu, std^2), log pi(a)) for a mean ``mu`` already computed (acting's lean path)."""
         a = mu + torch.exp(self.log_std) * torch.randn_like(mu)
         return a, self._log_prob(mu, a)
 
@@ -556,18 +559,15 @@ class PPOAgent:
     def step(self, obs):
         """(action for env.step, action to store, V(obs), log pi(stored action | obs)) for one obs.
 
-        A Gaussian policy acts through ``LeanMLP`` with ``GaussianPolicy.sample``'s arithmetic (the
-        same bits, less overhead); a categorical one through its module."""
+        A Gaussian policy's mean comes from ``LeanMLP`` (the same bits as its module, less overhead),
+        then ``GaussianPolicy.sample_around``; a categorical one acts through its module."""
         o = self._t(obs)
         if self.discrete:
             a, logp = self.network.pi.sample(o)
             a_int = int(a)
             return a_int, a_int, float(self.network.value(o)), float(logp)
         mu_net, v_net = self._lean_nets()
-        mu, log_std = mu_net(o), self.network.pi.log_std
-        a = mu + torch.exp(log_std) * torch.randn_like(mu)
-        z = (a - mu) * torch.exp(-log_std)
-        logp = (-0.5 * z * z - log_std - _LOG_SQRT_2PI).sum(-1)
+        a, logp = self.network.pi.sample_around(mu_net(o))
         a_np = a.numpy()
         return np.clip(a_np, self.low, self.high), a_np, float(v_net(o).squeeze(-1)), float(logp)
 

@@ -84,6 +84,16 @@ class TD3Agent(DeterministicAgent):
             y = batch["rew"] + self.cfg.gamma * (1.0 - batch["done"]) * q_next
         return (q - y[:, None]).pow(2).mean(dim=2).sum(dim=1), q
 
+    def critic_step(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """One gradient step of every member's critics; returns ``loss_q``'s (loss (M,), Q (M, 2, B)).
+
+        Args:
+            batch: the pack's batch (see ``update``).
+        """
+        loss_q, q = self.loss_q(batch)
+        gradient_step(self.q_opt, loss_q.sum())  # the sum: each member's gradient is its own
+        return loss_q, q
+
     def update(self, batch) -> None:
         """One critic step for every member; on every ``policy_delay``-th one also an actor step and
         the target averages.
@@ -92,8 +102,7 @@ class TD3Agent(DeterministicAgent):
             batch: dict of tensors with a leading member dim: obs (M, B, obs_dim), act (M, B, act_dim),
                 rew (M, B), obs2 (M, B, obs_dim), done (M, B) (1 only on termination).
         """
-        loss_q, q = self.loss_q(batch)
-        gradient_step(self.q_opt, loss_q.sum())  # the sum: each member's gradient is its own
+        loss_q, q = self.critic_step(batch)
         q_mean = q.detach().mean(dim=2)
         stats = dict(LossQ=loss_q, Q1Vals=q_mean[:, 0], Q2Vals=q_mean[:, 1])
         if self.n_updates % self.cfg.policy_delay == 0:

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from spinup_poison.algos.actor_critic import EnsembleQ, gradient_step, polyak_update
+from spinup_poison.algos.actor_critic import EnsembleQ
 from spinup_poison.algos.ppo import PPOAgent
 from spinup_poison.algos.registry import make_config
 from spinup_poison.algos.td3 import TD3Agent
@@ -64,29 +64,21 @@ def manual_critic_step(q: EnsembleQ, obs, act, y) -> tuple[torch.Tensor, torch.T
         return err.pow(2).mean(2).sum(1), h.view(m, n, b)
 
 
-def manual_td3_update(agent: TD3Agent, batch) -> None:
-    """``TD3Agent.update`` with its critic step written by hand (``manual_critic_step``): the same
-    target, the same fused Adam step, the same delayed actor step and statistics."""
+def manual_critic_update(agent: TD3Agent, batch) -> tuple[torch.Tensor, torch.Tensor]:
+    """``TD3Agent.critic_step`` written by hand (``manual_critic_step``): the same target and the
+    same fused Adam step."""
     with torch.no_grad():
         q_next = agent.q_targ(batch["obs2"], agent.target_action(batch["obs2"])).min(dim=1).values
         y = batch["rew"] + agent.cfg.gamma * (1.0 - batch["done"]) * q_next
     agent.q_opt.zero_grad(set_to_none=True)
     loss_q, q = manual_critic_step(agent.q, batch["obs"], batch["act"], y)
     agent.q_opt.step()
-    q_mean = q.mean(dim=2)
-    stats = dict(LossQ=loss_q, Q1Vals=q_mean[:, 0], Q2Vals=q_mean[:, 1])
-    if agent.n_updates % agent.cfg.policy_delay == 0:
-        loss_pi = agent.loss_pi(batch)
-        gradient_step(agent.pi_opt, loss_pi.sum())
-        polyak_update(agent._targ_params, agent._params, agent.cfg.polyak)
-        stats["LossPi"] = loss_pi
-    agent.n_updates += 1
-    agent._record(**stats)
+    return loss_q, q
 
 
 def loop_critic_comparison(loop_measure: Callable, scale, pack: int = 8, rounds: int = 2, log=print) -> dict:
     """TD3's member-steps/s and in-loop µs per gradient step, through the real training loop, with
-    today's update and with ``manual_td3_update``, alternating ``rounds`` times.
+    today's critic step and with ``manual_critic_update``, alternating ``rounds`` times.
 
     Args:
         loop_measure: ``bench.loop_measure``.
@@ -95,15 +87,15 @@ def loop_critic_comparison(loop_measure: Callable, scale, pack: int = 8, rounds:
         rounds: alternations.
         log: where progress lines go.
     """
-    original = TD3Agent.update
+    original = TD3Agent.critic_step
     out = {"eager": [], "manual": []}
     for _ in range(rounds):
         for name in out:
-            TD3Agent.update = original if name == "eager" else manual_td3_update
+            TD3Agent.critic_step = original if name == "eager" else manual_critic_update
             try:
                 sps, us = loop_measure("td3", scale, pack)
             finally:
-                TD3Agent.update = original
+                TD3Agent.critic_step = original
             out[name].append({"steps_per_s": sps, "loop_grad_step_us": us})
             log(
                 f"in the loop, TD3 pack {pack}, {name} critic step: {sps:.0f} member-steps/s, "
