@@ -1,7 +1,10 @@
 """The same seed gives the same progress.txt as the golden files (tests/golden/, under the AE
 attack): every column but the wall-clock ones. duel and td3 were recorded before the layering
-refactor, sac and ppo before the step recorder (one env step, NaN guard and attacker hook for both
-loops) replaced the loops' own copies.
+refactor, sac before the step recorder (one env step, NaN guard and attacker hook for both loops)
+replaced the loops' own copies. ppo's was written again when its rollout moved to numpy acting
+(``ppo.StackedActing``, for PPO packs): the same run, every attack decision, episode length and
+count equal, the floats within 2e-7 relative of the old file but for the approximate KL (1.6e-5)
+and LossPi, a mean of normalised advantages whose value is rounding noise about 0 (docs/benchmarks.md).
 
 The golden files were written on this project's CI machine kinds, which are not one CPU: duel and
 td3 on an Intel Xeon with AVX-512, sac and ppo on an AMD EPYC. Since the seed packs (member-batched

@@ -83,7 +83,13 @@ def test_the_scan_can_fail(tmp_path):
 
 
 # -- no module names a module of a higher layer, not even by string ----------------------------
-LAYERS = ["spinup_poison.utils", "spinup_poison.attacks", "spinup_poison.algos", "spinup_poison.cli"]
+LAYERS = [
+    "spinup_poison.utils",
+    "spinup_poison.attacks",
+    "spinup_poison.defences",
+    "spinup_poison.algos",
+    "spinup_poison.cli",
+]
 TOP = ["spinup_poison.run", "spinup_poison.bench"]
 
 

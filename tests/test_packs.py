@@ -114,8 +114,8 @@ def test_pack_refusals():
     base = dict(env="CartPole-v1", epochs=1, steps_per_epoch=100)
     with pytest.raises(ConfigError, match="they differ in --lr"):
         train_pack([make_config("duel", lr=1e-3, **base), make_config("duel", lr=3e-3, seed=1, **base)])
-    with pytest.raises(ConfigError, match="ppo does not train in packs"):
-        train_pack([make_config("ppo", **base), make_config("ppo", seed=1, **base)])
+    with pytest.raises(ConfigError, match="a PPO pack trains on one process; --cpu 2"):
+        train_pack([make_config("ppo", cpu=2, **base), make_config("ppo", cpu=2, seed=1, **base)])
 
 
 def test_grid_pack_writes_ordinary_run_directories(tmp_path, capsys):

@@ -226,29 +226,64 @@ def test_steps_per_epoch_must_split_over_ranks():
 
 
 @pytest.mark.parametrize(
-    "options",
-    [{}, {"activation": "relu"}, {"ppo_variant": "poison_rl"}],
-    ids=["tanh", "relu", "poison_rl"],
+    "env, options",
+    [
+        ("Hopper-v5", {}),
+        ("Hopper-v5", {"activation": "relu"}),
+        ("Hopper-v5", {"ppo_variant": "poison_rl"}),
+        ("CartPole-v1", {}),
+        ("Acrobot-v1", {}),
+    ],
+    ids=["tanh", "relu", "poison_rl", "categorical", "categorical_acrobot"],
 )
-def test_lean_acting_draws_the_modules_bits(options):
-    """The rollout's module-free acting path (``LeanMLP``) gives exactly what the policy module's
-    ``sample`` and the value module give, for the same torch stream (a faster path, not another one)."""
-    from spinup_poison.algos.ppo import PPOAgent
+def test_stacked_acting_is_the_modules_and_each_member_alone(env, options):
+    """The rollout's numpy acting (``StackedActing``) gives what the policy and value modules give,
+    up to float32 rounding, from the same noise; and a member of a pack of 5 draws, bit for bit,
+    what its network acting alone draws from the same generator state."""
+    from spinup_poison.algos.ppo import StackedActing, make_pack
     from spinup_poison.algos.registry import make_config
     from spinup_poison.utils.envs import env_spaces
 
-    cfg = make_config("ppo", env="Hopper-v5", **options)
-    agent = PPOAgent(cfg, *env_spaces("Hopper-v5"), seed=3)
-    obs = np.random.default_rng(0).normal(size=(20, 11))
+    cfg = make_config("ppo", env=env, **options)
+    spaces_ = env_spaces(env)
+    agents, pack = make_pack(cfg, *spaces_, [3, 1, 4, 1, 5])
+    alone = [StackedActing([a.network], [a.generator], spaces_[1]) for a in agents]
+    obs = np.random.default_rng(0).normal(size=(20, 5, spaces_[0].shape[0])).astype(np.float32)
     for o in obs:
-        state = torch.get_rng_state()
-        _, a, v, logp = agent.step(o)
-        torch.set_rng_state(state)
+        states = [a.generator.get_state() for a in agents]
+        a_env, a, v, logp = pack.explore(o)
+        for k, agent in enumerate(agents):
+            after = agent.generator.get_state()
+            agent.generator.set_state(states[k])
+            one = alone[k].explore(o[k : k + 1])
+            assert torch.equal(agent.generator.get_state(), after)  # the same draws consumed
+            for got, want in zip((a_env, a, v, logp), one):
+                assert np.array_equal(got[k], want[0])
+            with torch.no_grad():  # the modules, from the same noise
+                agent.generator.set_state(states[k])
+                x = torch.as_tensor(o[k])
+                pi = agent.network.pi
+                if agent.discrete:
+                    probs = torch.softmax(pi.logits_net(x), -1)
+                    u = torch.rand((), generator=agent.generator)
+                    a_ref = int(min(int((torch.cumsum(probs, 0) < u).sum()), len(probs) - 1))
+                    logp_ref = float(torch.log_softmax(pi.logits_net(x), -1)[a_ref])
+                    assert a[k] == a_ref
+                else:
+                    mu = pi.mu_net(x)
+                    eps = torch.randn(mu.shape, generator=agent.generator)
+                    a_ref = mu + torch.exp(pi.log_std) * eps
+                    logp_ref = float(pi._log_prob(mu, a_ref))
+                    np.testing.assert_allclose(a[k], a_ref.numpy(), rtol=1e-5, atol=1e-6)
+                agent.generator.set_state(after)
+                np.testing.assert_allclose(v[k], float(agent.network.value(x)), rtol=1e-5, atol=1e-5)
+                np.testing.assert_allclose(logp[k], logp_ref, rtol=1e-5, atol=1e-5)
+    for agent in agents:  # an update changes the networks; refresh reads them again
         with torch.no_grad():
-            x = torch.as_tensor(o, dtype=torch.float32)
-            a_ref, logp_ref = agent.network.pi.sample(x)
-            v_ref = float(agent.network.value(x))
-        assert np.array_equal(a, a_ref.numpy()) and v == v_ref and logp == float(logp_ref)
-        with torch.no_grad():
-            mode = np.clip(agent.network.pi.mode(x).numpy(), agent.low, agent.high)
-        assert np.array_equal(agent.act(o), mode)
+            for p in agent.network.parameters():
+                p.add_(0.1)
+    stale = pack.explore(obs[0])[2]
+    pack.refresh()
+    fresh = pack.explore(obs[0])[2]
+    assert not np.array_equal(stale, fresh)
+    assert np.array_equal(fresh, np.array([alone[k].explore(obs[0][k : k + 1])[2][0] for k in range(5)]))

@@ -39,6 +39,8 @@ import torch.nn.functional as F
 from spinup_poison.algos.device import host_numpy, run_device
 from spinup_poison.algos.nets import PackState, make_adam, mlp
 from spinup_poison.algos.offpolicy import OffPolicyConfig
+from spinup_poison.defences import td_trim_q
+from spinup_poison.defences.trimmed_td import kept, trim_count
 from spinup_poison.utils.config import opt
 from spinup_poison.utils.envs import require_flat_box_observations, require_symmetric_box_actions
 
@@ -612,6 +614,8 @@ class ActorCriticAgent(PackState):
         self.rngs = [np.random.default_rng(s) for s in self.seeds]
         self.stats = [{key: [] for key, _ in self.log_keys} for _ in self.seeds]
         self.device = run_device(cfg)
+        self.trim_q = td_trim_q(cfg)  # --defence trimmed_td: 0 = the plain TD loss
+        self.trimmed = None  # with trim_q: the TD errors the last critic loss left out, bool (M, n, B)
 
     def _obs_tensor(self, obs) -> torch.Tensor:
         # No copy when the env already gives float32 (one dtype cast otherwise, e.g. MuJoCo's float64).
@@ -690,6 +694,22 @@ class ActorCriticAgent(PackState):
     def pack_optimizers(self) -> dict:
         """The optimizers over the stacked parameters (``nets.PackState``)."""
         return {n: getattr(self, n) for n in ("pi_opt", "q_opt", "alpha_opt") if hasattr(self, n)}
+
+    def critic_loss(self, err: torch.Tensor) -> torch.Tensor:
+        """Each member's critic loss, shape (M,), from its TD errors ``err`` (M, n critics, B): the
+        sum over its critics of the mean squared error; with ``trim_q`` (``--defence trimmed_td``)
+        each critic's mean runs over its errors ``kept`` (its largest |err| left out, in
+        ``self.trimmed``).
+
+        Args:
+            err: Q(s, a) - y, with the gradient to the critics.
+        """
+        if not self.trim_q:
+            return err.pow(2).mean(dim=2).sum(dim=1)
+        keep = kept(err.detach().abs(), self.trim_q)
+        self.trimmed = keep == 0
+        n_kept = err.shape[-1] - trim_count(err.shape[-1], self.trim_q)
+        return (err.pow(2) * keep).sum(dim=2).div(n_kept).sum(dim=1)
 
     def _record(self, **values: torch.Tensor) -> None:
         """Append this update's statistics (tensors of shape (M,)) to each member's lists, with one

@@ -20,12 +20,14 @@ from typing import Any, Callable, Optional
 import numpy as np
 import torch
 
-from spinup_poison.algos.config import attack_context
+from spinup_poison.algos.config import attack_context, defence_context
 from spinup_poison.algos.policies import load_target
 from spinup_poison.algos.recorder import Episode, StepRecorder, legacy_recorder_state
 from spinup_poison.algos.run_files import RunFiles
 from spinup_poison.attacks import build_attacker
 from spinup_poison.attacks.attacker import MAX_KEYS, SUM_KEYS
+from spinup_poison.defences import build_defence, defence_stats
+from spinup_poison.defences.base import STAT_KEYS
 from spinup_poison.utils import mpi
 from spinup_poison.utils.config import to_jsonable
 from spinup_poison.utils.envs import make_env
@@ -112,8 +114,9 @@ def is_test_epoch(epoch: int, epochs: int, test_every: int) -> bool:
 class RunContext:
     """One training run (one process, or one MPI rank) around its interaction loop, in parts: its
     files (``run_files.RunFiles``: lock, start, checkpoints, models, summary), its training env
-    (``recorder.StepRecorder``: env steps, the attacker hook, returns, episodes), its clean test
-    env, its attacker, and its epoch log (progress.txt, the progress line, the best V so far).
+    (``recorder.StepRecorder``: env steps, the attacker hook, the defence's filter and statistics,
+    returns, episodes), its clean test env, its attacker, its defence, and its epoch log
+    (progress.txt, the progress line, the best V so far).
 
     Args:
         cfg: the run's config dataclass (a ``RunConfig`` subclass with an ``algo`` field).
@@ -159,7 +162,17 @@ class RunContext:
         if attacker is None:
             context = attack_context(cfg, rank=self.rank, n_ranks=self.n_ranks, n_slots=n_slots)
             attacker = build_attacker(cfg, self.obs_space, self.act_space, context, target=load_target(cfg))
-        self.recorder = StepRecorder(self.env, attacker, self.seed, cfg.max_ep_len, self.local_steps)
+        defence = build_defence(cfg, self.obs_space, self.act_space, defence_context(cfg, seed=self.seed))
+        self.recorder = StepRecorder(
+            self.env,
+            attacker,
+            self.seed,
+            cfg.max_ep_len,
+            self.local_steps,
+            defence=defence,
+            defence_stats=defence_stats(cfg),
+            defence_per_step=not cfg.has_batch_seam,  # the on-policy loop defends whole batches
+        )
         self.resume = self.files.checkpoint  # None: a fresh start
         keep = None if self.resume is None else self.resume["epoch"]
         self.logger = EpochLogger(self.output_dir, verbose=cfg.verbose, run_name=name, keep_rows=keep)
@@ -359,6 +372,7 @@ class RunContext:
             lg.log_stats(key, average_only=(kind == "avg"), min_max=(kind == "minmax"))
         lg.log("AverageTrainEpRet", self.train_return()[0])
         self._log_attack()
+        self._log_defence()
         now = time.time()
         lg.log("StepsPerSecond", self.cfg.steps_per_epoch / max(now - self.epoch_start, 1e-9))
         lg.log("EpochTime", now - self.epoch_start)
@@ -395,6 +409,24 @@ class RunContext:
             self.attack_totals[k] = max(self.attack_totals[k], reduced[k])
         for key, val in self.attacker.format_stats(reduced, self.attack_totals).items():
             self.logger.log(key, val)
+
+    def _log_defence(self):
+        stats = self.recorder.defence_stats
+        if stats is None:  # no defence: no columns
+            return
+        counts = stats.take_epoch()
+        reduced = {k: int(mpi.allreduce_sum(counts[k])) for k in STAT_KEYS}
+        stats.add_totals(reduced)
+        for key, val in stats.columns(reduced).items():
+            self.logger.log(key, val)
+
+    def defence_summary(self) -> dict:
+        """summary.json's ``defence_*`` keys (none without a defence): its name and settings, and
+        its measured totals (``defences.DefenceStats.summary``)."""
+        stats = self.recorder.defence_stats
+        if stats is None:
+            return {}
+        return {"defence": self.cfg.defence, **self.recorder.defence.summary(), **stats.summary()}
 
     def _save(self, epoch: int, test_mean: float, policy_state: Callable[[], dict]):
         better = test_mean > self.best_test or self.best_epoch == 0
@@ -440,6 +472,7 @@ class RunContext:
             "AverageTrainEpRet": train_mean,
             "train_episodes": train_count,
             "attack_seconds": float(mpi.allreduce_sum(self.recorder.attack_seconds)),
+            **self.defence_summary(),
             "test_every": self.cfg.test_every,
             **(extra or {}),
         }

@@ -1,23 +1,30 @@
 """``RunConfig``: the options every learner shares (environment, run length, evaluation, output),
-on top of the attacker's ``AttackConfig``. Each learner's config class extends it."""
+on top of the attacker's ``AttackConfig`` and the defence's ``DefenceConfig``. Each learner's config
+class extends it."""
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, Optional
 
 from spinup_poison.attacks.build import AttackContext
 from spinup_poison.attacks.config import AttackConfig
+from spinup_poison.attacks.registry import attack_entry
+from spinup_poison.defences import DefenceContext
+from spinup_poison.defences.config import DefenceConfig
 from spinup_poison.utils.config import ConfigError, opt
 
 
 @dataclass
-class RunConfig(AttackConfig):
+class RunConfig(DefenceConfig, AttackConfig):
     """Options every learner shares: environment, run length, evaluation, output."""
 
     # Whether the learner's loop offers the batch seam (the on-policy loop does; batch attacks need it).
     has_batch_seam: ClassVar[bool] = False
+    # Whether the on-policy loop applies reward defences to its batches (``filter_batch``, after the
+    # batch seam); until it does, a reward defence on it is refused. Off-policy loops filter per step.
+    defence_on_batches: ClassVar[bool] = False
 
     env: str = opt("CartPole-v1", "Gymnasium environment id.", "env")
     seed: int = opt(
@@ -123,22 +130,55 @@ def attack_context(cfg: RunConfig, rank: int = 0, n_ranks: int = 1, n_slots: int
     )
 
 
+def defence_context(cfg: RunConfig, seed: Optional[int] = None) -> DefenceContext:
+    """What the defence of a run may know of it (``defences.DefenceContext``), from its config.
+
+    Args:
+        cfg: the run's config.
+        seed: the seed of the defence's own random streams (the run's, per MPI rank); default the
+            config's seed.
+    """
+    return DefenceContext(
+        seed=cfg.seed if seed is None else int(seed),
+        on_policy=cfg.has_batch_seam,
+        on_batches=cfg.defence_on_batches,
+        impl=cfg.impl,
+        env=cfg.env,
+    )
+
+
 # Options the members of a pack may differ in besides the attack's (each member has its own attacker).
 PACK_MEMBER_OPTIONS = ("seed", "output_dir", "exp_name", "data_dir", "verbose")
 
 
 def pack_key(cfg: RunConfig) -> tuple:
-    """Runs with equal keys may train in one pack: the same learner and every learner option equal,
-    whatever their seeds, paths, display and attack options. The one rule of pack compatibility
-    (the grid groups runs by it, ``check_same_pack`` refuses what it tells apart).
+    """Runs with equal keys may train in one pack: the same learner and every learner option equal
+    (the defence's included: a pack shares one defence), whatever their seeds, paths, display and
+    attack options. The one rule of pack compatibility (the grid groups runs by it,
+    ``check_same_pack`` refuses what it tells apart).
 
     Args:
         cfg: a run's config.
     """
     free = set(PACK_MEMBER_OPTIONS) | {f.name for f in dataclasses.fields(AttackConfig)}
-    return (cfg.algo,) + tuple(
+    key = (cfg.algo,) + tuple(
         (f.name, repr(getattr(cfg, f.name))) for f in dataclasses.fields(cfg) if f.name not in free
     )
+    return key + (("alone", repr(cfg)),) if trains_alone(cfg) else key
+
+
+def trains_alone(cfg: RunConfig) -> bool:
+    """Whether a run may share no pack: an on-policy run over several MPI ranks (``--cpu N``), or
+    one under a batch attack (va2cp: the batch seam's simulations draw from torch's global
+    generator, which a pack member does not own).
+
+    Args:
+        cfg: a run's config.
+    """
+    if not cfg.has_batch_seam:
+        return False
+    entry = attack_entry(cfg.attack)
+    return getattr(cfg, "cpu", 1) > 1 or bool(entry is not None and entry.batch_seam)
 
 
 def check_same_pack(cfgs) -> None:

@@ -49,7 +49,8 @@ class DDPGAgent(DeterministicAgent):
     n_critics = 1
 
     def loss_q(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
-        """Each member's mean squared TD error, shape (M,), and Q(s, a) of shape (M, 1, batch).
+        """Each member's mean squared TD error, shape (M,), and Q(s, a) of shape (M, 1, batch)
+        (``critic_loss``: trimmed under ``--defence trimmed_td``).
 
         Args:
             batch: the pack's batch (see ``update``).
@@ -58,7 +59,7 @@ class DDPGAgent(DeterministicAgent):
         with torch.no_grad():
             q_next = self.q_targ(batch["obs2"], self.pi_targ(batch["obs2"]))[:, 0]
             y = batch["rew"] + self.cfg.gamma * (1.0 - batch["done"]) * q_next
-        return (q - y[:, None]).pow(2).mean(dim=2).sum(dim=1), q
+        return self.critic_loss(q - y[:, None]), q
 
     def update(self, batch) -> None:
         """One gradient step for every member: critics, actors, then all targets.

@@ -21,6 +21,8 @@ from spinup_poison.algos.device import host_numpy, run_device
 from spinup_poison.algos.nets import PackState, make_adam, mlp
 from spinup_poison.algos.offpolicy import OffPolicyConfig, check_pack, entry_points
 from spinup_poison.algos.registry import user_function
+from spinup_poison.defences import td_trim_q
+from spinup_poison.defences.trimmed_td import kept, trim_count
 from spinup_poison.utils.config import opt
 from spinup_poison.utils.envs import require_discrete_actions, require_flat_box_observations
 
@@ -240,6 +242,8 @@ class DQNAgent(PackState):
         self.rngs = [np.random.default_rng(s) for s in seeds]
         self.n_updates = 0
         self.stats = [{"LossQ": [], "QVals": []} for _ in seeds]
+        self.trim_q = td_trim_q(cfg)  # --defence trimmed_td: 0 = the plain TD loss
+        self.trimmed = None  # with trim_q: the TD errors the last loss left out, bool (M, B)
 
     def epsilon(self, t: int) -> float:
         return max(self.cfg.eps_min, self.cfg.eps_start - self.cfg.eps_decay * t)
@@ -276,14 +280,18 @@ class DQNAgent(PackState):
     @torch.no_grad()
     def loss_and_grad(self, batch):
         """(per-member TD loss (M,), Q of the taken actions (M, B)); the gradient of the summed
-        losses is left in ``self.param.grad`` (member k's rows are its own loss's gradient)."""
+        losses is left in ``self.param.grad`` (member k's rows are its own loss's gradient). With
+        ``trim_q`` the loss is the mean over the TD errors ``kept`` (the largest left out), and so
+        is the hand-written gradient."""
         target = self.td_target(batch)
         q_all, hs = self.q.forward(batch["obs"], keep=True)
         idx = batch["act"].unsqueeze(-1)
         q = q_all.gather(-1, idx).squeeze(-1)
         err = q - target
         n = err.shape[-1]
-        if self.cfg.huber:
+        if self.trim_q:
+            loss, g = self._trimmed_loss(err)
+        elif self.cfg.huber:
             a = err.abs()
             loss = torch.where(a < 1.0, 0.5 * err * err, a - 0.5).mean(dim=-1)
             g = err.clamp(-1.0, 1.0) / n
@@ -293,6 +301,20 @@ class DQNAgent(PackState):
         dq = torch.zeros_like(q_all).scatter_(-1, idx, g.unsqueeze(-1))
         self.q.backward(hs, dq, self.grad_views)
         return loss, q
+
+    def _trimmed_loss(self, err: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(loss (M,), d loss / d Q(s, a) (M, B)) of the TD errors ``err`` with the largest ``trim_q``
+        share of |err| in each member's minibatch left out: a left-out error adds nothing to the loss
+        and gets no gradient."""
+        n = err.shape[-1]
+        keep = kept(err.abs(), self.trim_q)
+        self.trimmed = keep == 0
+        n_kept = n - trim_count(n, self.trim_q)
+        if self.cfg.huber:
+            a = err.abs()
+            loss = (torch.where(a < 1.0, 0.5 * err * err, a - 0.5) * keep).sum(dim=-1) / n_kept
+            return loss, err.clamp(-1.0, 1.0) * keep / n_kept
+        return (err * err * keep).sum(dim=-1) / n_kept, err * keep * (2.0 / n_kept)
 
     def update(self, batch) -> None:
         """One gradient step of every member, then the target sync every ``target_update`` steps.

@@ -13,7 +13,10 @@ member-batched agent (every network has a leading member dimension) with:
 - ``policy_state(member)``: what ``load_policy`` needs to rebuild member k's deterministic policy;
 - ``log_keys``: the (key, kind) pairs of its statistics for progress.txt.
 
-Everything else, the attacker hook included, is here once.
+Everything else, the attacker hook and the reward defence included, is here once: a transition
+the defence drops (``recorder.keep``) is not stored. Under ``--defence trimmed_td`` the agent also
+leaves ``agent.trimmed`` (bool, (M, ..., B): the TD errors its last critic loss left out), and the
+loop counts which of them belonged to corrupted transitions (a flag per buffer row, kept here).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from spinup_poison.algos.common import Callbacks, LoopView, RunContext
 from spinup_poison.algos.config import RunConfig, check_same_pack
 from spinup_poison.algos.device import run_device
 from spinup_poison.algos.run_files import default_output_dir
+from spinup_poison.defences import td_trim_q
 from spinup_poison.utils.config import ConfigError, opt
 
 
@@ -78,6 +82,7 @@ class ReplayBuffer:
         self._np = {k: getattr(self, k).numpy() for k in self.KEYS}
         self.ptr, self.size, self.max_size = 0, 0, size
         self.rng = np.random.default_rng(seed)
+        self.last_idx = np.zeros(0, dtype=np.int64)  # the rows of the last minibatch
 
     def store(self, obs, act, rew: float, obs2, terminated: bool) -> None:
         """Store one transition; ``terminated`` (never ``truncated``) stops bootstrapping."""
@@ -109,7 +114,10 @@ class ReplayBuffer:
         self.rng.bit_generator.state = state["rng"]
 
     def sample(self, batch_size: int) -> dict:
-        idx = torch.from_numpy(self.rng.integers(0, self.size, size=batch_size))
+        """A minibatch of ``batch_size`` rows drawn uniformly (with replacement); their indices stay
+        in ``last_idx`` (numpy)."""
+        self.last_idx = self.rng.integers(0, self.size, size=batch_size)
+        idx = torch.from_numpy(self.last_idx)
         return {k: getattr(self, k).index_select(0, idx) for k in self.KEYS}
 
 
@@ -156,7 +164,8 @@ class DeviceReplayBuffer(ReplayBuffer):
     def sample(self, batch_size: int) -> dict:
         if self.unsynced:
             self.sync()
-        idx = torch.from_numpy(self.rng.integers(0, self.size, size=batch_size)).to(self.device)
+        self.last_idx = self.rng.integers(0, self.size, size=batch_size)
+        idx = torch.from_numpy(self.last_idx).to(self.device)
         return {k: self.mirror[k].index_select(0, idx) for k in self.KEYS}
 
 
@@ -239,7 +248,9 @@ def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> l
     on_step, on_update = callbacks.on_step, callbacks.on_update
 
     obs = np.zeros((n, obs_dim), dtype=np.float32)  # every member's current state, one row each
-    start_t = resume_pack(ctxs, agent, buffers, obs)
+    # --defence trimmed_td: whether each buffer row's reward was corrupted (statistics only).
+    flags = [np.zeros(size, dtype=bool) for _ in ctxs] if td_trim_q(cfg) > 0 else None
+    start_t = resume_pack(ctxs, agent, buffers, obs, flags)
     recorders = [ctx.recorder for ctx in ctxs]
     running = list(range(n))  # members still training (a failed one stops alone)
     steps_per_epoch, total = cfg.steps_per_epoch, cfg.total_steps
@@ -249,8 +260,11 @@ def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> l
         for k in running:
             try:
                 a, o = actions[k], obs[k]  # o is a view of obs[k]: stored before obs[k] moves on
-                o2, r_seen, terminated, episode, o_now = recorders[k].step(o, a)
-                buffers[k].store(o, a, r_seen, o2, terminated)
+                o2, r, terminated, episode, o_now = recorders[k].step(o, a)
+                if recorders[k].keep:  # False only when the defence dropped the transition
+                    if flags is not None:
+                        flags[k][buffers[k].ptr] = recorders[k].corrupted
+                    buffers[k].store(o, a, r, o2, terminated)
                 obs[k] = o_now
                 if episode is not None:
                     ctxs[k].log_episode(episode)
@@ -268,6 +282,8 @@ def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> l
             for _ in range(cfg.update_every):
                 start = time.perf_counter() if on_update is not None else 0.0
                 agent.update(sample_pack(buffers, cfg.batch_size))
+                if flags is not None:
+                    _count_trimmed(agent, buffers, flags, recorders)
                 if on_update is not None:
                     on_update(time.perf_counter() - start)
         if (t + 1) % steps_per_epoch == 0:
@@ -285,14 +301,17 @@ def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> l
                         "t": t + 1,
                         "obs": obs[k].copy(),  # resume checks that the replayed episode gets here
                     }
+                    if flags is not None:
+                        learner["corrupt_flags"] = flags[k][: buffers[k].size].copy()
                     ctxs[k].write_checkpoint(epoch, learner)
     return [ctx.failed if ctx.failed is not None else ctx.finish(total) for ctx in ctxs]
 
 
-def resume_pack(ctxs: list, agent, buffers: list, obs) -> int:
+def resume_pack(ctxs: list, agent, buffers: list, obs, flags: Optional[list] = None) -> int:
     """Start every member: afresh (its recorder's first reset) or from its checkpoint (agent slot,
     buffer, the run's bookkeeping and the episode in progress, replayed). Returns the step to
-    continue from (0 when fresh).
+    continue from (0 when fresh). ``flags``: each member's corruption flags of its buffer rows
+    (``--defence trimmed_td``), restored too.
 
     Every member of a pack continues from the same step: a pack is formed of runs checkpointed at
     the same epoch (``cli.grid.make_packs``), fresh runs among themselves.
@@ -307,7 +326,18 @@ def resume_pack(ctxs: list, agent, buffers: list, obs) -> int:
         learner, obs[k] = ctx.restore()
         agent.load_member_state(k, learner["agent"])
         buffers[k].load_state(learner["buffer"])
+        if flags is not None and "corrupt_flags" in learner:
+            saved = learner["corrupt_flags"]
+            flags[k][: len(saved)] = saved
     return steps.pop()
+
+
+def _count_trimmed(agent, buffers: list, flags: list, recorders: list) -> None:
+    """Add the last update's trimmed TD errors to each member's defence statistics: how many, and
+    how many of them belonged to corrupted transitions."""
+    trimmed = agent.trimmed.cpu().numpy()
+    for k, (buffer, rec) in enumerate(zip(buffers, recorders)):
+        rec.defence_stats.add_trim(trimmed[k], flags[k][buffer.last_idx])
 
 
 def _end_member_epoch(ctx: RunContext, agent, k: int, epoch: int, steps: int) -> None:

@@ -1,13 +1,20 @@
-"""The one interaction loop of the on-policy family (PPO), data-parallel over MPI ranks.
+"""The one interaction loop of the on-policy family (PPO), data-parallel over MPI ranks, for packs.
 
 Each epoch, every rank plays ``steps_per_epoch / n_ranks`` steps with the current policy into a
-GAE-lambda buffer, then the learner updates on it (averaging gradients over ranks). An algorithm
-supplies an agent with:
+GAE-lambda buffer, then the learner updates on it (averaging gradients over ranks). A pack is M
+runs on one process stepped in lockstep (a solo run is a pack of one): each member has its own
+env, attacker, buffer, agent and run directory. An algorithm supplies ``make_pack(cfg, obs_space,
+act_space, seeds)`` -> (one agent per seed, the pack's acting), the acting with:
+
+- ``explore(obs)``: for every member's state ``obs[k]`` (M, obs_dim), arrays with a leading member
+  axis of ``(env_action, stored_action, value, logp)``: the action for ``env.step`` (clipped to the
+  box), the sampled action to store (its log-probability is ``logp``), and V(obs);
+- ``value(k, obs)``: member k's V(obs) as a float, to bootstrap truncated episodes and the cut-off;
+- ``refresh()``: read the networks again after the members' updates (and loads);
+
+and each agent with:
 
 - ``network``: the ``nn.Module`` holding every trained parameter (broadcast from rank 0 at start);
-- ``step(obs)``: ``(env_action, stored_action, value, logp)``: the action for ``env.step`` (clipped
-  to the box), the sampled action to store (its log-probability is ``logp``), and V(obs);
-- ``value(obs)``: V(obs) as a float, to bootstrap truncated episodes and the epoch cut-off;
 - ``act(obs)``: the deterministic action for test episodes;
 - ``update(data)``: the learner's update on ``GAEBuffer.get()``; it stores its statistics in
   ``agent.stats`` (a dict of lists the loop hands to the logger);
@@ -50,7 +57,9 @@ from gymnasium import spaces
 
 from spinup_poison.algos.common import Callbacks, LoopView, RunContext
 from spinup_poison.algos.config import RunConfig
+from spinup_poison.algos.pack_runs import train_members
 from spinup_poison.attacks.va2cp import BatchView
+from spinup_poison.defences import filters_rewards
 from spinup_poison.utils import mpi
 from spinup_poison.utils.config import ConfigError, opt
 
@@ -60,6 +69,7 @@ class OnPolicyConfig(RunConfig):
     """Options shared by the on-policy learners."""
 
     has_batch_seam: ClassVar[bool] = True  # the on-policy loop offers the batch seam
+    defence_on_batches: ClassVar[bool] = True  # and applies reward defences to whole batches
 
     cpu: int = opt(
         1,
@@ -224,29 +234,41 @@ def local_steps_per_epoch(steps_per_epoch: int, n_ranks: int) -> int:
 
 
 def train_onpolicy(
-    cfg, make_agent: Callable, attacker=None, callbacks: Optional[Callbacks] = None, restart: bool = False
-) -> dict:
-    """Train one on-policy learner under the configured attack; returns the run's summary.
+    cfgs, make_pack: Callable, attackers=None, callbacks: Optional[Callbacks] = None, restart: bool = False
+) -> list:
+    """Train a pack of on-policy runs in lockstep (a solo run is a pack of one); returns each
+    member's summary, or its exception when it failed or could not start (its pack-mates go on).
+
+    Each member keeps its own env, attacker, GAE buffer, networks, optimizers, action generator,
+    logger and run directory; the pack acts for every member's state in one stacked pass
+    (``make_pack``'s acting) and updates the members one after another.
 
     Args:
-        cfg: the learner's config (an ``OnPolicyConfig`` subclass with an ``algo`` field).
-        make_agent: ``make_agent(cfg, observation_space, action_space, seeds)`` -> agent (one seed).
-        attacker: use this attacker object instead of building one from ``cfg`` (a hook for
-            researchers' own attackers and for tests). Under MPI each rank needs its own.
-        callbacks: optional observers of the loop (``Callbacks``); ``on_start`` sees the GAE buffer.
-        restart: start afresh whatever the run's directory holds (``--restart``).
+        cfgs: the members' configs (an ``OnPolicyConfig`` subclass with an ``algo`` field); more than
+            one only on one process.
+        make_pack: ``make_pack(cfg, observation_space, action_space, seeds)`` -> (one agent per seed,
+            the pack's acting: ``explore(obs)``, ``value(member, obs)``, ``refresh()``).
+        attackers: per member, an attacker object to use instead of building one from its config (a
+            hook for researchers' own attackers and for tests). Under MPI each rank needs its own.
+        callbacks: optional observers of the loop (``Callbacks``); ``on_start`` sees each GAE buffer.
+        restart: start afresh whatever the runs' directories hold (``--restart``).
     """
+    cfgs = list(cfgs)
     n_ranks = mpi.num_procs()
-    cpu = getattr(cfg, "cpu", n_ranks)
+    cpu = getattr(cfgs[0], "cpu", n_ranks)
     if cpu != n_ranks:
         raise ConfigError(
             f"this run has {n_ranks} MPI rank(s) but --cpu {cpu}; give --cpu {n_ranks} "
             f"(or start it without mpiexec and let --cpu launch the ranks)"
         )
-    local_steps = local_steps_per_epoch(cfg.steps_per_epoch, n_ranks)
-    ctx = RunContext(cfg, callbacks=callbacks, restart=restart, attacker=attacker)
-    with ctx.recording_failure():
-        return _onpolicy_loop(ctx, cfg, make_agent, local_steps)
+    if len(cfgs) > 1 and n_ranks > 1:
+        raise ConfigError("a pack trains on one process; under MPI each rank trains one run")
+    local_steps = local_steps_per_epoch(cfgs[0].steps_per_epoch, n_ranks)
+
+    def loop(ctxs: list) -> list:
+        return _onpolicy_loop(ctxs, ctxs[0].cfg, make_pack, local_steps)
+
+    return train_members(cfgs, loop, attackers=attackers, callbacks=callbacks, restart=restart)
 
 
 def _gae_rows(rew: np.ndarray, val: np.ndarray, paths: list, gamma: float, lam: float):
@@ -349,78 +371,140 @@ def _batch_view(
     )
 
 
-def _onpolicy_loop(ctx: RunContext, cfg, make_agent: Callable, local_steps: int) -> dict:
-    attacker = ctx.attacker
-    agent = make_agent(cfg, ctx.obs_space, ctx.act_space, [ctx.seed])
-    mpi.broadcast_parameters(agent.network)  # ranks start identical; averaged gradients keep them so
-    obs_dim = int(np.prod(ctx.obs_space.shape))
-    buffer = GAEBuffer(obs_dim, ctx.act_space, local_steps, cfg.gamma, cfg.lam)
-    recorder = ctx.recorder
-    if ctx.callbacks.on_start is not None:
-        ctx.callbacks.on_start(LoopView(cfg, agent, buffer, attacker, ctx.env))
-    on_step = ctx.callbacks.on_step
-    seam = getattr(attacker, "poisons_batches", False)
-    if seam:  # the executed actions, for the batch seam's view (the buffer keeps the sampled ones)
-        discrete = isinstance(ctx.act_space, spaces.Discrete)
-        env_actions = np.zeros(
-            (local_steps, *(() if discrete else ctx.act_space.shape)),
-            dtype=np.int64 if discrete else np.float32,
-        )
-    perf = time.perf_counter
+class _Member:
+    """One pack member's epoch in the on-policy loop: its buffer, the episodes and pieces of the
+    batch being collected and, for the batch seam or a reward defence, what the buffer does not keep
+    of each step (the executed action; for a defence the next state, the termination and, for its
+    statistics only, the true reward)."""
 
-    first_epoch = 1
-    if ctx.resume is None:
-        o = recorder.start()
-    else:  # the epoch's buffer is empty at a checkpoint: the episode in progress is all there is
-        first_epoch = ctx.resume["epoch"] + 1
-        learner, o = ctx.restore()
-        agent.load_state(learner["agent"])
-        attacker = ctx.attacker
+    def __init__(self, ctx: RunContext, buffer: GAEBuffer, act_space, seam: bool, defended: bool):
+        self.ctx, self.buffer, self.seam, self.defended = ctx, buffer, seam, defended
+        self.recorder = ctx.recorder
+        n = buffer.max_size
+        self.env_actions = None
+        if seam or defended:
+            discrete = isinstance(act_space, spaces.Discrete)
+            self.env_actions = np.zeros(
+                (n, *(() if discrete else act_space.shape)), dtype=np.int64 if discrete else np.float32
+            )
+        if defended:
+            self.next_obs = np.zeros_like(buffer.obs)
+            self.terminated = np.zeros(n, dtype=bool)
+            self.true_rew = np.zeros(n, dtype=np.float64)
+        self.new_batch()
+
+    def new_batch(self) -> None:
+        self.ended = []  # (episode, first step in this batch, end) per finished episode
+        self.pieces = []  # (start, end, terminated, cut, next obs) per episode piece, for the batch seam
+        self.piece_start = 0
+
+
+def _onpolicy_loop(ctxs: list, cfg, make_pack: Callable, local_steps: int) -> list:
+    agents, acting = make_pack(cfg, ctxs[0].obs_space, ctxs[0].act_space, [ctx.seed for ctx in ctxs])
+    for agent in agents:  # ranks start identical; averaged gradients keep them so
+        mpi.broadcast_parameters(agent.network)
+    act_space = ctxs[0].act_space
+    obs_dim = int(np.prod(ctxs[0].obs_space.shape))
+    seam = getattr(ctxs[0].attacker, "poisons_batches", False)  # a pack of one only (check_pack)
+    defended = filters_rewards(cfg)  # a reward defence, applied to whole batches after the seam
+    members = []
+    for k, ctx in enumerate(ctxs):
+        buffer = GAEBuffer(obs_dim, act_space, local_steps, cfg.gamma, cfg.lam)
+        members.append(_Member(ctx, buffer, act_space, seam, defended))
+        if ctx.callbacks.on_start is not None:
+            ctx.callbacks.on_start(LoopView(ctx.cfg, agents[k], buffer, ctx.attacker, ctx.env, member=k))
+    on_step = ctxs[0].callbacks.on_step
+
+    starts = {ctx.resume["epoch"] if ctx.resume is not None else 0 for ctx in ctxs}
+    if len(starts) > 1:
+        raise ConfigError("the runs of a pack must resume from the same epoch (or all start afresh)")
+    first_epoch = starts.pop() + 1
+    obs = [None] * len(ctxs)  # every member's current state, as its env returned it
+    for k, ctx in enumerate(ctxs):
+        if ctx.resume is None:
+            obs[k] = ctx.recorder.start()
+        else:  # the epoch's buffer is empty at a checkpoint: the episode in progress is all there is
+            learner, obs[k] = ctx.restore()
+            agents[k].load_state(learner["agent"])
+            members[k].recorder = ctx.recorder
+    acting.refresh()
+    running = list(range(len(ctxs)))  # members still training (a failed one stops alone)
     for epoch in range(first_epoch, cfg.epochs + 1):
-        ended = []  # (episode, first step in this batch, end) per finished episode
-        pieces = []  # (start, end, terminated, cut, next obs) per episode piece, for the batch seam
-        piece_start = 0
         for t in range(local_steps):
-            a_env, a_store, v, logp = agent.step(o)
-            buffer_obs = o
-            o2, r_seen, terminated, episode, o = recorder.step(buffer_obs, a_env)
-            buffer.store(buffer_obs, a_store, r_seen, v, logp)
-            if seam:
-                env_actions[t] = a_env
-            if episode is not None:
-                # A terminal state has no future; a time limit does, so bootstrap it with V.
-                buffer.finish_path(0.0 if terminated else agent.value(o2))
-                ended.append((episode, piece_start, t + 1))
-                pieces.append((piece_start, t + 1, bool(terminated), False, o2))
-                piece_start = t + 1
-            elif t == local_steps - 1:
-                buffer.finish_path(agent.value(o))  # epoch cut-off; the episode goes on next epoch
-                pieces.append((piece_start, local_steps, False, True, o))
+            a_env, a_store, v, logp = acting.explore(np.stack(obs))
+            for k in running:
+                m = members[k]
+                try:
+                    o = obs[k]
+                    o2, r_seen, terminated, episode, obs[k] = m.recorder.step(o, a_env[k])
+                    m.buffer.store(o, a_store[k], r_seen, v[k], logp[k])
+                    if m.env_actions is not None:
+                        m.env_actions[t] = a_env[k]
+                    if defended:
+                        m.next_obs[t], m.terminated[t] = np.ravel(o2), terminated
+                        m.true_rew[t] = m.recorder.true_reward
+                    if episode is not None:
+                        # A terminal state has no future; a time limit does, so bootstrap it with V.
+                        m.buffer.finish_path(0.0 if terminated else acting.value(k, o2))
+                        m.ended.append((episode, m.piece_start, t + 1))
+                        m.pieces.append((m.piece_start, t + 1, bool(terminated), False, o2))
+                        m.piece_start = t + 1
+                    elif t == local_steps - 1:  # epoch cut-off; the episode goes on next epoch
+                        m.buffer.finish_path(acting.value(k, obs[k]))
+                        m.pieces.append((m.piece_start, local_steps, False, True, obs[k]))
+                except Exception as e:  # this member alone stops; its pack-mates go on
+                    m.ctx.fail(e)
+            if len(running) != sum(1 for k in running if ctxs[k].failed is None):
+                running = [k for k in running if ctxs[k].failed is None]
+                if not running:
+                    break
             if on_step is not None:
                 on_step((epoch - 1) * local_steps + t + 1)
-        seen = [e.seen_return for e, _, _ in ended]
-        if seam:  # the batch seam: after collection, before the update
-            t0 = perf()
-            view = _batch_view(cfg, agent, buffer, env_actions, pieces, ctx.act_space)
-            delta = attacker.poison_batch(view)
-            recorder.attack_seconds += perf() - t0
-            if delta is not None:
-                buffer.add_to_rewards(delta)
-                seen = [x + float(np.sum(delta[s0:s1])) for x, (_, s0, s1) in zip(seen, ended)]
-                recorder.ep_ret_seen += float(np.sum(delta[piece_start:]))  # the episode going on
-        for (episode, _, _), seen_return in zip(ended, seen):
-            ctx.log_episode(episode, seen_return)
-        agent.update(buffer.get())
-        stats, agent.stats = agent.stats, {k: [] for k in agent.stats}
-        tensors = dict(agent.network.named_parameters())
-        steps = epoch * cfg.steps_per_epoch
-        ctx.end_epoch(epoch, steps, stats, tensors, agent.policy_state, agent.act, agent.log_keys)
-        if (
-            cfg.checkpoint_every
-            and epoch % cfg.checkpoint_every == 0
-            and epoch < cfg.epochs
-            and ctx.n_ranks == 1
-        ):
-            ctx.write_checkpoint(epoch, {"agent": agent.state()})
-    mpi.write_parameter_digest(agent.network)
-    return ctx.finish(cfg.total_steps)
+        for k in list(running):
+            try:
+                _end_member_batch(members[k], agents[k], cfg, epoch, act_space)
+            except Exception as e:
+                ctxs[k].fail(e)
+        running = [k for k in running if ctxs[k].failed is None]
+        if not running:
+            break
+        acting.refresh()
+    for agent in agents:
+        mpi.write_parameter_digest(agent.network)
+    return [ctx.failed if ctx.failed is not None else ctx.finish(cfg.total_steps) for ctx in ctxs]
+
+
+def _end_member_batch(m: _Member, agent, cfg, epoch: int, act_space: spaces.Space) -> None:
+    """Member ``m``'s batch is collected: the batch seam (a batch attacker's corruption), its
+    episodes logged, its update, its epoch end and checkpoint."""
+    ctx, buffer = m.ctx, m.buffer
+    seen = [e.seen_return for e, _, _ in m.ended]
+    attacker = ctx.attacker
+    if getattr(attacker, "poisons_batches", False):  # the batch seam: after collection, before the update
+        t0 = time.perf_counter()
+        view = _batch_view(cfg, agent, buffer, m.env_actions, m.pieces, act_space)
+        delta = attacker.poison_batch(view)
+        m.recorder.attack_seconds += time.perf_counter() - t0
+        if delta is not None:
+            buffer.add_to_rewards(delta)
+            seen = [x + float(np.sum(delta[s0:s1])) for x, (_, s0, s1) in zip(seen, m.ended)]
+            m.recorder.ep_ret_seen += float(np.sum(delta[m.piece_start :]))  # the episode going on
+    if m.defended:  # the defence: after the batch seam, before the update; it never sees true_rew
+        rew_seen = buffer.rew.astype(np.float64)
+        r_store = np.asarray(
+            m.recorder.defence.filter_batch(buffer.obs, m.env_actions, rew_seen, m.next_obs, m.terminated),
+            dtype=np.float64,
+        )
+        m.recorder.defence_stats.add_batch(m.true_rew, rew_seen, r_store)
+        if not np.array_equal(r_store, rew_seen):
+            buffer.add_to_rewards(r_store - rew_seen)
+    for (episode, _, _), seen_return in zip(m.ended, seen):
+        ctx.log_episode(episode, seen_return)
+    m.new_batch()
+    agent.update(buffer.get())
+    stats, agent.stats = agent.stats, {k: [] for k in agent.stats}
+    tensors = dict(agent.network.named_parameters())
+    steps = epoch * cfg.steps_per_epoch
+    ctx.end_epoch(epoch, steps, stats, tensors, agent.policy_state, agent.act, agent.log_keys)
+    if cfg.checkpoint_every and epoch % cfg.checkpoint_every == 0 and epoch < cfg.epochs and ctx.n_ranks == 1:
+        ctx.write_checkpoint(epoch, {"agent": agent.state()})

@@ -38,10 +38,10 @@ from typing import Optional, Tuple
 import numpy as np
 import torch
 import torch.nn as nn
-import torch.nn.functional as F
 from gymnasium import spaces
 
-from spinup_poison.algos.config import attack_context
+from spinup_poison.algos.actor_critic import seeded_members
+from spinup_poison.algos.config import attack_context, check_same_pack, trains_alone
 from spinup_poison.algos.nets import mlp
 from spinup_poison.algos.onpolicy import (
     OnPolicyConfig,
@@ -102,7 +102,7 @@ class GaussianPolicy(nn.Module):
         return self.sample_around(self.mu_net(obs))
 
     def sample_around(self, mu: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(a ~ N(mu, std^2), log pi(a)) for a mean ``mu`` already computed (acting's lean path)."""
+        """(a ~ N(mu, std^2), log pi(a)) for a mean ``mu`` already computed."""
         a = mu + torch.exp(self.log_std) * torch.randn_like(mu)
         return a, self._log_prob(mu, a)
 
@@ -140,29 +140,108 @@ class FixedStdGaussianPolicy(GaussianPolicy):
         self.register_buffer("log_std", torch.full((act_dim,), math.log(std)))
 
 
-class LeanMLP:
-    """An ``nn.Sequential`` MLP (``nets.mlp``) called without ``nn.Module``'s per-call machinery, for
-    acting on one state: the same ``F.linear`` and activation calls on the same parameter tensors,
-    so the same bits, in about 0.7 of the time (docs/benchmarks.md). The parameters are the module's
-    own (the update changes them in place), so nothing is ever synced.
+def _member_draws(generators, shape, kind: str) -> np.ndarray:
+    """Draws of shape (M, *shape) as float32 numpy, slot k from ``generators[k]`` alone: ``normal``
+    (what ``torch.randn(shape, generator=generators[k])`` draws) or ``uniform`` (``torch.rand``)."""
+    out = torch.empty((len(generators), *shape), dtype=torch.float32)
+    for k, g in enumerate(generators):
+        if kind == "normal":
+            out[k].normal_(generator=g)
+        else:
+            out[k].uniform_(generator=g)
+    return out.numpy()
+
+
+class StackedActing:
+    """The rollout's acting for M PPO networks at once, in numpy: every member's policy sample,
+    log-probability and value for its own state in one stacked pass (``np.matmul`` over a leading
+    member axis, which computes each member's slice as a pack of one would), its noise from its own
+    torch generator. A pack of one reads live views of its network's parameters; a larger pack
+    reads stacked copies, which ``refresh`` renews after every update and every load.
+
+    The numbers are those of the modules up to float32 rounding (BLAS sums in another order), and
+    a member's are bit for bit those of the same network acting alone (tests/test_ppo.py).
 
     Args:
-        net: the MLP (Linear layers with tanh or ReLU between them; a tanh after the last, or none).
+        networks: the members' ``ActorCritic`` networks.
+        generators: one torch generator per member (its action noise).
+        action_space: the env's action space (Discrete or Box).
     """
 
-    def __init__(self, net: nn.Sequential):
-        mods = list(net)
-        self.layers = [(m.weight, m.bias) for m in mods[0::2]]
-        self.hidden = torch.tanh if len(mods) < 3 or isinstance(mods[1], nn.Tanh) else torch.relu
-        self.out_tanh = isinstance(mods[-1], nn.Tanh)
+    def __init__(self, networks: list, generators: list, action_space: spaces.Space):
+        self.networks, self.generators = list(networks), list(generators)
+        self.discrete = isinstance(action_space, spaces.Discrete)
+        if not self.discrete:
+            self.low = action_space.low.astype(np.float32)
+            self.high = action_space.high.astype(np.float32)
+        self.refresh()
 
-    def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        last = len(self.layers) - 1
-        for i, (W, b) in enumerate(self.layers):
-            x = F.linear(x, W, b)
+    def _stack(self, tensors) -> np.ndarray:
+        arrays = [t.detach().numpy() for t in tensors]
+        return arrays[0][None] if len(arrays) == 1 else np.stack(arrays)
+
+    def _layers(self, seqs: list) -> tuple:
+        """(W^T (M, in, out), b (M, 1, out)) per Linear of the members' MLPs, their hidden and output
+        activations as numpy functions."""
+        linear = [i for i, mod in enumerate(seqs[0]) if isinstance(mod, nn.Linear)]
+        layers = [
+            (
+                self._stack([s[i].weight for s in seqs]).transpose(0, 2, 1),
+                self._stack([s[i].bias for s in seqs])[:, None, :],
+            )
+            for i in linear
+        ]
+        hidden = np.tanh if len(seqs[0]) < 3 or isinstance(seqs[0][1], nn.Tanh) else _relu
+        out = np.tanh if isinstance(seqs[0][-1], nn.Tanh) else None
+        return layers, hidden, out
+
+    def refresh(self) -> None:
+        """Read the networks' parameters again (after an update or a load)."""
+        pis = [net.pi.logits_net if self.discrete else net.pi.mu_net for net in self.networks]
+        self.pi = self._layers(pis)
+        self.v = self._layers([net.v for net in self.networks])
+        if not self.discrete:
+            self.log_std = self._stack([net.pi.log_std for net in self.networks])
+            self.std = np.exp(self.log_std)
+            self.neg_log_std = -self.log_std
+
+    @staticmethod
+    def _forward(mlp_parts: tuple, x: np.ndarray, rows=slice(None)) -> np.ndarray:
+        layers, hidden, out = mlp_parts
+        last = len(layers) - 1
+        for i, (W, b) in enumerate(layers):
+            x = np.matmul(x, W[rows]) + b[rows]
             if i < last:
-                x = self.hidden(x)
-        return torch.tanh(x) if self.out_tanh else x
+                x = hidden(x)
+        return out(x) if out is not None else x
+
+    def explore(self, obs: np.ndarray) -> tuple:
+        """Every member's (env action, stored action, V(obs), log pi(stored action | obs)) for its
+        state ``obs[k]``: arrays with a leading member axis; env actions are clipped to the box."""
+        x = np.asarray(obs, dtype=np.float32).reshape(len(self.networks), 1, -1)
+        out = self._forward(self.pi, x)[:, 0, :]
+        v = self._forward(self.v, x)[:, 0, 0]
+        if self.discrete:
+            z = out - out.max(axis=-1, keepdims=True)
+            e = np.exp(z)
+            total = e.sum(axis=-1)
+            u = _member_draws(self.generators, (), "uniform") * total
+            a = np.minimum((np.cumsum(e, axis=-1) < u[:, None]).sum(axis=-1), out.shape[-1] - 1)
+            logp = np.take_along_axis(z, a[:, None], axis=-1)[:, 0] - np.log(total)
+            return a, a, v, logp
+        a = out + self.std * _member_draws(self.generators, out.shape[1:], "normal")
+        z = (a - out) * np.exp(self.neg_log_std)
+        logp = (-0.5 * z * z - self.log_std - np.float32(_LOG_SQRT_2PI)).sum(axis=-1)
+        return np.clip(a, self.low, self.high), a, v, logp
+
+    def value(self, member: int, obs) -> float:
+        """V(obs) of member ``member`` (a truncated episode's or the epoch's bootstrap)."""
+        x = np.asarray(obs, dtype=np.float32).reshape(1, 1, -1)
+        return float(self._forward(self.v, x, slice(member, member + 1))[0, 0, 0])
+
+
+def _relu(x: np.ndarray) -> np.ndarray:
+    return np.maximum(x, np.float32(0.0))
 
 
 def make_policy_net(
@@ -499,7 +578,10 @@ class PPOAgent:
         obs_dim = int(np.prod(observation_space.shape))
         self.obs_dim, self.action_space = obs_dim, action_space
         self.network = self.make_network()
-        self._lean = None  # module-free callers for acting (``_lean_nets``)
+        self._acting = None  # ``acting()``
+        # Where its actions' noise comes from: torch's global generator, seeded by RunContext (a pack
+        # member gets its own, continuing its seed's stream: ``make_pack``).
+        self.generator = torch.default_generator
         self.optimizers = self.make_optimizers(self.network)
         if self.variant == "spinup":  # by name too (the benchmark steps them)
             self.pi_opt, self.v_opt = self.optimizers["pi"], self.optimizers["v"]
@@ -548,39 +630,32 @@ class PPOAgent:
     def _t(obs) -> torch.Tensor:
         return torch.as_tensor(np.asarray(obs, dtype=np.float32).reshape(-1))
 
-    def _lean_nets(self) -> tuple:
-        """(pi's mean, v) as ``LeanMLP`` callers, made once (the parameters change in place)."""
-        if self._lean is None:
-            self._lean = (LeanMLP(self.network.pi.mu_net), LeanMLP(self.network.v))
-        return self._lean
+    def acting(self) -> "StackedActing":
+        """This agent's rollout acting (``StackedActing`` of one member: live views of its network,
+        noise from ``generator``), made once."""
+        if self._acting is None:
+            self._acting = StackedActing([self.network], [self.generator], self.action_space)
+        return self._acting
 
     # -- acting ----------------------------------------------------------------------------
-    @torch.no_grad()
     def step(self, obs):
-        """(action for env.step, action to store, V(obs), log pi(stored action | obs)) for one obs.
-
-        A Gaussian policy's mean comes from ``LeanMLP`` (the same bits as its module, less overhead),
-        then ``GaussianPolicy.sample_around``; a categorical one acts through its module."""
-        o = self._t(obs)
+        """(action for env.step, action to store, V(obs), log pi(stored action | obs)) for one obs,
+        as the rollout acts (``StackedActing``; noise from ``generator``)."""
+        a_env, a, v, logp = self.acting().explore(np.asarray(obs, dtype=np.float32)[None])
         if self.discrete:
-            a, logp = self.network.pi.sample(o)
-            a_int = int(a)
-            return a_int, a_int, float(self.network.value(o)), float(logp)
-        mu_net, v_net = self._lean_nets()
-        a, logp = self.network.pi.sample_around(mu_net(o))
-        a_np = a.numpy()
-        return np.clip(a_np, self.low, self.high), a_np, float(v_net(o).squeeze(-1)), float(logp)
+            return int(a[0]), int(a[0]), float(v[0]), float(logp[0])
+        return a_env[0], a[0], float(v[0]), float(logp[0])
 
-    @torch.no_grad()
     def value(self, obs) -> float:
-        return float(self.network.value(self._t(obs)))
+        """V(obs) as the rollout computes it (its bootstraps)."""
+        return self.acting().value(0, obs)
 
     @torch.no_grad()
     def act(self, obs):
         """The deterministic action: argmax, or the mean clipped to the box."""
         if self.discrete:
             return int(self.network.pi.mode(self._t(obs)))
-        return np.clip(self._lean_nets()[0](self._t(obs)).numpy(), self.low, self.high)
+        return np.clip(self.network.pi.mode(self._t(obs)).numpy(), self.low, self.high)
 
     @torch.no_grad()
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
@@ -868,12 +943,12 @@ class PPOAgent:
     # -- saving ----------------------------------------------------------------------------
     def state(self) -> dict:
         """Everything that decides the rest of the run (for a full checkpoint): the networks, the
-        optimizers (``pi_opt`` and ``v_opt``, or poison_rl's ``joint_opt``) and torch's generator
-        (PPO samples its actions from it)."""
+        optimizers (``pi_opt`` and ``v_opt``, or poison_rl's ``joint_opt``) and the generator its
+        actions are drawn from (``generator``: torch's global one, or a pack member's own)."""
         return {
             "network": self.network.state_dict(),
             **{f"{name}_opt": o.state_dict() for name, o in self.optimizers.items()},
-            "torch_rng": torch.get_rng_state(),
+            "torch_rng": self.generator.get_state(),
         }
 
     def load_state(self, state: dict) -> None:
@@ -881,7 +956,9 @@ class PPOAgent:
         self.network.load_state_dict(state["network"])
         for name, o in self.optimizers.items():
             o.load_state_dict(state[f"{name}_opt"])
-        torch.set_rng_state(state["torch_rng"])
+        self.generator.set_state(state["torch_rng"])
+        if self._acting is not None:
+            self._acting.refresh()
 
     def policy_state(self) -> dict:
         return {"network": self.network.state_dict()}
@@ -891,32 +968,61 @@ class PPOAgent:
 
 
 def make_agent(cfg, observation_space, action_space, seeds):
-    """PPO's agent for one run (``seeds`` holds its one seed; PPO does not train in packs)."""
+    """PPO's agent for one run (``seeds`` holds its seed; torch's global generator, seeded by the
+    run, initialises it and draws its actions)."""
     return PPOAgent(cfg, observation_space, action_space, seeds[0])
 
 
-TRAINS_IN_PACKS = False  # one run per process (``registry.trains_in_packs``)
+def make_pack(cfg, observation_space, action_space, seeds) -> tuple[list, StackedActing]:
+    """One agent per member of a pack and the pack's acting (``StackedActing``). A pack of one is
+    ``make_agent``'s agent; in a larger pack member k is built from ``torch.manual_seed(seeds[k])``
+    and draws its actions from its own generator continuing that stream, so it draws what it would
+    draw alone."""
+    if len(seeds) == 1:
+        agents = [make_agent(cfg, observation_space, action_space, seeds)]
+    else:
+        agents, generators = seeded_members(seeds, lambda: PPOAgent(cfg, observation_space, action_space))
+        for agent, g in zip(agents, generators):
+            agent.generator = g
+    acting = StackedActing([a.network for a in agents], [a.generator for a in agents], action_space)
+    return agents, acting
 
 
 def check_pack(cfgs) -> None:
-    """PPO trains one run per process (its cost is rollouts and large-batch passes; docs/packs.md)."""
-    raise ConfigError(
-        "ppo does not train in packs (--pack applies to duel, double, ddpg, td3 and sac); "
-        "use --workers or --cpu for PPO"
-    )
+    """A ConfigError unless the PPO configs can train as one pack: they share every learner option
+    (``config.check_same_pack``), run on one process (``--cpu 1``) and use no batch attack (the
+    batch seam's simulations draw from torch's global generator, which pack members do not own).
+
+    Args:
+        cfgs: the members' configs.
+    """
+    cpu = max(c.cpu for c in cfgs)
+    if cpu > 1:
+        raise ConfigError(
+            f"a PPO pack trains on one process; --cpu {cpu} spreads one run over MPI ranks: "
+            f"use --pack 1 with --cpu, or --cpu 1 with --pack"
+        )
+    batch = sorted({c.attack for c in cfgs if trains_alone(c)})
+    if batch:
+        raise ConfigError(
+            f"--attack {batch[0]} perturbs whole batches at the batch seam; such runs train alone "
+            f"(--pack 1); the step-hook attacks may share a PPO pack"
+        )
+    check_same_pack(cfgs)
 
 
 def train(cfgs, attackers=None, callbacks=None, restart=False) -> list:
-    """Train one checked config (the registry's entry point); ``cfg.cpu > 1`` launches MPI ranks.
+    """Train a pack of checked configs (the registry's entry point; a solo run is a pack of one);
+    ``cfg.cpu > 1`` launches one run's MPI ranks.
 
     Args:
-        cfgs: the run's ``PPOConfig``, alone in a list (PPO does not train in packs).
-        attackers: ``[attacker]``: an ``Attacker`` to use instead of the configured attack (one
-            process only; under an mpiexec you started yourself, each rank passes its own).
+        cfgs: the members' ``PPOConfig``s (``check_pack``); one for a run alone.
+        attackers: per member, an ``Attacker`` to use instead of the configured attack, or None
+            (one process only; under an mpiexec you started yourself, each rank passes its own).
         callbacks: optional ``Callbacks`` observing the loop (one process only, like ``attacker``).
-        restart: start afresh whatever the run's directory holds (``--restart``).
+        restart: start afresh whatever the runs' directories hold (``--restart``).
     Returns:
-        ``[summary]``, or ``[exception]`` when the run failed or could not start.
+        per member its summary, or its exception when it failed or could not start.
     """
     if len(cfgs) != 1:
         check_pack(cfgs)
@@ -940,9 +1046,9 @@ def train(cfgs, attackers=None, callbacks=None, restart=False) -> list:
             )
         return [launch_on_ranks(cfg, restart=restart)]
     try:
-        return [train_onpolicy(cfg, make_agent, attacker=attacker, callbacks=callbacks, restart=restart)]
-    except Exception as e:  # the run's status already says failed
-        return [e]
+        return train_onpolicy(cfgs, make_pack, attackers=attackers, callbacks=callbacks, restart=restart)
+    except Exception as e:  # every member's status already says failed
+        return [e] * len(cfgs)
 
 
 ppo = user_function("ppo", PPOConfig, "Train PPO under a reward-poisoning attack; returns the run's summary.")

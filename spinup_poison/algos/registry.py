@@ -3,7 +3,8 @@
 - ``make_config(name, **options)``: defaults, then the preset's values, then the options given.
 - ``check_config(cfg)``: every check a run needs, before anything is created: each option against
   the range its field declares, the env id, the learner's spaces and options (every learner module
-  has a ``check_config``), and the attacker as it will be built (its saved target policy loaded).
+  has a ``check_config``), the attacker as it will be built (its saved target policy loaded) and
+  the defence's options.
 - ``plan_run(name, **options)``: both, once: a ``RunSpec`` (the resolved config and its pack key)
   that a worker trains from without resolving or checking it again.
 - ``train(name, **options)``: make, check and train; returns the run's summary.
@@ -19,13 +20,14 @@ import torch
 
 from spinup_poison.algos import sb3_impl
 from spinup_poison.algos.common import Callbacks
-from spinup_poison.algos.config import attack_context, pack_key
+from spinup_poison.algos.config import attack_context, defence_context, pack_key
 from spinup_poison.algos.device import check_device
 from spinup_poison.algos.names import algo_module, config_class, fixed_options
 from spinup_poison.algos.nets import flushing_denormals
 from spinup_poison.algos.policies import load_target
 from spinup_poison.attacks import build_attacker
 from spinup_poison.attacks.presets import preset_values
+from spinup_poison.defences import check_defence_values
 from spinup_poison.utils.config import ConfigError, check_finite_options, check_ranges, make_docstring
 from spinup_poison.utils.envs import check_env_id, env_spaces
 
@@ -104,6 +106,7 @@ def check_config(cfg) -> None:
     if cfg.impl == "sb3":
         sb3_impl.check_config(cfg, observation_space, action_space)
     build_attacker(cfg, observation_space, action_space, attack_context(cfg), target=load_target(cfg))
+    check_defence_values(cfg, defence_context(cfg))
     check_finite_options(cfg)  # last: the checks above say more of the options they know
 
 

@@ -130,7 +130,7 @@ class SACAgent(ActorCriticAgent):
     # -- losses ------------------------------------------------------------------------------
     def loss_q(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
         """Each member's sum over its two critics of the mean squared soft TD error, shape (M,), and
-        Q(s, a) of shape (M, 2, batch).
+        Q(s, a) of shape (M, 2, batch) (``critic_loss``: trimmed under ``--defence trimmed_td``).
 
         Args:
             batch: the pack's batch (see ``update``).
@@ -141,7 +141,7 @@ class SACAgent(ActorCriticAgent):
             a2, logp_a2 = self.pi(batch["obs2"], self.generators)
             q_next = self.q_targ(batch["obs2"], a2).min(dim=1).values
             y = batch["rew"] + self.cfg.gamma * (1.0 - batch["done"]) * (q_next - alpha * logp_a2)
-        return (q - y[:, None]).pow(2).mean(dim=2).sum(dim=1), q
+        return self.critic_loss(q - y[:, None]), q
 
     def loss_pi(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
         """Each member's alpha log pi(a|s) - min_i Q_i(s, a) averaged over its batch, shape (M,),

@@ -73,7 +73,8 @@ class TD3Agent(DeterministicAgent):
 
     def loss_q(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
         """Each member's sum over its two critics of the mean squared TD error to the clipped
-        double-Q target, shape (M,), and Q(s, a) of shape (M, 2, batch).
+        double-Q target, shape (M,), and Q(s, a) of shape (M, 2, batch) (``critic_loss``: trimmed
+        under ``--defence trimmed_td``).
 
         Args:
             batch: the pack's batch (see ``update``).
@@ -82,7 +83,7 @@ class TD3Agent(DeterministicAgent):
         with torch.no_grad():
             q_next = self.q_targ(batch["obs2"], self.target_action(batch["obs2"])).min(dim=1).values
             y = batch["rew"] + self.cfg.gamma * (1.0 - batch["done"]) * q_next
-        return (q - y[:, None]).pow(2).mean(dim=2).sum(dim=1), q
+        return self.critic_loss(q - y[:, None]), q
 
     def critic_step(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
         """One gradient step of every member's critics; returns ``loss_q``'s (loss (M,), Q (M, 2, B)).

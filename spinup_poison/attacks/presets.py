@@ -8,6 +8,9 @@ E 100, Walker2d/Swimmer AI radii), the paper's table is the reference, as here.
 
 Which values an attack takes from the table is its registry entry's declaration (``preset_B``, and
 ``preset_radius``: the "ae" or "ai" radius column).
+
+``REWARD_BOUNDS``: a declared per-step reward range of each of these envs, with its source (not the
+paper's: its tables give episode ranges only), for ``--defence clip``; it applies whatever ``--preset``.
 """
 
 from __future__ import annotations
@@ -36,6 +39,71 @@ PAPER_VALUES = {
     "Hopper-v5": (1000, 4000.0, 0.0),
     "Walker2d-v5": (1000, 5000.0, 0.0),
     "Swimmer-v5": (1000, 120.0, 0.0),
+}
+
+# Declared per-step reward ranges, for ``--defence clip`` (the paper's tables give episode ranges
+# only): env id: (low, high, source). Where Gymnasium's reward formula bounds a step the range is
+# exact; where it does not (a velocity term, Box2D's shaping), the range was measured in this
+# project (Gymnasium 1.4, default env settings) and rounded outwards, and the source says how.
+REWARD_BOUNDS = {
+    "CartPole-v1": (
+        1.0,
+        1.0,
+        "Gymnasium CartPole-v1: +1 for every step, the terminating one included (default "
+        "sutton_barto_reward=False); exact",
+    ),
+    "LunarLander-v3": (
+        -100.0,
+        150.0,
+        "Gymnasium LunarLander-v3: a crash ends the episode with exactly -100 and coming to rest with "
+        "exactly +100; any other step (the change of the shaping potential, +-10 per leg contact, minus "
+        "0.3 / 0.03 per frame of main / side engine) has no formula bound: measured -40.1 to 127.4 over "
+        "25,000 random-policy steps, -15.9 to 42.0 over 5,000 steps of Gymnasium's heuristic lander and "
+        "-24.5 to 34.3 over 5,000 steps of each of three duel experts of this project (V 229); the high "
+        "end rounds 127.4 up",
+    ),
+    "Acrobot-v1": (
+        -1.0,
+        0.0,
+        "Gymnasium Acrobot-v1: -1 for every step that does not reach the target height, 0 for the one "
+        "that does (and terminates); exact",
+    ),
+    "MountainCar-v0": (
+        -1.0,
+        -1.0,
+        "Gymnasium MountainCar-v0: -1 for every step, the goal's included; exact",
+    ),
+    "Hopper-v5": (
+        -3.0,
+        7.0,
+        "Gymnasium Hopper-v5: r = 1[healthy] + v_x - 0.001 |a|^2, so the control cost is at most "
+        "0.003 (3 joints in [-1, 1]), but the forward velocity v_x has no formula bound: measured -1.93 "
+        "to 3.11 over 25,000 random-policy steps and 0.60 to 5.75 over 5,000 steps of each of four "
+        "trained policies (results/realscale's TD3 and SAC, V 3300 and 3460; two TD3 experts of the "
+        "target study, V 970 and 2720); rounded outwards by at least 1",
+    ),
+    "HalfCheetah-v5": (
+        -4.0,
+        24.0,
+        "Gymnasium HalfCheetah-v5: r = v_x - 0.1 |a|^2 (control cost at most 0.6 for 6 joints in "
+        "[-1, 1]); v_x has no formula bound: measured -3.04 to 2.59 over 25,000 random-policy steps; no "
+        "trained policy was measured, so the high end is a guess: twice the paper's V_max / L_max "
+        "(12 per step on average for its best learner)",
+    ),
+    "Walker2d-v5": (
+        -3.0,
+        10.0,
+        "Gymnasium Walker2d-v5: r = 1[healthy] + v_x - 0.001 |a|^2 (control cost at most 0.006); v_x "
+        "has no formula bound: measured -2.37 to 2.37 over 25,000 random-policy steps; no trained "
+        "policy was measured, so the high end is a guess: twice the paper's V_max / L_max (5 per step)",
+    ),
+    "Swimmer-v5": (
+        -2.5,
+        2.5,
+        "Gymnasium Swimmer-v5: r = v_x - 0.0001 |a|^2; v_x has no formula bound: measured -1.99 to "
+        "2.08 over 25,000 random-policy steps (random flailing moves faster than swimming: the paper's "
+        "V_max / L_max is 0.12 per step); rounded outwards",
+    ),
 }
 
 # The C sweeps (as fractions of T) the authors ran on the continuous tasks (docs/paper_notes.md).

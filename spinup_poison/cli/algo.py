@@ -24,6 +24,7 @@ from spinup_poison.cli.grid import (
     summarize,
 )
 from spinup_poison.cli.ray_backend import check_ray_address
+from spinup_poison.defences import DefenceConfig
 from spinup_poison.utils.config import ConfigError, field_docs, parse_value, resolved_hints, type_text
 from spinup_poison.utils.files import atomic_write_json
 from spinup_poison.utils.flags import parse_flags, split_flags, unknown_flag
@@ -35,19 +36,23 @@ def algo_help(algo: str) -> str:
     cls = config_class(algo)
     fixed = fixed_options(algo)
     attack_names = {f.name for f in dataclasses.fields(AttackConfig)}
-    run_names = {f.name for f in dataclasses.fields(RunConfig)} - attack_names
-    groups = {"learner": [], "run": [], "attack": []}
+    defence_names = {f.name for f in dataclasses.fields(DefenceConfig)}
+    run_names = {f.name for f in dataclasses.fields(RunConfig)} - attack_names - defence_names
+    group_of = {**dict.fromkeys(run_names, "run"), **dict.fromkeys(attack_names, "attack")}
+    group_of.update(dict.fromkeys(defence_names, "defence"))
+    groups = {"learner": [], "run": [], "attack": [], "defence": []}
     for name, typ, default, help_text in field_docs(cls):
         if name in fixed:
             continue  # set by the learner's name (e.g. double = duel with the double target)
-        group = "attack" if name in attack_names else "run" if name in run_names else "learner"
-        groups[group].append(f"  --{name} ({typ}, default {default!r})\n      {help_text}")
+        line = f"  --{name} ({typ}, default {default!r})\n      {help_text}"
+        groups[group_of.get(name, "learner")].append(line)
     lines = [
         f"usage: python -m spinup_poison.run {algo} [--option value [value ...]] ...",
         "",
         "Several values for an option make a grid; --seed 0 1 2 repeats every variant.",
     ]
-    for title, key in (("Learner options", "learner"), ("Run options", "run"), ("Attack options", "attack")):
+    titles = ("Learner options", "Run options", "Attack options", "Defence options")
+    for title, key in zip(titles, groups):
         lines += ["", f"{title}:"] + groups[key]
     lines += ["", "Grid options:"]
     for k, f in GRID_FLAGS.items():

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from spinup_poison.algos import Callbacks, algo_module, make_config, sb3_impl, train, train_pack
+from spinup_poison.algos import Callbacks, algo_module, make_config, sb3_impl, train_pack
 from spinup_poison.algos.common import RunContext
 from spinup_poison.algos.device import check_device, run_device
 from spinup_poison.algos.dqn import DuelingQNetwork
@@ -49,7 +49,6 @@ from spinup_poison.cli.grid import expand_grid, run_grid
 from spinup_poison.utils.envs import make_env
 from spinup_poison.utils.files import atomic_write_json
 from spinup_poison.utils.flags import Flag, exit_status, parse_command
-from spinup_poison.utils.logger import read_progress
 
 OFF_POLICY = ("td3", "sac", "ddpg")
 DQN = ("duel", "double")
@@ -64,7 +63,7 @@ ENVS = {
 # Targets: member-steps per second against SB3's steps per second, by learner and pack size.
 TARGETS = {
     1: {"td3": 1.8, "ddpg": 1.8, "sac": 1.8, "duel": 3.0, "double": 3.0, "ppo": 1.5},
-    8: {"td3": 2.5, "ddpg": 2.5, "sac": 3.0, "duel": 10.0, "double": 10.0},
+    8: {"td3": 2.5, "ddpg": 2.5, "sac": 3.0, "duel": 10.0, "double": 10.0, "ppo": 3.0},
 }
 FLOOR_TARGET = 1.5  # at pack 8: a member's in-loop gradient step within 1.5x its matrix floor
 
@@ -110,10 +109,8 @@ def loop_measure(algo: str, scale: Measurement, pack: int = 1, device: str = "cp
     one run."""
     opts = paper_options(algo, scale, device)
     with tempfile.TemporaryDirectory() as d:
-        if algo == "ppo":  # the second epoch: its rollout and update, without its test episodes
-            train(algo, output_dir=d, **opts)
-            row = read_progress(d)
-            return scale.ppo_epoch / float(row["EpochTime"][-1] - row["TestTime"][-1]), float("nan")
+        if algo == "ppo":
+            return _ppo_loop_measure(opts, scale, pack, d), float("nan")
         stamps, update_s = {}, []
         start, end = scale.warmup, scale.warmup + scale.steps
         edges = {start: "start", end: "end"}
@@ -132,6 +129,27 @@ def loop_measure(algo: str, scale: Measurement, pack: int = 1, device: str = "cp
         train_pack(cfgs, callbacks=Callbacks(on_step=on_step, on_update=on_update))
     window = stamps["end"] - stamps["start"]
     return pack * scale.steps / window, 1e6 * sum(update_s) / max(len(update_s), 1) / pack
+
+
+def _ppo_loop_measure(opts: dict, scale: Measurement, pack: int, folder: str) -> float:
+    """PPO's member-steps per second in its second epoch (every member's rollout and update, their
+    test episodes excluded), for a pack of ``pack`` seeds."""
+    stamps, test_s = {}, []
+    start = scale.ppo_epoch + 1  # the second epoch's first step
+
+    def on_step(t: int) -> None:
+        if t == start and "start" not in stamps:
+            stamps["start"] = time.perf_counter()
+
+    def on_epoch(epoch: int, row: dict) -> None:
+        if epoch == 2:  # once per member, after its update and test episodes
+            stamps["end"] = time.perf_counter()
+            test_s.append(float(row["TestTime"]))
+
+    opts = {k: v for k, v in opts.items() if k != "seed"}
+    cfgs = [make_config("ppo", seed=s, output_dir=os.path.join(folder, f"m{s}"), **opts) for s in range(pack)]
+    train_pack(cfgs, callbacks=Callbacks(on_step=on_step, on_epoch=on_epoch))
+    return pack * (scale.ppo_epoch - 1) / (stamps["end"] - stamps["start"] - sum(test_s))
 
 
 def ours_grad_step_us(algo: str, scale: Measurement, pack: int = 1, device: str = "cpu") -> float:
@@ -537,7 +555,7 @@ def run_benchmark(
         log: where progress messages go.
         workers: measure the two-worker grid.
         learners: measure the learners.
-        packs: pack sizes to measure (PPO: 1 only).
+        packs: pack sizes to measure.
         device: where our learners run (``--device``; SB3 stays on one CPU core). Off the CPU the
             floor (CPU matmuls) is not measured.
     """
@@ -553,7 +571,7 @@ def run_benchmark(
             log(f"measuring SB3 {algo} on {ENVS[algo]} ...")
             s_sps, s_us = sb3_measure(algo, scale)
         ref_us = dqn_reference_grad_step_us(algo, scale) if algo in DQN else float("nan")
-        for pack in [p for p in packs if algo != "ppo" or p == 1]:
+        for pack in packs:
             log(f"measuring {algo} on {ENVS[algo]}, pack {pack} ...")
             sps, loop_us = max(loop_measure(algo, scale, pack, device) for _ in range(scale.repeats))
             g_ours = ours_grad_step_us(algo, scale, pack, device)
@@ -672,9 +690,7 @@ def format_report(rep: dict) -> str:
 COMMAND = "python -m spinup_poison.bench"
 FLAGS = {
     "only": Flag(str, None, "measure only these learners", many=True, choices=tuple(ENVS)),
-    "pack": Flag(
-        int, [1], "pack sizes to measure (member-batched seeds; PPO: 1 only)", many=True, at_least=1
-    ),
+    "pack": Flag(int, [1], "pack sizes to measure (member-batched seeds)", many=True, at_least=1),
     "steps": Flag(int, None, "measured env steps per learner", at_least=1),
     "repeats": Flag(int, None, "best of this many measurements", at_least=1),
     "no_sb3": Flag(bool, False, "leave out Stable-Baselines3"),

@@ -5,7 +5,7 @@ measured and did not keep, timed against today's path in one process
 - the twin critic's step of a TD3 pack (Hopper sizes): eager autograd through ``EnsembleQ`` (today),
   a hand-written backward (its gradients are checked bitwise against autograd's first),
   ``torch.compile`` of the loss, and ``torch.func`` ``vmap(functional_call)`` over stacked critics;
-- PPO's acting on one state: the modules, ``LeanMLP`` (today) and a numpy forward.
+- PPO's acting: the modules, and today's stacked numpy acting for a pack of one and of eight.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import torch
 import torch.nn as nn
 
 from spinup_poison.algos.actor_critic import EnsembleQ
-from spinup_poison.algos.ppo import PPOAgent
+from spinup_poison.algos.ppo import PPOAgent, make_pack
 from spinup_poison.algos.registry import make_config
 from spinup_poison.algos.td3 import TD3Agent
 from spinup_poison.utils.envs import env_spaces
@@ -174,17 +174,21 @@ def critic_approaches(pack: int = 8, batch: int = 100, repeats: int = 100, log=p
 
 
 def ppo_acting_approaches(repeats: int = 5000, log=print) -> dict:
-    """µs per PPO acting call (sample and value of one Hopper state) by the modules, ``LeanMLP``
-    (today's ``step``) and a numpy forward on live views of the parameters.
+    """µs per PPO acting call (sample, log-probability and value of one Hopper state): by the
+    modules (``pi.sample``, ``v``), by today's ``StackedActing`` for a pack of one (``agent.step``)
+    and per member of a pack of 8 (one stacked call for 8 states, divided by 8).
 
     Args:
         repeats: calls per timing round.
         log: where progress lines go.
     """
     cfg = make_config("ppo", env="Hopper-v5")
-    agent = PPOAgent(cfg, *env_spaces("Hopper-v5"), seed=0)
+    spaces_ = env_spaces("Hopper-v5")
+    agent = PPOAgent(cfg, *spaces_, seed=0)
     obs = np.random.default_rng(0).normal(size=11)
     net = agent.network
+    agents, acting8 = make_pack(cfg, *spaces_, list(range(8)))
+    obs8 = np.random.default_rng(1).normal(size=(8, 11)).astype(np.float32)
 
     @torch.no_grad()
     def modules():
@@ -192,35 +196,14 @@ def ppo_acting_approaches(repeats: int = 5000, log=print) -> dict:
         a, logp = net.pi.sample(x)
         return a.numpy(), float(net.value(x)), float(logp)
 
-    views = [
-        [(m.weight.detach().numpy(), m.bias.detach().numpy()) for m in seq if isinstance(m, nn.Linear)]
-        for seq in (net.pi.mu_net, net.v)
-    ]
-    log_std = net.pi.log_std.detach().numpy()
-
-    def forward(layers, x):
-        for i, (W, b) in enumerate(layers):
-            x = W @ x + b
-            if i < len(layers) - 1:
-                np.tanh(x, out=x)
-        return x
-
-    def numpy_path():
-        x = np.asarray(obs, dtype=np.float32)
-        mu = forward(views[0], x)
-        std = np.exp(log_std)
-        a = mu + std * torch.randn(mu.shape).numpy()
-        z = (a - mu) / std
-        return (
-            a,
-            float(forward(views[1], x)[0]),
-            float((-0.5 * z * z - log_std - 0.5 * np.log(2 * np.pi)).sum()),
-        )
-
     out = {}
-    for name, fn in (("modules", modules), ("lean", lambda: agent.step(obs)), ("numpy", numpy_path)):
-        out[f"{name}_us"] = best_us(fn, repeats)
-        log(f"PPO acting, {name}: {out[f'{name}_us']:.0f} µs a call")
+    for name, fn, per in (
+        ("modules", modules, 1),
+        ("numpy_pack1", lambda: agent.step(obs), 1),
+        ("numpy_pack8_per_member", lambda: acting8.explore(obs8), 8),
+    ):
+        out[f"{name}_us"] = best_us(fn, repeats) / per
+        log(f"PPO acting, {name}: {out[f'{name}_us']:.1f} µs a state")
     return out
 
 
