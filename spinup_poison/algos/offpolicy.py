@@ -21,7 +21,6 @@ loop counts which of them belonged to corrupted transitions (a flag per buffer r
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
@@ -33,7 +32,7 @@ from gymnasium import spaces
 from spinup_poison.algos.common import Callbacks, LoopView, RunContext
 from spinup_poison.algos.config import RunConfig, check_same_pack
 from spinup_poison.algos.device import run_device
-from spinup_poison.algos.run_files import default_output_dir
+from spinup_poison.algos.pack_runs import train_members
 from spinup_poison.defences import td_trim_q
 from spinup_poison.utils.config import ConfigError, opt
 
@@ -204,33 +203,11 @@ def train_offpolicy(
         callbacks: optional observers of the loop (``Callbacks``).
         restart: start every member afresh whatever its directory holds (``--restart``).
     """
-    names = [os.path.basename(default_output_dir(c).rstrip("/")) for c in cfgs]
-    results: list = [None] * len(cfgs)
-    ctxs, members = [], []
-    try:
-        for k, cfg in enumerate(cfgs):
-            pack = None if len(cfgs) == 1 else {"size": len(cfgs), "member": k, "members": names}
-            attacker = attackers[k] if attackers is not None else None
-            try:
-                ctx = RunContext(cfg, callbacks=callbacks, pack=pack, restart=restart, attacker=attacker)
-            except ConfigError as e:  # this member cannot start (held by another process, ...)
-                results[k] = e
-                continue
-            ctxs.append(ctx)
-            members.append(k)
-        if ctxs:
-            for k, outcome in zip(members, _offpolicy_loop(ctxs, ctxs[0].cfg, make_agent)):
-                results[k] = outcome
-        return results
-    except Exception as e:  # a failure of the pack as a whole (set-up, an update) fails every member
-        for ctx in ctxs:
-            if ctx.failed is None:
-                ctx.fail(e)
-        raise
-    except BaseException:  # interrupted: every member stays unfinished and resumable
-        for ctx in ctxs:
-            ctx.close()
-        raise
+
+    def loop(ctxs: list) -> list:
+        return _offpolicy_loop(ctxs, ctxs[0].cfg, make_agent)
+
+    return train_members(cfgs, loop, attackers=attackers, callbacks=callbacks, restart=restart)
 
 
 def _offpolicy_loop(ctxs: list, cfg: OffPolicyConfig, make_agent: Callable) -> list:
