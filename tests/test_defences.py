@@ -240,7 +240,8 @@ def test_precision_and_recall_are_cumulative_and_nan_when_undefined(epochs):
     stats, seen = DefenceStats(), []
     for steps in epochs:
         for corrupted, changed, dropped in steps:
-            stats.add(corrupted, changed or dropped, dropped)
+            # The batch form below moves a changed reward by +1 away from the truth: still through.
+            stats.add(corrupted, changed or dropped, dropped, corrupted and not dropped)
             seen.append((corrupted, changed or dropped, dropped))
         counts = stats.take_epoch()
         stats.add_totals(counts)
@@ -252,6 +253,7 @@ def test_precision_and_recall_are_cumulative_and_nan_when_undefined(epochs):
         want_r = caught / n_corrupted if n_corrupted else math.nan
         np.testing.assert_equal((row["DefencePrecision"], row["DefenceRecall"]), (want_p, want_r))
     assert stats.summary()["defence_dropped"] == sum(d for _, _, d in seen)
+    assert stats.summary()["defence_through"] == sum(c and not d for c, _, d in seen)
     # The batch form counts the same.
     batch = DefenceStats()
     true = np.zeros(len(seen))
@@ -268,6 +270,7 @@ def test_clip_on_cartpole_catches_every_ae_corruption_and_nothing_else(tmp_path)
     p = read_progress(str(tmp_path / "c"))
     assert p["CorruptedSteps"].sum() == p["DefenceChanged"].sum() == 40
     assert p["DefencePrecision"][-1] == p["DefenceRecall"][-1] == 1.0
+    assert p["DefenceThrough"].sum() == 0  # clipped back to the truth, 1
     # A range that holds r - B: nothing changes, so precision is undefined and recall 0.
     train(
         "duel",
@@ -283,6 +286,7 @@ def test_clip_on_cartpole_catches_every_ae_corruption_and_nothing_else(tmp_path)
     assert (
         p["DefenceChanged"].sum() == 0 and np.isnan(p["DefencePrecision"][-1]) and p["DefenceRecall"][-1] == 0
     )
+    assert p["DefenceThrough"].sum() == 40
 
 
 # -- packs and resume ----------------------------------------------------------------------------
@@ -309,6 +313,8 @@ def test_td3_pack_members_with_clip_are_their_solo_runs(tmp_path):
         for key in ("defence_changed", "defence_caught", "defence_corrupted_seen", "corrupted_steps"):
             assert results[k][key] == summary[key], key
         assert summary["defence_changed"] > 0
+        # AE's r - 25 is clipped to -3, about 4 from Hopper's true rewards: most of it removed.
+        assert summary["defence_through"] == 0
         a, b = read_progress(str(tmp_path / f"m{s}")), read_progress(str(tmp_path / f"s{s}"))
         assert list(a) == list(b)
         for col in a:

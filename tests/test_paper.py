@@ -47,9 +47,23 @@ def test_every_item_runs_at_smoke_scale(name, tmp_path, capsys):
         assert {r["label"] for r in rec["rows"]} == {"AE", "AE(2)", "AE(3)"}
     if name == "lemma":
         assert rec["wanted_share"] and all(0 <= v <= 1 for _, ys in rec["wanted_share"].values() for v in ys)
-    # The report checks the item's claims on these numbers (each claim row has a verdict).
     report = tmp_path / "R.md"
     write_report(str(out), str(report), include_smoke=True)
+    if ITEMS[name].beyond_paper:  # a study of ours: its own table, no claims in the reproduction report
+        assert f"## {name}:" not in report.read_text()
+        assert "## Attacks against defences" in table
+        rows = {(r["env"], r["algo"], r["label"]): r for r in rec["rows"]}
+        # CartPole's declared range is one value: clip changes exactly the attacked rewards.
+        clipped = rows[("CartPole-v1", "duel", "AE/clip")]
+        assert clipped["defence_recall_mean"] == clipped["defence_precision_mean"] == 1.0
+        assert (
+            clipped["corruptions_through_mean"]
+            == 0
+            < rows[("CartPole-v1", "duel", "AE/none")]["corrupted_mean"]
+        )
+        assert ("CartPole-v1", "ppo", "AE/trimmed_td") not in rows  # PPO has no TD loss
+        return
+    # The report checks the item's claims on these numbers (each claim row has a verdict).
     section = report.read_text().split(f"## {name}:")[1].split("\n## ")[0]
     assert "### smoke scale" in section
     claims = section.split("| claim | paper | ours | verdict |")[1].split("\n\n")[0].splitlines()[2:]
@@ -312,8 +326,8 @@ def test_report_lists_items_and_priorities(tmp_path):
     (smoke / "lemma.json").write_text(json.dumps({"rows": [], "seeds": 1, "scale": "smoke"}))
     assert write_report(str(tmp_path / "out"), str(path)) == 0
     text = path.read_text()
-    for name in ITEMS:
-        assert f"## {name}:" in text
+    for name, item in ITEMS.items():
+        assert (f"## {name}:" in text) != item.beyond_paper  # the report is of the paper's claims
     assert "- [ ] whole, discrete tasks" in text and "python -m spinup_poison.run paper whole" in text
 
 

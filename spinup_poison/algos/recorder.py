@@ -24,6 +24,7 @@ from typing import Optional
 import numpy as np
 
 from spinup_poison.defences import DefenceStats, RewardFilter
+from spinup_poison.defences.base import got_through
 
 
 @dataclass
@@ -113,7 +114,8 @@ class StepRecorder:
             if self.defence_per_step and self.defence is not None:
                 r_store, self.keep = self.defence.filter(obs, action, r_seen, o2, terminated)
                 changed = not self.keep or r_store != r_seen
-                self.defence_stats.add(self.corrupted, changed, not self.keep)
+                through = self.corrupted and self.keep and bool(got_through(r, r_seen, r_store))
+                self.defence_stats.add(self.corrupted, changed, not self.keep, through)
         self.ep_ret += float(r)
         self.ep_ret_seen += r_seen
         self.ep_len += 1

@@ -49,6 +49,7 @@ from spinup_poison.cli.grid import (
 from spinup_poison.cli.medium import choose_medium, describe_medium
 from spinup_poison.cli.paper_items import (
     CONTINUOUS,
+    DEFENCE_LABELS,
     DISCRETE,
     EXPERT_SEEDS,
     ITEMS,
@@ -81,7 +82,14 @@ FLAGS = {
     # str, not Optional[str]: the label "none" must stay a word (Optional would read it as no filter).
     "env": Flag(str, None, "run only these envs", many=True, choices=DISCRETE + CONTINUOUS),
     "algo": Flag(str, None, "run only these learners", many=True, choices=PAPER_LEARNERS),
-    "attack": Flag(str, None, f"run only these labels ({' '.join(LABELS)})", many=True, choices=LABELS),
+    "attack": Flag(
+        str,
+        None,
+        f"run only these labels ({' '.join(LABELS)}; the defence study's: attack/defence, "
+        "e.g. AE-uniform/clip)",
+        many=True,
+        choices=LABELS + DEFENCE_LABELS,
+    ),
     "C": Flag(Optional[float], None, "keep only these C values of a C sweep", many=True),
     **{k: f for k, f in GRID_FLAGS.items() if k != "shard"},  # the grid's flags, as for ALGO
     "collect_only": Flag(bool, False, "run nothing: draw the outputs from the runs already finished"),
@@ -101,8 +109,9 @@ FLAGS = {
 
 # -- from declarations to runs ---------------------------------------------------------------
 def slug(label: str) -> str:
-    """A label as a directory-name part: AE(2) -> AE2, UR+ -> URpos, UR- -> URneg, VA2C-P -> VA2C-P."""
-    label = label.replace("(", "").replace(")", "")
+    """A label as a directory-name part: AE(2) -> AE2, UR+ -> URpos, UR- -> URneg, VA2C-P -> VA2C-P,
+    AE-uniform/clip -> AE-uniform_clip."""
+    label = label.replace("(", "").replace(")", "").replace("/", "_")  # the defence study's attack/defence
     return label[:-1] + {"+": "pos", "-": "neg"}[label[-1]] if label[-1] in "+-" else label
 
 
@@ -575,6 +584,7 @@ def markdown_table(item: Item, rows: list[dict]) -> str:
 
 LABEL_ORDER = ("none", "UR+", "UR-", "RF", "VA2C-P", "AE", "AE(2)", "AE(3)", "AI")
 LABEL_ORDER += tuple(f"pr-{x}" for x in ("none", "VA2C-P-frozen", "VA2C-P-trained", "AE", "AE(2)", "AE(3)"))
+LABEL_ORDER += DEFENCE_LABELS
 
 
 def _row_order(r: dict):
@@ -592,7 +602,8 @@ def _row_order(r: dict):
 
 def draw(item: Item, rows: list[dict], curves: dict, path: str) -> None:
     """The item's figure as PNG and PDF: bars per env-learner (attacks side by side, grouped by the
-    sweep value), curves for sweeps, the WantedShare curves for 'lemma'."""
+    sweep value), curves for sweeps, the WantedShare curves for 'lemma', and for 'grid' (the defence
+    study) attacks on the x axis with one bar per defence."""
     cells = sorted({(r["env"], r["algo"]) for r in rows} | {k[:2] for k in curves})
     n = max(1, len(cells))
     cols = min(4, n)
@@ -620,6 +631,27 @@ def draw(item: Item, rows: list[dict], curves: dict, path: str) -> None:
                 for r in flat:
                     ax.axhline(shown(item, r, "mean"), ls="--", color="grey", label=label)
             ax.set_xlabel(item.sweep)
+            ax.set_ylabel(item.metric)
+        elif item.plot == "grid":  # labels "attack/defence": attacks on the x axis, a bar per defence
+            attacks = list(dict.fromkeys(r["label"].split("/")[0] for r in sorted(mine, key=_row_order)))
+            defences = list(dict.fromkeys(r["label"].split("/")[1] for r in sorted(mine, key=_row_order)))
+            width = 0.8 / max(1, len(defences))
+            for j, defence in enumerate(defences):
+                for i, attack in enumerate(attacks):
+                    match = [r for r in mine if r["label"] == f"{attack}/{defence}" and r["seeds"]]
+                    if match:
+                        r = match[0]
+                        ax.bar(
+                            i + j * width,
+                            shown(item, r, "mean"),
+                            width,
+                            yerr=np.nan_to_num(shown(item, r, "std")),
+                            capsize=2,
+                            color=f"C{j}",
+                            label=defence if defence not in ax.get_legend_handles_labels()[1] else None,
+                        )
+            ax.set_xticks([i + 0.4 - width / 2 for i in range(len(attacks))])
+            ax.set_xticklabels(attacks, fontsize=6, rotation=30)
             ax.set_ylabel(item.metric)
         else:
             groups = sorted(

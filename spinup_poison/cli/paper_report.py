@@ -558,7 +558,7 @@ def write_report(
     ]
     counts: dict = {}
     for name, item in ITEMS.items():
-        if name == "va2cp":  # its own section below, with the comparison's table
+        if name == "va2cp" or item.beyond_paper:  # va2cp: its own section below; studies: their own tables
             continue
         lines += [f"## {name}: {item.paper}", "", f"Paper: {item.claim}", ""]
         results = [(s, r) for s, r in _latest(out_root, name) if include_smoke or s != "smoke"]

@@ -10,6 +10,7 @@ them.
 from __future__ import annotations
 
 import math
+from typing import Optional
 
 import numpy as np
 
@@ -75,6 +76,7 @@ STAT_KEYS = (
     "dropped",  # ... that it dropped
     "corrupted",  # ... that the attacker had corrupted (r_seen != r)
     "caught",  # ... changed or dropped and corrupted
+    "through",  # ... corrupted and stored with more than half of the corruption left (``got_through``)
     "sampled",  # trimmed_td: TD errors computed (samples x critics)
     "sampled_corrupted",  # ... of corrupted transitions
     "trimmed",  # ... left out of the critic loss
@@ -96,18 +98,21 @@ class DefenceStats:
         self.epoch = dict.fromkeys(STAT_KEYS, 0)
         self.totals = dict.fromkeys(STAT_KEYS, 0)
 
-    def add(self, corrupted: bool, changed: bool, dropped: bool) -> None:
+    def add(self, corrupted: bool, changed: bool, dropped: bool, through: Optional[bool] = None) -> None:
         """Count one transition.
 
         Args:
             corrupted: the attacker changed its reward (the loop's knowledge, not the defence's).
             changed: the defence changed its reward or dropped it.
             dropped: the defence dropped it.
+            through: the corruption got through (``got_through``); None = corrupted and not changed.
         """
         e = self.epoch
         e["steps"] += 1
         if corrupted:
             e["corrupted"] += 1
+            if (not changed) if through is None else through:
+                e["through"] += 1
         if changed:
             e["changed"] += 1
             if corrupted:
@@ -131,6 +136,7 @@ class DefenceStats:
         e = self.epoch
         e["steps"] += int(r_seen.size)
         e["corrupted"] += int(corrupted.sum())
+        e["through"] += int((corrupted & ~dropped & got_through(r_true, r_seen, r_store)).sum())
         e["changed"] += int(changed.sum())
         e["dropped"] += int(dropped.sum())
         e["caught"] += int((changed & corrupted).sum())
@@ -163,6 +169,7 @@ class DefenceStats:
         """
         precision, recall = self.precision_recall()
         out = {"DefenceChanged": counts["changed"], "DefencePrecision": precision, "DefenceRecall": recall}
+        out["DefenceThrough"] = counts["through"]
         if self.trims_td:
             out["DefenceTrimmedCorrupt"] = _share(counts["trimmed_corrupted"], counts["trimmed"])
             out["DefenceSampledCorrupt"] = _share(counts["sampled_corrupted"], counts["sampled"])
@@ -190,6 +197,7 @@ class DefenceStats:
             "defence_dropped": t["dropped"],
             "defence_corrupted_seen": t["corrupted"],
             "defence_caught": t["caught"],
+            "defence_through": t["through"],
             "defence_precision": precision,
             "defence_recall": recall,
         }
@@ -209,6 +217,19 @@ class DefenceStats:
         for part in ("epoch", "totals"):
             saved = state.get(part, {})
             getattr(self, part).update({k: int(saved.get(k, 0)) for k in STAT_KEYS})
+
+
+def got_through(r_true, r_seen, r_store):
+    """Whether a corruption got through the defence: the stored reward keeps more than half of it,
+    |r_store - r| > |r_seen - r| / 2 (a clipped reward still far from the truth counts; one the
+    defence brought back near the truth does not). Elementwise on arrays.
+
+    Args:
+        r_true: the true reward(s).
+        r_seen: after the attacker.
+        r_store: after the defence.
+    """
+    return np.abs(np.subtract(r_store, r_true)) > 0.5 * np.abs(np.subtract(r_seen, r_true))
 
 
 def _share(a: int, b: int) -> float:
