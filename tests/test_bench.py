@@ -32,9 +32,8 @@ def test_bench_tiny_end_to_end(tmp_path, capsys):
     assert "| duel | CartPole-v1 | 1 |" in text and "| td3 | Hopper-v5 | 2 |" in text and "speedup" in text
     rep = json.load(open(out))
     assert set(rep) == {"machine", "learners", "attacker", "workers"}
-    # PPO does not train in packs: it is measured alone.
-    got = [(r["algo"], r["pack"]) for r in rep["learners"]]
-    assert got == [("td3", 1), ("td3", 2), ("ppo", 1), ("duel", 1), ("duel", 2)]
+    got = [(r["algo"], r["pack"]) for r in rep["learners"]]  # PPO in packs too
+    assert got == [("td3", 1), ("td3", 2), ("ppo", 1), ("ppo", 2), ("duel", 1), ("duel", 2)]
     for r in rep["learners"]:
         assert set(r) == LEARNER_KEYS
         for key in ("steps_per_s", "grad_step_us", "floor_us", "ratio_vs_floor"):
