@@ -3,6 +3,7 @@
 import glob
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -103,8 +104,9 @@ def test_filters_keep_run_names():
 def test_the_label_none_is_a_filter_like_the_others(capsys):
     argv = ["paper", "whole", "--scale", "paper", "--env", "Hopper-v5", "--algo", "td3", "--C", "0.01"]
     assert main([*argv, "--attack", "none", "UR+", "--dry_run"]) == 0
-    runs = capsys.readouterr().out.split()
-    assert {os.path.basename(os.path.dirname(r)) for r in runs} == {
+    # The run directories, one a line (committed records of these cells add a "reused" line).
+    runs = [line for line in capsys.readouterr().out.splitlines() if re.search(r"_s\d+$", line)]
+    assert {re.sub(r"_s\d+$", "", os.path.basename(r)) for r in runs} == {
         "td3_Hopper-v5_none",
         "td3_Hopper-v5_URpos_C-0.01",
     }
