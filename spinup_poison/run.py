@@ -23,7 +23,7 @@ import signal
 import sys
 import threading
 
-from spinup_poison.algos import available_algos
+from spinup_poison.algos import algo_module, available_algos
 from spinup_poison.cli import medium, paper, plot, test_policy
 from spinup_poison.cli.algo import main_algo
 from spinup_poison.utils.config import ConfigError
@@ -81,6 +81,7 @@ def main(argv=None) -> int:
         argv: the arguments (default: ``sys.argv[1:]``).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
+    load_learners()
     try:
         with sigterm_as_interrupt():
             return exit_status(lambda: dispatch(argv))
@@ -94,6 +95,14 @@ def main(argv=None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so exit's flush cannot fail
         _say(f"stdout was closed: stopped; {RESUME}")
         return 141
+
+
+def load_learners() -> None:
+    """Import every learner's module now, not when a grid first needs it: a grid that runs for hours
+    then finishes on the code it started with, even if the files change underneath it (a lazy import
+    at its end would mix modules of two versions)."""
+    for name in available_algos():
+        algo_module(name)
 
 
 RESUME = "run the same command again to resume the unfinished runs from their checkpoints"
