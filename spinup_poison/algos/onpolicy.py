@@ -429,6 +429,7 @@ def _onpolicy_loop(ctxs: list, cfg, make_pack: Callable, local_steps: int) -> li
             members[k].recorder = ctx.recorder
     acting.refresh()
     running = list(range(len(ctxs)))  # members still training (a failed one stops alone)
+    failed_now = False
     for epoch in range(first_epoch, cfg.epochs + 1):
         for t in range(local_steps):
             a_env, a_store, v, logp = acting.explore(np.stack(obs))
@@ -454,8 +455,10 @@ def _onpolicy_loop(ctxs: list, cfg, make_pack: Callable, local_steps: int) -> li
                         m.pieces.append((m.piece_start, local_steps, False, True, obs[k]))
                 except Exception as e:  # this member alone stops; its pack-mates go on
                     m.ctx.fail(e)
-            if len(running) != sum(1 for k in running if ctxs[k].failed is None):
+                    failed_now = True
+            if failed_now:  # rare: the hot path only pays a flag test
                 running = [k for k in running if ctxs[k].failed is None]
+                failed_now = False
                 if not running:
                     break
             if on_step is not None:
