@@ -356,15 +356,18 @@ def test_a_filtered_command_keeps_the_other_cells_finished_earlier(tmp_path, cap
 
     def attacks():
         rows = json.loads(path.read_text())["rows"]
-        assert all(r["seeds"] == r["planned"] == 1 for r in rows)
-        return {r["label"] for r in rows}
+        assert all(r["planned"] == 1 for r in rows)
+        return {r["label"] for r in rows if r["seeds"]}
 
     assert main([*argv, "--attack", "AE"]) == 0  # the other attacks not run: not a failure of this one
     assert attacks() == {"AE"}
+    every = {r["label"] for r in json.loads(path.read_text())["rows"]}
+    assert every > {"AE"}  # the cells not run yet are rows still: the table is the item's whole plan
     assert main([*argv, "--attack", "AI"]) == 0
     assert attacks() == {"AE", "AI"}
     assert main([*argv, "--attack", "AE", "--collect_only"]) == 0
     assert attacks() == {"AE", "AI"}
+    assert {r["label"] for r in json.loads(path.read_text())["rows"]} == every
 
 
 def test_fewer_seeds_than_an_earlier_command_keep_its_finished_seeds(tmp_path):

@@ -91,9 +91,16 @@ def test_a_reference_learner_is_one_more_axis_beside_ours(tmp_path, capsys):
 
     flags = ["--env", "HalfCheetah-v5", "--algo", "ddpg", "--attack", "none", "AE", "--pack", "4"]
     assert paper("whole", tmp_path, *flags, "--impl", "ours", "sb3") == 0
-    rec = json.loads((tmp_path / "out" / "whole" / "smoke" / "whole.json").read_text())
-    cells = {(r["label"], r["impl"]) for r in rec["rows"]}
+    path = tmp_path / "out" / "whole" / "smoke" / "whole.json"
+    rec = json.loads(path.read_text())
+    cells = {(r["label"], r["impl"]) for r in rec["rows"] if r["seeds"] and r["env"] == "HalfCheetah-v5"}
     assert cells == {("none", "ours"), ("AE", "ours"), ("none", "sb3"), ("AE", "sb3")}
+    # sb3 is planned only where a command asked for it: no empty sb3 rows for the other cells
+    assert all(r["seeds"] for r in rec["rows"] if r["impl"] == "sb3")
+    # a later command without --impl sb3 (here a collection) keeps the finished sb3 rows
+    assert paper("whole", tmp_path, *flags, "--collect_only") == 0
+    again = json.loads(path.read_text())["rows"]
+    assert {(r["label"], r["impl"]) for r in again if r["seeds"]} == cells
     names = sorted(os.listdir(tmp_path / "out" / "whole" / "smoke" / "runs"))
     assert "ddpg_HalfCheetah-v5_none_s0" in names and "ddpg_HalfCheetah-v5_none_impl-sb3_s0" in names
     lines = "\n".join(reference_lines(rec["rows"]))

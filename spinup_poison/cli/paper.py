@@ -726,7 +726,7 @@ def draw_reference(done: list[tuple[Grid, list, list]], path: str) -> bool:
                     color=f"C{j}",
                     lw=0.9,
                     alpha=0.8,
-                    label=f"{impl} ({len(series)} seeds)" if i == 0 else None,
+                    label=f"{impl} ({len(series)} seed{'s' * (len(series) > 1)})" if i == 0 else None,
                 )
             clean = [  # (steps, returns) of each clean seed of this implementation
                 xy
@@ -851,9 +851,11 @@ def run_stages(item: Item, scale: Scale, root: str, flags: dict) -> list[tuple[G
 
 
 def with_every_finished_run(item: Item, scale: Scale, root: str, flags: dict, done: list) -> list:
-    """``done`` (this command's runs) plus every other finished run of the item at this scale: the
-    cells the filters left out and seeds beyond ``--seeds``, so a command for one env after another,
-    or with fewer seeds than an earlier one, never drops finished results from the outputs.
+    """``done`` (this command's runs) plus every other run of the item at this scale: the cells the
+    filters left out (planned ones included, so a filtered command writes the same table as an
+    unfiltered one), seeds beyond ``--seeds`` and the finished runs of a reference learner
+    (``--impl sb3``), so a command for one env after another, or with fewer seeds than an earlier
+    one, never drops results from the outputs.
 
     Args:
         item: the item.
@@ -863,12 +865,20 @@ def with_every_finished_run(item: Item, scale: Scale, root: str, flags: dict, do
         done: (grid, runs, summaries) of this command's grids.
     """
     collect = {**flags, "collect_only": True, "dry_run": False, **dict.fromkeys(FILTERS)}
-    ours = {r.output_dir for _, runs, _ in done for r in runs}
+    seen = {r.output_dir for _, runs, _ in done for r in runs}
     merged = list(done)
-    for g, runs, sums in run_stages(item, scale, root, collect):
-        kept = [(r, s) for r, s in zip(runs, sums) if s is not None and r.output_dir not in ours]
-        if kept:
-            merged.append((g, [r for r, _ in kept], [s for _, s in kept]))
+    # Our planned runs, finished or not (an unfinished one is a planned row of the table), then the
+    # reference learner's finished ones (its cells are planned only where a command asked for them).
+    for impl, unfinished in ((None, True), (("sb3",), False)):
+        for g, runs, sums in run_stages(item, scale, root, {**collect, "impl": impl}):
+            kept = [
+                (r, s)
+                for r, s in zip(runs, sums)
+                if (unfinished or s is not None) and r.output_dir not in seen
+            ]
+            seen.update(r.output_dir for r, _ in kept)
+            if kept:
+                merged.append((g, [r for r, _ in kept], [s for _, s in kept]))
     return merged
 
 

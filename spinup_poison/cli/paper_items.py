@@ -756,7 +756,7 @@ STUDY_ATTACKS = {
     "AE-aware": {"attack": ("ae",)},
     "AI-aware": {"attack": ("ai",)},
 }
-DEFENCE_HOPPER_SEEDS = 2  # small scale: Hopper TD3 is the study's cost (docs/defences.md)
+DEFENCE_HOPPER_SEEDS = 1  # small scale: Hopper TD3 is the study's cost (docs/defences.md)
 DEFENCE_LABELS = tuple(f"{a}/{d}" for a in STUDY_ATTACKS for d in DEFENCE_NAMES)
 
 
