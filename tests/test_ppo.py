@@ -167,6 +167,23 @@ def test_finish_path_gae_by_hand():
     assert buf.ptr == 0
 
 
+def test_path_advantages_of_several_rows_equal_each_row_alone():
+    """The batch seam scores many candidate reward rows at once: each row's advantages and returns
+    are bit for bit the one-row computation a GAEBuffer makes."""
+    from spinup_poison.algos.onpolicy import path_advantages
+
+    val = np.array([0.5, 1.0, 1.5])
+    adv, ret = path_advantages(np.array([1.0, 2.0, 3.0]), val, 2.0, 0.9, 0.8)
+    np.testing.assert_allclose(adv, [4.80272, 4.726, 3.3], rtol=1e-12)  # by hand, as above
+    np.testing.assert_allclose(ret, [6.688, 6.32, 4.8], rtol=1e-12)
+    rows = np.random.default_rng(0).normal(size=(5, 50))
+    values = np.random.default_rng(1).normal(size=50)
+    many_adv, many_ret = path_advantages(rows, values, 0.3, 0.99, 0.97)
+    for row, a, r in zip(rows, many_adv, many_ret):
+        one_adv, one_ret = path_advantages(row, values, 0.3, 0.99, 0.97)
+        assert np.array_equal(a, one_adv) and np.array_equal(r, one_ret)
+
+
 def test_loop_bootstraps_truncation_and_cutoff_not_termination(tmp_path, monkeypatch):
     import spinup_poison.algos.common as common
     import spinup_poison.algos.onpolicy as onpolicy

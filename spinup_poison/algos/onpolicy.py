@@ -103,13 +103,32 @@ class OnPolicyConfig(RunConfig):
 
 
 def discount_cumsum(x: np.ndarray, discount: float) -> np.ndarray:
-    """y[t] = sum_k discount^k x[t+k] (a reversed discounted running sum)."""
-    out = np.zeros(len(x), dtype=np.float64)
-    acc = 0.0
-    for t in range(len(x) - 1, -1, -1):
-        acc = float(x[t]) + discount * acc
-        out[t] = acc
+    """y[..., t] = sum_k discount^k x[..., t+k] (a reversed discounted running sum along the last
+    axis: one row (t,) or several (M, t) at once), in float64."""
+    x = np.asarray(x, dtype=np.float64)
+    out = np.zeros(x.shape)
+    if x.ndim == 1:  # one row: Python floats are 7x faster than numpy scalars (the same IEEE sums)
+        acc, values = 0.0, x.tolist()
+        for t in range(len(values) - 1, -1, -1):
+            acc = values[t] + discount * acc
+            out[t] = acc
+        return out
+    acc = np.zeros(x.shape[:-1])
+    for t in range(x.shape[-1] - 1, -1, -1):
+        acc = x[..., t] + discount * acc
+        out[..., t] = acc
     return out
+
+
+def path_advantages(rew: np.ndarray, val: np.ndarray, last_val: float, gamma: float, lam: float):
+    """GAE-lambda advantages and rewards-to-go (float64) of one path: ``rew`` is its rewards, one row
+    (n,) or several candidate rows (M, n) at once, ``val`` its n values and ``last_val`` the value
+    it bootstraps from (0 where it terminated)."""
+    rew = np.asarray(rew, dtype=np.float64)
+    rews = np.concatenate([rew, np.full(rew.shape[:-1] + (1,), float(last_val))], axis=-1)
+    vals = np.append(np.asarray(val, dtype=np.float64), float(last_val))
+    deltas = rews[..., :-1] + gamma * vals[1:] - vals[:-1]
+    return discount_cumsum(deltas, gamma * lam), discount_cumsum(rews, gamma)[..., :-1]
 
 
 class GAEBuffer:
@@ -164,11 +183,7 @@ class GAEBuffer:
 
     def _advantages(self, start: int, end: int, last_val: float) -> None:
         sl = slice(start, end)
-        rews = np.append(self.rew[sl].astype(np.float64), last_val)
-        vals = np.append(self.val[sl].astype(np.float64), last_val)
-        deltas = rews[:-1] + self.gamma * vals[1:] - vals[:-1]
-        self.adv[sl] = discount_cumsum(deltas, self.gamma * self.lam)
-        self.ret[sl] = discount_cumsum(rews, self.gamma)[:-1]
+        self.adv[sl], self.ret[sl] = path_advantages(self.rew[sl], self.val[sl], last_val, self.gamma, self.lam)
 
     def fill(self, obs, act, rew, val, logp, pieces: list) -> None:
         """Store a whole batch at once and finish its paths (what ``store`` and ``finish_path`` do step
@@ -272,17 +287,11 @@ def train_onpolicy(
 
 
 def _gae_rows(rew: np.ndarray, val: np.ndarray, paths: list, gamma: float, lam: float):
-    """GAE-lambda advantages and rewards-to-go (float64) of several reward rows (M, t) at once, with
-    one value per step ``val`` (t,) and ``paths`` = (start, end, bootstrap value): what
-    ``GAEBuffer.finish_path`` computes for one row."""
+    """``path_advantages`` of several reward rows (M, t) at once over a batch's ``paths`` =
+    (start, end, bootstrap value), with one value per step ``val`` (t,)."""
     adv, ret = np.zeros(rew.shape), np.zeros(rew.shape)
     for start, end, boot in paths:
-        acc_a, acc_r, nxt = np.zeros(len(rew)), np.full(len(rew), float(boot)), float(boot)
-        for i in range(end - 1, start - 1, -1):
-            acc_a = rew[:, i] + gamma * nxt - val[i] + gamma * lam * acc_a
-            acc_r = rew[:, i] + gamma * acc_r
-            nxt = val[i]
-            adv[:, i], ret[:, i] = acc_a, acc_r
+        adv[:, start:end], ret[:, start:end] = path_advantages(rew[:, start:end], val[start:end], boot, gamma, lam)
     return adv, ret
 
 
