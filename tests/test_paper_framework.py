@@ -95,7 +95,7 @@ def test_a_reference_learner_is_one_more_axis_beside_ours(tmp_path, capsys):
     rec = json.loads(path.read_text())
     cells = {(r["label"], r["impl"]) for r in rec["rows"] if r["seeds"] and r["env"] == "HalfCheetah-v5"}
     assert cells == {("none", "ours"), ("AE", "ours"), ("none", "sb3"), ("AE", "sb3")}
-    # sb3 is planned only where a command asked for it: no empty sb3 rows for the other cells
+    # sb3 is planned only where a command started it: no empty sb3 rows for the other cells
     assert all(r["seeds"] for r in rec["rows"] if r["impl"] == "sb3")
     # a later command without --impl sb3 (here a collection) keeps the finished sb3 rows
     assert paper("whole", tmp_path, *flags, "--collect_only") == 0

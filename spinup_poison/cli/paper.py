@@ -868,13 +868,13 @@ def with_every_finished_run(item: Item, scale: Scale, root: str, flags: dict, do
     seen = {r.output_dir for _, runs, _ in done for r in runs}
     merged = list(done)
     # Our planned runs, finished or not (an unfinished one is a planned row of the table), then the
-    # reference learner's finished ones (its cells are planned only where a command asked for them).
-    for impl, unfinished in ((None, True), (("sb3",), False)):
+    # reference learner's runs that some command started (its cells are planned only where asked).
+    for impl in (None, ("sb3",)):
         for g, runs, sums in run_stages(item, scale, root, {**collect, "impl": impl}):
             kept = [
                 (r, s)
                 for r, s in zip(runs, sums)
-                if (unfinished or s is not None) and r.output_dir not in seen
+                if (impl is None or s is not None or os.path.isdir(r.output_dir)) and r.output_dir not in seen
             ]
             seen.update(r.output_dir for r, _ in kept)
             if kept:
