@@ -107,3 +107,15 @@ def test_a_reference_learner_is_one_more_axis_beside_ours(tmp_path, capsys):
     assert "| HalfCheetah-v5 | ddpg | AE | 0.005 |" in lines and "recovered" in lines
     assert "| impl |" in (tmp_path / "out" / "whole" / "smoke" / "table.md").read_text()
     assert (tmp_path / "out" / "whole" / "smoke" / "reference_curves.png").stat().st_size > 1000
+
+
+def test_the_implementations_differ_rule_can_say_not():
+    from spinup_poison.cli.paper_report import implementations_differ
+
+    def row(mean, std, seeds):
+        return {"V_mean": mean, "V_std": std, "seeds": seeds}
+
+    assert implementations_differ(row(289, 80, 5), row(2900, 400, 5)) == "differ"
+    assert implementations_differ(row(289, 80, 5), row(200, 120, 5)) == "within spread"
+    assert implementations_differ(row(289, 80, 5), row(17, 0, 1)) == "too few seeds"
+    assert implementations_differ(row(289, 80, 5), None) == "too few seeds"

@@ -472,6 +472,17 @@ def tally_lines(counts: dict, out_root: str, include_smoke: bool, plan) -> list[
     return lines
 
 
+def implementations_differ(ours: Optional[dict], ref: Optional[dict]) -> str:
+    """Whether two implementations' V in one cell differ by more than the spread of their seeds:
+    'differ' when the means are farther apart than the larger of the two sample stds, 'within
+    spread' when not, and 'too few seeds' unless each has at least 2 finished seeds (the rule of
+    issue 23's step 2: a difference this size sends one to find out why before more CPU is spent)."""
+    if ours is None or ref is None or ours["seeds"] < 2 or ref["seeds"] < 2:
+        return "too few seeds"
+    spread = max(ours["V_std"], ref["V_std"])
+    return "differ" if abs(ours["V_mean"] - ref["V_mean"]) > spread else "within spread"
+
+
 def reference_lines(rows: list[dict]) -> list[str]:
     """The cells a reference learner (``--impl sb3``) trained, beside ours of the same cell: V (mean
     ± sample std, seeds) and how many seeds recovered (V above half of the same implementation's
@@ -510,15 +521,17 @@ def reference_lines(rows: list[dict]) -> list[str]:
     lines = [
         "",
         "Beside a reference learner (`--impl sb3`, the same attacker; recovered: V above half of the "
-        "same implementation's clean V):",
+        "same implementation's clean V; the two differ when their means are farther apart than the "
+        "larger sample std):",
         "",
     ]
-    lines += ["| env | learner | attack | x | ours | sb3 |", "|---|---|---|---|---|---|"]
+    lines += ["| env | learner | attack | x | ours | sb3 | ours vs sb3 |", "|---|---|---|---|---|---|---|"]
     for r in sorted(ref, key=lambda r: (r["env"], r["algo"], r["label"], str(r["x"]))):
         mine = find(r, "ours")
         lines.append(
             f"| {r['env']} | {r['algo']} | {r['label']} | {'' if r['x'] is None else r['x']} | "
-            f"{cell(mine, find(r, 'ours', 'none'))} | {cell(r, find(r, r['impl'], 'none'))} |"
+            f"{cell(mine, find(r, 'ours', 'none'))} | {cell(r, find(r, r['impl'], 'none'))} | "
+            f"{implementations_differ(mine, r)} |"
         )
     return lines
 
