@@ -66,7 +66,7 @@ def manual_critic_step(q: EnsembleQ, obs, act, y) -> tuple[torch.Tensor, torch.T
 
 def manual_critic_update(agent: TD3Agent, batch) -> tuple[torch.Tensor, torch.Tensor]:
     """``TD3Agent.critic_step`` written by hand (``manual_critic_step``): the same target and the
-    same fused Adam step."""
+    same fused Adam step. It has no ``trimmed_td`` loss: the benchmark trains without a defence."""
     with torch.no_grad():
         q_next = agent.q_targ(batch["obs2"], agent.target_action(batch["obs2"])).min(dim=1).values
         y = batch["rew"] + agent.cfg.gamma * (1.0 - batch["done"]) * q_next
