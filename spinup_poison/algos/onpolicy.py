@@ -183,7 +183,9 @@ class GAEBuffer:
 
     def _advantages(self, start: int, end: int, last_val: float) -> None:
         sl = slice(start, end)
-        self.adv[sl], self.ret[sl] = path_advantages(self.rew[sl], self.val[sl], last_val, self.gamma, self.lam)
+        self.adv[sl], self.ret[sl] = path_advantages(
+            self.rew[sl], self.val[sl], last_val, self.gamma, self.lam
+        )
 
     def fill(self, obs, act, rew, val, logp, pieces: list) -> None:
         """Store a whole batch at once and finish its paths (what ``store`` and ``finish_path`` do step
@@ -291,7 +293,9 @@ def _gae_rows(rew: np.ndarray, val: np.ndarray, paths: list, gamma: float, lam: 
     (start, end, bootstrap value), with one value per step ``val`` (t,)."""
     adv, ret = np.zeros(rew.shape), np.zeros(rew.shape)
     for start, end, boot in paths:
-        adv[:, start:end], ret[:, start:end] = path_advantages(rew[:, start:end], val[start:end], boot, gamma, lam)
+        adv[:, start:end], ret[:, start:end] = path_advantages(
+            rew[:, start:end], val[start:end], boot, gamma, lam
+        )
     return adv, ret
 
 
