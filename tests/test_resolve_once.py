@@ -89,3 +89,20 @@ def test_pack_compatibility_is_one_rule(tmp_path):
     check_pack([a, b])
     with pytest.raises(ConfigError, match="they differ in --lr"):
         check_pack([a, c])
+
+
+def test_a_run_finished_meanwhile_by_another_process_is_done_not_failed(tmp_path, target):
+    """A grid plans its runs at start; a second command may finish some of them before the grid's
+    pack reaches them. The pack then reuses their summaries and trains only the others."""
+    options = {**{k: [v] for k, v in FAST.items()}, "attack": ["ae"], "B": [1.0], "C": [20]}
+    options.update(target_policy=[target], seed=[0, 1])
+    runs = grid.expand_grid("duel", options, exp_name="g", data_dir=str(tmp_path / "d"))
+    for run in runs:
+        run.options["output_dir"] = run.output_dir
+    validate_runs("duel", runs, pack=2)  # planned while both are new
+    first = grid.run_pack([runs[0].spec.cfg])  # "another process" finishes seed 0
+    assert isinstance(first[0], dict)
+    lines = []
+    outcomes = grid.run_pack([run.spec.cfg for run in runs], lines.append)
+    assert outcomes[0] == first[0] and isinstance(outcomes[1], dict) and outcomes[1]["corrupted_steps"] > 0
+    assert any("g_s0: finished meanwhile by another process" in line for line in lines)

@@ -151,13 +151,28 @@ def run_pack(cfgs: list, lines=None, restart: bool = False) -> list:
     """
     torch.set_num_threads(1)
     write = getattr(lines, "put", lines)
+    # A run another process finished after the grid was planned (a second command on some of its
+    # cells) is done: its summary, not an error for a finished directory.
+    outcomes = [finished_summary(cfg.output_dir) for cfg in cfgs]
+    for cfg, summary in zip(cfgs, outcomes):
+        if summary is not None:
+            (write or print)(
+                f"{os.path.basename(cfg.output_dir)}: finished meanwhile by another process, summary reused"
+            )
+    todo = [cfg for cfg, summary in zip(cfgs, outcomes) if summary is None]
+    if not todo:
+        return outcomes
     try:
-        results = train_pack(cfgs, callbacks=Callbacks(progress=write), restart=restart, checked=True)
+        results = [
+            _outcome(r)
+            for r in train_pack(todo, callbacks=Callbacks(progress=write), restart=restart, checked=True)
+        ]
     except Interruption as e:  # returned, not raised: it crosses process and Ray boundaries as a value
-        return [e] * len(cfgs)
+        results = [e] * len(todo)
     except Exception as e:  # the pack as a whole failed (each run's status says so)
-        return [_one_line(e)] * len(cfgs)
-    return [_outcome(r) for r in results]
+        results = [_one_line(e)] * len(todo)
+    trained = iter(results)
+    return [summary if summary is not None else next(trained) for summary in outcomes]
 
 
 def plan_runs(algo: str, runs: list[GridRun]) -> None:
