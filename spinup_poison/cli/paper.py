@@ -850,7 +850,7 @@ def run_stages(item: Item, scale: Scale, root: str, flags: dict) -> list[tuple[G
     return done + run_grids([g for g in grids if g.role != "expert"], scale, root, flags, records)
 
 
-def with_every_finished_run(item: Item, scale: Scale, root: str, flags: dict, done: list) -> list:
+def with_every_other_run(item: Item, scale: Scale, root: str, flags: dict, done: list) -> list:
     """``done`` (this command's runs) plus every other run of the item at this scale: the cells the
     filters left out (planned ones included, so a filtered command writes the same table as an
     unfiltered one), seeds beyond ``--seeds`` and the finished runs of a reference learner
@@ -916,7 +916,7 @@ def run_item(name: str, flags: dict) -> int:
     if flags["dry_run"]:
         return 0
     missing = sum(s is None for g, _, sums in done if g.role != "expert" for s in sums)
-    done = with_every_finished_run(
+    done = with_every_other_run(
         item, Scale(scale.name, max(scale.seeds, seeds_on_disk(root))), root, flags, done
     )
     record = write_outputs(item, scale, done, flags["out"])
