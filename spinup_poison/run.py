@@ -1,4 +1,5 @@
-"""Command line: ``python -m spinup_poison.run ALGO [--option v1 v2 ...] | plot | test_policy | medium``.
+"""Command line: ``python -m spinup_poison.run ALGO [--option v1 v2 ...] | plot | test_policy | medium |
+paper | same_buffer``.
 
 Examples::
 
@@ -7,6 +8,7 @@ Examples::
     python -m spinup_poison.run plot data/duel_CartPole-v1
     python -m spinup_poison.run test_policy data/duel_CartPole-v1/duel_CartPole-v1_atk-none_s0
     python -m spinup_poison.run medium data/td3_Hopper-v5/td3_Hopper-v5_s0
+    python -m spinup_poison.run same_buffer --algo td3 --env Hopper-v5 --attack ae --C 0.01 --seed 0
 
 Several values for an option make a grid; ``--seed 0 1 2`` repeats every variant. Grid-only
 options (not part of a run's config): ``--workers N`` (parallel runs, one torch thread each),
@@ -24,7 +26,7 @@ import sys
 import threading
 
 from spinup_poison.algos import algo_module, available_algos
-from spinup_poison.cli import medium, paper, plot, test_policy
+from spinup_poison.cli import medium, paper, plot, same_buffer, test_policy
 from spinup_poison.cli.algo import main_algo
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import DiskWriteError, OutputClosed
@@ -35,6 +37,7 @@ COMMANDS = {
     "test_policy": test_policy.main,
     "medium": medium.main,
     "paper": paper.main,
+    "same_buffer": same_buffer.main,
     "va2cp": lambda argv: paper.main(["va2cp", *argv]),  # the same code path as ``paper va2cp``
 }
 

@@ -17,6 +17,7 @@ no checkout without ``--report`` is one ``error:`` line, and nothing is written.
 
 from __future__ import annotations
 
+import glob
 import json
 import os
 from collections import defaultdict
@@ -536,6 +537,64 @@ def reference_lines(rows: list[dict]) -> list[str]:
     return lines
 
 
+SAME_BUFFER_DOCS = "docs/learners_continuous.md, 'Same buffer, same batches'"
+
+
+def same_buffer_lines(out_root: str) -> list[str]:
+    """The ``same_buffer`` comparisons saved under ``<out_root>/same_buffer/*/same_buffer.json`` (our
+    learner and SB3's from one initialisation on one recorded warm-up with the same minibatches): per
+    recorded setting each mode's verdict, its gaps and the learners' state after the last update.
+    Nothing when none is saved; a damaged file is one row saying so.
+
+    Args:
+        out_root: the items' ``--out`` (results/paper).
+    """
+    paths = sorted(glob.glob(os.path.join(out_root, "same_buffer", "*", "same_buffer.json")))
+    if not paths:
+        return []
+    lines = [
+        "",
+        "Same buffer, same batches (`python -m spinup_poison.run same_buffer`: ours and SB3's from our "
+        "initial weights, trained on one recorded attacked warm-up of uniform random actions with the "
+        "same minibatches; exact: no smoothing noise, agree when both gaps are at most 1e-5; noisy: "
+        "agree when the mean ours-sb3 gaps are at most 2x those of ours against ours with another "
+        f"noise stream; what it showed and what was done: {SAME_BUFFER_DOCS}):",
+        "",
+        "| setting | mode | updates | verdict | critic gap ours-sb3 (floor) | actor gap ours-sb3 (floor) "
+        "| mean Q1(s,a) ours / sb3 | actions at the edge ours / sb3 |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for path in paths:
+        try:
+            with open(path) as f:
+                rec = json.load(f)
+            setting = (
+                f"{rec['algo']} {rec['env']} {rec['attack']} C={rec['C']} s{rec['seed']}, "
+                f"{rec['buffer_steps']} steps ({rec['corrupted']} corrupted)"
+            )
+            for res in rec["results"]:
+                last = res["rows"][-1]
+                gaps = [_same_buffer_gap(res, kind) for kind in ("critic", "actor")]
+                lines.append(
+                    f"| {setting} | {res['mode']} | {last['updates']} | {res['verdict']} | {gaps[0]} | "
+                    f"{gaps[1]} | {last['ours_mean_q1']:.1f} / {last['sb3_mean_q1']:.1f} | "
+                    f"{last['ours_edge_share']:.2f} / {last['sb3_edge_share']:.2f} |"
+                )
+        except (OSError, ValueError, KeyError, IndexError, TypeError) as e:
+            lines.append(
+                f"| {os.path.relpath(path, out_root)} | unreadable ({type(e).__name__}) | | | | | | |"
+            )
+    return lines
+
+
+def _same_buffer_gap(res: dict, kind: str) -> str:
+    """``ours-sb3 (floor)`` of one mode's result as its rule reads them: the last row's in the exact
+    mode, the means over the rows in the noisy one."""
+    rows = res["rows"][-1:] if res["mode"] == "exact" else res["rows"]
+    sb3, floor = (sum(r[f"ours_{x}_{kind}_gap"] for r in rows) / len(rows) for x in ("sb3", "ours"))
+    return f"{sb3:.2g} ({floor:.2g})"
+
+
 def write_report(
     out_root: str, path: Optional[str] = None, include_smoke: bool = False, plan=None, cpu_hours=None
 ) -> int:
@@ -602,6 +661,8 @@ def write_report(
                 *claim_table(rows),
             ]
             lines += reference_lines(rec["rows"])
+            if name == "whole" and scale == "paper":
+                lines += same_buffer_lines(out_root)
             if name == "whole":
                 agg = aggregate_lines(ours["rows"])
                 lines += ["", *agg] if agg else []
