@@ -68,7 +68,7 @@ from spinup_poison.algos.policies import load_target
 from spinup_poison.algos.registry import check_config
 from spinup_poison.attacks import build_attacker
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.envs import make_env
+from spinup_poison.utils.envs import env_spaces, make_env
 from spinup_poison.utils.files import atomic_write_json, atomic_write_text
 from spinup_poison.utils.flags import Flag, parse_command
 
@@ -182,14 +182,17 @@ class Ours:
         self.agent, self.name = agent, name
 
     def update(self, batch: dict) -> None:
+        """One gradient step on ``batch`` (tensors without the member dim)."""
         self.agent.update({k: v[None] for k, v in batch.items()})
 
     @torch.no_grad()
     def q1(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """Q_1(s, a) of the first critic, shape (n,)."""
         return self.agent.q(obs[None], act[None], first_only=True)[0, 0]
 
     @torch.no_grad()
     def mu(self, obs: torch.Tensor) -> torch.Tensor:
+        """The deterministic actions, shape (n, act_dim)."""
         return self.agent.pi(obs[None])[0]
 
 
@@ -215,15 +218,18 @@ class Theirs:
         return self._samples(b["obs"], b["act"], b["obs2"], b["done"][:, None], b["rew"][:, None], None)
 
     def update(self, batch: dict) -> None:
+        """One ``train(1)`` of SB3's on ``batch``."""
         self._batch = batch
         self.model.train(gradient_steps=1, batch_size=len(batch["rew"]))
 
     @torch.no_grad()
     def q1(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """Q_1(s, a) of SB3's first critic, shape (n,)."""
         return self.model.critic.q1_forward(obs, act)[:, 0]
 
     @torch.no_grad()
     def mu(self, obs: torch.Tensor) -> torch.Tensor:
+        """SB3's deterministic actions, shape (n, act_dim)."""
         return self.model.actor(obs)
 
 
@@ -390,7 +396,7 @@ def main(argv: list[str]) -> int:
         o["algo"], env=o["env"], attack=o["attack"], preset=o["preset"], C=o["C"], seed=o["seed"]
     )
     check_config(cfg)
-    high = make_env(cfg.env).action_space.high
+    high = env_spaces(cfg.env)[1].high
     if not np.allclose(np.abs(high), 1.0):
         raise ConfigError(
             f"same_buffer needs actions bounded by +-1 (SB3 trains on actions scaled to it); {cfg.env}'s "
