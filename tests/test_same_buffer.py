@@ -139,6 +139,9 @@ def test_the_command_writes_its_tables_and_the_report_reads_them(tmp_path, capsy
         ["exact", "20", "agree"],
         [record["results"][1]["mode"], "20", record["results"][1]["verdict"]],
     ]
+    verdicts = [r["verdict"] for r in record["results"]]
+    summary = f"The update rules agree in {verdicts.count('agree')} of 2 comparisons"
+    assert any(line.startswith(summary) for line in lines)
     (tmp_path / "same_buffer" / "broken").mkdir()
     (tmp_path / "same_buffer" / "broken" / "same_buffer.json").write_text('{"algo": "td3"')
     assert any(

@@ -564,15 +564,18 @@ def same_buffer_lines(out_root: str) -> list[str]:
         "| mean Q1(s,a) ours / sb3 | actions at the edge ours / sb3 |",
         "|---|---|---|---|---|---|---|---|",
     ]
+    verdicts = []
     for path in paths:
         try:
             with open(path) as f:
                 rec = json.load(f)
+            attack = rec["attack"] if rec["attack"] == "none" else f"{rec['attack']} C={rec['C']}"
             setting = (
-                f"{rec['algo']} {rec['env']} {rec['attack']} C={rec['C']} s{rec['seed']}, "
+                f"{rec['algo']} {rec['env']} {attack} s{rec['seed']}, "
                 f"{rec['buffer_steps']} steps ({rec['corrupted']} corrupted)"
             )
             for res in rec["results"]:
+                verdicts.append(res["verdict"])
                 last = res["rows"][-1]
                 gaps = [_same_buffer_gap(res, kind) for kind in ("critic", "actor")]
                 lines.append(
@@ -584,6 +587,15 @@ def same_buffer_lines(out_root: str) -> list[str]:
             lines.append(
                 f"| {os.path.relpath(path, out_root)} | unreadable ({type(e).__name__}) | | | | | | |"
             )
+    if verdicts:
+        agree = verdicts.count("agree")
+        read = (
+            "so a difference between ours and sb3 in the table above comes from the data each saw or "
+            "when each updated (the schedule), not from the update rule"
+            if agree == len(verdicts)
+            else "so in those settings the update rule itself differs: see the rows"
+        )
+        lines += ["", f"The update rules agree in {agree} of {len(verdicts)} comparisons; {read}."]
     return lines
 
 
