@@ -59,6 +59,17 @@ def test_sb3_starts_from_our_weights(algo, setting):
         assert torch.allclose(ours.agent.pi_targ(obs[None])[0], theirs.model.actor_target(obs), atol=1e-6)
 
 
+@pytest.mark.parametrize("algo, mode, updates", [("ddpg", "exact", 50), ("ddpg", "noisy", 400)])
+def test_ddpg_agrees_too(algo, mode, updates, setting):
+    _, buf = setting  # DDPG draws no smoothing noise: its floor in both modes is the plain-Adam copy
+    cfg = make_config(
+        algo, env="Hopper-v5", attack="ae", preset="paper", C=0.01, seed=0, hidden_sizes=(64, 64)
+    )
+    result = same_buffer.compare(cfg, buf, mode, updates, updates // 5, progress=lambda s: None)
+    assert result["verdict"] == "agree", result["rows"][-1]
+    assert 0 < result["rows"][-1]["ours_ours_critic_gap"] < 1e-3  # the floor is rounding, not zero
+
+
 def test_exact_mode_agrees_to_rounding(setting):
     cfg, buf = setting
     result = same_buffer.compare(cfg, buf, "exact", 50, 10, progress=lambda s: None)

@@ -235,8 +235,9 @@ class Theirs:
 
 def make_learners(cfg, mode: str) -> list:
     """[ours, SB3's, ours'], all holding ours' initial weights; ours' is the floor: ours with what
-    the mode treats as immaterial changed (exact: torch's plain Adam instead of the fused one, so
-    only the float rounding differs; noisy: another smoothing-noise stream).
+    the mode treats as immaterial changed (exact, and DDPG in either mode: torch's plain Adam
+    instead of the fused one, so only the float rounding differs; TD3's noisy mode: another
+    smoothing-noise stream).
 
     Args:
         cfg: the checked config.
@@ -249,7 +250,7 @@ def make_learners(cfg, mode: str) -> list:
     agent, twin = (module.make_agent(cfg, env.observation_space, env.action_space, [cfg.seed]) for _ in "ab")
     for a in (agent, twin):
         a.n_updates = 1  # SB3 counts from 1 before its delay check: the same updates step the actor
-    if mode == "exact":
+    if mode == "exact" or cfg.algo == "ddpg":  # DDPG's update draws no noise: rounding is its floor
         twin.pi_opt = torch.optim.Adam(twin.pi.parameters(), lr=cfg.pi_lr)
         twin.q_opt = torch.optim.Adam(twin.q.parameters(), lr=cfg.q_lr)
     else:
