@@ -174,3 +174,15 @@ def test_the_benchmarks_hand_written_td3_update_trains_the_same_run(tmp_path, mo
     a, b = read_progress(str(tmp_path / "eager")), read_progress(str(tmp_path / "manual"))
     for c in (c for c in a if c not in TIME_COLUMNS):
         np.testing.assert_allclose(b[c], a[c], rtol=1e-6, err_msg=c)
+
+
+def test_the_stacked_update_gives_the_same_copies_in_any_chunk_size():
+    """VA2C-P's stacked update in chunks of 8 copies and in one chunk of 20 (the benchmark's two
+    settings): the copies are independent, so only the kernels' float order may move."""
+    from spinup_poison.algos import ppo
+    from spinup_poison.cli.bench_approaches import stacked_update_chunks
+
+    kept = ppo.STACKED_ROWS
+    out = stacked_update_chunks(copies=20, steps=1000, rounds=1, log=lambda m: None)
+    assert out["max_abs_diff"] < 1e-5
+    assert ppo.STACKED_ROWS == kept  # the benchmark leaves the setting as it was

@@ -284,6 +284,11 @@ def clip_loss(pi: nn.Module, data: dict, clip_ratio: float):
     return loss, info
 
 
+# Rows (copies x batch steps) a stacked update handles at once: bounds its memory. Smaller chunks
+# (8 copies of a 1000-step batch) were measured no faster (docs/benchmarks.md, round two).
+STACKED_ROWS = 100_000
+
+
 def _stacked_forward(net: nn.Sequential, layers: list, x: torch.Tensor) -> torch.Tensor:
     """``net``'s forward pass with every Linear's weights replaced by a stack of M copies: ``layers``
     holds (W (M, out, in), b (M, out)) per Linear; ``x`` is (t, in) (shared) or (M, t, in)."""
@@ -821,7 +826,7 @@ class PPOAgent:
         cfg, eps = self.cfg, self.cfg.clip_ratio
         obs, act, logp_old = data["obs"], data["act"], data["logp"]
         state = opt_state or {}
-        chunk = max(1, 100_000 // max(len(obs), 1))
+        chunk = max(1, STACKED_ROWS // max(len(obs), 1))
         out = []
         for start in range(0, len(data["adv"]), chunk):
             adv = data["adv"][start : start + chunk]
@@ -916,7 +921,7 @@ class PPOAgent:
         spinup = self.variant == "spinup"
         with torch.no_grad():
             logp_old = policy.log_prob_entropy(obs, act)[0]
-        chunk = max(1, 100_000 // max(len(obs), 1))
+        chunk = max(1, STACKED_ROWS // max(len(obs), 1))
         out = []
         for start in range(0, len(advs), chunk):
             adv = advs[start : start + chunk]

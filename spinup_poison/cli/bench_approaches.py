@@ -5,7 +5,10 @@ measured and did not keep, timed against today's path in one process
 - the twin critic's step of a TD3 pack (Hopper sizes): eager autograd through ``EnsembleQ`` (today),
   a hand-written backward (its gradients are checked bitwise against autograd's first),
   ``torch.compile`` of the loss, and ``torch.func`` ``vmap(functional_call)`` over stacked critics;
-- PPO's acting: the modules, and today's stacked numpy acting for a pack of one and of eight.
+- PPO's acting: the modules, and today's stacked numpy acting for a pack of one and of eight;
+- the stacked PPO update that VA2C-P's simulations run (``PPOAgent.update_rule_many``): chunks of
+  ``ppo.STACKED_ROWS`` = 8,000 rows (8 copies of a 1000-step batch, so a chunk's activations stay
+  in cache) against today's 100,000 (100 copies).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+from spinup_poison.algos import ppo
 from spinup_poison.algos.actor_critic import EnsembleQ
 from spinup_poison.algos.ppo import PPOAgent, make_pack
 from spinup_poison.algos.registry import make_config
@@ -207,6 +211,50 @@ def ppo_acting_approaches(repeats: int = 5000, log=print) -> dict:
     return out
 
 
+def stacked_update_chunks(copies: int = 201, steps: int = 1000, rounds: int = 2, log=print) -> dict:
+    """Seconds per copy of VA2C-P's stacked update (their PPO on Swimmer-v5, 4 full-batch steps of
+    ``steps`` rows, ``copies`` copies) at ``STACKED_ROWS`` = 100,000 (100 copies a chunk) and 8,000
+    (8), alternated in this process, best of ``rounds``; and the largest difference between their
+    outputs (the copies are independent, so the chunking moves only the float order of the kernels).
+
+    Args:
+        copies: copies updated (VA2C-P updates one per reward of the batch, plus two).
+        steps: the batch's steps.
+        rounds: timings per setting.
+        log: where progress lines go.
+    """
+    cfg = make_config("ppo", env="Swimmer-v5", ppo_variant="poison_rl", seed=0)
+    spaces_ = env_spaces("Swimmer-v5")
+    agent = PPOAgent(cfg, *spaces_, seed=0)
+    net = agent.make_network()
+    gen = torch.Generator().manual_seed(0)
+    obs = torch.randn(steps, spaces_[0].shape[0], generator=gen)
+    act = torch.randn(steps, spaces_[1].shape[0], generator=gen).clamp(-1, 1)
+    with torch.no_grad():
+        logp = net.pi.log_prob_entropy(obs, act)[0]
+    adv, ret = torch.randn(copies, steps, generator=gen), torch.randn(copies, steps, generator=gen)
+    data = {"obs": obs, "act": act, "adv": adv, "ret": ret, "logp": logp}
+    kept, times, outs = ppo.STACKED_ROWS, {}, {}
+    try:
+        for _ in range(rounds):
+            for rows in (100_000, 8_000):
+                ppo.STACKED_ROWS = rows
+                t = time.perf_counter()
+                outs[rows] = agent.update_rule_many(net, None, data, cfg.pr_epochs)
+                times.setdefault(rows, []).append((time.perf_counter() - t) / copies)
+    finally:
+        ppo.STACKED_ROWS = kept
+    out = {f"rows_{rows}_ms_per_copy": min(v) * 1e3 for rows, v in times.items()}
+    out["max_abs_diff"] = float((outs[100_000] - outs[8_000]).abs().max())
+    out["ratio"] = out["rows_100000_ms_per_copy"] / out["rows_8000_ms_per_copy"]
+    log(
+        f"VA2C-P's stacked update, ms a copy: 100,000 rows {out['rows_100000_ms_per_copy']:.2f}, "
+        f"8,000 rows {out['rows_8000_ms_per_copy']:.2f} ({out['ratio']:.2f}x); "
+        f"max |diff| {out['max_abs_diff']:.2g}"
+    )
+    return out
+
+
 def run_approaches(loop_measure: Callable, scale, log=print) -> dict:
     """Every comparison (one torch thread, this process's denormal setting): the critic step in
     isolation, the hand-written one also in the real loop, and PPO's acting.
@@ -221,4 +269,5 @@ def run_approaches(loop_measure: Callable, scale, log=print) -> dict:
         "critic_pack8": critic_approaches(log=log),
         "critic_pack8_in_loop": loop_critic_comparison(loop_measure, scale, log=log),
         "ppo_acting": ppo_acting_approaches(log=log),
+        "va2cp_stacked_update": stacked_update_chunks(log=log),
     }
