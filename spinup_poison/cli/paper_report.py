@@ -37,6 +37,7 @@ from spinup_poison.cli.paper_items import (
     THEORY_MULTIPLES,
     THEORY_UR_PROB,
 )
+from spinup_poison.cli.same_buffer import EXACT_TOLERANCE, FLOOR_FACTOR, rule_gaps
 from spinup_poison.cli.verdicts import (  # noqa: F401 (VERDICTS and the verdicts: importable from here)
     CAVEAT,
     NOT_RUN,
@@ -556,9 +557,10 @@ def same_buffer_lines(out_root: str) -> list[str]:
         "",
         "Same buffer, same batches (`python -m spinup_poison.run same_buffer`: ours and SB3's from our "
         "initial weights, trained on one recorded attacked warm-up of uniform random actions with the "
-        "same minibatches; exact: no smoothing noise, agree when both gaps are at most 1e-5; noisy: "
-        "agree when the mean ours-sb3 gaps are at most 2x those of ours against ours with another "
-        f"noise stream; what it showed and what was done: {SAME_BUFFER_DOCS}):",
+        "same minibatches; exact: no smoothing noise, agree when both gaps are at most "
+        f"{EXACT_TOLERANCE:g}; noisy: agree when the mean ours-sb3 gaps are at most {FLOOR_FACTOR:g}x "
+        "those of ours against ours with another noise stream; "
+        f"what it showed and what was done: {SAME_BUFFER_DOCS}):",
         "",
         "| setting | mode | updates | verdict | critic gap ours-sb3 (floor) | actor gap ours-sb3 (floor) "
         "| mean Q1(s,a) ours / sb3 | actions at the edge ours / sb3 |",
@@ -600,11 +602,9 @@ def same_buffer_lines(out_root: str) -> list[str]:
 
 
 def _same_buffer_gap(res: dict, kind: str) -> str:
-    """``ours-sb3 (floor)`` of one mode's result as its rule reads them: the last row's in the exact
-    mode, the means over the rows in the noisy one."""
-    rows = res["rows"][-1:] if res["mode"] == "exact" else res["rows"]
-    sb3, floor = (sum(r[f"ours_{x}_{kind}_gap"] for r in rows) / len(rows) for x in ("sb3", "ours"))
-    return f"{sb3:.2g} ({floor:.2g})"
+    """``ours-sb3 (floor)`` of one mode's result, the numbers its rule reads."""
+    gap = rule_gaps(res["mode"], res["rows"])
+    return f"{gap['sb3'][kind]:.2g} ({gap['ours'][kind]:.2g})"
 
 
 def write_report(

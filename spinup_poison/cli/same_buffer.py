@@ -333,13 +333,28 @@ def verdict(mode: str, rows: list) -> str:
         mode: exact or noisy.
         rows: the rows of ``compare``, in order.
     """
-    keys = ("critic_gap", "actor_gap")
+    gap = rule_gaps(mode, rows)
     if mode == "exact":
-        ok = all(rows[-1][f"ours_sb3_{k}"] <= EXACT_TOLERANCE for k in keys)
-    else:  # means over the comparisons: one comparison of two chaotic learners is a noisy number
-        mean = {x: {k: np.mean([r[f"ours_{x}_{k}"] for r in rows]) for k in keys} for x in ("sb3", "ours")}
-        ok = all(mean["sb3"][k] <= FLOOR_FACTOR * mean["ours"][k] for k in keys)
+        ok = all(gap["sb3"][k] <= EXACT_TOLERANCE for k in ("critic", "actor"))
+    else:
+        ok = all(gap["sb3"][k] <= FLOOR_FACTOR * gap["ours"][k] for k in ("critic", "actor"))
     return "agree" if ok else "differ"
+
+
+def rule_gaps(mode: str, rows: list) -> dict:
+    """The gaps a mode's rule reads, ``{"sb3" | "ours": {"critic" | "actor": gap}}`` (ours-SB3 and
+    the ours-ours' floor): the last row's in the exact mode, the means over the rows in the noisy one
+    (one comparison of two chaotic learners is a noisy number).
+
+    Args:
+        mode: exact or noisy.
+        rows: the rows of ``compare``, in order.
+    """
+    pick = rows[-1:] if mode == "exact" else rows
+    return {
+        x: {k: float(np.mean([r[f"ours_{x}_{k}_gap"] for r in pick])) for k in ("critic", "actor")}
+        for x in ("sb3", "ours")
+    }
 
 
 def _line(row: dict) -> str:
