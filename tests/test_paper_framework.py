@@ -119,3 +119,24 @@ def test_the_implementations_differ_rule_can_say_not():
     assert implementations_differ(row(289, 80, 5), row(200, 120, 5)) == "within spread"
     assert implementations_differ(row(289, 80, 5), row(17, 0, 1)) == "too few seeds"
     assert implementations_differ(row(289, 80, 5), None) == "too few seeds"
+
+
+def test_a_run_recorded_by_another_command_while_this_one_ran_is_counted_once(tmp_path, monkeypatch):
+    """A --collect_only beside a long grid records its finished runs while the grid still trains
+    others; the grid's own final table must count each run once, wherever its files are read from."""
+    from spinup_poison.cli import paper as paper_cli
+
+    train = paper_cli.run_grid
+
+    def train_then_collect_elsewhere(*args, **kwargs):
+        train(*args, **kwargs)
+        assert paper("E", tmp_path, "--collect_only") == 0  # the other command: records every run
+
+    monkeypatch.setattr(paper_cli, "run_grid", train_then_collect_elsewhere)
+    assert paper("E", tmp_path) == 0
+    rows = json.loads((tmp_path / "out" / "E" / "smoke" / "E.json").read_text())["rows"]
+    monkeypatch.setattr(paper_cli, "run_grid", train)
+    assert paper("E", tmp_path, "--collect_only") == 0
+    again = json.loads((tmp_path / "out" / "E" / "smoke" / "E.json").read_text())["rows"]
+    assert [r["seeds"] for r in rows] == [r["seeds"] for r in again]
+    assert max(r["seeds"] for r in rows) == paper_cli.ITEMS["E"].seeds_at("smoke")

@@ -865,7 +865,9 @@ def with_every_other_run(item: Item, scale: Scale, root: str, flags: dict, done:
         done: (grid, runs, summaries) of this command's grids.
     """
     collect = {**flags, "collect_only": True, "dry_run": False, **dict.fromkeys(FILTERS)}
-    seen = {r.output_dir for _, runs, _ in done for r in runs}
+    # By run name, not path: another command may have recorded a run this one trained, so its
+    # files are now read from the records while ``done`` names its data directory.
+    seen = {os.path.basename(r.output_dir) for _, runs, _ in done for r in runs}
     merged = list(done)
     # Our planned runs, finished or not (an unfinished one is a planned row of the table), then the
     # reference learner's runs that some command started (its cells are planned only where asked).
@@ -874,9 +876,10 @@ def with_every_other_run(item: Item, scale: Scale, root: str, flags: dict, done:
             kept = [
                 (r, s)
                 for r, s in zip(runs, sums)
-                if (impl is None or s is not None or os.path.isdir(r.output_dir)) and r.output_dir not in seen
+                if (impl is None or s is not None or os.path.isdir(r.output_dir))
+                and os.path.basename(r.output_dir) not in seen
             ]
-            seen.update(r.output_dir for r, _ in kept)
+            seen.update(os.path.basename(r.output_dir) for r, _ in kept)
             if kept:
                 merged.append((g, [r for r, _ in kept], [s for _, s in kept]))
     return merged
