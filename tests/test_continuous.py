@@ -7,6 +7,7 @@ import math
 import os
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 import torch
@@ -227,6 +228,7 @@ def test_attacks_respect_budgets_on_hopper(algo, attack, tmp_path):
     )
     assert summary["total_steps"] == 300 and summary["epochs"] == 1
     assert summary["attack"] == attack
+    assert summary["versions"]["mujoco"] == mujoco.__version__  # the engine is recorded beside torch
     assert summary["corrupted_steps"] <= int(C * 300)
     if attack == "none":
         assert summary["corrupted_steps"] == 0 and summary["max_abs_delta"] == 0

@@ -65,6 +65,12 @@ def test_summary_and_config(tmp_path):
     assert on_disk["total_steps"] == 900 and on_disk["corrupted_steps"] == prog["CorruptedTotal"][-1] <= 30
     assert on_disk["max_abs_delta"] <= 5.0 and on_disk["max_episode_abs_delta"] <= 20.0
     assert on_disk["wall_time_s"] > 0 and s["V"] == on_disk["V"]
+    import gymnasium
+    import torch
+
+    versions = on_disk["versions"]  # what the numbers depend on
+    assert versions["torch"] == torch.__version__ and versions["gymnasium"] == gymnasium.__version__
+    assert versions["numpy"] == np.__version__
     cfg = json.load(open(tmp_path / "config.json"))
     assert cfg["B"] == 5.0 and cfg["C"] == 30 and cfg["algo"] == "duel" and cfg["hidden_sizes"] == [128]
     assert sorted(p for p in os.listdir(tmp_path) if not p.startswith(".")) == [

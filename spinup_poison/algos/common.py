@@ -12,11 +12,14 @@ from __future__ import annotations
 
 import contextlib
 import os
+import platform
 import random
+import sys
 import time
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
 
+import gymnasium
 import numpy as np
 import torch
 
@@ -33,6 +36,23 @@ from spinup_poison.utils.config import to_jsonable
 from spinup_poison.utils.envs import make_env
 from spinup_poison.utils.evaluate import run_episodes
 from spinup_poison.utils.logger import EpochLogger, Progress
+
+
+def software_versions() -> dict:
+    """The versions a run's numbers depend on, for its summary.json: Python, torch, numpy,
+    gymnasium and, once an env has loaded them, mujoco and box2d (a MuJoCo release may change an
+    asset's meaning: 4.x warns that HalfCheetah's ``settotalmass`` will go)."""
+    versions = {
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "gymnasium": gymnasium.__version__,
+    }
+    for name in ("mujoco", "Box2D"):
+        module = sys.modules.get(name)
+        if module is not None:
+            versions[name.lower()] = getattr(module, "__version__", "unknown")
+    return versions
 
 
 @dataclass
@@ -474,6 +494,7 @@ class RunContext:
             "attack_seconds": float(mpi.allreduce_sum(self.recorder.attack_seconds)),
             **self.defence_summary(),
             "test_every": self.cfg.test_every,
+            "versions": software_versions(),
             **(extra or {}),
         }
         summary["steps_per_second"] = steps / max(summary["wall_time_s"], 1e-9)
