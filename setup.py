@@ -5,7 +5,9 @@ from setuptools import find_packages, setup
 # rliable 1.2.0 needs arch < 8, and arch 7.x does not import with pandas 3.
 REPORT = ["rliable==1.2.0", "scipy>=1.10", "pandas<3"]
 extras = {
-    "mujoco": ["mujoco>=3.1", "gymnasium[mujoco]>=1.0"],
+    # Below 5: MuJoCo 4.x warns that the compiler's settotalmass, which sets HalfCheetah's mass in
+    # gymnasium's asset, will be removed; a release without it would change or break that task.
+    "mujoco": ["mujoco>=3.1,<5", "gymnasium[mujoco]>=1.0"],
     "box2d": ["gymnasium[box2d]>=1.0"],
     # mpich from PyPI gives mpiexec and libmpi, so no system MPI is needed.
     "mpi": ["mpi4py>=3.1", "mpich"],
