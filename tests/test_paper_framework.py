@@ -140,3 +140,29 @@ def test_a_run_recorded_by_another_command_while_this_one_ran_is_counted_once(tm
     again = json.loads((tmp_path / "out" / "E" / "smoke" / "E.json").read_text())["rows"]
     assert [r["seeds"] for r in rows] == [r["seeds"] for r in again]
     assert max(r["seeds"] for r in rows) == paper_cli.ITEMS["E"].seeds_at("smoke")
+
+
+def test_a_run_another_item_finished_is_reused_and_one_with_other_options_is_not(tmp_path, capsys):
+    """Items share cells (rf's clean and UR runs are cells of whole and variance): a run finished
+    by one item with the same name and options is read, not trained again, by another."""
+    assert paper("rf", tmp_path) == 0
+    shared = ["td3_Hopper-v5_none_s0", "td3_Hopper-v5_URpos_C-0.01_s0", "td3_Hopper-v5_URneg_C-0.01_s0"]
+    victim = tmp_path / "data" / "rf" / "smoke" / "td3_Hopper-v5_URneg_C-0.01" / shared[2] / "config.json"
+    cfg = json.loads(victim.read_text())
+    cfg["gamma"] = 0.9  # as if rf had trained this one under another discount
+    victim.write_text(json.dumps(cfg))
+    shutil.rmtree(tmp_path / "out" / "rf" / "smoke" / "runs")  # only rf's data directory has them now
+    capsys.readouterr()
+    assert paper("variance", tmp_path) == 0
+    out = capsys.readouterr().out
+    assert "2 run(s) finished as the same runs of item rf: reused" in out
+    own = tmp_path / "data" / "variance" / "smoke"
+    assert not (own / "td3_Hopper-v5_none" / shared[0]).exists()
+    assert not (own / "td3_Hopper-v5_URpos_C-0.01" / shared[1]).exists()
+    assert (own / "td3_Hopper-v5_URneg_C-0.01" / shared[2] / "summary.json").is_file()  # trained anew
+    rec = json.loads((tmp_path / "out" / "variance" / "smoke" / "variance.json").read_text())
+    assert all(r["seeds"] == 1 for r in rec["rows"] if r["algo"] == "td3")  # the reused cells count
+    records = tmp_path / "out" / "variance" / "smoke" / "runs"
+    assert json.loads((records / shared[0] / "summary.json").read_text()) == json.loads(
+        (tmp_path / "data" / "rf" / "smoke" / "td3_Hopper-v5_none" / shared[0] / "summary.json").read_text()
+    )

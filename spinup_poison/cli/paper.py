@@ -16,6 +16,8 @@ files are copied to ``--out/<item>/<scale>/runs/``, with the item's figure (PNG 
 table (mean ± sample std over seeds and a 95% bootstrap interval, the paper's number beside ours where it
 prints one) and a JSON of every number. The same command again reuses finished runs and only
 redraws, so it also collects the results of runs made elsewhere (a cluster) into the same place.
+Items share cells (``rf``'s clean and UR runs are ``whole``'s): a run another item finished under
+the same name and options is reused (``shared_run``), not trained twice.
 The filters (``--env``, ``--algo``, ``--attack``, ``--C``) and ``--seeds`` choose what runs; the
 outputs hold every finished run of the item at that scale all the same (other cells, more seeds),
 so commands for one env after another add up and none drops what an earlier one finished.
@@ -256,11 +258,37 @@ def _all_experts(item: Item, scale: Scale) -> dict:
     return {(g.env, g.algo): ("EXPERT", 0) for g in item.grids(scale) if g.role == "expert"}
 
 
+def same_run(path: str, run: GridRun) -> bool:
+    """Whether ``path`` holds a finished run (summary and config) trained with ``run``'s own
+    result-changing options. A pi_dagger's run directory is compared by its name: a record made on
+    another machine names the expert by another path.
+
+    Args:
+        path: a run directory or a run's record.
+        run: a planned run.
+    """
+    if not (
+        os.path.isfile(os.path.join(path, "summary.json"))
+        and os.path.isfile(os.path.join(path, "config.json"))
+    ):
+        return False
+    try:
+        saved = read_json(os.path.join(path, "config.json"))
+        cfg = make_config(saved["algo"], **run.options)
+    except (OSError, ValueError, KeyError, ConfigError):
+        return False
+    differ = config_differences(saved, cfg)
+    if "target_policy" in differ and os.path.basename(str(saved.get("target_policy", "")).rstrip("/")) == (
+        os.path.basename(cfg.target_policy.rstrip("/"))
+    ):
+        differ.remove("target_policy")
+    return not differ
+
+
 def recorded_run(run: GridRun, records: Optional[str]) -> Optional[str]:
     """The record of ``run`` in the results (``<out>/<item>/<scale>/runs/<run name>/``: its
     summary, config and progress file, as ``write_outputs`` copies them) when it finished with the
-    run's own result-changing options, else None. A pi_dagger's run directory is compared by its
-    name: a record made on another machine names the expert by another path.
+    run's own result-changing options (``same_run``), else None.
 
     Args:
         run: a planned run.
@@ -269,22 +297,47 @@ def recorded_run(run: GridRun, records: Optional[str]) -> Optional[str]:
     if not records:
         return None
     path = os.path.join(records, os.path.basename(run.output_dir))
-    if not (
-        os.path.isfile(os.path.join(path, "summary.json"))
-        and os.path.isfile(os.path.join(path, "config.json"))
-    ):
-        return None
-    try:
-        saved = read_json(os.path.join(path, "config.json"))
-        cfg = make_config(saved["algo"], **run.options)
-    except (OSError, ValueError, KeyError, ConfigError):
-        return None
-    differ = config_differences(saved, cfg)
-    if "target_policy" in differ and os.path.basename(str(saved.get("target_policy", "")).rstrip("/")) == (
-        os.path.basename(cfg.target_policy.rstrip("/"))
-    ):
-        differ.remove("target_policy")
-    return None if differ else path
+    return path if same_run(path, run) else None
+
+
+def other_items_places(root: str, records: Optional[str]) -> list[tuple[str, str, str]]:
+    """(item, its runs folder in the results or "", its data directory) of every other item at the
+    same scale, where ``shared_run`` looks for a run this item plans.
+
+    Args:
+        root: this item's data directory for the scale (``<data_dir>/<item>/<scale>``).
+        records: this item's ``runs`` folder in the results (``<out>/<item>/<scale>/runs``).
+    """
+    item, scale = os.path.basename(os.path.dirname(root)), os.path.basename(root)
+    data_base = os.path.dirname(os.path.dirname(root))
+    out_base = os.path.dirname(os.path.dirname(os.path.dirname(records))) if records else None
+    return [
+        (
+            name,
+            os.path.join(out_base, name, scale, "runs") if out_base is not None else "",
+            os.path.join(data_base, name, scale),
+        )
+        for name in ITEMS
+        if name != item
+    ]
+
+
+def shared_run(run: GridRun, places: list[tuple[str, str, str]]) -> Optional[tuple[str, str]]:
+    """(item, directory) of a finished run of another item that is this planned run (the same name
+    and the same result-changing options, ``same_run``): items share cells, for example the
+    ``rf`` table's clean and UR runs are the ``whole`` figure's, and such a run trains once.
+
+    Args:
+        run: a planned run.
+        places: ``other_items_places``.
+    """
+    name = os.path.basename(run.output_dir)
+    exp = os.path.basename(os.path.dirname(run.output_dir))
+    for item, records, data in places:
+        for path in (os.path.join(records, name) if records else None, os.path.join(data, exp, name)):
+            if path and same_run(path, run):
+                return item, path
+    return None
 
 
 def run_grids(
@@ -293,6 +346,8 @@ def run_grids(
     """Run the grids (grouped by learner, through ``run_grid``); returns (grid, runs, summaries).
     A run already recorded in the results (``recorded_run``) counts as finished: it is not trained
     again (a fresh machine, whose data directory is empty, retrains nothing that was committed).
+    Nor is one that another item finished (``shared_run``: in its records or its data directory),
+    unless this item's data directory holds it finished too.
 
     Args:
         grids: the grids to run.
@@ -301,19 +356,29 @@ def run_grids(
         flags: the command's flags.
         records: the item's ``runs`` folder in the results.
     """
-    planned = []
+    places = other_items_places(root, records)
+    planned, in_records, shared = [], 0, defaultdict(int)
     for g in grids:
-        runs = grid_runs(g, scale, root)
-        planned.append(
-            (g, [dataclasses.replace(r, output_dir=recorded_run(r, records) or r.output_dir) for r in runs])
-        )
-    in_records = sum(1 for _, runs in planned for r in runs if records and r.output_dir.startswith(records))
-    if in_records and not flags["collect_only"]:
-        print(f"{in_records} run(s) recorded in {records}: reused", flush=True)
+        runs = []
+        for r in grid_runs(g, scale, root):
+            found = recorded_run(r, records)
+            in_records += found is not None
+            if found is None and finished_summary(r.output_dir) is None:
+                other = shared_run(r, places)
+                if other is not None:
+                    shared[other[0]] += 1
+                    found = other[1]
+            runs.append(dataclasses.replace(r, output_dir=found) if found else r)
+        planned.append((g, runs))
+    if not flags["collect_only"]:
+        if in_records:
+            print(f"{in_records} run(s) recorded in {records}: reused", flush=True)
+        for item, n in sorted(shared.items()):
+            print(f"{n} run(s) finished as the same runs of item {item}: reused", flush=True)
     by_algo: dict[tuple, list[GridRun]] = defaultdict(list)  # (learner, implementation): sb3 never packs
     for g, runs in planned:
         for r in runs:
-            if not (records and r.output_dir.startswith(records)):
+            if os.path.dirname(os.path.dirname(r.output_dir)) == root:  # this item's own: train or resume
                 by_algo[(g.algo, _one(r.options.get("impl", "ours")))].append(r)
 
     def pack_of(algo: str, impl: str) -> int:  # --pack is a largest pack: PPO and sb3 runs train alone

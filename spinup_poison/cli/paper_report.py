@@ -227,7 +227,12 @@ PRIORITY = [
             "seeds": 3,
         },
     ),
-    Priority("rf: Hopper TD3 at C = 0.01, 3 seeds", "rf", "paper", {**_HOPPER_TD3, "seeds": 3}),
+    Priority(
+        "rf: Hopper TD3 at C = 0.01, 3 seeds (its none and UR runs are whole's, reused once finished there)",
+        "rf",
+        "paper",
+        {**_HOPPER_TD3, "seeds": 3},
+    ),
     *[
         Priority(f"{name} at small scale", name, "small", {"seeds": 3})
         for name in ("whole", "target", "radius", "variance", "rf")
