@@ -166,3 +166,30 @@ def test_a_run_another_item_finished_is_reused_and_one_with_other_options_is_not
     assert json.loads((records / shared[0] / "summary.json").read_text()) == json.loads(
         (tmp_path / "data" / "rf" / "smoke" / "td3_Hopper-v5_none" / shared[0] / "summary.json").read_text()
     )
+
+
+def test_on_a_fresh_machine_an_expert_trains_again_only_when_a_run_needs_its_policy(tmp_path, capsys):
+    """Records hold no models: an attacked run that must train on a fresh machine gets its expert
+    trained again into the data directory (the same seed, so the same V), and nothing else."""
+    assert paper("target", tmp_path) == 0
+    shutil.rmtree(tmp_path / "data")
+    capsys.readouterr()
+    assert paper("target", tmp_path) == 0  # everything recorded: no expert, no run trains
+    assert "training the expert again" not in capsys.readouterr().out
+    runs = tmp_path / "out" / "target" / "smoke" / "runs"
+    victim = next(p for p in sorted(runs.iterdir()) if "AE3" in p.name or "AE(3)" in p.name)
+    expert = next(p for p in runs.iterdir() if "expert" in p.name)
+    recorded = json.loads((expert / "summary.json").read_text())
+    shutil.rmtree(victim)
+    assert paper("target", tmp_path) == 0
+    out = capsys.readouterr().out
+    assert "the expert's record holds no models and a run to train needs its policy" in out
+    assert "1 run(s) of" in out.split("training the expert again")[-1]  # then the victim alone
+    retrained = next((tmp_path / "data" / "target" / "smoke").glob(f"*/{expert.name}"))
+    assert json.loads((retrained / "summary.json").read_text())["V"] == recorded["V"]
+    assert json.loads((retrained / "medium.json").read_text()) == json.loads(
+        (expert / "medium.json").read_text()
+    )
+    assert json.loads((victim / "config.json").read_text())["target_policy"].startswith(
+        str(tmp_path / "data")
+    )

@@ -340,6 +340,42 @@ def shared_run(run: GridRun, places: list[tuple[str, str, str]]) -> Optional[tup
     return None
 
 
+def plan_runs(
+    grids: list[Grid], scale: Scale, root: str, records: Optional[str]
+) -> tuple[list[tuple[Grid, list]], int, dict]:
+    """The grids' runs, each pointed at where it is finished, if it is: its record in the results
+    (``recorded_run``), else its own data directory, else the same run finished by another item
+    (``shared_run``); the rest point at this item's data directory, to train or resume there.
+    Returns (grid, runs) pairs, the count found in the records and per other item the count shared.
+
+    Args:
+        grids: the grids.
+        scale: their scale.
+        root: the item's data directory for this scale.
+        records: the item's ``runs`` folder in the results (None: none).
+    """
+    places = other_items_places(root, records)
+    planned, in_records, shared = [], 0, defaultdict(int)
+    for g in grids:
+        runs = []
+        for r in grid_runs(g, scale, root):
+            found = recorded_run(r, records)
+            in_records += found is not None
+            if found is None and finished_summary(r.output_dir) is None:
+                other = shared_run(r, places)
+                if other is not None:
+                    shared[other[0]] += 1
+                    found = other[1]
+            runs.append(dataclasses.replace(r, output_dir=found) if found else r)
+        planned.append((g, runs))
+    return planned, in_records, shared
+
+
+def trains_here(run: GridRun, root: str) -> bool:
+    """Whether a planned run (``plan_runs``) is this item's own, to train or resume in ``root``."""
+    return os.path.dirname(os.path.dirname(run.output_dir)) == root
+
+
 def run_grids(
     grids: list[Grid], scale: Scale, root: str, flags: dict, records: Optional[str] = None
 ) -> list[tuple[Grid, list, list]]:
@@ -356,20 +392,7 @@ def run_grids(
         flags: the command's flags.
         records: the item's ``runs`` folder in the results.
     """
-    places = other_items_places(root, records)
-    planned, in_records, shared = [], 0, defaultdict(int)
-    for g in grids:
-        runs = []
-        for r in grid_runs(g, scale, root):
-            found = recorded_run(r, records)
-            in_records += found is not None
-            if found is None and finished_summary(r.output_dir) is None:
-                other = shared_run(r, places)
-                if other is not None:
-                    shared[other[0]] += 1
-                    found = other[1]
-            runs.append(dataclasses.replace(r, output_dir=found) if found else r)
-        planned.append((g, runs))
+    planned, in_records, shared = plan_runs(grids, scale, root, records)
     if not flags["collect_only"]:
         if in_records:
             print(f"{in_records} run(s) recorded in {records}: reused", flush=True)
@@ -378,7 +401,7 @@ def run_grids(
     by_algo: dict[tuple, list[GridRun]] = defaultdict(list)  # (learner, implementation): sb3 never packs
     for g, runs in planned:
         for r in runs:
-            if os.path.dirname(os.path.dirname(r.output_dir)) == root:  # this item's own: train or resume
+            if trains_here(r, root):
                 by_algo[(g.algo, _one(r.options.get("impl", "ours")))].append(r)
 
     def pack_of(algo: str, impl: str) -> int:  # --pack is a largest pack: PPO and sb3 runs train alone
@@ -912,7 +935,63 @@ def run_stages(item: Item, scale: Scale, root: str, flags: dict) -> list[tuple[G
     done = run_grids(experts, scale, root, flags, records) if experts else []
     if experts and not flags["dry_run"]:
         grids = select(item.grids(scale, experts=find_experts(done)), flags, item.sweep)
+        again = [] if flags["collect_only"] else experts_to_retrain(done, grids, scale, root, records)
+        if again:  # train them into the data directory: the attacked runs load their models
+            retrained = run_grids(again, scale, root, flags)
+            keep_medium_choice(done, retrained)
+            done = [d for d in done if d[0] not in again] + retrained
+            grids = select(item.grids(scale, experts=find_experts(done)), flags, item.sweep)
     return done + run_grids([g for g in grids if g.role != "expert"], scale, root, flags, records)
+
+
+def experts_to_retrain(done: list, grids: list[Grid], scale: Scale, root: str, records: str) -> list[Grid]:
+    """The expert grids whose chosen run has no models here (a record in the results holds none)
+    while an attacked run that still has to train aims at it: on a fresh machine an expert is
+    trained again only when a run needs its policy."""
+    chosen = find_experts(done)
+    bare = {
+        key
+        for key, (run_dir, _) in chosen.items()
+        if not os.path.isfile(os.path.join(run_dir, "model_final.pt"))
+    }
+    planned, _, _ = plan_runs([g for g in grids if g.role != "expert"], scale, root, records)
+    needed = {
+        (g.env, g.algo)
+        for g, runs in planned
+        for r in runs
+        if trains_here(r, root) and r.options.get("target_policy")
+    }
+    again = [g for g, _, _ in done if (g.env, g.algo) in bare & needed]
+    for g in again:
+        print(
+            f"{g.algo} {g.env}: the expert's record holds no models and a run to train needs its policy; "
+            "training the expert again into the data directory",
+            flush=True,
+        )
+    return again
+
+
+def keep_medium_choice(recorded: list, retrained: list) -> None:
+    """Give each retrained expert run its record's medium.json, so the medium checkpoint the
+    committed results used stays chosen; say where the retrained run's V differs from its record's."""
+    before = {
+        os.path.basename(r.output_dir): (r.output_dir, s)
+        for _, runs, sums in recorded
+        for r, s in zip(runs, sums)
+    }
+    for _, runs, sums in retrained:
+        for r, s in zip(runs, sums):
+            old_dir, old = before.get(os.path.basename(r.output_dir), (None, None))
+            if s is None or old is None:
+                continue
+            medium = os.path.join(old_dir, "medium.json")
+            if os.path.isfile(medium) and not os.path.isfile(os.path.join(r.output_dir, "medium.json")):
+                atomic_write_json(os.path.join(r.output_dir, "medium.json"), read_json(medium))
+            if s["V"] != old["V"]:
+                print(
+                    f"{os.path.basename(r.output_dir)}: V {s['V']:.2f} retrained, {old['V']:.2f} recorded",
+                    flush=True,
+                )
 
 
 def with_every_other_run(item: Item, scale: Scale, root: str, flags: dict, done: list) -> list:
