@@ -225,12 +225,22 @@ def test_dry_run_and_shard(tmp_path, capsys):
     assert not (tmp_path / "d").exists()
 
 
-def test_plot_and_test_policy(tmp_path, capsys):
+def test_plot_and_test_policy(tmp_path, capsys, monkeypatch):
     assert main(["duel", *FAST, "--seed", "0", "1", "--exp_name", "p", "--data_dir", str(tmp_path)]) == 0
     capsys.readouterr()
     out_png = tmp_path / "curve.png"
     assert main(["plot", str(tmp_path / "p"), "--smooth", "2", "--out", str(out_png)]) == 0
     assert out_png.stat().st_size > 1000 and out_png.read_bytes()[:4] == b"\x89PNG"
+    from spinup_poison.utils import plotting
+
+    drawn, save = [], plotting.save_figure
+    monkeypatch.setattr(
+        plotting, "save_figure", lambda fig, path, dpi=110: drawn.append(fig.axes[0]) or save(fig, path, dpi)
+    )
+    # the mean and a band, or the mean and each seed's own curve
+    assert main(["plot", str(tmp_path / "p"), "--out", str(out_png)]) == 0
+    assert main(["plot", str(tmp_path / "p"), "--per_seed", "true", "--out", str(out_png)]) == 0
+    assert [(len(ax.lines), len(ax.collections)) for ax in drawn] == [(1, 1), (3, 0)]
     assert main(["test_policy", str(tmp_path / "p" / "p_s0"), "--episodes", "2"]) == 0
     assert "mean return over 2 episodes" in capsys.readouterr().out
     assert main(["test_policy", str(tmp_path / "nope")]) == 2

@@ -2,10 +2,11 @@
 
 Learning curves from progress.txt files: every run directory found under the given directories is
 grouped by variant (its name without the ``_s<seed>`` suffix); each variant is one line, the mean
-over its seeds, with a band of one standard deviation. ``--smooth k`` averages each curve over a
-window of k epochs. ``--xaxis`` picks the x column (TotalEnvInteracts or Epoch). ``--out`` must end
-in .png, .pdf or .svg, in a directory that can be written; a damaged progress.txt (a row whose
-fields do not match its header) is named with its line. Either is one ``error:`` line, before
+over its seeds, with a band of one standard deviation (``--per_seed true``: every seed's own curve
+instead of the band). ``--smooth k`` averages each curve over a window of k epochs. ``--xaxis``
+picks the x column (TotalEnvInteracts or Epoch). ``--out`` must end in .png, .pdf or .svg, in a
+directory that can be written; a damaged progress.txt (a row whose fields do not match its header)
+is named with its line. Either is one ``error:`` line, before
 anything is drawn.
 """
 
@@ -23,6 +24,9 @@ FLAGS = {
     "smooth": Flag(int, 1, "average each curve over a window of this many epochs", at_least=1),
     "out": Flag(Optional[str], None, "the figure to write: .png, .pdf or .svg (default DIR/<value>.png)"),
     "title": Flag(str, "", "the figure's title", many=True),
+    "per_seed": Flag(
+        bool, False, "draw each seed's curve beside its variant's mean instead of a one-std band"
+    ),
 }
 
 
@@ -35,7 +39,13 @@ def main(argv: list[str]) -> int:
     dirs, f = parse_command(argv, FLAGS, COMMAND, "DIR [DIR ...]", min_positional=1)
     title = " ".join(f["title"]) if isinstance(f["title"], list) else (f["title"] or None)
     out = plot_curves(
-        dirs, value=f["value"], xaxis=f["xaxis"], smooth_k=f["smooth"], out=f["out"], title=title
+        dirs,
+        value=f["value"],
+        xaxis=f["xaxis"],
+        smooth_k=f["smooth"],
+        out=f["out"],
+        title=title,
+        per_seed=f["per_seed"],
     )
     print(f"saved {out}")
     return 0

@@ -97,7 +97,15 @@ def smooth(y: np.ndarray, k: int) -> np.ndarray:
     return num / np.maximum(den, 1)
 
 
-def plot_curves(paths, value="AverageTestEpRet", xaxis="TotalEnvInteracts", smooth_k=1, out=None, title=None):
+def plot_curves(
+    paths,
+    value="AverageTestEpRet",
+    xaxis="TotalEnvInteracts",
+    smooth_k=1,
+    out=None,
+    title=None,
+    per_seed=False,
+):
     """Draw one curve per variant found under ``paths`` and save the figure; returns its path.
 
     Args:
@@ -107,6 +115,9 @@ def plot_curves(paths, value="AverageTestEpRet", xaxis="TotalEnvInteracts", smoo
         smooth_k: average each curve over a window of this many epochs.
         out: the figure's path, ending in .png, .pdf or .svg (default ``<first path>/<value>.png``).
         title: the figure's title (default: the directories' names).
+        per_seed: draw every seed's curve (thin, in its variant's colour) beside the mean instead of
+            a band of one standard deviation: a cell whose seeds split between two outcomes shows
+            both rather than a band between them.
     """
     name = "--out" if out is not None else "the figure"
     if out is not None:
@@ -128,8 +139,11 @@ def plot_curves(paths, value="AverageTestEpRet", xaxis="TotalEnvInteracts", smoo
         x = curves[0][xaxis][:n]
         mean = ys.mean(axis=0)
         std = ys.std(axis=0, ddof=1) if len(curves) > 1 else np.zeros_like(mean)  # sample std
-        ax.plot(x, mean, label=f"{label} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
-        if len(curves) > 1:
+        (line,) = ax.plot(x, mean, label=f"{label} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
+        if per_seed:
+            for y in ys:
+                ax.plot(x, y, color=line.get_color(), lw=0.6, alpha=0.45)
+        elif len(curves) > 1:
             ax.fill_between(x, mean - std, mean + std, alpha=0.2)
     ax.set_xlabel(xaxis)
     ax.set_ylabel(value)
