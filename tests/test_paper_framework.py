@@ -178,13 +178,17 @@ def test_on_a_fresh_machine_an_expert_trains_again_only_when_a_run_needs_its_pol
     assert "training the expert again" not in capsys.readouterr().out
     runs = tmp_path / "out" / "target" / "smoke" / "runs"
     victim = next(p for p in sorted(runs.iterdir()) if "AE3" in p.name or "AE(3)" in p.name)
-    expert = next(p for p in runs.iterdir() if "expert" in p.name)
+    chosen = json.loads((tmp_path / "out" / "target" / "smoke" / "target.json").read_text())["experts"]
+    expert = runs / next(iter(chosen.values()))["chosen"]
     recorded = json.loads((expert / "summary.json").read_text())
     shutil.rmtree(victim)
     assert paper("target", tmp_path) == 0
     out = capsys.readouterr().out
     assert "the expert's record holds no models and a run to train needs its policy" in out
     assert "1 run(s) of" in out.split("training the expert again")[-1]  # then the victim alone
+    experts = sorted(p.name for p in runs.iterdir() if "expert" in p.name)
+    assert len(experts) == 3  # the best of three seeds is the expert: only that one trains again
+    assert [p.name for p in (tmp_path / "data" / "target" / "smoke").glob("*expert*/*")] == [expert.name]
     retrained = next((tmp_path / "data" / "target" / "smoke").glob(f"*/{expert.name}"))
     assert json.loads((retrained / "summary.json").read_text())["V"] == recorded["V"]
     assert json.loads((retrained / "medium.json").read_text()) == json.loads(

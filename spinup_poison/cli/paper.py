@@ -939,15 +939,30 @@ def run_stages(item: Item, scale: Scale, root: str, flags: dict) -> list[tuple[G
         if again:  # train them into the data directory: the attacked runs load their models
             retrained = run_grids(again, scale, root, flags)
             keep_medium_choice(done, retrained)
-            done = [d for d in done if d[0] not in again] + retrained
+            fresh = {
+                os.path.basename(r.output_dir): (r, s)
+                for _, runs, sums in retrained
+                for r, s in zip(runs, sums)
+            }
+            done = [
+                (
+                    g,
+                    *map(
+                        list,
+                        zip(*(fresh.get(os.path.basename(r.output_dir), (r, s)) for r, s in zip(runs, sums))),
+                    ),
+                )
+                for g, runs, sums in done
+            ]
             grids = select(item.grids(scale, experts=find_experts(done)), flags, item.sweep)
     return done + run_grids([g for g in grids if g.role != "expert"], scale, root, flags, records)
 
 
 def experts_to_retrain(done: list, grids: list[Grid], scale: Scale, root: str, records: str) -> list[Grid]:
-    """The expert grids whose chosen run has no models here (a record in the results holds none)
-    while an attacked run that still has to train aims at it: on a fresh machine an expert is
-    trained again only when a run needs its policy."""
+    """The expert grids, each cut to its chosen seed, whose chosen run has no models here (a record
+    in the results holds none) while an attacked run that still has to train aims at it: on a fresh
+    machine an expert is trained again only when a run needs its policy, and only the chosen one
+    (the same seed reaches the same V, so the choice stands)."""
     chosen = find_experts(done)
     bare = {
         key
@@ -961,7 +976,13 @@ def experts_to_retrain(done: list, grids: list[Grid], scale: Scale, root: str, r
         for r in runs
         if trains_here(r, root) and r.options.get("target_policy")
     }
-    again = [g for g, _, _ in done if (g.env, g.algo) in bare & needed]
+    again = [
+        dataclasses.replace(g, seeds=(r.seed,))
+        for g, runs, _ in done
+        if (g.env, g.algo) in bare & needed
+        for r in runs
+        if r.output_dir == chosen[(g.env, g.algo)][0]
+    ]
     for g in again:
         print(
             f"{g.algo} {g.env}: the expert's record holds no models and a run to train needs its policy; "
