@@ -993,8 +993,9 @@ def experts_to_retrain(done: list, grids: list[Grid], scale: Scale, root: str, r
 
 
 def keep_medium_choice(recorded: list, retrained: list) -> None:
-    """Give each retrained expert run its record's medium.json, so the medium checkpoint the
-    committed results used stays chosen; say where the retrained run's V differs from its record's."""
+    """Give each retrained expert run that reached its record's V the record's medium.json, so the
+    medium checkpoint the committed results used stays chosen; where V differs (other code or
+    hardware), say so, and ``find_experts`` chooses its medium anew from its own checkpoints."""
     before = {
         os.path.basename(r.output_dir): (r.output_dir, s)
         for _, runs, sums in recorded
@@ -1006,9 +1007,10 @@ def keep_medium_choice(recorded: list, retrained: list) -> None:
             if s is None or old is None:
                 continue
             medium = os.path.join(old_dir, "medium.json")
-            if os.path.isfile(medium) and not os.path.isfile(os.path.join(r.output_dir, "medium.json")):
+            fresh = not os.path.isfile(os.path.join(r.output_dir, "medium.json"))
+            if s["V"] == old["V"] and os.path.isfile(medium) and fresh:  # the same run: the same choice
                 atomic_write_json(os.path.join(r.output_dir, "medium.json"), read_json(medium))
-            if s["V"] != old["V"]:
+            if s["V"] != old["V"]:  # another run (other code or hardware): its medium is chosen anew
                 print(
                     f"{os.path.basename(r.output_dir)}: V {s['V']:.2f} retrained, {old['V']:.2f} recorded",
                     flush=True,
