@@ -598,7 +598,9 @@ def same_buffer_lines(out_root: str) -> list[str]:
         agree = verdicts.count("agree")
         read = (
             "so a difference between ours and sb3 in the table above comes from the data each saw or "
-            "when each updated (the schedule), not from the update rule"
+            "when each updated (the schedule), not from the update rule. The schedule itself is "
+            "tested by ours with SB3's, `--update_after 10000` (docs/learners_continuous.md, "
+            "'Same buffer, same batches')"
             if agree == len(verdicts)
             else "so in those settings the update rule itself differs: see the rows"
         )
