@@ -934,36 +934,35 @@ def run_stages(item: Item, scale: Scale, root: str, flags: dict) -> list[tuple[G
     experts = [g for g in grids if g.role == "expert"]
     done = run_grids(experts, scale, root, flags, records) if experts else []
     if experts and not flags["dry_run"]:
-        grids = select(item.grids(scale, experts=find_experts(done)), flags, item.sweep)
-        again = [] if flags["collect_only"] else experts_to_retrain(done, grids, scale, root, records)
+        chosen = find_experts(done)
+        grids = select(item.grids(scale, experts=chosen), flags, item.sweep)
+        again = [] if flags["collect_only"] else experts_to_retrain(done, chosen, grids, scale, root, records)
         if again:  # train them into the data directory: the attacked runs load their models
             retrained = run_grids(again, scale, root, flags)
             keep_medium_choice(done, retrained)
-            fresh = {
-                os.path.basename(r.output_dir): (r, s)
-                for _, runs, sums in retrained
-                for r, s in zip(runs, sums)
-            }
-            done = [
-                (
-                    g,
-                    *map(
-                        list,
-                        zip(*(fresh.get(os.path.basename(r.output_dir), (r, s)) for r, s in zip(runs, sums))),
-                    ),
-                )
-                for g, runs, sums in done
-            ]
+            done = with_runs_replaced(done, retrained)
             grids = select(item.grids(scale, experts=find_experts(done)), flags, item.sweep)
     return done + run_grids([g for g in grids if g.role != "expert"], scale, root, flags, records)
 
 
-def experts_to_retrain(done: list, grids: list[Grid], scale: Scale, root: str, records: str) -> list[Grid]:
+def with_runs_replaced(done: list, newer: list) -> list:
+    """``done`` with each run that ``newer`` holds under the same name (and its summary) taken from
+    ``newer``."""
+    by_name = {os.path.basename(r.output_dir): (r, s) for _, runs, sums in newer for r, s in zip(runs, sums)}
+    out = []
+    for g, runs, sums in done:
+        pairs = [by_name.get(os.path.basename(r.output_dir), (r, s)) for r, s in zip(runs, sums)]
+        out.append((g, [r for r, _ in pairs], [s for _, s in pairs]))
+    return out
+
+
+def experts_to_retrain(
+    done: list, chosen: dict, grids: list[Grid], scale: Scale, root: str, records: str
+) -> list[Grid]:
     """The expert grids, each cut to its chosen seed, whose chosen run has no models here (a record
     in the results holds none) while an attacked run that still has to train aims at it: on a fresh
     machine an expert is trained again only when a run needs its policy, and only the chosen one
-    (the same seed reaches the same V, so the choice stands)."""
-    chosen = find_experts(done)
+    (the same seed reaches the same V, so the choice stands). ``chosen`` is ``find_experts(done)``."""
     bare = {
         key
         for key, (run_dir, _) in chosen.items()
