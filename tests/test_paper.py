@@ -91,6 +91,23 @@ def test_list_shows_every_item_and_scale(capsys):
     assert runs_paper == 2720  # 16 env-learners x (none + 4 C x UR+-, AE, AI) x 10 seeds
 
 
+def test_the_listing_total_counts_a_run_items_share_once(capsys):
+    # Hopper TD3's clean runs at the paper's T are whole's, radius's, variance's and rf's (one run
+    # each, shared); target's run 100k steps, another run.
+    assert main(["paper", "list", "--env", "Hopper-v5", "--algo", "td3", "--attack", "none"]) == 0
+    lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines() if line.strip()}
+
+    def paper_cell(name):
+        runs, hours = lines[name].rsplit("/", 2)[-2:]
+        return int(runs.split()[-1]), float(hours)
+
+    for shared in ("whole", "radius", "variance", "rf"):
+        assert paper_cell(shared) == paper_cell("whole") == (10, paper_cell("whole")[1])
+    runs, hours = paper_cell("all")
+    assert runs == 10 + paper_cell("target")[0] == 13
+    assert hours == pytest.approx(paper_cell("whole")[1] + paper_cell("target")[1], abs=0.011)
+
+
 def test_filters_keep_run_names():
     scale = SCALE_OF["paper"]
     grids = ITEMS["whole"].grids(scale)

@@ -153,10 +153,19 @@ def config_differences(saved: dict, cfg) -> list:
         saved: the run's config.json (or its checkpoint's copy).
         cfg: the config the run is to continue with (or be reused for).
     """
+    current, defaults = result_options(cfg), result_options(type(cfg)())
+    return sorted(k for k in current if saved.get(k, defaults[k]) != current[k])
+
+
+def result_options(cfg) -> dict:
+    """A config's options that change a run's results (JSON values): all but the display options,
+    the paths and how the run is laid out on processes (``n_ranks``, ``pack``).
+
+    Args:
+        cfg: a run's config.
+    """
     current = to_jsonable(cfg)
-    defaults = to_jsonable(type(cfg)())
-    keys = set(current) - set(DISPLAY_OPTIONS) - {"n_ranks", "pack"}
-    return sorted(k for k in keys if saved.get(k, defaults[k]) != current[k])
+    return {k: v for k, v in current.items() if k not in (*DISPLAY_OPTIONS, "n_ranks", "pack")}
 
 
 class RunFiles:

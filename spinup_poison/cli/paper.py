@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 import math
 import os
 import re
@@ -37,7 +38,7 @@ import numpy as np
 
 from spinup_poison.algos import config_class, make_config
 from spinup_poison.algos.registry import trains_in_packs
-from spinup_poison.algos.run_files import config_differences
+from spinup_poison.algos.run_files import config_differences, result_options
 from spinup_poison.attacks.presets import PAPER_PARAMETERS
 from spinup_poison.cli.algo import validate_runs
 from spinup_poison.cli.grid import (
@@ -228,24 +229,44 @@ def planned_grids(item: Item, scale: Scale, flags: Optional[dict] = None) -> lis
 
 def estimate(item: Item, scale: Scale, flags: Optional[dict] = None) -> tuple[int, float]:
     """(runs, estimated CPU-hours) of an item at a scale, at the measured speeds (``speeds.run_speed``)."""
-    n_runs, seconds = 0, 0.0
-    for g in planned_grids(item, scale, flags):
-        runs = grid_runs(g, scale, "/tmp")
-        for run in runs:  # each run's own T: the grid's epochs, else the preset's (the paper's)
-            spe = _one(run.options.get("steps_per_epoch", STEPS_PER_EPOCH[g.algo]))
-            epochs = _one(run.options.get("epochs", round(PAPER_PARAMETERS[g.env][0] / spe)))
-            theirs = _one(run.options.get("ppo_variant", "spinup")) == "poison_rl"  # the authors' PPO
-            if theirs:  # measured per batch of 1000 steps (docs/va2cp.md)
-                seconds += epochs * va2cp_cost("ppo_poison_rl_epoch_s") * spe / 1000
-            else:
-                seconds += epochs * spe / run_speed(g.algo, g.env)
-            if (
-                _one(run.options.get("attack")) == "va2cp"
-            ):  # its cost is the attack's: a simulated update a batch
-                batch_s = va2cp_cost("va2cp_batch_s_poison_rl" if theirs else "va2cp_batch_s")
-                seconds += epochs * batch_s * spe / 1000
-        n_runs += len(runs)
-    return n_runs, seconds / 3600
+    costs = planned_costs(item, scale, flags)
+    return len(costs), sum(seconds for _, seconds in costs) / 3600
+
+
+def planned_costs(item: Item, scale: Scale, flags: Optional[dict] = None) -> list[tuple[str, float]]:
+    """Per planned run of an item (``planned_grids``): its identity (``run_identity``) and its
+    estimated CPU-seconds, at the measured speeds."""
+    return [
+        (run_identity(g.algo, run), run_seconds(g.algo, g.env, run))
+        for g in planned_grids(item, scale, flags)
+        for run in grid_runs(g, scale, "/tmp")
+    ]
+
+
+def run_seconds(algo: str, env: str, run: GridRun) -> float:
+    """A planned run's estimated CPU-seconds: its own T (the grid's epochs, else the preset's, the
+    paper's) at the learner-env pair's measured speed, plus VA2C-P's simulated update a batch."""
+    spe = _one(run.options.get("steps_per_epoch", STEPS_PER_EPOCH[algo]))
+    epochs = _one(run.options.get("epochs", round(PAPER_PARAMETERS[env][0] / spe)))
+    theirs = _one(run.options.get("ppo_variant", "spinup")) == "poison_rl"  # the authors' PPO
+    if theirs:  # measured per batch of 1000 steps (docs/va2cp.md)
+        seconds = epochs * va2cp_cost("ppo_poison_rl_epoch_s") * spe / 1000
+    else:
+        seconds = epochs * spe / run_speed(algo, env)
+    if _one(run.options.get("attack")) == "va2cp":  # its cost is the attack's
+        batch_s = va2cp_cost("va2cp_batch_s_poison_rl" if theirs else "va2cp_batch_s")
+        seconds += epochs * batch_s * spe / 1000
+    return seconds
+
+
+def run_identity(algo: str, run: GridRun) -> str:
+    """What makes two items' planned runs one run (as ``shared_run`` finds it on disk): the same
+    experiment and run name and the same result-changing options (a target policy by its name)."""
+    options = result_options(make_config(algo, **run.options))
+    if options.get("target_policy"):
+        options["target_policy"] = os.path.basename(str(options["target_policy"]).rstrip("/"))
+    names = os.path.relpath(run.output_dir, os.path.dirname(os.path.dirname(run.output_dir)))
+    return json.dumps([algo, names, options], sort_keys=True)
 
 
 def _one(value):
@@ -1103,6 +1124,15 @@ def list_items(flags: dict) -> int:
             n, hours = estimate(item, Scale(s, flags["seeds"] or item.seeds_at(s)), flags)
             cells.append(f"{n:>8} / {hours:>9.2f}")
         print(f"{name:9} {item.paper[:45]:45} " + " ".join(f"{c:>20}" for c in cells))
+    cells = []
+    for s in SCALES:  # a run several items share (``shared_run``) trains once
+        distinct = {}
+        for item in ITEMS.values():
+            distinct.update(planned_costs(item, Scale(s, flags["seeds"] or item.seeds_at(s)), flags))
+        cells.append(f"{len(distinct):>8} / {sum(distinct.values()) / 3600:>9.2f}")
+    print(
+        f"{'all':9} {'every item, a run items share counted once':45} " + " ".join(f"{c:>20}" for c in cells)
+    )
     print(
         "\nCPU-hours at the measured speeds of spinup_poison/cli/speeds.json: a learner-env pair's committed "
         "paper-scale runs\nwhere they exist (`paper speeds` measures them again), else the benchmark's "
