@@ -10,8 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from spinup_poison.cli.paper import grid_runs, select
-from spinup_poison.cli.paper_items import ITEMS, SCALE_OF
+from spinup_poison.cli.paper import grid_runs, item_scale, select
+from spinup_poison.cli.paper_items import DEFENCE_HOPPER_SEEDS, ITEMS, SCALE_OF
 from spinup_poison.cli.paper_report import (
     verdict_e,
     verdict_theory,
@@ -106,6 +106,23 @@ def test_the_listing_total_counts_a_run_items_share_once(capsys):
     runs, hours = paper_cell("all")
     assert runs == 10 + paper_cell("target")[0] == 13
     assert hours == pytest.approx(paper_cell("whole")[1] + paper_cell("target")[1], abs=0.011)
+
+
+def test_seeds_given_hold_for_the_defence_studys_hopper_cells_too():
+    def seeds_per_env(seeds):
+        item = ITEMS["defences"]
+        scale = item_scale(item, "small", seeds)
+        runs = [(g.env, r.seed) for g in item.grids(scale) for r in grid_runs(g, scale, "/r")]
+        return {env: len({s for e, s in runs if e == env}) for env, _ in runs}
+
+    # By default Hopper TD3, the study's cost, runs fewer seeds than the CartPole cells ...
+    assert (
+        seeds_per_env(None) == {"CartPole-v1": 3, "Hopper-v5": DEFENCE_HOPPER_SEEDS}
+        and DEFENCE_HOPPER_SEEDS < 3
+    )
+    # ... but --seeds, even the default number, is every cell's.
+    assert seeds_per_env(3) == {"CartPole-v1": 3, "Hopper-v5": 3}
+    assert seeds_per_env(2) == {"CartPole-v1": 2, "Hopper-v5": 2}
 
 
 def test_filters_keep_run_names():

@@ -1072,9 +1072,20 @@ def with_every_other_run(item: Item, scale: Scale, root: str, flags: dict, done:
     return merged
 
 
+def item_scale(item: Item, scale: str, seeds: Optional[int]) -> Scale:
+    """An item's scale: ``--seeds`` where given (then for every cell), else the item's own seeds.
+
+    Args:
+        item: the item.
+        scale: smoke, small or paper.
+        seeds: ``--seeds`` (None: not given).
+    """
+    return Scale(scale, seeds or item.seeds_at(scale), chosen=seeds is not None)
+
+
 def _need_scale_flags(name: str, scale: str, need: dict) -> tuple[Item, Scale, dict]:
     item = ITEMS[name]
-    return item, Scale(scale, need.get("seeds") or item.seeds_at(scale)), {k: need.get(k) for k in FILTERS}
+    return item, item_scale(item, scale, need.get("seeds")), {k: need.get(k) for k in FILTERS}
 
 
 def planned_cells(name: str, scale: str, need: dict) -> set:
@@ -1098,7 +1109,7 @@ def priority_hours(name: str, scale: str, need: dict) -> Optional[float]:
 def run_item(name: str, flags: dict) -> int:
     """Run (or collect) one item; returns the exit status (1 when a run failed)."""
     item = ITEMS[name]
-    scale = Scale(flags["scale"], flags["seeds"] or item.seeds_at(flags["scale"]))
+    scale = item_scale(item, flags["scale"], flags["seeds"])
     root = os.path.join(os.path.abspath(flags["data_dir"]), name, scale.name)
     if not select(item.grids(scale), flags, item.sweep):
         raise ConfigError(f"paper {name}: the filters leave no runs (see `paper list`)")
@@ -1106,8 +1117,13 @@ def run_item(name: str, flags: dict) -> int:
     if flags["dry_run"]:
         return 0
     missing = sum(s is None for g, _, sums in done if g.role != "expert" for s in sums)
+    on_disk = seeds_on_disk(root)
     done = with_every_other_run(
-        item, Scale(scale.name, max(scale.seeds, seeds_on_disk(root))), root, flags, done
+        item,
+        Scale(scale.name, max(scale.seeds, on_disk), scale.chosen or on_disk > scale.seeds),
+        root,
+        flags,
+        done,
     )
     record = write_outputs(item, scale, done, flags["out"])
     out_dir = os.path.join(flags["out"], name, scale.name)
@@ -1121,14 +1137,14 @@ def list_items(flags: dict) -> int:
     for name, item in ITEMS.items():
         cells = []
         for s in SCALES:
-            n, hours = estimate(item, Scale(s, flags["seeds"] or item.seeds_at(s)), flags)
+            n, hours = estimate(item, item_scale(item, s, flags["seeds"]), flags)
             cells.append(f"{n:>8} / {hours:>9.2f}")
         print(f"{name:9} {item.paper[:45]:45} " + " ".join(f"{c:>20}" for c in cells))
     cells = []
     for s in SCALES:  # a run several items share (``shared_run``) trains once
         distinct = {}
         for item in ITEMS.values():
-            distinct.update(planned_costs(item, Scale(s, flags["seeds"] or item.seeds_at(s)), flags))
+            distinct.update(planned_costs(item, item_scale(item, s, flags["seeds"]), flags))
         cells.append(f"{len(distinct):>8} / {sum(distinct.values()) / 3600:>9.2f}")
     print(
         f"{'all':9} {'every item, a run items share counted once':45} " + " ".join(f"{c:>20}" for c in cells)

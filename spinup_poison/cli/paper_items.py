@@ -126,10 +126,13 @@ class Scale:
     Args:
         name: smoke, small or paper.
         seeds: seeds per variant.
+        chosen: the seeds were chosen by the user (``--seeds``), so they hold for every cell, even
+            one that runs fewer by default (the defence study's Hopper cells).
     """
 
     name: str
     seeds: int
+    chosen: bool = False
 
     def length(self, algo: str, env: str) -> dict:
         """The options that set a run's length: the preset's T at paper scale, ``SMALL_T`` at
@@ -756,7 +759,7 @@ STUDY_ATTACKS = {
     "AE-aware": {"attack": ("ae",)},
     "AI-aware": {"attack": ("ai",)},
 }
-DEFENCE_HOPPER_SEEDS = 1  # small scale: Hopper TD3 is the study's cost (docs/defences.md)
+DEFENCE_HOPPER_SEEDS = 1  # small scale, unless --seeds: Hopper TD3 is the study's cost (docs/defences.md)
 DEFENCE_LABELS = tuple(f"{a}/{d}" for a in STUDY_ATTACKS for d in DEFENCE_NAMES)
 
 
@@ -774,7 +777,8 @@ def defence_grids(scale: Scale, experts=None) -> list[Grid]:
     grids = []
     for env, algo in DEFENCE_CELLS:
         length = {k: (v,) for k, v in scale.length(algo, env).items()}
-        seeds = tuple(range(DEFENCE_HOPPER_SEEDS)) if env == "Hopper-v5" and scale.name == "small" else None
+        fewer = env == "Hopper-v5" and scale.name == "small" and not scale.chosen
+        seeds = tuple(range(DEFENCE_HOPPER_SEEDS)) if fewer else None
         for attack, options in STUDY_ATTACKS.items():
             aware = attack.endswith("-aware")
             if aware and aware_B(env) <= 0:
