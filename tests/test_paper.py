@@ -13,6 +13,7 @@ import pytest
 from spinup_poison.cli.paper import grid_runs, item_scale, select
 from spinup_poison.cli.paper_items import DEFENCE_HOPPER_SEEDS, ITEMS, SCALE_OF
 from spinup_poison.cli.paper_report import (
+    check_lines,
     verdict_e,
     verdict_theory,
     verdict_va2cp,
@@ -443,3 +444,38 @@ def test_priority_list_counts_the_declared_cells_not_only_those_run(tmp_path):
         if ln.endswith("CPU-hours in all by `paper list`)") and "whole at small" in ln
     )
     assert line.startswith(f"- [~] {len(hopper)} of {len(every)} cells whole at small scale"), line
+
+
+def _record_run(folder, name, V, **config):
+    os.makedirs(os.path.join(folder, name))
+    base = {"algo": "td3", "env": "Hopper-v5", "C": 0.01, "ur_sign": -1, "impl": "ours"}
+    with open(os.path.join(folder, name, "config.json"), "w") as f:
+        json.dump({**base, **config}, f)
+    with open(os.path.join(folder, name, "summary.json"), "w") as f:
+        json.dump({"V": V}, f)
+
+
+@pytest.mark.parametrize(
+    "check_V, reading, recovered",
+    [
+        ((600.0, 700.0, 800.0), "the change raises V", "3 of 3"),
+        ((15.0, 25.0, 5.0), "no clear rise", "0 of 3"),
+    ],
+)
+def test_a_check_of_a_cell_is_reported_beside_the_cells_own_seeds(tmp_path, check_V, reading, recovered):
+    out = tmp_path / "results" / "paper"
+    cells = str(out / "whole" / "paper" / "runs")
+    for s, (v, clean) in enumerate(zip((10.0, 20.0, 30.0), (900.0, 1000.0, 1100.0))):
+        _record_run(cells, f"td3_Hopper-v5_AE_C-0.01_s{s}", v, attack="ae", seed=s, update_after=1000)
+        _record_run(cells, f"td3_Hopper-v5_none_s{s}", clean, attack="none", seed=s, update_after=1000)
+    checks = str(tmp_path / "results" / "checks" / "late" / "runs")
+    for s, v in enumerate(check_V):  # the same cell with its first update at step 10,000
+        _record_run(checks, f"late_s{s}", v, attack="ae", seed=s, update_after=10000)
+    _record_run(checks, "other_s0", 3000.0, attack="ae", seed=0, env="Walker2d-v5")  # no cell recorded
+    lines = check_lines(str(out))
+    row = next(line for line in lines if line.startswith("| late |"))
+    # The change is named, each side has the 3 seeds, the recovery line is half the clean V (500).
+    assert "`update_after` 1000 -> 10000" in row and "| 3 |" in row
+    assert "| 20 ± 10, 0 of 3 recovered |" in row and f", {recovered} recovered |" in row
+    assert row.endswith(f"| {reading} |")
+    assert not any("Walker2d" in line for line in lines)

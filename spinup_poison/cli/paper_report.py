@@ -24,6 +24,10 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Optional
 
+import numpy as np
+
+from spinup_poison.algos.names import config_class
+from spinup_poison.algos.run_files import DISPLAY_OPTIONS
 from spinup_poison.cli.paper_items import (
     DISCRETE_C_VALUES,
     E_FRACTIONS,
@@ -39,12 +43,14 @@ from spinup_poison.cli.paper_items import (
 )
 from spinup_poison.cli.same_buffer import EXACT_TOLERANCE, FLOOR_FACTOR, rule_gaps
 from spinup_poison.cli.verdicts import (  # noqa: F401 (VERDICTS and the verdicts: importable from here)
+    ALPHA,
     CAVEAT,
     NOT_RUN,
     VERDICT_NAMES,
     VERDICTS,
     Context,
     aggregate_lines,
+    permutation_p,
     rules_lines,
     verdict_e,
     verdict_lemma,
@@ -56,7 +62,7 @@ from spinup_poison.cli.verdicts import (  # noqa: F401 (VERDICTS and the verdict
     verdict_variance,
     verdict_whole,
 )
-from spinup_poison.utils.config import ConfigError
+from spinup_poison.utils.config import ConfigError, to_jsonable
 from spinup_poison.utils.files import atomic_write_text, read_json
 
 REPORT = "docs/REPRODUCTION.md"  # inside the project checkout (``default_report_path``)
@@ -543,6 +549,104 @@ def reference_lines(rows: list[dict]) -> list[str]:
     return lines
 
 
+# What names a cell's run in ``check_lines``: a check's run is matched to the cell's run of its seed.
+CELL_KEYS = ("algo", "env", "attack", "C", "ur_sign", "impl")
+
+
+def _runs_in(folder: str) -> list[tuple[dict, float]]:
+    """(config, V) of every finished run recorded in ``folder`` (``<run>/config.json`` and
+    ``summary.json``)."""
+    runs = []
+    for run in sorted(glob.glob(os.path.join(folder, "*", "summary.json"))):
+        try:
+            config = read_json(os.path.join(os.path.dirname(run), "config.json"))
+            runs.append((config, float(read_json(run)["V"])))
+        except (OSError, ValueError, KeyError, TypeError):
+            continue  # a damaged record is no run (the item's table says so)
+    return runs
+
+
+def changed_options(cell: dict, check: dict) -> dict:
+    """The result-changing options in which a check's config differs from its cell's run's (an
+    option one of them lacks reads as its default; the seed, paths and layout do not count)."""
+    defaults = to_jsonable(config_class(check["algo"])())
+    keys = (set(cell) | set(check)) & set(defaults)
+    skip = {*DISPLAY_OPTIONS, "n_ranks", "pack", "seed"}
+    return {
+        k: (cell.get(k, defaults[k]), check.get(k, defaults[k]))
+        for k in sorted(keys - skip)
+        if cell.get(k, defaults[k]) != check.get(k, defaults[k])
+    }
+
+
+def _v_recovered(values: list, line: Optional[float]) -> str:
+    """``mean ± sample std, k of n recovered`` (V above ``line``; no count without a line)."""
+    spread = np.std(values, ddof=1) if len(values) > 1 else 0.0
+    up = "" if line is None else f", {sum(v > line for v in values)} of {len(values)} recovered"
+    return f"{np.mean(values):.0f} ± {spread:.0f}{up}"
+
+
+def check_lines(out_root: str) -> list[str]:
+    """The checks of a paper-scale cell of ``whole`` with options changed, saved as run records under
+    ``<out_root>/../checks/<name>/runs/`` (for example the decisive cell with SB3's schedule): per
+    check the options it changed, V per seed beside the cell's own runs of the same seeds, how many
+    recovered (V above half of the same learner's clean V) and the exact one-sided permutation test
+    that the cell's runs have the lower V. Nothing when no check is saved.
+
+    Args:
+        out_root: the items' ``--out`` (results/paper).
+    """
+    cells = _runs_in(os.path.join(out_root, "whole", "paper", "runs"))
+    lines = []
+    for folder in sorted(glob.glob(os.path.join(os.path.dirname(out_root), "checks", "*", "runs"))):
+        check = _runs_in(folder)
+        mine, theirs, changed = [], [], {}
+        for config, v in check:
+            key = tuple(config.get(k) for k in CELL_KEYS)
+            same = [(c, cv) for c, cv in cells if tuple(c.get(k) for k in CELL_KEYS) == key]
+            cell = next(((c, cv) for c, cv in same if c.get("seed") == config.get("seed")), None)
+            if cell is None:
+                continue  # not a variant of a recorded cell
+            changed.update(changed_options(cell[0], config))
+            mine.append(v)
+            theirs.append(cell[1])
+        if not mine:
+            continue
+        config = check[0][0]
+        clean = [
+            cv
+            for c, cv in cells
+            if (c.get("algo"), c.get("env"), c.get("attack"), c.get("impl"))
+            == (config.get("algo"), config.get("env"), "none", config.get("impl"))
+        ]
+        line = 0.5 * float(np.mean(clean)) if clean else None
+
+        what = ", ".join(f"`{k}` {a} -> {b}" for k, (a, b) in changed.items()) or "nothing"
+        p = permutation_p(theirs, mine) if len(mine) >= 2 else float("nan")
+        lines.append(
+            f"| {os.path.basename(os.path.dirname(folder))} | {config['env']} {config['algo']} "
+            f"{config['attack']} C = {config.get('C')} | {what} | {len(mine)} | "
+            f"{_v_recovered(theirs, line)} | {_v_recovered(mine, line)} | {p:.3f} | "
+            f"{'the change raises V' if p <= ALPHA else 'no clear rise'} |"
+        )
+    if not lines:
+        return []
+    return [
+        "",
+        "Checks of a cell with options changed (`results/checks/<name>/runs/`), each seed beside the "
+        "cell's own run of that seed (recovered: V above half of the same learner's clean V; p: the "
+        "exact one-sided permutation test that the cell's runs have the lower V):",
+        "",
+        "| check | cell | changed | seeds | the cell's V | the check's V | p | reading |",
+        "|---|---|---|---|---|---|---|---|",
+        *lines,
+        "",
+        f"A rise at p <= {ALPHA} says the cell's result depends on the options changed; what the "
+        "decisive cell's check (ours with SB3's schedule) means for the comparison with SB3: "
+        f"{SAME_BUFFER_DOCS}.",
+    ]
+
+
 SAME_BUFFER_DOCS = "docs/learners_continuous.md, 'Same buffer, same batches'"
 
 
@@ -682,6 +786,7 @@ def write_report(
             lines += reference_lines(rec["rows"])
             if name == "whole" and scale == "paper":
                 lines += same_buffer_lines(out_root)
+                lines += check_lines(out_root)
             if name == "whole":
                 agg = aggregate_lines(ours["rows"])
                 lines += ["", *agg] if agg else []
