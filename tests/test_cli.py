@@ -225,6 +225,31 @@ def test_dry_run_and_shard(tmp_path, capsys):
     assert not (tmp_path / "d").exists()
 
 
+def test_a_dry_run_says_where_the_runs_stand(tmp_path, capsys):
+    from spinup_poison.cli.grid import GridRun, describe_runs
+
+    argv = ["duel", *FAST, "--exp_name", "w", "--data_dir", str(tmp_path)]
+    assert main([*argv, "--seed", "0"]) == 0
+    capsys.readouterr()
+    assert main([*argv, "--seed", "0", "1", "--dry_run"]) == 0
+    out, err = capsys.readouterr()
+    assert [os.path.basename(p) for p in out.split()] == ["w_s0", "w_s1"]  # stdout: the directories only
+    assert err.strip().endswith("2 run(s): 1 finished, 1 new")
+    # A checkpoint of an unfinished run, read from its files alone.
+    paused = tmp_path / "paused"
+    paused.mkdir()
+    for name, text in (
+        ("resume.pt", "x"),
+        ("progress.txt", "Epoch\n"),
+        ("status.json", '{"checkpoint_epoch": 4}'),
+    ):
+        (paused / name).write_text(text)
+    runs = [
+        GridRun("", s, {}, str(d)) for s, d in enumerate([tmp_path / "w" / "w_s0", paused, tmp_path / "none"])
+    ]
+    assert describe_runs(runs) == "3 run(s): 1 finished, 1 resumable (checkpoints at epoch 4), 1 new"
+
+
 def test_plot_and_test_policy(tmp_path, capsys, monkeypatch):
     assert main(["duel", *FAST, "--seed", "0", "1", "--exp_name", "p", "--data_dir", str(tmp_path)]) == 0
     capsys.readouterr()

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import sys
 
 from spinup_poison.algos import RunConfig, algo_module, config_class, fixed_options, sb3_impl
 from spinup_poison.algos.run_files import check_resume_options
 from spinup_poison.attacks import AttackConfig
 from spinup_poison.cli.grid import (
     GRID_FLAGS,
+    describe_runs,
     expand_grid,
     format_table,
     make_packs,
@@ -186,6 +188,7 @@ def main_algo(algo: str, argv: list[str]) -> int:
     if flags["dry_run"]:
         for run in runs:
             print(run.output_dir)
+        print(describe_runs(runs), file=sys.stderr)
         return 0
     root = os.path.dirname(runs[0].output_dir)
     packed = f" in packs of up to {pack}" if pack > 1 else ""

@@ -59,7 +59,9 @@ GRID_FLAGS = {
     ),
     "ray_address": Flag(Optional[str], None, "with --backend ray: the cluster to join (auto, HOST:PORT)"),
     "restart": Flag(bool, False, "start unfinished and failed runs afresh (not resumed, not kept)"),
-    "dry_run": Flag(bool, False, "list the run directories and exit"),
+    "dry_run": Flag(
+        bool, False, "list the run directories (stdout), then one line on where they stand (stderr), and exit"
+    ),
 }
 
 
@@ -259,6 +261,32 @@ def resume_epoch(run: GridRun) -> int:
         if previous_attempt(run) == "resumable"
         else 0
     )
+
+
+def describe_runs(runs: list[GridRun]) -> str:
+    """One line on where a grid's runs stand (``--dry_run`` prints it to stderr, after the run
+    directories on stdout): how many are in each state (``previous_attempt``) and, for the ones
+    that will resume, the epochs of their checkpoints.
+
+    Args:
+        runs: the grid's runs.
+    """
+    states: dict[str, list[int]] = {}
+    for run in runs:
+        state = previous_attempt(run)
+        epoch = int((read_status(run.output_dir) or {}).get("checkpoint_epoch", 0) or 0)
+        states.setdefault(state, []).append(epoch)
+    parts = []
+    for state in ("finished", "running", "resumable", "unfinished", "failed", "damaged", "new"):
+        epochs = states.get(state)
+        if not epochs:
+            continue
+        text = f"{len(epochs)} {'running now' if state == 'running' else state}"
+        if state in ("running", "resumable") and max(epochs) > 0:
+            low, high = min(epochs), max(epochs)
+            text += f" (checkpoints at epoch {low}{'' if low == high else f' to {high}'})"
+        parts.append(text)
+    return f"{len(runs)} run(s): " + (", ".join(parts) or "none")
 
 
 def run_grid(

@@ -31,6 +31,7 @@ import json
 import math
 import os
 import re
+import sys
 from collections import defaultdict
 from typing import Optional
 
@@ -45,6 +46,7 @@ from spinup_poison.cli.grid import (
     GRID_FLAGS,
     GridRun,
     copy_run_records,
+    describe_runs,
     expand_grid,
     finished_summary,
     run_grid,
@@ -435,6 +437,7 @@ def run_grids(
         for _, runs in planned:
             for run in runs:
                 print(run.output_dir)
+        print(describe_runs([r for _, runs in planned for r in runs]), file=sys.stderr)
         return []
     if not flags["collect_only"]:
         for (algo, impl), runs in by_algo.items():
