@@ -13,7 +13,10 @@ import pytest
 from spinup_poison.cli.paper import grid_runs, item_scale, select
 from spinup_poison.cli.paper_items import DEFENCE_HOPPER_SEEDS, ITEMS, SCALE_OF
 from spinup_poison.cli.paper_report import (
+    LARGEST_PACK,
+    PRIORITY,
     check_lines,
+    even_pack,
     verdict_e,
     verdict_theory,
     verdict_va2cp,
@@ -423,7 +426,7 @@ def test_fewer_seeds_than_an_earlier_command_keep_its_finished_seeds(tmp_path):
 
 
 def test_priority_list_counts_the_declared_cells_not_only_those_run(tmp_path):
-    from spinup_poison.cli.paper import planned_cells, priority_hours
+    from spinup_poison.cli.paper import planned_cells, priority_cost
 
     need = {"seeds": 3}
     hopper = {c for c in planned_cells("whole", "small", need) if c[:2] == ("Hopper-v5", "td3")}
@@ -437,7 +440,7 @@ def test_priority_list_counts_the_declared_cells_not_only_those_run(tmp_path):
     d.mkdir(parents=True)
     (d / "whole.json").write_text(json.dumps({"rows": rows, "seeds": 3, "scale": "small"}))
     path = tmp_path / "R.md"
-    write_report(str(tmp_path / "out"), str(path), plan=planned_cells, cpu_hours=priority_hours)
+    write_report(str(tmp_path / "out"), str(path), plan=planned_cells, cost=priority_cost)
     line = next(
         ln
         for ln in path.read_text().splitlines()
@@ -479,3 +482,14 @@ def test_a_check_of_a_cell_is_reported_beside_the_cells_own_seeds(tmp_path, chec
     assert "| 20 ± 10, 0 of 3 recovered |" in row and f", {recovered} recovered |" in row
     assert row.endswith(f"| {reading} |")
     assert not any("Walker2d" in line for line in lines)
+
+
+def test_a_priority_command_splits_its_runs_evenly_over_the_two_workers():
+    assert even_pack(9) == 5 and even_pack(12) == 6 and even_pack(1) == 1  # 5 + 4, 6 + 6
+    for runs in range(1, 2 * LARGEST_PACK + 1):  # one round: two packs (one for a single run)
+        pack = even_pack(runs)
+        assert pack <= LARGEST_PACK and -(-runs // pack) == min(runs, 2), runs
+    assert all(even_pack(runs) <= LARGEST_PACK for runs in range(1, 3000))
+    # The report's entry for Hopper TD3's 12 runs (none, UR+-, AI x 3 seeds) trains two packs of 6.
+    entry = next(p for p in PRIORITY if p.need.get("attack") == ["none", "UR+", "UR-", "AI"])
+    assert entry.command(12).endswith("--workers 2 --pack 6")

@@ -1103,10 +1103,10 @@ def planned_cells(name: str, scale: str, need: dict) -> set:
     }
 
 
-def priority_hours(name: str, scale: str, need: dict) -> Optional[float]:
-    """A priority entry's estimated CPU-hours (``paper list``'s estimate)."""
+def priority_cost(name: str, scale: str, need: dict) -> tuple[int, float]:
+    """A priority entry's (runs, estimated CPU-hours) (``paper list``'s estimate)."""
     item, sc, filters = _need_scale_flags(name, scale, need)
-    return estimate(item, sc, filters)[1]
+    return estimate(item, sc, filters)
 
 
 def run_item(name: str, flags: dict) -> int:
@@ -1182,7 +1182,7 @@ def main(argv: list[str]) -> int:
         return 0
     if what == "report":
         # Into the checkout's docs/REPRODUCTION.md (never one under the current directory) or --report.
-        return write_report(flags["out"], flags["report"], plan=planned_cells, cpu_hours=priority_hours)
+        return write_report(flags["out"], flags["report"], plan=planned_cells, cost=priority_cost)
     if what not in ITEMS:
         raise ConfigError(f"unknown paper item {what!r}; valid: list, report, speeds, {', '.join(ITEMS)}")
     return run_item(what, flags)

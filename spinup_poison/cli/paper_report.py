@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import glob
 import json
+import math
 import os
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -170,9 +171,13 @@ class Priority:
     scale: str
     need: dict = field(default_factory=dict)
 
-    @property
-    def command(self) -> str:
-        """The command that runs (or resumes) the entry's cells, on two cores."""
+    def command(self, runs: Optional[int] = None) -> str:
+        """The command that runs (or resumes) the entry's cells on two cores (``PRIORITY_WORKERS``),
+        its packs even (``even_pack``).
+
+        Args:
+            runs: the entry's runs (None: unknown, then packs of ``LARGEST_PACK // 2``).
+        """
         parts = [_RUN, self.item, "--scale", self.scale]
         for flag in ("env", "algo", "attack", "C", "sweep", "impl"):
             if self.need.get(flag):
@@ -182,8 +187,26 @@ class Priority:
                 ]
         if self.need.get("seeds"):
             parts += ["--seeds", str(self.need["seeds"])]
-        packs = ["--pack", "8"]  # the largest pack: PPO and sb3 runs train alone (paper.run_grids)
-        return " ".join(parts + ["--workers", "2", *packs])
+        pack = even_pack(runs) if runs else LARGEST_PACK // 2  # PPO and sb3 runs train alone anyway
+        return " ".join(parts + ["--workers", str(PRIORITY_WORKERS), "--pack", str(pack)])
+
+
+PRIORITY_WORKERS = 2  # the development machine's cores
+LARGEST_PACK = 16  # past it a pack gains little per core (docs/benchmarks.md) and its memory grows
+
+
+def even_pack(runs: int, workers: int = PRIORITY_WORKERS) -> int:
+    """The pack size that splits ``runs`` into packs of at most ``LARGEST_PACK`` runs, as even as
+    can be over rounds of ``workers`` packs. Up to ``workers`` x ``LARGEST_PACK`` runs that is one
+    round, with no pack training alone afterwards (9 runs on 2 workers: packs of 5 and 4, where
+    packs of 8 leave the ninth to train alone); beyond, the last round may be short.
+
+    Args:
+        runs: the runs to train (at least 1).
+        workers: the packs trained at a time.
+    """
+    packs = workers * math.ceil(runs / (workers * LARGEST_PACK))
+    return math.ceil(runs / packs)
 
 
 _HOPPER_TD3 = {"env": ["Hopper-v5"], "algo": ["td3"]}
@@ -719,7 +742,7 @@ def _same_buffer_gap(res: dict, kind: str) -> str:
 
 
 def write_report(
-    out_root: str, path: Optional[str] = None, include_smoke: bool = False, plan=None, cpu_hours=None
+    out_root: str, path: Optional[str] = None, include_smoke: bool = False, plan=None, cost=None
 ) -> int:
     """Write the reproduction report from every item's JSON under ``out_root``; returns 0.
 
@@ -733,8 +756,9 @@ def write_report(
         include_smoke: also report smoke-scale results (they check the machinery, not the paper).
         plan: ``plan(item, scale, need)`` -> the cells a priority entry declares (see
             ``priority_state``); the tally counts each item's planned cells from it.
-        cpu_hours: ``cpu_hours(item, scale, need)`` -> the entry's estimated CPU-hours (``paper
-            list``'s), shown beside what has not finished.
+        cost: ``cost(item, scale, need)`` -> the entry's (runs, estimated CPU-hours) (``paper
+            list``'s): the runs size its command's packs, the hours are shown beside what has not
+            finished.
     """
     if not results_files(out_root):
         raise ConfigError(
@@ -827,9 +851,9 @@ def write_report(
     lines += ["", DIFFERENCES, *choices_lines(), "## Priority list: what has run and what has not", ""]
     for p in PRIORITY:
         state = priority_state(out_root, p.item, p.scale, p.need, plan)
-        hours = cpu_hours(p.item, p.scale, p.need) if cpu_hours and state != "[x]" else None
-        cost = f" (about {hours:.1f} CPU-hours in all by `paper list`)" if hours else ""
-        lines += [f"- {state} {p.what}: `{p.command}`{cost}"]
+        runs, hours = cost(p.item, p.scale, p.need) if cost else (None, None)
+        spend = f" (about {hours:.1f} CPU-hours in all by `paper list`)" if hours and state != "[x]" else ""
+        lines += [f"- {state} {p.what}: `{p.command(runs)}`{spend}"]
     lines += ["", *tally_lines(counts, out_root, include_smoke, plan), ""]
     total = defaultdict(int)
     for by in counts.values():
