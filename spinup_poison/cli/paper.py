@@ -1156,7 +1156,8 @@ def list_items(flags: dict) -> int:
         "\nCPU-hours at the measured speeds of spinup_poison/cli/speeds.json: a learner-env pair's committed "
         "paper-scale runs\nwhere they exist (`paper speeds` measures them again), else the benchmark's "
         "(packs of 8, one core each) plus the test episodes' share; the filters (--env, --algo, --attack, "
-        "--C, --seeds) apply."
+        "--C, --seeds) apply.\n'all' counts a run several items share (the same name and result-changing "
+        "options) once, as `paper NAME` trains it once and reuses it."
     )
     return 0
 
