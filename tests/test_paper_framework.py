@@ -197,3 +197,10 @@ def test_on_a_fresh_machine_an_expert_trains_again_only_when_a_run_needs_its_pol
     assert json.loads((victim / "config.json").read_text())["target_policy"].startswith(
         str(tmp_path / "data")
     )
+    # Once more: the retrained expert is in the data directory now, so it is reused, not trained.
+    shutil.rmtree(victim)
+    capsys.readouterr()
+    assert paper("target", tmp_path) == 0
+    out = capsys.readouterr().out
+    assert f"its run in the data directory has them: reused ({retrained})" in out
+    assert "training the expert again" not in out

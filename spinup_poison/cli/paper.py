@@ -1007,11 +1007,13 @@ def experts_to_retrain(
         if r.output_dir == chosen[(g.env, g.algo)][0]
     ]
     for g in again:
-        print(
-            f"{g.algo} {g.env}: the expert's record holds no models and a run to train needs its policy; "
-            "training the expert again into the data directory",
-            flush=True,
-        )
+        here = grid_runs(g, scale, root)[0].output_dir
+        if os.path.isfile(os.path.join(here, "model_final.pt")) and finished_summary(here) is not None:
+            what = f"its run in the data directory has them: reused ({here})"
+        else:
+            what = "training the expert again into the data directory"
+        need = "the expert's record holds no models and a run to train needs its policy"
+        print(f"{g.algo} {g.env}: {need}; {what}", flush=True)
     return again
 
 
