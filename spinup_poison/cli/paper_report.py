@@ -28,7 +28,7 @@ from typing import Optional
 import numpy as np
 
 from spinup_poison.algos.names import config_class
-from spinup_poison.algos.run_files import DISPLAY_OPTIONS
+from spinup_poison.algos.run_files import result_options
 from spinup_poison.cli.paper_items import (
     DISCRETE_C_VALUES,
     E_FRACTIONS,
@@ -63,7 +63,7 @@ from spinup_poison.cli.verdicts import (  # noqa: F401 (VERDICTS and the verdict
     verdict_variance,
     verdict_whole,
 )
-from spinup_poison.utils.config import ConfigError, to_jsonable
+from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import atomic_write_text, read_json
 
 REPORT = "docs/REPRODUCTION.md"  # inside the project checkout (``default_report_path``)
@@ -590,15 +590,13 @@ def _runs_in(folder: str) -> list[tuple[dict, float]]:
 
 
 def changed_options(cell: dict, check: dict) -> dict:
-    """The result-changing options in which a check's config differs from its cell's run's (an
-    option one of them lacks reads as its default; the seed, paths and layout do not count)."""
-    defaults = to_jsonable(config_class(check["algo"])())
-    keys = (set(cell) | set(check)) & set(defaults)
-    skip = {*DISPLAY_OPTIONS, "n_ranks", "pack", "seed"}
+    """The result-changing options (``run_files.result_options``) but the seed in which a check's
+    config differs from its cell's run's (an option one of them lacks reads as its default)."""
+    defaults = result_options(config_class(check["algo"])())
     return {
-        k: (cell.get(k, defaults[k]), check.get(k, defaults[k]))
-        for k in sorted(keys - skip)
-        if cell.get(k, defaults[k]) != check.get(k, defaults[k])
+        k: (cell.get(k, d), check.get(k, d))
+        for k, d in sorted(defaults.items())
+        if k != "seed" and cell.get(k, d) != check.get(k, d)
     }
 
 
