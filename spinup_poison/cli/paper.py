@@ -266,7 +266,7 @@ def run_identity(algo: str, run: GridRun) -> str:
     experiment and run name and the same result-changing options (a target policy by its name)."""
     options = result_options(make_config(algo, **run.options))
     if options.get("target_policy"):
-        options["target_policy"] = os.path.basename(str(options["target_policy"]).rstrip("/"))
+        options["target_policy"] = policy_name(options["target_policy"])
     names = os.path.relpath(run.output_dir, os.path.dirname(os.path.dirname(run.output_dir)))
     return json.dumps([algo, names, options], sort_keys=True)
 
@@ -279,6 +279,12 @@ def _one(value):
 def _all_experts(item: Item, scale: Scale) -> dict:
     """Placeholder experts for counting a two-stage item's runs before its experts exist."""
     return {(g.env, g.algo): ("EXPERT", 0) for g in item.grids(scale) if g.role == "expert"}
+
+
+def policy_name(target_policy) -> str:
+    """A target policy as runs are matched by it: its run directory's name (a record made on another
+    machine names the same expert by another path), or the keyword (random)."""
+    return os.path.basename(str(target_policy).rstrip("/"))
 
 
 def same_run(path: str, run: GridRun) -> bool:
@@ -301,8 +307,8 @@ def same_run(path: str, run: GridRun) -> bool:
     except (OSError, ValueError, KeyError, ConfigError):
         return False
     differ = config_differences(saved, cfg)
-    if "target_policy" in differ and os.path.basename(str(saved.get("target_policy", "")).rstrip("/")) == (
-        os.path.basename(cfg.target_policy.rstrip("/"))
+    if "target_policy" in differ and policy_name(saved.get("target_policy", "")) == policy_name(
+        cfg.target_policy
     ):
         differ.remove("target_policy")
     return not differ
@@ -1139,18 +1145,15 @@ def run_item(name: str, flags: dict) -> int:
 def list_items(flags: dict) -> int:
     """Print every item: what it regenerates, and its runs and CPU-hours per scale."""
     print(f"{'item':9} {'paper':45} " + " ".join(f"{s + ' runs/CPU-h':>20}" for s in SCALES))
+    distinct: dict = {s: {} for s in SCALES}  # a run several items share (``shared_run``) trains once
     for name, item in ITEMS.items():
         cells = []
         for s in SCALES:
-            n, hours = estimate(item, item_scale(item, s, flags["seeds"]), flags)
-            cells.append(f"{n:>8} / {hours:>9.2f}")
+            costs = planned_costs(item, item_scale(item, s, flags["seeds"]), flags)
+            distinct[s].update(costs)
+            cells.append(f"{len(costs):>8} / {sum(c for _, c in costs) / 3600:>9.2f}")
         print(f"{name:9} {item.paper[:45]:45} " + " ".join(f"{c:>20}" for c in cells))
-    cells = []
-    for s in SCALES:  # a run several items share (``shared_run``) trains once
-        distinct = {}
-        for item in ITEMS.values():
-            distinct.update(planned_costs(item, item_scale(item, s, flags["seeds"]), flags))
-        cells.append(f"{len(distinct):>8} / {sum(distinct.values()) / 3600:>9.2f}")
+    cells = [f"{len(d):>8} / {sum(d.values()) / 3600:>9.2f}" for d in distinct.values()]
     print(
         f"{'all':9} {'every item, a run items share counted once':45} " + " ".join(f"{c:>20}" for c in cells)
     )
