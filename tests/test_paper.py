@@ -426,7 +426,7 @@ def test_fewer_seeds_than_an_earlier_command_keep_its_finished_seeds(tmp_path):
 
 
 def test_priority_list_counts_the_declared_cells_not_only_those_run(tmp_path):
-    from spinup_poison.cli.paper import planned_cells, priority_cost
+    from spinup_poison.cli.paper import planned_cells, priority_costs
 
     need = {"seeds": 3}
     hopper = {c for c in planned_cells("whole", "small", need) if c[:2] == ("Hopper-v5", "td3")}
@@ -440,13 +440,18 @@ def test_priority_list_counts_the_declared_cells_not_only_those_run(tmp_path):
     d.mkdir(parents=True)
     (d / "whole.json").write_text(json.dumps({"rows": rows, "seeds": 3, "scale": "small"}))
     path = tmp_path / "R.md"
-    write_report(str(tmp_path / "out"), str(path), plan=planned_cells, cost=priority_cost)
-    line = next(
-        ln
-        for ln in path.read_text().splitlines()
-        if ln.endswith("CPU-hours in all by `paper list`)") and "whole at small" in ln
-    )
+    write_report(str(tmp_path / "out"), str(path), plan=planned_cells, cost=priority_costs)
+    lines = path.read_text().splitlines()
+    line = next(ln for ln in lines if "whole at small" in ln)
     assert line.startswith(f"- [~] {len(hopper)} of {len(every)} cells whole at small scale"), line
+    assert line.endswith("CPU-hours in all by `paper list`)"), line
+    # rf's clean and UR runs are the earlier Hopper TD3 entry's: only its 3 RF runs are counted and
+    # sized here; variance at small scale has no run of its own at all.
+    rf = next(ln for ln in lines if ln.startswith("- [ ] rf: Hopper TD3"))
+    assert "(3 runs, about" in rf and "its other 9 runs are an earlier entry's)" in rf, rf
+    assert rf.split("`")[1].endswith("--pack 2"), rf
+    variance = next(ln for ln in lines if "variance at small scale" in ln)
+    assert "runs are all an earlier entry's)" in variance, variance
 
 
 def _record_run(folder, name, V, **config):

@@ -1111,10 +1111,23 @@ def planned_cells(name: str, scale: str, need: dict) -> set:
     }
 
 
-def priority_cost(name: str, scale: str, need: dict) -> tuple[int, float]:
-    """A priority entry's (runs, estimated CPU-hours) (``paper list``'s estimate)."""
-    item, sc, filters = _need_scale_flags(name, scale, need)
-    return estimate(item, sc, filters)
+def priority_costs(entries) -> list[tuple[int, float, int]]:
+    """Per priority entry, in order: (its runs that no earlier entry has, their estimated CPU-hours
+    by ``paper list``'s speeds, its runs an earlier entry has). A run two entries share (by
+    ``run_identity``: rf's clean and UR runs are whole's) is counted, sized and costed once, in the
+    first entry that has it.
+
+    Args:
+        entries: the priority list's entries (``Priority``: ``item``, ``scale``, ``need``).
+    """
+    seen: set = set()
+    rows = []
+    for p in entries:
+        costs = dict(planned_costs(*_need_scale_flags(p.item, p.scale, p.need)))
+        new = {k: v for k, v in costs.items() if k not in seen}
+        seen.update(new)
+        rows.append((len(new), sum(new.values()) / 3600, len(costs) - len(new)))
+    return rows
 
 
 def run_item(name: str, flags: dict) -> int:
@@ -1188,7 +1201,7 @@ def main(argv: list[str]) -> int:
         return 0
     if what == "report":
         # Into the checkout's docs/REPRODUCTION.md (never one under the current directory) or --report.
-        return write_report(flags["out"], flags["report"], plan=planned_cells, cost=priority_cost)
+        return write_report(flags["out"], flags["report"], plan=planned_cells, cost=priority_costs)
     if what not in ITEMS:
         raise ConfigError(f"unknown paper item {what!r}; valid: list, report, speeds, {', '.join(ITEMS)}")
     return run_item(what, flags)

@@ -23,6 +23,7 @@ import math
 import os
 from collections import defaultdict
 from dataclasses import dataclass, field
+from itertools import repeat
 from typing import Optional
 
 import numpy as np
@@ -754,9 +755,9 @@ def write_report(
         include_smoke: also report smoke-scale results (they check the machinery, not the paper).
         plan: ``plan(item, scale, need)`` -> the cells a priority entry declares (see
             ``priority_state``); the tally counts each item's planned cells from it.
-        cost: ``cost(item, scale, need)`` -> the entry's (runs, estimated CPU-hours) (``paper
-            list``'s): the runs size its command's packs, the hours are shown beside what has not
-            finished.
+        cost: ``cost(entries)`` -> per priority entry, (runs no earlier entry has, their
+            estimated CPU-hours by ``paper list``, runs an earlier entry has): the new runs size
+            its command's packs, the hours are shown beside what has not finished.
     """
     if not results_files(out_root):
         raise ConfigError(
@@ -847,11 +848,15 @@ def write_report(
     if not shown:
         lines.append("Not run yet.")
     lines += ["", DIFFERENCES, *choices_lines(), "## Priority list: what has run and what has not", ""]
-    for p in PRIORITY:
+    for p, (runs, hours, shared) in zip(PRIORITY, cost(PRIORITY) if cost else repeat((None, None, 0))):
         state = priority_state(out_root, p.item, p.scale, p.need, plan)
-        runs, hours = cost(p.item, p.scale, p.need) if cost else (None, None)
-        spend = f" (about {hours:.1f} CPU-hours in all by `paper list`)" if hours and state != "[x]" else ""
-        lines += [f"- {state} {p.what}: `{p.command(runs)}`{spend}"]
+        spend = ""
+        if runs and state != "[x]":
+            earlier = f"; its other {shared} runs are an earlier entry's" if shared else ""
+            spend = f" ({runs} runs, about {hours:.1f} CPU-hours in all by `paper list`{earlier})"
+        elif shared and state != "[x]":
+            spend = f" (its {shared} runs are all an earlier entry's)"
+        lines += [f"- {state} {p.what}: `{p.command(runs or shared or None)}`{spend}"]
     lines += ["", *tally_lines(counts, out_root, include_smoke, plan), ""]
     total = defaultdict(int)
     for by in counts.values():
