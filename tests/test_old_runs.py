@@ -85,3 +85,9 @@ def test_an_old_unfinished_run_resumes_to_the_uninterrupted_numbers(algo, tmp_pa
     for c in got:
         if c not in TIME_COLUMNS:
             np.testing.assert_allclose(got[c], want[c], rtol=RTOL, atol=1e-12, err_msg=c)
+    # its CPU seconds before the resume were never counted: unknown (null), never this attempt's alone
+    with open(os.path.join(run, "summary.json")) as f:
+        assert json.load(f)["cpu_time_s"] is None
+    with open(os.path.join(fresh, "summary.json")) as f:
+        fresh_summary = json.load(f)
+    assert 0 < fresh_summary["cpu_time_s"] <= fresh_summary["wall_time_s"] + 0.5  # one torch thread

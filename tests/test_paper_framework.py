@@ -60,7 +60,8 @@ def test_speeds_are_measured_from_the_records_and_kept_in_one_file(tmp_path):
     from spinup_poison.cli import speeds
 
     runs = tmp_path / "results" / "E" / "paper" / "runs"
-    for i, (sps, pack) in enumerate([(400.0, 8), (500.0, 8), (3000.0, 1)]):
+    rows = [(400.0, 8, {}), (500.0, 8, {}), (3000.0, 1, {}), (90.0, 1, {"impl": "sb3"})]
+    for i, (sps, pack, extra) in enumerate(rows):
         d = runs / f"duel_CartPole-v1_x_s{i}"
         d.mkdir(parents=True)
         (d / "summary.json").write_text(json.dumps({"steps_per_second": sps}))
@@ -69,6 +70,7 @@ def test_speeds_are_measured_from_the_records_and_kept_in_one_file(tmp_path):
             "env": "CartPole-v1",
             "attack": "none",
             **({"pack": {"size": pack}} if pack > 1 else {}),
+            **extra,
         }
         (d / "config.json").write_text(json.dumps(cfg))
     out = tmp_path / "speeds.json"
@@ -76,12 +78,24 @@ def test_speeds_are_measured_from_the_records_and_kept_in_one_file(tmp_path):
     measured = speeds.update_runs(str(tmp_path / "results"), path=str(out))
     assert measured["duel|CartPole-v1"] == (3200, 3)  # the median of 3200, 4000, 3000 member-steps/s
     assert json.loads(out.read_text())["runs"]["member_steps_per_s"]["duel|CartPole-v1"] == 3200
+    assert measured["duel|CartPole-v1|sb3"] == (90, 1)  # SB3's runs are measured apart from ours
+    # a record with its CPU seconds is measured by them, not by the wall clock a busy core slowed
+    d = runs / "duel_Acrobot-v1_x_s0"
+    d.mkdir()
+    (d / "summary.json").write_text(
+        json.dumps({"steps_per_second": 10.0, "cpu_time_s": 100.0, "total_steps": 20000})
+    )
+    (d / "config.json").write_text(json.dumps({"algo": "duel", "env": "Acrobot-v1", "attack": "none"}))
+    assert speeds.measure_runs(str(tmp_path / "results"))["duel|Acrobot-v1"] == (200, 1)
+
     # a pair with no runs falls back to the benchmark's pack-8 speed less the test episodes' share
     bench = speeds.load()["bench"]
     assert (
         speeds.run_speed("sac", "Walker2d-v5")
         == bench["member_steps_per_s_pack8"]["sac"] / bench["test_overhead"]
     )
+    # and SB3 without runs of its own at ours'
+    assert speeds.run_speed("sac", "Walker2d-v5", impl="sb3") == speeds.run_speed("sac", "Walker2d-v5")
 
 
 def test_a_reference_learner_is_one_more_axis_beside_ours(tmp_path, capsys):

@@ -129,6 +129,7 @@ def test_kill_9_then_rerun_equals_an_uninterrupted_run(case, tmp_path):
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not (run / "summary.json").exists(), "killed too late: the run had finished"
+    counted = torch.load(run / CHECKPOINT_FILE, weights_only=False)["run"]["cpu_elapsed"]
     again = subprocess.run(command(case, run), capture_output=True, text=True, env=env, cwd=REPO)
     assert again.returncode == 0, again.stderr[-2000:]
     assert "resuming from its checkpoint of epoch" in again.stdout
@@ -137,6 +138,7 @@ def test_kill_9_then_rerun_equals_an_uninterrupted_run(case, tmp_path):
     for key in ("V", "V_epoch", "corrupted_steps", "sum_abs_delta", "max_episode_abs_delta", "total_steps"):
         assert s_ref[key] == s_run[key], key
     assert not (run / CHECKPOINT_FILE).exists()  # a finished run keeps no resume state
+    assert 0 < counted < s_run["cpu_time_s"]  # the killed attempt's CPU seconds, up to its checkpoint
 
 
 FAST = dict(
@@ -224,6 +226,20 @@ def test_a_finished_run_is_reused_only_under_its_own_options(tmp_path, capsys):
     assert (out / "summary.json").read_text() == summary  # nothing written is lost
     assert main(argv + ["--verbose", "false"]) == 0
     assert "finished earlier, summary reused" in capsys.readouterr().out
+
+
+def test_a_resumed_run_counts_the_cpu_seconds_its_checkpoint_holds(tmp_path, capsys):
+    cli = interrupted_run(tmp_path / "r")
+    path = tmp_path / "r" / CHECKPOINT_FILE
+    payload = torch.load(path, weights_only=False)
+    assert 0 < payload["run"]["cpu_elapsed"] < 60
+    payload["run"]["cpu_elapsed"] = 1e6  # as if the first attempt had trained for 1e6 CPU-seconds
+    torch.save(payload, path)
+    t0 = time.process_time()
+    assert main(cli) == 0
+    this_attempt = time.process_time() - t0
+    summary = json.load(open(tmp_path / "r" / "summary.json"))
+    assert 1e6 < summary["cpu_time_s"] <= 1e6 + this_attempt
 
 
 def test_restart_discards_the_checkpoint(tmp_path, capsys):

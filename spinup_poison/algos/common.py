@@ -11,6 +11,7 @@ everything around them (test episodes, epoch logging, saving, the summary) lives
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import platform
 import random
@@ -203,6 +204,9 @@ class RunContext:
             self.progress.write(f"{name}: resuming from its checkpoint of epoch {self.resume['epoch']}")
         self.start_time = time.time()
         self.epoch_start = self.start_time
+        # CPU seconds of this process (a pack's members share it): a speed that another process
+        # on the same core cannot halve, as it halves the wall time
+        self.cpu_start: Optional[float] = time.process_time()
         self.attack_totals = {k: 0 for k in SUM_KEYS}
         self.attack_totals.update({k: 0.0 for k in MAX_KEYS})
         self.best_test = -np.inf
@@ -278,7 +282,13 @@ class RunContext:
             "test_history": list(self.test_history),
             "test_reset_seed": self._test_reset_seed,
             "elapsed": time.time() - self.start_time,
+            "cpu_elapsed": self.cpu_seconds(),
         }
+
+    def cpu_seconds(self) -> float:
+        """The process's CPU seconds over this run so far (its attempts before a resume included);
+        nan when a checkpoint made before they were counted started it."""
+        return math.nan if self.cpu_start is None else time.process_time() - self.cpu_start
 
     def write_checkpoint(self, epoch: int, learner: dict) -> None:
         """Write the run's checkpoint (``RunFiles.write_checkpoint``).
@@ -309,6 +319,8 @@ class RunContext:
         self.test_history = list(run["test_history"])
         self._test_reset_seed = run["test_reset_seed"]
         self.start_time = time.time() - run["elapsed"]
+        cpu = run.get("cpu_elapsed", math.nan)  # absent from checkpoints before it was counted
+        self.cpu_start = None if math.isnan(cpu) else time.process_time() - cpu
         self.epoch_start = time.time()
         self.progress.resumed(payload["epoch"], run["elapsed"])
         steps = learner.get("t", payload["epoch"] * self.local_steps)
@@ -488,6 +500,7 @@ class RunContext:
             "total_steps": steps,
             "n_ranks": self.n_ranks,
             "wall_time_s": time.time() - self.start_time,
+            "cpu_time_s": self.cpu_seconds(),
             **self.attacker.summary(self.attack_totals),
             "AverageTrainEpRet": train_mean,
             "train_episodes": train_count,

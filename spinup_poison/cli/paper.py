@@ -254,7 +254,7 @@ def run_seconds(algo: str, env: str, run: GridRun) -> float:
     if theirs:  # measured per batch of 1000 steps (docs/va2cp.md)
         seconds = epochs * va2cp_cost("ppo_poison_rl_epoch_s") * spe / 1000
     else:
-        seconds = epochs * spe / run_speed(algo, env)
+        seconds = epochs * spe / run_speed(algo, env, _one(run.options.get("impl", "ours")))
     if _one(run.options.get("attack")) == "va2cp":  # its cost is the attack's
         batch_s = va2cp_cost("va2cp_batch_s_poison_rl" if theirs else "va2cp_batch_s")
         seconds += epochs * batch_s * spe / 1000

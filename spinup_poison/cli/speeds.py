@@ -6,9 +6,11 @@ list``, the report's priority list and the VA2C-P comparison's plan estimate CPU
 - ``bench``: member-steps per second per core of each learner in a pack of 8, from the benchmark
   (``python -m spinup_poison.bench``, docs/benchmarks.md), with the share test episodes add;
 - ``runs``: member-steps per second (test episodes included) of the committed paper-scale runs, per
-  learner and env: the median over ``results/paper/*/paper/runs`` of ``steps_per_second`` times the
-  run's pack size. ``python -m spinup_poison.run paper speeds`` measures them again from the records
-  and rewrites the file; where a learner-env pair has runs, they replace the benchmark's figure;
+  learner and env (SB3's and the authors' PPO's apart: ``speed_key``): the median over
+  ``results/paper/*/paper/runs`` of each run's steps per CPU-second of its process (per wall-second
+  in records without ``cpu_time_s``) times its pack size. ``python -m spinup_poison.run paper
+  speeds`` measures them again from the records and rewrites the file; where a learner-env pair
+  has runs, they replace the benchmark's figure;
 - ``va2cp``: the cost model of the VA2C-P comparison (a PPO epoch, a test episode, AE's hook per
   step, VA2C-P's batch), from its runs and ``paper va2cp --measure``.
 """
@@ -39,19 +41,37 @@ def load() -> dict:
     return read_json(PATH)
 
 
-def run_speed(algo: str, env: str) -> float:
-    """Member-steps per second per core of one run of ``algo`` on ``env``, test episodes included:
-    the committed runs' median where they exist, else the benchmark's pack-8 figure less the test
-    episodes' share.
+def speed_key(algo: str, env: str, impl: str = "ours", ppo_variant: str = "spinup") -> str:
+    """The key of a learner-env pair in ``speeds.json``'s ``runs``: ``algo|env``, then ``|sb3`` for
+    the reference learner and ``|poison_rl`` for the authors' PPO, whose speeds are their own.
 
     Args:
         algo: the learner.
         env: the environment id.
+        impl: ``ours`` or ``sb3``.
+        ppo_variant: ``spinup`` or ``poison_rl`` (PPO's ``--ppo_variant``).
+    """
+    extra = "|sb3" if impl == "sb3" else ""
+    extra += "|poison_rl" if ppo_variant == "poison_rl" else ""
+    return f"{algo}|{env}{extra}"
+
+
+def run_speed(algo: str, env: str, impl: str = "ours") -> float:
+    """Member-steps per second per core of one run of ``algo`` on ``env``, test episodes included:
+    the committed runs' median where they exist, else the benchmark's pack-8 figure less the test
+    episodes' share (for ``impl`` sb3 without runs of its own: ours' figure).
+
+    Args:
+        algo: the learner.
+        env: the environment id.
+        impl: ``ours`` or ``sb3`` (measured apart: SB3 trains alone, at its own speed).
     """
     speeds = load()
-    measured = speeds["runs"]["member_steps_per_s"].get(f"{algo}|{env}")
+    measured = speeds["runs"]["member_steps_per_s"].get(speed_key(algo, env, impl))
     if measured:
         return float(measured)
+    if impl != "ours":
+        return run_speed(algo, env)
     bench = speeds["bench"]
     return float(bench["member_steps_per_s_pack8"][algo]) / float(bench["test_overhead"])
 
@@ -62,9 +82,12 @@ def va2cp_cost(key: str) -> float:
 
 
 def measure_runs(results_root: str, skip_attacks: tuple = ("va2cp",)) -> dict:
-    """'algo|env' -> (median member-steps per second, runs measured) over the paper-scale run
+    """``speed_key`` -> (median member-steps per second, runs measured) over the paper-scale run
     records under ``results_root`` (``<item>/paper/runs/<run>/``); runs of ``skip_attacks`` (whose
-    cost is the attack's) are left out.
+    cost is the attack's) are left out, and SB3's runs and the authors' PPO's have keys of their own.
+    A run's speed is its steps over its process's CPU seconds (``cpu_time_s``, a pack's members
+    sharing them) where its summary has them, else over its wall time, which counts the time
+    another process held the core (records made before CPU seconds were kept).
 
     Args:
         results_root: the results folder (``results/paper``).
@@ -80,7 +103,16 @@ def measure_runs(results_root: str, skip_attacks: tuple = ("va2cp",)) -> dict:
         if config.get("attack") in skip_attacks or not summary.get("steps_per_second"):
             continue
         pack = int((config.get("pack") or {}).get("size", 1))
-        acc[f"{config['algo']}|{config['env']}"].append(float(summary["steps_per_second"]) * pack)
+        speed = float(summary["steps_per_second"])  # by the wall clock: halved by a busy core
+        if (summary.get("cpu_time_s") or 0) > 0 and summary.get("total_steps"):
+            speed = float(summary["total_steps"]) / float(summary["cpu_time_s"])  # by the CPU's
+        key = speed_key(
+            config["algo"],
+            config["env"],
+            config.get("impl", "ours"),
+            config.get("ppo_variant", "spinup"),
+        )
+        acc[key].append(speed * pack)
     return {k: (round(statistics.median(v)), len(v)) for k, v in sorted(acc.items())}
 
 

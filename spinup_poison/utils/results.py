@@ -55,6 +55,7 @@ SUMMARY_NUMBERS = (
     "wanted_share",
     "steps_per_second",
     "wall_time_s",
+    "cpu_time_s",
 )
 
 
