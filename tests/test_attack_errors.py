@@ -237,6 +237,21 @@ def test_unreadable_policy_file(broken_runs, tmp_path):
     )
 
 
+def test_target_run_without_a_learner(saved_run, tmp_path):
+    # A directory with a model file and a config.json that names no learner of this package.
+    other = tmp_path / "other"
+    shutil.copytree(saved_run, other)
+    (other / "config.json").write_text('{"env": "CartPole-v1"}')
+    msg = (
+        f"{other / 'config.json'} names no learner this package has (its 'algo' is None; "
+        f"valid: duel, double, ddpg, td3, sac, ppo): not a spinup_poison run directory"
+    )
+    with pytest.raises(ConfigError) as err:
+        build(attack="ae", B=5.0, target_policy=str(other))
+    assert str(err.value) == msg
+    assert_cli_error(["--attack", "ae", "--B", "5", "--target_policy", str(other)], msg, tmp_path)
+
+
 def test_missing_checkpoint(saved_run):
     with pytest.raises(ConfigError, match=r"^no saved model at .*model_epoch7\.pt"):
         build(attack="ae", B=5.0, target_policy=saved_run, target_checkpoint="7")

@@ -9,7 +9,7 @@ from typing import Optional
 import numpy as np
 import torch
 
-from spinup_poison.algos.names import algo_module, config_class
+from spinup_poison.algos.names import ALGOS, algo_module, config_class
 from spinup_poison.attacks.registry import attack_entry
 from spinup_poison.utils.config import ConfigError, from_dict
 from spinup_poison.utils.envs import make_env
@@ -74,7 +74,12 @@ def load_policy(run_dir: str, checkpoint: str = "best") -> LoadedPolicy:
         values = read_json(cfg_path)
     except (OSError, ValueError) as e:
         raise ConfigError(f"cannot read {cfg_path}: {e}") from None
-    name = values.get("algo")
+    name = values.get("algo") if isinstance(values, dict) else None
+    if name not in ALGOS:
+        raise ConfigError(
+            f"{cfg_path} names no learner this package has (its 'algo' is {name!r}; "
+            f"valid: {', '.join(ALGOS)}): not a spinup_poison run directory"
+        )
     cfg = from_dict(config_class(name), values, strict=False)  # n_ranks, pack, and retired options
     path = checkpoint_path(run_dir, checkpoint)
     try:
