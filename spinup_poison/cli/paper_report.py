@@ -227,10 +227,17 @@ PRIORITY = [
         {**_HOPPER_TD3, "attack": ["AE"], "C": [0.01], "seeds": 5},
     ),
     Priority(
-        "Hopper TD3, 600k steps, the same AE cell by the reference learner (--impl sb3), 5 seeds, and clean",
+        "Hopper TD3, 600k steps, the same AE cell by the reference learner (--impl sb3), 5 seeds",
         "whole",
         "paper",
-        {**_HOPPER_TD3, "attack": ["none", "AE"], "C": [0.01], "impl": ["sb3"], "seeds": 5},
+        {**_HOPPER_TD3, "attack": ["AE"], "C": [0.01], "impl": ["sb3"], "seeds": 5},
+    ),
+    # One clean seed is what the decisive-cell comparison asks of the reference learner.
+    Priority(
+        "Hopper TD3, 600k steps, the reference learner (--impl sb3) clean, 1 seed",
+        "whole",
+        "paper",
+        {**_HOPPER_TD3, "attack": ["none"], "impl": ["sb3"], "seeds": 1},
     ),
     Priority(
         "Hopper TD3, 600k steps, none/UR+-/AI at C = 0.01, 3 seeds",
