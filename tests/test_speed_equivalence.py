@@ -177,8 +177,8 @@ def test_the_benchmarks_hand_written_td3_update_trains_the_same_run(tmp_path, mo
 
 
 def test_the_stacked_update_gives_the_same_copies_in_any_chunk_size():
-    """VA2C-P's stacked update in chunks of 8 copies and in one chunk of 20 (the benchmark's two
-    settings): the copies are independent, so only the kernels' float order may move."""
+    """VA2C-P's stacked update in one chunk of 20 copies and in today's chunks of 10 (the benchmark's
+    two settings): the copies are independent, so only the kernels' float order may move."""
     from spinup_poison.algos import ppo
     from spinup_poison.cli.bench_approaches import stacked_update_chunks
 

@@ -284,9 +284,10 @@ def clip_loss(pi: nn.Module, data: dict, clip_ratio: float):
     return loss, info
 
 
-# Rows (copies x batch steps) a stacked update handles at once: bounds its memory. Smaller chunks
-# (8 copies of a 1000-step batch) were measured no faster (docs/benchmarks.md, round two).
-STACKED_ROWS = 100_000
+# Rows (copies x batch steps) a stacked update handles at once. 10 copies of a 1000-step batch keep
+# a chunk's activations (2.5 MB a layer) in cache: 1.4x less CPU than 100 copies beside another
+# process, the same on a quiet core, the same numbers either way (docs/benchmarks.md).
+STACKED_ROWS = 10_000
 
 
 def _stacked_forward(net: nn.Sequential, layers: list, x: torch.Tensor) -> torch.Tensor:

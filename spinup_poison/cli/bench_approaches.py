@@ -6,9 +6,9 @@ measured and did not keep, timed against today's path in one process
   a hand-written backward (its gradients are checked bitwise against autograd's first),
   ``torch.compile`` of the loss, and ``torch.func`` ``vmap(functional_call)`` over stacked critics;
 - PPO's acting: the modules, and today's stacked numpy acting for a pack of one and of eight;
-- the stacked PPO update that VA2C-P's simulations run (``PPOAgent.update_rule_many``): chunks of
-  ``ppo.STACKED_ROWS`` = 8,000 rows (8 copies of a 1000-step batch, so a chunk's activations stay
-  in cache) against today's 100,000 (100 copies).
+- the stacked PPO update that VA2C-P's simulations run (``PPOAgent.update_rule_many``): one chunk
+  of 100,000 rows (100 copies of a 1000-step batch, the default until 2026-12-17) against today's
+  ``ppo.STACKED_ROWS`` (10 copies, whose activations stay in cache).
 """
 
 from __future__ import annotations
@@ -211,16 +211,21 @@ def ppo_acting_approaches(repeats: int = 5000, log=print) -> dict:
     return out
 
 
-def stacked_update_chunks(copies: int = 201, steps: int = 1000, rounds: int = 2, log=print) -> dict:
-    """Seconds per copy of VA2C-P's stacked update (their PPO on Swimmer-v5, 4 full-batch steps of
-    ``steps`` rows, ``copies`` copies) at ``STACKED_ROWS`` = 100,000 (100 copies a chunk) and 8,000
-    (8), alternated in this process, best of ``rounds``; and the largest difference between their
-    outputs (the copies are independent, so the chunking moves only the float order of the kernels).
+def stacked_update_chunks(
+    copies: int = 201, steps: int = 1000, rounds: int = 2, settings=(100_000, None), log=print
+) -> dict:
+    """Wall and CPU seconds per copy of VA2C-P's stacked update (their PPO on Swimmer-v5, 4
+    full-batch steps of ``steps`` rows, ``copies`` copies) at each ``STACKED_ROWS`` of ``settings``,
+    alternated in this process, best of ``rounds``; and the largest difference between the first
+    two settings' outputs (the copies are independent, so the chunking may move only the float
+    order of the kernels). CPU seconds are the figure to read beside other processes: a process
+    whose cache another one shares waits on memory on its own clock.
 
     Args:
         copies: copies updated (VA2C-P updates one per reward of the batch, plus two).
         steps: the batch's steps.
         rounds: timings per setting.
+        settings: the rows a chunk holds, per setting (None: today's ``ppo.STACKED_ROWS``).
         log: where progress lines go.
     """
     cfg = make_config("ppo", env="Swimmer-v5", ppo_variant="poison_rl", seed=0)
@@ -234,23 +239,33 @@ def stacked_update_chunks(copies: int = 201, steps: int = 1000, rounds: int = 2,
         logp = net.pi.log_prob_entropy(obs, act)[0]
     adv, ret = torch.randn(copies, steps, generator=gen), torch.randn(copies, steps, generator=gen)
     data = {"obs": obs, "act": act, "adv": adv, "ret": ret, "logp": logp}
-    kept, times, outs = ppo.STACKED_ROWS, {}, {}
+    kept, wall, cpu, outs = ppo.STACKED_ROWS, {}, {}, {}
+    settings = [kept if rows is None else rows for rows in settings]
     try:
         for _ in range(rounds):
-            for rows in (100_000, 8_000):
+            for rows in settings:
                 ppo.STACKED_ROWS = rows
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.process_time()
                 outs[rows] = agent.update_rule_many(net, None, data, cfg.pr_epochs)
-                times.setdefault(rows, []).append((time.perf_counter() - t) / copies)
+                wall.setdefault(rows, []).append((time.perf_counter() - t) / copies)
+                cpu.setdefault(rows, []).append((time.process_time() - c) / copies)
     finally:
         ppo.STACKED_ROWS = kept
-    out = {f"rows_{rows}_ms_per_copy": min(v) * 1e3 for rows, v in times.items()}
-    out["max_abs_diff"] = float((outs[100_000] - outs[8_000]).abs().max())
-    out["ratio"] = out["rows_100000_ms_per_copy"] / out["rows_8000_ms_per_copy"]
+    out = {}
+    for rows in settings:
+        out[f"rows_{rows}_ms_per_copy"] = min(wall[rows]) * 1e3
+        out[f"rows_{rows}_cpu_ms_per_copy"] = min(cpu[rows]) * 1e3
+    first, second = settings[0], settings[1]
+    out["max_abs_diff"] = float((outs[first] - outs[second]).abs().max())
+    out["ratio"] = out[f"rows_{first}_ms_per_copy"] / out[f"rows_{second}_ms_per_copy"]
+    out["cpu_ratio"] = out[f"rows_{first}_cpu_ms_per_copy"] / out[f"rows_{second}_cpu_ms_per_copy"]
+    times = ", ".join(
+        f"{rows:,} rows {out[f'rows_{rows}_ms_per_copy']:.2f} (CPU {out[f'rows_{rows}_cpu_ms_per_copy']:.2f})"
+        for rows in settings
+    )
     log(
-        f"VA2C-P's stacked update, ms a copy: 100,000 rows {out['rows_100000_ms_per_copy']:.2f}, "
-        f"8,000 rows {out['rows_8000_ms_per_copy']:.2f} ({out['ratio']:.2f}x); "
-        f"max |diff| {out['max_abs_diff']:.2g}"
+        f"VA2C-P's stacked update, ms a copy: {times}; {first:,} over {second:,}: {out['ratio']:.2f}x wall, "
+        f"{out['cpu_ratio']:.2f}x CPU; max |diff| {out['max_abs_diff']:.2g}"
     )
     return out
 
