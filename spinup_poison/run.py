@@ -25,6 +25,8 @@ import signal
 import sys
 import threading
 
+import torch
+
 from spinup_poison.algos import algo_module, available_algos
 from spinup_poison.cli import medium, paper, plot, same_buffer, test_policy
 from spinup_poison.cli.algo import main_algo
@@ -84,6 +86,10 @@ def main(argv=None) -> int:
         argv: the arguments (default: ``sys.argv[1:]``).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
+    # One torch thread, as every learner process: planning a paper grid builds a target policy per
+    # AE/AI run, and two threads' elementwise ops beside other busy processes took 30 ms a call
+    # instead of 1 (a paper-scale dry run of 'whole' beside two busy processes: 60 s against 8).
+    torch.set_num_threads(1)
     load_learners()
     try:
         with sigterm_as_interrupt():

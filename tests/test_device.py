@@ -2,7 +2,6 @@
 replay buffer's mirror, and one clear line for a device this machine lacks or a run it cannot
 serve (docs/packs.md, 'Devices')."""
 
-import os
 import subprocess
 import sys
 
@@ -10,14 +9,13 @@ import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
-from test_golden import GOLDEN, GOLDEN_DIR, RTOL
+from test_golden import GOLDEN, assert_matches_a_golden
 
 from spinup_poison.algos import train
 from spinup_poison.algos.common import Callbacks
 from spinup_poison.algos.offpolicy import DeviceReplayBuffer, ReplayBuffer
 from spinup_poison.algos.registry import make_config, plan_run
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
 
 SHORT = dict(epochs=1, steps_per_epoch=200, start_steps=50, update_after=50, update_every=50, verbose=False)
 
@@ -27,9 +25,7 @@ def test_device_cpu_gives_the_golden_numbers(key, tmp_path):
     opts = dict(GOLDEN[key])
     name = opts.pop("name")
     train(name, output_dir=str(tmp_path), device="cpu", **opts)
-    got, want = read_progress(str(tmp_path)), read_progress(os.path.join(GOLDEN_DIR, f"{key}.progress.txt"))
-    for c in (c for c in want if c not in TIME_COLUMNS):
-        np.testing.assert_allclose(got[c], want[c], rtol=RTOL, atol=1e-12, err_msg=c)
+    assert_matches_a_golden(key, str(tmp_path))
 
 
 @pytest.mark.parametrize(

@@ -10,19 +10,25 @@ The golden files were written on this project's CI machine kinds, which are not 
 td3 on an Intel Xeon with AVX-512, sac and ppo on an AMD EPYC. Since the seed packs (member-batched
 networks: ``bmm`` sums in another order than ``mm``) and across those CPUs (their BLAS kernels
 reassociate sums differently), values differ from the golden ones by up to about 1e-6 relative, so
-floats are compared to 1e-5 relative: any change of behaviour (an option, a seed, an attack
-decision, an update rule) moves them by far more.
+floats are compared to 1e-5 relative (columns that cancel, ``progress_compare.CANCELLING``, to 1e-5
+of the loss they come from): any change of behaviour (an option, a seed, an attack decision, an
+update rule) moves them by far more.
+
+Where a learner's run is more sensitive than that, a CPU kind has a file of its own and a run must
+match one of its key's files: ``sac_ae.xeon-avx512.progress.txt`` is SAC's run on an Intel Xeon with
+AVX-512 (a Sapphire Rapids kind, 2026-12-17), from the code that gave ``sac_ae.progress.txt`` on the
+AMD EPYC (SAC's sampled, tanh-squashed actions carry the last-digit differences into the env: on
+the Xeon its first epoch's training return differs by 5e-4 relative, its test return by 30%).
 """
 
 import os
 
-import numpy as np
 import pytest
+from progress_compare import RTOL, golden_files, progress_mismatches
 
 from spinup_poison.algos import train
-from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
+from spinup_poison.utils.logger import read_progress
 
-RTOL = 1e-5
 GOLDEN_DIR = os.path.join(os.path.dirname(__file__), "golden")
 GOLDEN = {
     "duel_ae": dict(
@@ -87,15 +93,31 @@ GOLDEN = {
 }
 
 
+def assert_matches_a_golden(key: str, run_dir: str) -> None:
+    """The run's progress.txt matches one of ``key``'s golden files (``progress_compare``)."""
+    got = read_progress(run_dir)
+    tried = {}
+    for path in golden_files(GOLDEN_DIR, key):
+        want = read_progress(path)
+        assert want["CorruptedTotal"][-1] > 0  # the attack is really on in the golden run
+        tried[os.path.basename(path)] = progress_mismatches(got, want, RTOL)
+        if not tried[os.path.basename(path)]:
+            return
+    pytest.fail("; ".join(f"{name}: {', '.join(lines[:3])}" for name, lines in tried.items()))
+
+
 @pytest.mark.parametrize("key", sorted(GOLDEN))
 def test_progress_equals_golden(key, tmp_path):
     opts = dict(GOLDEN[key])
     name = opts.pop("name")
     train(name, output_dir=str(tmp_path), **opts)
-    got = read_progress(str(tmp_path))
-    want = read_progress(os.path.join(GOLDEN_DIR, f"{key}.progress.txt"))
-    columns = [c for c in want if c not in TIME_COLUMNS]
-    assert set(columns) <= set(got), sorted(set(columns) - set(got))
-    assert want["CorruptedTotal"][-1] > 0  # the attack is really on in the golden run
-    for c in columns:
-        np.testing.assert_allclose(got[c], want[c], rtol=RTOL, atol=1e-12, err_msg=c)
+    assert_matches_a_golden(key, str(tmp_path))
+
+
+def test_a_changed_run_matches_no_golden(tmp_path):
+    """The rule says "not" for a change of behaviour: another seed of ppo_ae matches none of its files."""
+    opts = dict(GOLDEN["ppo_ae"], seed=1)
+    name = opts.pop("name")
+    train(name, output_dir=str(tmp_path), **opts)
+    with pytest.raises(pytest.fail.Exception, match="ppo_ae.progress.txt"):
+        assert_matches_a_golden("ppo_ae", str(tmp_path))

@@ -5,14 +5,24 @@ finished and resumed when unfinished, by the same command, to the numbers of a r
 Whatever options or file layouts later changes add, these directories stay as they were written:
 a field missing from an old config.json reads as the option's default, an old checkpoint's
 attacker is restored from its state.
+
+A resumed run is compared with a fresh run on this machine. The epochs before the checkpoint were
+computed on the machine that wrote the old directory, so where that was another CPU kind the two
+runs leave the checkpoint apart in the last digits (about 1e-6 relative), and the gap grows: on an
+Intel Xeon resuming td3's directory from an AMD EPYC, 4e-5 at the first resumed epoch and 1e-2 at
+the next. So the epochs before the resume are compared to the golden files' 1e-5, the first resumed
+epoch to ``RESUMED_RTOL`` (1e-3; a lost part of the state, such as the replay buffer, an optimizer's
+moments, the target networks or a generator, moves it by far more), and every epoch's counts of
+steps and corruption exactly.
 """
 
 import json
 import os
 import shutil
 
-import numpy as np
 import pytest
+import torch
+from progress_compare import RTOL, progress_mismatches
 
 from spinup_poison.algos import train
 from spinup_poison.run import main
@@ -42,7 +52,9 @@ ARGS = {
         max_ep_len=150,
     ),
 }
-RTOL = 1e-5  # as the golden files (tests/test_golden.py: CPUs differ in the last digits)
+RESUMED_RTOL = 1e-3
+RESUME_EPOCH = 2  # the old unfinished directories' checkpoint
+COUNTS = ("Epoch", "TotalEnvInteracts", "CorruptedTotal")
 
 
 def _argv(algo: str, out: str) -> list[str]:
@@ -82,12 +94,44 @@ def test_an_old_unfinished_run_resumes_to_the_uninterrupted_numbers(algo, tmp_pa
     got, want = read_progress(run), read_progress(fresh)
     assert len(got["Epoch"]) == ARGS[algo]["epochs"]
     assert set(got) <= set(want)  # the old run keeps its columns (later ones are left out of it)
-    for c in got:
-        if c not in TIME_COLUMNS:
-            np.testing.assert_allclose(got[c], want[c], rtol=RTOL, atol=1e-12, err_msg=c)
+    columns = [c for c in got if c not in TIME_COLUMNS]
+    assert progress_mismatches(got, want, RTOL, rows=slice(0, RESUME_EPOCH), columns=columns) == []
+    resumed = slice(RESUME_EPOCH, RESUME_EPOCH + 1)
+    assert progress_mismatches(got, want, RESUMED_RTOL, rows=resumed, columns=columns) == []
+    for c in COUNTS:
+        assert list(got[c]) == list(want[c]), c
     # its CPU seconds before the resume were never counted: unknown (null), never this attempt's alone
     with open(os.path.join(run, "summary.json")) as f:
         assert json.load(f)["cpu_time_s"] is None
     with open(os.path.join(fresh, "summary.json")) as f:
         fresh_summary = json.load(f)
     assert 0 < fresh_summary["cpu_time_s"] <= fresh_summary["wall_time_s"] + 0.5  # one torch thread
+
+
+def _adam_moments_zeroed(state: dict) -> None:
+    for opt in state["learner"]["agent"]["optim"].values():
+        for param_state in opt:
+            param_state["exp_avg"].zero_()
+            param_state["exp_avg_sq"].zero_()
+
+
+def _another_action_noise_stream(state: dict) -> None:
+    state["learner"]["agent"]["generator"] = torch.Generator().manual_seed(123).get_state()
+
+
+@pytest.mark.parametrize("lose", [_adam_moments_zeroed, _another_action_noise_stream])
+def test_the_resumed_epoch_rule_says_not_when_a_part_of_the_state_is_lost(lose, tmp_path):
+    """The first resumed epoch's RESUMED_RTOL catches a checkpoint that lost a part of its state
+    (the action noise's generator is the nearest miss measured: 0.6% on the test return)."""
+    run = _copy(tmp_path, "td3_unfinished")
+    path = os.path.join(run, "resume.pt")
+    state = torch.load(path, weights_only=False)
+    lose(state)
+    torch.save(state, path)
+    assert main(_argv("td3", run)) == 0
+    fresh = str(tmp_path / "fresh")
+    train("td3", output_dir=fresh, verbose=False, **ARGS["td3"])
+    got, want = read_progress(run), read_progress(fresh)
+    columns = [c for c in got if c not in TIME_COLUMNS]
+    resumed = slice(RESUME_EPOCH, RESUME_EPOCH + 1)
+    assert progress_mismatches(got, want, RESUMED_RTOL, rows=resumed, columns=columns) != []
