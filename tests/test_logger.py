@@ -71,6 +71,7 @@ def test_summary_and_config(tmp_path):
     versions = on_disk["versions"]  # what the numbers depend on
     assert versions["torch"] == torch.__version__ and versions["gymnasium"] == gymnasium.__version__
     assert versions["numpy"] == np.__version__
+    assert versions["cpu"] and versions["torch_cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     cfg = json.load(open(tmp_path / "config.json"))
     assert cfg["B"] == 5.0 and cfg["C"] == 30 and cfg["algo"] == "duel" and cfg["hidden_sizes"] == [128]
     assert sorted(p for p in os.listdir(tmp_path) if not p.startswith(".")) == [

@@ -39,15 +39,31 @@ from spinup_poison.utils.evaluate import run_episodes
 from spinup_poison.utils.logger import EpochLogger, Progress
 
 
+def cpu_model() -> str:
+    """This machine's CPU as the kernel names it (``/proc/cpuinfo``), else ``platform``'s guess."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def software_versions() -> dict:
     """The versions a run's numbers depend on, for its summary.json: Python, torch, numpy,
     gymnasium and, once an env has loaded them, mujoco and box2d (a MuJoCo release may change an
-    asset's meaning: 4.x warns that HalfCheetah's ``settotalmass`` will go)."""
+    asset's meaning: 4.x warns that HalfCheetah's ``settotalmass`` will go); and the CPU with the
+    vector width torch's kernels use on it (CPU kinds differ in the last digits of float sums,
+    which grow in training: the same seed on another CPU is another trajectory)."""
     versions = {
         "python": platform.python_version(),
         "torch": torch.__version__,
         "numpy": np.__version__,
         "gymnasium": gymnasium.__version__,
+        "cpu": cpu_model(),
+        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
     }
     for name in ("mujoco", "Box2D"):
         module = sys.modules.get(name)
