@@ -64,6 +64,18 @@ def _argv(algo: str, out: str) -> list[str]:
     return argv + ["--output_dir", out]
 
 
+def _fresh_progress(algo: str, out: str) -> dict:
+    """The progress of the same run trained here without a stop."""
+    train(algo, output_dir=out, verbose=False, **ARGS[algo])
+    return read_progress(out)
+
+
+def _first_resumed_epoch_mismatches(got: dict, want: dict) -> list[str]:
+    columns = [c for c in got if c not in TIME_COLUMNS]
+    resumed = slice(RESUME_EPOCH, RESUME_EPOCH + 1)
+    return progress_mismatches(got, want, RESUMED_RTOL, rows=resumed, columns=columns)
+
+
 def _copy(tmp_path, name: str) -> str:
     dst = str(tmp_path / name)
     shutil.copytree(os.path.join(OLD, name), dst)
@@ -90,14 +102,12 @@ def test_an_old_unfinished_run_resumes_to_the_uninterrupted_numbers(algo, tmp_pa
     assert "resuming from its checkpoint of epoch 2" in capsys.readouterr().out
     assert not os.path.exists(os.path.join(run, "resume.pt"))
     fresh = str(tmp_path / "fresh")
-    train(algo, output_dir=fresh, verbose=False, **ARGS[algo])
-    got, want = read_progress(run), read_progress(fresh)
+    got, want = read_progress(run), _fresh_progress(algo, fresh)
     assert len(got["Epoch"]) == ARGS[algo]["epochs"]
     assert set(got) <= set(want)  # the old run keeps its columns (later ones are left out of it)
     columns = [c for c in got if c not in TIME_COLUMNS]
     assert progress_mismatches(got, want, RTOL, rows=slice(0, RESUME_EPOCH), columns=columns) == []
-    resumed = slice(RESUME_EPOCH, RESUME_EPOCH + 1)
-    assert progress_mismatches(got, want, RESUMED_RTOL, rows=resumed, columns=columns) == []
+    assert _first_resumed_epoch_mismatches(got, want) == []
     for c in COUNTS:
         assert list(got[c]) == list(want[c]), c
     # its CPU seconds before the resume were never counted: unknown (null), never this attempt's alone
@@ -129,9 +139,5 @@ def test_the_resumed_epoch_rule_says_not_when_a_part_of_the_state_is_lost(lose, 
     lose(state)
     torch.save(state, path)
     assert main(_argv("td3", run)) == 0
-    fresh = str(tmp_path / "fresh")
-    train("td3", output_dir=fresh, verbose=False, **ARGS["td3"])
-    got, want = read_progress(run), read_progress(fresh)
-    columns = [c for c in got if c not in TIME_COLUMNS]
-    resumed = slice(RESUME_EPOCH, RESUME_EPOCH + 1)
-    assert progress_mismatches(got, want, RESUMED_RTOL, rows=resumed, columns=columns) != []
+    got = read_progress(run)
+    assert _first_resumed_epoch_mismatches(got, _fresh_progress("td3", str(tmp_path / "fresh"))) != []

@@ -285,7 +285,7 @@ def clip_loss(pi: nn.Module, data: dict, clip_ratio: float):
 
 
 # Rows (copies x batch steps) a stacked update handles at once. 10 copies of a 1000-step batch keep
-# a chunk's activations (2.5 MB a layer) in cache: 1.4x less CPU than 100 copies beside another
+# a chunk's activations (2.5 MB a layer) in cache: 1.7x less CPU than 100 copies beside another
 # process, the same on a quiet core, the same numbers either way (docs/benchmarks.md).
 STACKED_ROWS = 10_000
 
