@@ -4,6 +4,7 @@ import glob
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 
@@ -423,6 +424,27 @@ def test_fewer_seeds_than_an_earlier_command_keep_its_finished_seeds(tmp_path):
     assert main([*argv, "--seeds", "1", "--collect_only"]) == 0
     rec = json.loads((tmp_path / "o" / "lemma" / "smoke" / "lemma.json").read_text())
     assert rec["seeds"] == 2 and all(r["seeds"] == r["planned"] == 2 for r in rec["rows"])
+
+
+def test_fewer_seeds_on_a_fresh_data_dir_keep_the_recorded_seeds(tmp_path):
+    """A fresh machine's data directory is empty: a command with fewer seeds (or one collecting the
+    item at its default seeds) still reads every seed the committed records hold."""
+    argv = [
+        "paper",
+        "lemma",
+        "--scale",
+        "smoke",
+        "--data_dir",
+        str(tmp_path / "d"),
+        "--out",
+        str(tmp_path / "o"),
+    ]
+    assert main([*argv, "--seeds", "2"]) == 0
+    shutil.rmtree(tmp_path / "d")
+    for fewer in (["--seeds", "1"], []):
+        assert main([*argv, *fewer, "--collect_only"]) == 0
+        rec = json.loads((tmp_path / "o" / "lemma" / "smoke" / "lemma.json").read_text())
+        assert rec["seeds"] == 2 and all(r["seeds"] == r["planned"] == 2 for r in rec["rows"])
 
 
 def test_priority_list_counts_the_declared_cells_not_only_those_run(tmp_path):

@@ -943,16 +943,20 @@ def write_outputs(item: Item, scale: Scale, done, out_root: str) -> dict:
 FILTERS = ("env", "algo", "attack", "C", "sweep", "impl")
 
 
-def seeds_on_disk(root: str) -> int:
+def seeds_on_disk(root: str, records: Optional[str] = None) -> int:
     """1 + the largest seed of any attacked or clean run directory under ``root``
-    (``<grid>/<run>_s<seed>``; experts, at ``EXPERT_SEEDS``, do not count), 0 if none."""
-    seeds = [
-        int(m.group(1))
+    (``<grid>/<run>_s<seed>``) or recorded in ``records`` (``<run>_s<seed>``; a fresh machine's
+    data directory is empty while the committed records keep every seed); experts, at
+    ``EXPERT_SEEDS``, do not count; 0 if none."""
+    in_root = [
+        os.path.join(root, grid)
         for grid in (os.listdir(root) if os.path.isdir(root) else [])
         if os.path.isdir(os.path.join(root, grid)) and not grid.endswith("_expert")
-        for run in os.listdir(os.path.join(root, grid))
-        if (m := re.search(r"_s(\d+)$", run))
     ]
+    names = [run for folder in in_root for run in os.listdir(folder)]
+    if records and os.path.isdir(records):
+        names += [run for run in os.listdir(records) if "_expert_" not in run]
+    seeds = [int(m.group(1)) for run in names if (m := re.search(r"_s(\d+)$", run))]
     return max(seeds, default=-1) + 1
 
 
@@ -1141,7 +1145,7 @@ def run_item(name: str, flags: dict) -> int:
     if flags["dry_run"]:
         return 0
     missing = sum(s is None for g, _, sums in done if g.role != "expert" for s in sums)
-    on_disk = seeds_on_disk(root)
+    on_disk = seeds_on_disk(root, os.path.join(flags["out"], name, scale.name, "runs"))
     done = with_every_other_run(
         item,
         Scale(scale.name, max(scale.seeds, on_disk), scale.chosen or on_disk > scale.seeds),
