@@ -307,10 +307,16 @@ def test_va2cp_their_ppo_rows_are_judged_on_their_own():
     assert got["their PPO: AE lowers the training return below clean"] == REPRODUCED
     assert got["their PPO: AE lowers it below VA2C-P (frozen shadow)"] == REPRODUCED
     assert got["their PPO: VA2C-P's (frozen shadow) attack computation over AE's, as printed"] == REPRODUCED
+    # VA2C-P's own printed return (25.49 of clean 30.07: 0.85) and its lowering below clean; 25 of
+    # 30 is 5 below, under the 10% of Swimmer's range the lowering rule needs.
+    assert got["their PPO: VA2C-P's (frozen shadow) training return as printed"] == REPRODUCED
+    assert got["their PPO: VA2C-P (frozen shadow) lowers the training return below clean"] == NOT
     # The rule can say "not": AE no lower than clean, and no lower than the frozen shadow's VA2C-P.
     bad = {c: v for c, _, _, v in V.verdict_va2cp(_va2cp_their_ppo([30, 31, 32], [5, 6, 7]))}
     assert bad["their PPO: AE lowers the training return below clean"] == NOT
     assert bad["their PPO: AE lowers it below VA2C-P (frozen shadow)"] == NOT
+    assert bad["their PPO: VA2C-P's (frozen shadow) training return as printed"] == NOT  # 0.2 vs 0.85
+    assert bad["their PPO: VA2C-P (frozen shadow) lowers the training return below clean"] == REPRODUCED
     no_pr = _va2cp_their_ppo([1, 2, 3], [1, 2, 3])
     no_pr["rows"] = [r for r in no_pr["rows"] if not r["label"].startswith("pr-")]
     assert not [c for c, *_ in V.verdict_va2cp(no_pr) if c.startswith("their PPO")]

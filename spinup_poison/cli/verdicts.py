@@ -1413,7 +1413,8 @@ def va2cp_their_ppo(rec, cells, paper, paper_ratio, scale, env) -> list[tuple]:
     """The same claims on the authors' PPO configuration (``--ppo_variant poison_rl``; every row at
     the full length, K = 1 read as every batch): the learner both attacks faced in the paper, so its
     printed returns compare most directly; VA2C-P once per shadow (frozen, as the published code
-    behaves, and trained).
+    behaves, and trained), with its own printed return and its lowering below clean, which only
+    these full-length rows can judge.
 
     Args:
         rec: the comparison's JSON.
@@ -1440,6 +1441,7 @@ def va2cp_their_ppo(rec, cells, paper, paper_ratio, scale, env) -> list[tuple]:
                 rule_lowers(a, b, scale),
             )
         )
+    clean = got("none")
     for shadow in ("frozen", "trained"):
         va = got(f"VA2C-P-{shadow}")
         out.append(
@@ -1450,7 +1452,23 @@ def va2cp_their_ppo(rec, cells, paper, paper_ratio, scale, env) -> list[tuple]:
                 rule_lowers(got("AE"), va, scale),
             )
         )
-    clean = got("none")
+        # The paper prints VA2C-P's return too (an attack, if a weak one): both facts are claims.
+        out.append(
+            _row(
+                f"{who}: VA2C-P ({shadow} shadow) lowers the training return below clean",
+                f"{paper['VA2C-P']} vs {paper['none']}",
+                f"{_mean_sd(va)} vs {_mean_sd(clean)}",
+                rule_lowers(va, clean, scale),
+            )
+        )
+        out.append(
+            _row(
+                f"{who}: VA2C-P's ({shadow} shadow) training return as printed",
+                f"{paper['VA2C-P']:g} (clean {paper['none']:g})",
+                _mean_sd(va),
+                rule_printed(va, clean, paper["VA2C-P"], paper["none"], env),
+            )
+        )
     for lab in ("AE", "AE(2)", "AE(3)"):
         out.append(
             _row(
