@@ -404,5 +404,18 @@ def test_ray_grid_survives_a_killed_worker(tmp_path):
     assert "g_s2: resuming from its checkpoint of epoch" in out  # the retried task continued the run
 
 
+def test_a_progress_line_the_stopped_driver_cannot_take_fails_no_run():
+    """Seen under a loaded CI: after SIGTERM, Ray ended the line queue's actor first, the run's
+    next progress line raised ActorDiedError inside its loop, and the run was marked failed
+    instead of staying resumable."""
+    from spinup_poison.cli.ray_backend import _QueueWriter
+
+    class GoneQueue:
+        def put(self, line):
+            raise RuntimeError("ActorDiedError: The actor died unexpectedly before finishing this task.")
+
+    _QueueWriter(GoneQueue()).put("epoch 7/500")  # no exception: the line is dropped
+
+
 def test_sigterm_to_a_ray_grid_stops_it_as_the_local_one(tmp_path):
     sigterm_a_grid(tmp_path, ["--backend", "ray"])

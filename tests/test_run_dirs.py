@@ -142,6 +142,20 @@ def test_the_same_command_twice_at_once_trains_the_run_once(tmp_path):
     assert well_formed(tmp_path / "g" / "g_s0") == 6
 
 
+def test_a_marker_being_written_by_another_process_is_no_foreign_file(tmp_path):
+    """The race behind a flaky run of the test above (seen under a loaded CI): the second command
+    looked while the first was writing the marker (a temporary file, then a rename) and refused the
+    directory as another tool's instead of finding it locked."""
+    from spinup_poison.utils.rundir import ownership
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / f".tmp_k3j9{MARKER_FILE}").write_text("{")
+    assert ownership(str(run)) == "empty"
+    (run / ".tmp_k3j9notes.txt").write_text("x")  # any other file is still the user's
+    assert ownership(str(run)) == "foreign"
+
+
 def test_a_second_grid_skips_the_run_a_first_one_trains(tmp_path):
     """Finding 2: a grid with --seed 0 3 and a second command with --seed 3 both trained s3."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"}

@@ -204,4 +204,10 @@ class _QueueWriter:
         self.queue = queue
 
     def put(self, line: str) -> None:
-        self.queue.put(line)
+        """Send one line to the driver; when the queue is gone (the driver stopped, Ray ending its
+        actors), drop it: a progress line lost must not fail a run that its own files record, and
+        the run stays resumable (it stops when Ray ends its task)."""
+        try:
+            self.queue.put(line)
+        except Exception:  # ActorDiedError and kin: the driver's side is gone
+            pass

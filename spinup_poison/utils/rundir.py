@@ -62,7 +62,9 @@ def ownership(path: str) -> str:
         return "file"
     if os.path.isfile(os.path.join(path, MARKER_FILE)):
         return "ours"
-    names = set(os.listdir(path))
+    # Another process's marker being written (``atomic_write``'s temporary file, then a rename)
+    # is a directory being claimed now, not someone else's files: its lock decides who trains.
+    names = {n for n in os.listdir(path) if not (n.startswith(".tmp_") and n.endswith(MARKER_FILE))}
     if not names:
         return "empty"
     if "config.json" in names and names & {STATUS_FILE, "summary.json"}:
