@@ -948,15 +948,10 @@ def seeds_on_disk(root: str, records: Optional[str] = None) -> int:
     (``<grid>/<run>_s<seed>``) or recorded in ``records`` (``<run>_s<seed>``; a fresh machine's
     data directory is empty while the committed records keep every seed); experts, at
     ``EXPERT_SEEDS``, do not count; 0 if none."""
-    in_root = [
-        os.path.join(root, grid)
-        for grid in (os.listdir(root) if os.path.isdir(root) else [])
-        if os.path.isdir(os.path.join(root, grid)) and not grid.endswith("_expert")
-    ]
-    names = [run for folder in in_root for run in os.listdir(folder)]
-    if records and os.path.isdir(records):
-        names += [run for run in os.listdir(records) if "_expert_" not in run]
-    seeds = [int(m.group(1)) for run in names if (m := re.search(r"_s(\d+)$", run))]
+    grids = [os.path.join(root, g) for g in (os.listdir(root) if os.path.isdir(root) else [])]
+    names = [run for g in grids if os.path.isdir(g) for run in os.listdir(g)]
+    names += os.listdir(records) if records and os.path.isdir(records) else []
+    seeds = [int(m.group(1)) for run in names if (m := re.search(r"(?<!_expert)_s(\d+)$", run))]
     return max(seeds, default=-1) + 1
 
 

@@ -57,6 +57,10 @@ class OutputClosed(Interruption):
         return f"{self.stream} was closed"
 
 
+# The name prefix of atomic_write's temporary files (run directories know them as the tool's own).
+TEMP_PREFIX = ".tmp_"
+
+
 def atomic_write(path: str, write) -> None:
     """Call ``write(f)`` on a binary temporary file beside ``path``, then rename it to ``path``.
 
@@ -71,7 +75,7 @@ def atomic_write(path: str, write) -> None:
     tmp = None
     try:
         os.makedirs(d, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp_", suffix=os.path.basename(path))
+        fd, tmp = tempfile.mkstemp(dir=d, prefix=TEMP_PREFIX, suffix=os.path.basename(path))
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()

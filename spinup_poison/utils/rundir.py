@@ -25,7 +25,7 @@ import time
 from typing import Optional
 
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.files import DiskWriteError, atomic_write_json, read_json
+from spinup_poison.utils.files import TEMP_PREFIX, DiskWriteError, atomic_write_json, read_json
 from spinup_poison.utils.results import STATUS_FILE, read_status
 
 MARKER_FILE = ".spinup_poison_run"
@@ -64,7 +64,7 @@ def ownership(path: str) -> str:
         return "ours"
     # Another process's marker being written (``atomic_write``'s temporary file, then a rename)
     # is a directory being claimed now, not someone else's files: its lock decides who trains.
-    names = {n for n in os.listdir(path) if not (n.startswith(".tmp_") and n.endswith(MARKER_FILE))}
+    names = {n for n in os.listdir(path) if not (n.startswith(TEMP_PREFIX) and n.endswith(MARKER_FILE))}
     if not names:
         return "empty"
     if "config.json" in names and names & {STATUS_FILE, "summary.json"}:
@@ -220,7 +220,7 @@ def clear_run_files(path: str) -> None:
     """
     doomed = [os.path.join(path, n) for n in RUN_FILES]
     doomed += glob.glob(os.path.join(path, CHECKPOINTS_DIR, "model_epoch*.pt"))
-    doomed += glob.glob(os.path.join(path, ".tmp_*"))
+    doomed += glob.glob(os.path.join(path, TEMP_PREFIX + "*"))
     for f in doomed:
         if os.path.isfile(f):
             os.unlink(f)
