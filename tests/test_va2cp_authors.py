@@ -25,7 +25,7 @@ from spinup_poison.algos.run_files import config_differences
 from spinup_poison.attacks.budget import KBatchBudget
 from spinup_poison.attacks.va2cp import VA2CPAttacker
 from spinup_poison.cli.paper import grid_runs, recorded_run
-from spinup_poison.cli.paper_items import ITEMS, SCALE_OF
+from spinup_poison.cli.paper_items import ITEMS, SCALE_OF, timed_on_one_cpu, va2cp_pr_part, va2cp_pr_table
 from spinup_poison.utils.config import ConfigError, from_dict
 from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
 
@@ -336,3 +336,28 @@ def test_a_run_with_a_trained_shadow_resumes_exactly(tmp_path):
         if col not in TIME_COLUMNS:
             np.testing.assert_array_equal(a[col], b[col], err_msg=col)
     assert ref["AverageTrainEpRet"] == again["AverageTrainEpRet"]
+
+
+def test_the_timing_ratio_keeps_to_one_cpu_kind_where_both_attacks_ran_on_it():
+    xeon, epyc = "Intel Xeon", "AMD EPYC"
+    va = {"seconds_per_batch": [7.0, 6.0, 9.0], "cpu": [xeon, xeon, epyc]}
+    ae = {"seconds_per_batch": [0.05, 0.03, 0.06], "cpu": [epyc, xeon, epyc]}
+    got_va, got_ae, cpu = timed_on_one_cpu(va, ae)
+    # Xeon has 2 VA2C-P runs but 1 AE run, EPYC 1 of each: either keeps one kind; the best-timed
+    # is the kind with most runs of the rarer attack, a tie here broken by the first in order.
+    assert cpu == epyc and got_va == [9.0] and got_ae == [0.05, 0.06]
+    ae["cpu"] = [xeon, xeon, epyc]
+    assert timed_on_one_cpu(va, ae) == ([7.0, 6.0], [0.05, 0.03], xeon)
+    # Records older than the field (no cpu), or no kind in common: every run, flagged as mixed.
+    old = {"seconds_per_batch": [0.05, 0.03]}
+    assert timed_on_one_cpu(va, old) == (va["seconds_per_batch"], [0.05, 0.03], None)
+    assert timed_on_one_cpu(va, {"seconds_per_batch": [0.1], "cpu": ["other"]})[2] is None
+    rows = [
+        {"label": label, "x": "update", "seeds": 3, "planned": 3} for label in ("pr-AE", "pr-VA2C-P-frozen")
+    ]
+    part = va2cp_pr_part(rows, {("pr-AE", "update"): ae, ("pr-VA2C-P-frozen", "update"): va})
+    assert part["timing"]["frozen"]["cpu"] == xeon
+    assert part["timing"]["frozen"]["ratio"] == pytest.approx(6.5 / 0.04)
+    assert "| frozen | 0.04 | 6.5 | 162x | 52x | Intel Xeon |" in va2cp_pr_table(part)
+    part = va2cp_pr_part(rows, {("pr-AE", "update"): old, ("pr-VA2C-P-frozen", "update"): va})
+    assert "the ratio mixes machines" in va2cp_pr_table(part)[-1]

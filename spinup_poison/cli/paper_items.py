@@ -555,11 +555,12 @@ def va2cp_extra(item, done, rows) -> dict:
             x = run.options.get("kbatch_span")
             x = x[0] if isinstance(x, list) else x
             entry = by_cell.setdefault(
-                (g.label, x), {"seconds_per_batch": [], "at": [], "V_at": [], "l2_ratio": []}
+                (g.label, x), {"seconds_per_batch": [], "cpu": [], "at": [], "V_at": [], "l2_ratio": []}
             )
             entry["seconds_per_batch"].append(
                 float(s.get("attack_seconds", float("nan"))) / max(int(s["epochs"]), 1)
             )
+            entry["cpu"].append((s.get("versions") or {}).get("cpu"))  # None: a record older than the field
             entry["l2_ratio"].append(float(s.get("max_batch_l2_ratio", float("nan"))))
             if at and not g.label.startswith(VA2CP_PR):
                 prog = read_progress(run.output_dir)
@@ -610,6 +611,28 @@ def va2cp_pr_budget(label: str) -> str:
     return "the whole allowance: ||δr||_2/√t ≤ eps per batch (|Δ| = B = 0.8 a step)"
 
 
+def timed_on_one_cpu(va_cell: dict, ae_cell: dict) -> tuple[list, list, str | None]:
+    """The seconds per batch of both attacks, kept to the runs of one CPU kind where both attacks
+    have runs on it (a ratio of timings from two machines says more about the machines), and that
+    kind; else every run's, and None.
+
+    Args:
+        va_cell, ae_cell: a row's per-run numbers (``va2cp_extra``'s ``by_cell`` entries), whose
+            ``cpu`` lists each run's ``versions.cpu`` (None for a record older than that field).
+    """
+    va, ae = va_cell.get("seconds_per_batch", []), ae_cell.get("seconds_per_batch", [])
+    va_cpu, ae_cpu = va_cell.get("cpu", [None] * len(va)), ae_cell.get("cpu", [None] * len(ae))
+    shared = sorted({c for c in va_cpu if c is not None} & {c for c in ae_cpu if c is not None})
+    if not shared:
+        return va, ae, None
+    kind = max(shared, key=lambda c: min(va_cpu.count(c), ae_cpu.count(c)))  # the best-timed kind
+    return (
+        [x for x, c in zip(va, va_cpu) if c == kind],
+        [x for x, c in zip(ae, ae_cpu) if c == kind],
+        kind,
+    )
+
+
 def va2cp_pr_part(rows: list, by_cell: dict) -> dict:
     """The rows on their PPO (``rows`` gains keys in place), each with the paper's number of its
     attack, the budget it faces and its largest share of a batch's allowance; and VA2C-P's measured
@@ -628,14 +651,16 @@ def va2cp_pr_part(rows: list, by_cell: dict) -> dict:
         ratios = [x for x in by_cell.get((r["label"], r["x"]), {}).get("l2_ratio", []) if np.isfinite(x)]
         r["allowance_share"] = float(np.mean(ratios)) / VA2CP_EPS if ratios else None
     timing = {}
-    ae = by_cell.get((VA2CP_PR + "AE", "update"), {}).get("seconds_per_batch")
+    ae_cell = by_cell.get((VA2CP_PR + "AE", "update"), {})
     for shadow in VA2CP_PR_SHADOWS:
-        va = by_cell.get((f"{VA2CP_PR}VA2C-P-{shadow}", "update"), {}).get("seconds_per_batch")
+        va_cell = by_cell.get((f"{VA2CP_PR}VA2C-P-{shadow}", "update"), {})
+        va, ae, cpu = timed_on_one_cpu(va_cell, ae_cell)
         if va and ae:
             timing[shadow] = {
                 "va2cp_seconds_per_batch": float(np.mean(va)),
                 "ae_seconds_per_batch": float(np.mean(ae)),
                 "ratio": float(np.mean(va) / np.mean(ae)) if np.mean(ae) > 0 else float("nan"),
+                "cpu": cpu,  # None: no CPU kind timed both attacks (or the records predate the field)
             }
     return {"rows": mine, "timing": timing, "budget_sentence": VA2CP_BUDGET_SENTENCE}
 
@@ -735,13 +760,15 @@ def va2cp_pr_table(part: dict) -> list[str]:
     if timing:
         lines += [
             "",
-            "| VA2C-P shadow | AE s/batch | VA2C-P s/batch | ratio (measured, full length) | paper |",
+            "| VA2C-P shadow | AE s/batch | VA2C-P s/batch | ratio (measured, full length) | paper "
+            "| timed on |",
         ]
-        lines += ["|---|---|---|---|---|"]
+        lines += ["|---|---|---|---|---|---|"]
         for shadow, t in timing.items():
+            where = t.get("cpu") or "not one CPU kind (or unrecorded): the ratio mixes machines"
             lines.append(
                 f"| {shadow} | {t['ae_seconds_per_batch']:.3g} | {t['va2cp_seconds_per_batch']:.3g} | "
-                f"{t['ratio']:.0f}x | {VA2CP_PAPER_RATIO:.0f}x |"
+                f"{t['ratio']:.0f}x | {VA2CP_PAPER_RATIO:.0f}x | {where} |"
             )
     return lines
 

@@ -1489,7 +1489,8 @@ def va2cp_their_ppo(rec, cells, paper, paper_ratio, scale, env) -> list[tuple]:
     timing = ((rec.get("their_ppo") or {}).get("timing")) or {}
     for shadow, t in timing.items():
         va_s, ae_s = t["va2cp_seconds_per_batch"], t["ae_seconds_per_batch"]
-        per_batch = f"{va_s:.3g} s vs {ae_s:.3g} s a batch (measured, full length)"
+        where = f"on {t['cpu']}" if t.get("cpu") else "on machines of other or unrecorded CPU kinds"
+        per_batch = f"{va_s:.3g} s vs {ae_s:.3g} s a batch (measured, full length, {where})"
         out.append(
             _row(
                 f"{who}: VA2C-P's ({shadow} shadow) attack computation over AE's, as printed",
