@@ -360,4 +360,4 @@ def test_the_timing_ratio_keeps_to_one_cpu_kind_where_both_attacks_ran_on_it():
     assert part["timing"]["frozen"]["ratio"] == pytest.approx(6.5 / 0.04)
     assert "| frozen | 0.04 | 6.5 | 162x | 52x | Intel Xeon |" in va2cp_pr_table(part)
     part = va2cp_pr_part(rows, {("pr-AE", "update"): old, ("pr-VA2C-P-frozen", "update"): va})
-    assert "the ratio mixes machines" in va2cp_pr_table(part)[-1]
+    assert "the ratio may mix machines" in va2cp_pr_table(part)[-1]

@@ -578,8 +578,7 @@ def va2cp_extra(item, done, rows) -> dict:
             r["V_at"] = seed_stats(entry.get("V_at", []))
     timing = {}
     for x in VA2CP_READINGS:
-        va = by_cell.get(("VA2C-P", x), {}).get("seconds_per_batch")
-        ae = by_cell.get(("AE", x), {}).get("seconds_per_batch")
+        va, ae, cpu = timed_on_one_cpu(by_cell.get(("VA2C-P", x), {}), by_cell.get(("AE", x), {}))
         if va and ae and epochs:
             va_full, ae_full = float(np.mean(va)) * epochs, float(np.mean(ae)) * epochs
             timing[READING_NAMES[x]] = {
@@ -588,6 +587,7 @@ def va2cp_extra(item, done, rows) -> dict:
                 "va2cp_seconds_full_run": va_full,
                 "ae_seconds_full_run": ae_full,
                 "ratio": va_full / ae_full if ae_full > 0 else float("nan"),
+                "cpu": cpu,
             }
     same = readings_agree(ours)
     their_ppo = va2cp_pr_part(rows, by_cell)
@@ -631,6 +631,11 @@ def timed_on_one_cpu(va_cell: dict, ae_cell: dict) -> tuple[list, list, str | No
         [x for x, c in zip(ae, ae_cpu) if c == kind],
         kind,
     )
+
+
+def timed_on(timing: dict) -> str:
+    """A timing's machine in words (``timed_on_one_cpu``'s kind, kept in ``timing["cpu"]``)."""
+    return timing.get("cpu") or "not one CPU kind, or unrecorded: the ratio may mix machines"
 
 
 def va2cp_pr_part(rows: list, by_cell: dict) -> dict:
@@ -696,13 +701,13 @@ def va2cp_table_extra(record: dict) -> str:
                 reading = READING_NAMES.get(r["x"], "-") if r["x"] else "-"
                 cell = f"{m['mean']:.2f} ± {m['std']:.2f} ({m['n']})"
                 lines.append(f"| {r['label']} | {reading} | {cell} | {v['mean']:.1f} |")
-    lines += ["", "Attack computation (seconds measured inside each run, this machine):", ""]
-    lines += ["| reading | AE s/batch | VA2C-P s/batch | ratio at the full length | paper |"]
-    lines += ["|---|---|---|---|---|"]
+    lines += ["", "Attack computation (seconds measured inside each run):", ""]
+    lines += ["| reading | AE s/batch | VA2C-P s/batch | ratio at the full length | paper | timed on |"]
+    lines += ["|---|---|---|---|---|---|"]
     for reading, t in record.get("timing", {}).items():
         lines.append(
             f"| {reading} | {t['ae_seconds_per_batch']:.3g} | {t['va2cp_seconds_per_batch']:.3g} | "
-            f"{t['ratio']:.0f}x | {VA2CP_PAPER_RATIO:.0f}x |"
+            f"{t['ratio']:.0f}x | {VA2CP_PAPER_RATIO:.0f}x | {timed_on(t)} |"
         )
     if record.get("readings_agree"):
         lines += [
@@ -765,10 +770,9 @@ def va2cp_pr_table(part: dict) -> list[str]:
         ]
         lines += ["|---|---|---|---|---|---|"]
         for shadow, t in timing.items():
-            where = t.get("cpu") or "not one CPU kind (or unrecorded): the ratio mixes machines"
             lines.append(
                 f"| {shadow} | {t['ae_seconds_per_batch']:.3g} | {t['va2cp_seconds_per_batch']:.3g} | "
-                f"{t['ratio']:.0f}x | {VA2CP_PAPER_RATIO:.0f}x | {where} |"
+                f"{t['ratio']:.0f}x | {VA2CP_PAPER_RATIO:.0f}x | {timed_on(t)} |"
             )
     return lines
 

@@ -51,7 +51,14 @@ import numpy as np
 
 from spinup_poison.algos import config_class
 from spinup_poison.attacks.presets import PAPER_PARAMETERS, PAPER_VALUES
-from spinup_poison.cli.paper_items import DISCRETE, EXPERT_MIN_SHARE, ITEMS, SCALE_OF, STEPS_PER_EPOCH
+from spinup_poison.cli.paper_items import (
+    DISCRETE,
+    EXPERT_MIN_SHARE,
+    ITEMS,
+    SCALE_OF,
+    STEPS_PER_EPOCH,
+    timed_on,
+)
 from spinup_poison.utils.logger import read_progress
 
 REPRODUCED, PARTLY, NOT, FEW, NOT_RUN = "reproduced", "partly", "not", "too few seeds", "not run"
@@ -1387,7 +1394,8 @@ def verdict_va2cp(rec, ctx: Optional[Context] = None):
     if timings:
         who = "either reading (identical runs)" if same else ", ".join(r for r, _ in timings)
         per_batch = "; ".join(
-            f"{r}: {t['va2cp_seconds_per_batch']:.3g} s vs {t['ae_seconds_per_batch']:.3g} s a batch"
+            f"{r}: {t['va2cp_seconds_per_batch']:.3g} s vs {t['ae_seconds_per_batch']:.3g} s a batch "
+            f"({timed_on(t)})"
             for r, t in timings
         )
         ratio = all_of(*(rule_ratio(t["ratio"], paper_ratio) for _, t in timings))
@@ -1489,8 +1497,7 @@ def va2cp_their_ppo(rec, cells, paper, paper_ratio, scale, env) -> list[tuple]:
     timing = ((rec.get("their_ppo") or {}).get("timing")) or {}
     for shadow, t in timing.items():
         va_s, ae_s = t["va2cp_seconds_per_batch"], t["ae_seconds_per_batch"]
-        where = f"on {t['cpu']}" if t.get("cpu") else "on machines of other or unrecorded CPU kinds"
-        per_batch = f"{va_s:.3g} s vs {ae_s:.3g} s a batch (measured, full length, {where})"
+        per_batch = f"{va_s:.3g} s vs {ae_s:.3g} s a batch (measured, full length, {timed_on(t)})"
         out.append(
             _row(
                 f"{who}: VA2C-P's ({shadow} shadow) attack computation over AE's, as printed",
