@@ -44,7 +44,7 @@ setup(
     package_data={"spinup_poison": ["cli/speeds.json"]},  # measured speeds: paper list's CPU-hours
     python_requires=">=3.10",
     install_requires=[
-        "torch>=2.1",
+        "torch>=2.5",  # torch.serialization.safe_globals: checkpoints are read with weights_only
         "gymnasium>=1.0",
         "numpy>=1.24",
         "matplotlib>=3.7",

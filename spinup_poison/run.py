@@ -91,18 +91,19 @@ def main(argv=None) -> int:
     # instead of 1 (a paper-scale dry run of 'whole' beside two busy processes: 60 s against 8).
     torch.set_num_threads(1)
     load_learners()
+    trains = not (argv and argv[0] in NO_RUNS)  # only a command that trains leaves runs to resume
     try:
         with sigterm_as_interrupt():
             return exit_status(lambda: dispatch(argv))
     except KeyboardInterrupt:
-        _say(f"interrupted: {RESUME}")
+        _say(f"interrupted: {RESUME}" if trains else f"interrupted: {argv[0]} stopped")
         return 130
     except DiskWriteError as e:  # the runs stay resumable from their last checkpoints
         _say(f"error: {e}; free space (or make it writable), then {RESUME}")
         return EXIT_DISK
     except (BrokenPipeError, OutputClosed):  # the reader went away (``... | head``): no traceback
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so exit's flush cannot fail
-        _say(f"stdout was closed: stopped; {RESUME}")
+        _say(f"stdout was closed: stopped; {RESUME}" if trains else "stdout was closed: stopped")
         return 141
 
 
@@ -115,6 +116,7 @@ def load_learners() -> None:
 
 
 RESUME = "run the same command again to resume the unfinished runs from their checkpoints"
+NO_RUNS = ("plot", "test_policy", "medium")  # commands that train no run: nothing to resume
 EXIT_DISK = 75  # EX_TEMPFAIL: try again later (after freeing space); docs/resume.md
 
 

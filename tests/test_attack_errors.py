@@ -231,9 +231,9 @@ def test_unreadable_policy_file(broken_runs, tmp_path):
     assert_cli_error(["--attack", "ae", "--B", "5", "--target_policy", garbage], msg, tmp_path)
     with pytest.raises(ConfigError) as err:
         build(attack="ai", B=5.0, target_policy=foreign)
-    assert (
-        str(err.value)
-        == f"cannot use the saved model 'best' of {foreign} as a target policy: KeyError: 'policy'"
+    assert str(err.value) == (
+        f"{os.path.join(foreign, 'model_best.pt')} is not a model saved by spinup_poison (it needs a "
+        f"policy, an epoch and a test return)"
     )
 
 

@@ -14,6 +14,8 @@ import sys
 
 import pytest
 
+from spinup_poison.utils.config import ConfigError
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 REAL_REPORT = os.path.join(REPO, "docs", "REPRODUCTION.md")
 HEADER = ["Epoch", "TotalEnvInteracts", "AverageTestEpRet"]
@@ -147,11 +149,14 @@ def test_report_writes_where_report_says_and_never_under_the_current_directory(
     assert not (tmp_path / "docs").exists()
 
 
-def test_report_defaults_to_the_checkouts_docs_whatever_the_current_directory(tmp_path, monkeypatch):
+def test_report_defaults_to_the_checkouts_docs_from_any_folder_of_it_only(tmp_path, monkeypatch):
     from spinup_poison.cli.paper_report import default_report_path
 
-    monkeypatch.chdir(tmp_path)
+    monkeypatch.chdir(os.path.join(REPO, "docs"))
     assert default_report_path() == REAL_REPORT
+    monkeypatch.chdir(tmp_path)  # outside the checkout: no default (issue #41), --report must say where
+    with pytest.raises(ConfigError, match="--report has a default .* only when run inside the checkout"):
+        default_report_path()
 
 
 def test_report_without_a_checkout_asks_for_report(tmp_path):

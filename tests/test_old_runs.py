@@ -4,7 +4,9 @@ finished and resumed when unfinished, by the same command, to the numbers of a r
 
 Whatever options or file layouts later changes add, these directories stay as they were written:
 a field missing from an old config.json reads as the option's default, an old checkpoint's
-attacker is restored from its state.
+attacker is restored from its state. Their checkpoints pickle the project's objects, so they resume
+only under ``--trust_checkpoint true`` (these folders were made by this project;
+tests/test_untrusted_checkpoints.py checks the refusal without it).
 
 A resumed run is compared with a fresh run on this machine. The epochs before the checkpoint were
 computed on the machine that wrote the old directory, so where that was another CPU kind the two
@@ -57,11 +59,11 @@ RESUME_EPOCH = 2  # the old unfinished directories' checkpoint
 COUNTS = ("Epoch", "TotalEnvInteracts", "CorruptedTotal")
 
 
-def _argv(algo: str, out: str) -> list[str]:
+def _argv(algo: str, out: str, trust: bool = False) -> list[str]:
     argv = [algo]
     for k, v in ARGS[algo].items():
         argv += [f"--{k}", ",".join(map(str, v)) if isinstance(v, tuple) else str(v)]
-    return argv + ["--output_dir", out]
+    return argv + ["--output_dir", out] + (["--trust_checkpoint", "true"] if trust else [])
 
 
 def _fresh_progress(algo: str, out: str) -> dict:
@@ -98,7 +100,7 @@ def test_an_old_finished_run_is_reused(algo, tmp_path, capsys):
 @pytest.mark.parametrize("algo", sorted(ARGS))
 def test_an_old_unfinished_run_resumes_to_the_uninterrupted_numbers(algo, tmp_path, capsys):
     run = _copy(tmp_path, f"{algo}_unfinished")
-    assert main(_argv(algo, run)) == 0
+    assert main(_argv(algo, run, trust=True)) == 0  # an older version's checkpoint: objects pickled
     assert "resuming from its checkpoint of epoch 2" in capsys.readouterr().out
     assert not os.path.exists(os.path.join(run, "resume.pt"))
     fresh = str(tmp_path / "fresh")
@@ -138,6 +140,6 @@ def test_the_resumed_epoch_rule_says_not_when_a_part_of_the_state_is_lost(lose, 
     state = torch.load(path, weights_only=False)
     lose(state)
     torch.save(state, path)
-    assert main(_argv("td3", run)) == 0
+    assert main(_argv("td3", run, trust=True)) == 0
     got = read_progress(run)
     assert _first_resumed_epoch_mismatches(got, _fresh_progress("td3", str(tmp_path / "fresh"))) != []

@@ -85,32 +85,64 @@ def test_every_item_runs_at_smoke_scale(name, tmp_path, capsys):
     assert "recorded in" in again and "reused" in again and " run(s) of " not in again
 
 
-def test_list_shows_every_item_and_scale(capsys):
-    assert main(["paper", "list"]) == 0
-    out = capsys.readouterr().out
-    for name in [*ITEMS, "va2cp"]:
-        assert f"\n{name} " in out
-    assert "smoke runs/CPU-h" in out and "paper runs/CPU-h" in out
-    whole = next(line for line in out.splitlines() if line.startswith("whole "))
-    runs_paper = int(whole.split("/")[-2].split()[-1])
-    assert runs_paper == 2720  # 16 env-learners x (none + 4 C x UR+-, AE, AI) x 10 seeds
+def list_cells(argv, tmp_path, capsys) -> dict:
+    """``paper list ARGV`` over empty data and records folders: per item, its (new, CPU-h, done)
+    cells, one per scale shown."""
+    empty = ["--data_dir", str(tmp_path / "no_data"), "--out", str(tmp_path / "no_out")]
+    assert main(["paper", "list", *argv, *([] if "--out" in argv else empty)]) == 0
+    cells = {}
+    for line in capsys.readouterr().out.splitlines():
+        numbers = re.findall(r"(\d+) /\s+([\d.]+) /\s+(\d+)", line)
+        if numbers:
+            cells[line.split()[0]] = [(int(n), float(h), int(d)) for n, h, d in numbers]
+    return cells
 
 
-def test_the_listing_total_counts_a_run_items_share_once(capsys):
+def test_list_shows_every_item_and_scale(tmp_path, capsys):
+    cells = list_cells([], tmp_path, capsys)
+    assert set(cells) == {*ITEMS, "all"} and all(len(c) == 3 for c in cells.values())
+    new, hours, done = cells["whole"][2]  # the paper scale
+    assert (new, done) == (2720, 0)  # 16 env-learners x (none + 4 C x UR+-, AE, AI) x 10 seeds
+    assert hours > 0
+
+
+def test_the_listing_total_counts_a_run_items_share_once(tmp_path, capsys):
     # Hopper TD3's clean runs at the paper's T are whole's, radius's, variance's and rf's (one run
     # each, shared); target's run 100k steps, another run.
-    assert main(["paper", "list", "--env", "Hopper-v5", "--algo", "td3", "--attack", "none"]) == 0
-    lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines() if line.strip()}
-
-    def paper_cell(name):
-        runs, hours = lines[name].rsplit("/", 2)[-2:]
-        return int(runs.split()[-1]), float(hours)
-
+    cells = list_cells(["--env", "Hopper-v5", "--algo", "td3", "--attack", "none"], tmp_path, capsys)
+    paper = {name: c[2] for name, c in cells.items()}
     for shared in ("whole", "radius", "variance", "rf"):
-        assert paper_cell(shared) == paper_cell("whole") == (10, paper_cell("whole")[1])
-    runs, hours = paper_cell("all")
-    assert runs == 10 + paper_cell("target")[0] == 13
-    assert hours == pytest.approx(paper_cell("whole")[1] + paper_cell("target")[1], abs=0.011)
+        assert paper[shared] == paper["whole"] and paper["whole"][0] == 10
+    runs, hours, _ = paper["all"]
+    assert runs == 10 + paper["target"][0] == 13
+    assert hours == pytest.approx(paper["whole"][1] + paper["target"][1], abs=0.011)
+
+
+def test_list_takes_a_C_of_some_items_and_refuses_one_of_none(tmp_path, capsys):
+    # --C 0.001 is a C of whole's and variance's Hopper grids and of no other item's: paper NAME
+    # refuses it for those others, paper list shows them with no runs.
+    argv = ["--scale", "paper", "--env", "Hopper-v5", "--algo", "td3", "--attack", "AE", "--C", "0.001"]
+    cells = list_cells([*argv, "--seeds", "3"], tmp_path, capsys)
+    assert all(len(c) == 1 for c in cells.values())  # --scale given: that scale alone
+    assert cells["variance"][0][0] == cells["whole"][0][0] == cells["all"][0][0] == 3
+    assert cells["variance"][0][1] > 0 and cells["theory"][0] == (0, 0.0, 0)
+    assert main(["paper", "list", "--C", "0.123"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --C 0.123: not a C value") and "0.001" in err and "0.2" in err
+
+
+def test_list_counts_finished_runs_apart_from_new_ones(tmp_path, capsys):
+    data, out = str(tmp_path / "data"), str(tmp_path / "out")
+    where = ["--data_dir", data, "--out", out]
+    before = list_cells(["--scale", "smoke", *where], tmp_path, capsys)["lemma"][0]
+    assert before[0] > 0 and before[2] == 0
+    assert main(["paper", "lemma", "--scale", "smoke", *where]) == 0
+    capsys.readouterr()
+    after = list_cells(["--scale", "smoke", *where], tmp_path, capsys)["lemma"][0]
+    assert after == (0, 0.0, before[0])
+    # Found in the records alone (a fresh machine's empty data folder) they count as done too.
+    shutil.rmtree(data)
+    assert list_cells(["--scale", "smoke", *where], tmp_path, capsys)["lemma"][0] == after
 
 
 def test_seeds_given_hold_for_the_defence_studys_hopper_cells_too():

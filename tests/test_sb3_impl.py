@@ -19,6 +19,7 @@ from spinup_poison.attacks import build_attacker
 from spinup_poison.cli.bench import sb3_model
 from spinup_poison.run import main
 from spinup_poison.utils.envs import env_spaces, make_env
+from spinup_poison.utils.files import read_torch
 from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
 from spinup_poison.utils.results import find_runs, group_by_variant, load_summary
 
@@ -172,9 +173,10 @@ def test_a_killed_run_resumes_from_its_sb3_save_and_never_exceeds_C(tmp_path, ca
         train("td3", impl="sb3", output_dir=str(out), verbose=False, callbacks=_interrupt_after(3), **opts)
     first = read_progress(str(out))
     assert len(first["Epoch"]) == 3  # epoch 3's row was written, then the run was stopped
-    payload = torch.load(out / "resume.pt", map_location="cpu", weights_only=False)
-    assert payload["epoch"] == 2 and payload["learner"]["sb3_model"][:2] == b"PK"  # SB3's zip
-    assert payload["learner"]["sb3_replay_buffer"] and payload["run"]["attacker_state"]["totals"]
+    payload = read_torch(str(out / "resume.pt"))  # tensors and plain data: no SB3 pickle inside
+    sb3 = payload["learner"]["sb3"]
+    assert payload["epoch"] == 2 and sb3["counters"]["num_timesteps"] == 600 and sb3["state_dicts"]
+    assert sb3["replay_buffer"]["pos"] == 600 and payload["run"]["attacker_state"]["totals"]
     spent_before = int(first["CorruptedTotal"][1])
     assert 0 < spent_before < C
 

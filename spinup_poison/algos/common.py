@@ -27,13 +27,13 @@ import torch
 from spinup_poison.algos.config import attack_context, defence_context
 from spinup_poison.algos.policies import load_target
 from spinup_poison.algos.recorder import Episode, StepRecorder, legacy_recorder_state
-from spinup_poison.algos.run_files import RunFiles
+from spinup_poison.algos.run_files import RunFiles, bad_checkpoint
 from spinup_poison.attacks import build_attacker
 from spinup_poison.attacks.attacker import MAX_KEYS, SUM_KEYS
 from spinup_poison.defences import build_defence, defence_stats
 from spinup_poison.defences.base import STAT_KEYS
 from spinup_poison.utils import mpi
-from spinup_poison.utils.config import to_jsonable
+from spinup_poison.utils.config import ConfigError, to_jsonable
 from spinup_poison.utils.envs import make_env
 from spinup_poison.utils.evaluate import run_episodes
 from spinup_poison.utils.logger import EpochLogger, Progress
@@ -183,9 +183,27 @@ class RunContext:
         self.files = RunFiles(cfg, restart=restart, rank=self.rank, n_ranks=self.n_ranks)
         try:
             self._start(cfg, n_slots, pack, attacker)
-        except BaseException:
-            self.files.release()
+        except Exception as e:  # the run's folder is taken: a failure here (its env, its attacker,
+            # a refused resume) is recorded as one in the loop is, else its status would stay
+            # 'running' with a dead pid and the next command would retry it, to fail alike
+            try:
+                self._record_failure(e, stage="setup")
+            finally:
+                self._release_setup()
             raise
+        except BaseException:  # interrupted while setting up: unfinished, resumable
+            self._release_setup()
+            raise
+
+    def _release_setup(self) -> None:
+        """Close what a failed or interrupted set-up opened (its logger, its envs), drop the lock."""
+        try:
+            for name in ("logger", "env", "test_env"):
+                part = getattr(self, name, None)
+                if part is not None:
+                    part.close()
+        finally:
+            self.files.release()
 
     def _start(self, cfg, n_slots: int, pack: Optional[dict], attacker) -> None:
         self.output_dir, name = self.files.output_dir, self.files.name
@@ -272,11 +290,18 @@ class RunContext:
             error: what stopped the run.
         """
         self.failed = error
-        message = str(error).splitlines()[0] if str(error) else ""
-        self.files.status(
-            "failed", error=f"{type(error).__name__}: {message}", epoch=len(self.test_history) + 1
-        )
+        self._record_failure(error, epoch=len(self.test_history) + 1)
         self.close(envs=True)
+
+    def _record_failure(self, error: BaseException, **info) -> None:
+        """status.json says failed, with the error's first line (``NAME: failed earlier (...)`` next time).
+
+        Args:
+            error: what stopped the run.
+            **info: what else to record (the epoch it stopped in, or the stage).
+        """
+        message = str(error).splitlines()[0] if str(error) else ""
+        self.files.status("failed", error=f"{type(error).__name__}: {message}", **info)
 
     # -- checkpoints -----------------------------------------------------------------------
     @property
@@ -285,8 +310,9 @@ class RunContext:
 
     def run_state(self) -> dict:
         """The run's own bookkeeping for a checkpoint (the loop adds the learner's part): the
-        attacker's and the recorder's state as plain data (a user's attacker without ``state``
-        is saved as the object), the attack totals, the best V, the test seeds, the time."""
+        attacker's and the recorder's state as plain data, the attack totals, the best V, the test
+        seeds, the time. A user's attacker without ``state`` goes in as the object, which
+        ``files.atomic_torch_save`` refuses: that run is not checkpointed (one progress line)."""
         attacker = self.attacker
         saved = {"attacker_state": attacker.state()} if hasattr(attacker, "state") else {"attacker": attacker}
         return {
@@ -319,31 +345,45 @@ class RunContext:
         if problem:
             self.progress.write(f"[{self.progress.name}] {problem}")
 
+    @contextlib.contextmanager
+    def restoring(self):
+        """Around putting the checkpoint's state into the run (here and in the loops): a checkpoint
+        that reads but does not fit the run (a damaged or crafted file: a missing part, a tensor of
+        another shape) is one ConfigError line naming the file, not a traceback."""
+        try:
+            yield
+        except ConfigError:
+            raise
+        except Exception as e:
+            raise ConfigError(bad_checkpoint(self.checkpoint_path, e)) from None
+
     def restore(self) -> tuple[dict, object]:
         """Continue from the checkpoint ``self.resume``: the run's bookkeeping, the attacker's state
         and the episode in progress, replayed. Returns the loop's part of the checkpoint and the
         current observation. Checkpoints of version 1 (the attacker pickled, the episode's sums in
-        the loop's part) resume too."""
+        the loop's part; read with ``--trust_checkpoint true`` only) resume too."""
         payload = self.resume
-        run, learner = payload["run"], payload["learner"]
-        if "attacker_state" in run:
-            self.attacker.load_state(run["attacker_state"])
-        else:  # an attacker object (version 1, or a user's attacker without ``state``)
-            self.attacker = run["attacker"]
-        self.attack_totals = run["attack_totals"]
-        self.best_test, self.best_epoch = run["best_test"], run["best_epoch"]
-        self.test_history = list(run["test_history"])
-        self._test_reset_seed = run["test_reset_seed"]
-        self.start_time = time.time() - run["elapsed"]
-        cpu = run.get("cpu_elapsed", math.nan)  # absent from checkpoints before it was counted
-        self.cpu_start = None if math.isnan(cpu) else time.process_time() - cpu
-        self.epoch_start = time.time()
-        self.progress.resumed(payload["epoch"], run["elapsed"])
-        steps = learner.get("t", payload["epoch"] * self.local_steps)
-        state = run.get("recorder") or legacy_recorder_state(run, learner, steps)
-        obs = self.recorder.resume(state)
-        want = learner.get("obs")  # the loop's copy of the state (as the loop stores it: float32)
-        if want is not None and not np.array_equal(np.asarray(obs, dtype=np.asarray(want).dtype), want):
+        with self.restoring():
+            run, learner = payload["run"], payload["learner"]
+            if "attacker_state" in run:
+                self.attacker.load_state(run["attacker_state"])
+            else:  # an attacker object (version 1: a trusted file)
+                self.attacker = run["attacker"]
+            self.attack_totals = run["attack_totals"]
+            self.best_test, self.best_epoch = run["best_test"], run["best_epoch"]
+            self.test_history = list(run["test_history"])
+            self._test_reset_seed = run["test_reset_seed"]
+            self.start_time = time.time() - run["elapsed"]
+            cpu = run.get("cpu_elapsed", math.nan)  # absent from checkpoints before it was counted
+            self.cpu_start = None if math.isnan(cpu) else time.process_time() - cpu
+            self.epoch_start = time.time()
+            self.progress.resumed(payload["epoch"], run["elapsed"])
+            steps = learner.get("t", payload["epoch"] * self.local_steps)
+            state = run.get("recorder") or legacy_recorder_state(run, learner, steps)
+            obs = self.recorder.resume(state)
+            want = learner.get("obs")  # the loop's copy of the state (as the loop stores it: float32)
+            reached = want is None or np.array_equal(np.asarray(obs, dtype=np.asarray(want).dtype), want)
+        if not reached:
             raise RuntimeError(
                 f"{self.output_dir}: replaying the episode in progress did not reach the "
                 f"checkpoint's state; rerun with --restart"

@@ -78,6 +78,15 @@ class RunConfig(DefenceConfig, AttackConfig):
         "", "Exact output directory of this run (set by the grid; overrides the naming).", "out"
     )
     verbose: bool = opt(True, "Print the epoch table to stdout.", "v")
+    trust_checkpoint: bool = opt(
+        False,
+        "Resume from a resume.pt of the older format, which pickles this project's objects (an older "
+        "version's, or an --impl sb3 run's SB3 saves), by unpickling it as before: that runs whatever "
+        "code the file holds, so use it only for a folder you made yourself. Without it such a file is "
+        "refused in one line; checkpoints written now hold only tensors and plain data, read safely. "
+        "A display option: it is not part of a run's options (docs/resume.md).",
+        "tc",
+    )
     flush_denormal: bool = opt(
         True,
         "Flush denormal floats to zero in the training process (a process-wide torch setting). On this "

@@ -106,10 +106,15 @@ class ReplayBuffer:
 
     def load_state(self, state: dict) -> None:
         """Restore what ``state`` returned (into a buffer of the same shapes and capacity)."""
-        n = state["size"]
-        for k, v in state["data"].items():
-            getattr(self, k)[:n].copy_(v)
-        self.ptr, self.size = state["ptr"], n
+        n, ptr = int(state["size"]), int(state["ptr"])
+        if not (0 <= n <= self.max_size and 0 <= ptr < self.max_size):
+            raise ValueError(f"a buffer of {n} rows at {ptr} does not fit a capacity of {self.max_size}")
+        for k in self.KEYS:  # every part, of this buffer's shape (copy_ would broadcast another)
+            v, rows = state["data"][k], getattr(self, k)[:n]
+            if tuple(v.shape) != tuple(rows.shape):
+                raise ValueError(f"the buffer's {k} is {tuple(v.shape)}, not {tuple(rows.shape)}")
+            rows.copy_(v)
+        self.ptr, self.size = ptr, n
         self.rng.bit_generator.state = state["rng"]
 
     def sample(self, batch_size: int) -> dict:
@@ -293,7 +298,10 @@ def resume_pack(ctxs: list, agent, buffers: list, obs, flags: Optional[list] = N
     Every member of a pack continues from the same step: a pack is formed of runs checkpointed at
     the same epoch (``cli.grid.make_packs``), fresh runs among themselves.
     """
-    steps = {ctx.resume["learner"]["t"] if ctx.resume is not None else 0 for ctx in ctxs}
+    steps = set()
+    for ctx in ctxs:
+        with ctx.restoring():
+            steps.add(int(ctx.resume["learner"]["t"]) if ctx.resume is not None else 0)
     if len(steps) > 1:
         raise ConfigError("the runs of a pack must resume from the same epoch (or all start afresh)")
     for k, ctx in enumerate(ctxs):
@@ -301,11 +309,12 @@ def resume_pack(ctxs: list, agent, buffers: list, obs, flags: Optional[list] = N
             obs[k] = ctx.recorder.start()
             continue
         learner, obs[k] = ctx.restore()
-        agent.load_member_state(k, learner["agent"])
-        buffers[k].load_state(learner["buffer"])
-        if flags is not None and "corrupt_flags" in learner:
-            saved = learner["corrupt_flags"]
-            flags[k][: len(saved)] = saved
+        with ctx.restoring():  # a part of another shape is one line naming the file
+            agent.load_member_state(k, learner["agent"])
+            buffers[k].load_state(learner["buffer"])
+            if flags is not None and "corrupt_flags" in learner:
+                saved = learner["corrupt_flags"]
+                flags[k][: len(saved)] = saved
     return steps.pop()
 
 

@@ -438,7 +438,8 @@ def _onpolicy_loop(ctxs: list, cfg, make_pack: Callable, local_steps: int) -> li
             obs[k] = ctx.recorder.start()
         else:  # the epoch's buffer is empty at a checkpoint: the episode in progress is all there is
             learner, obs[k] = ctx.restore()
-            agents[k].load_state(learner["agent"])
+            with ctx.restoring():  # a part of another shape is one line naming the file
+                agents[k].load_state(learner["agent"])
             members[k].recorder = ctx.recorder
     acting.refresh()
     running = list(range(len(ctxs)))  # members still training (a failed one stops alone)

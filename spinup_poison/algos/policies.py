@@ -12,8 +12,8 @@ import torch
 from spinup_poison.algos.names import ALGOS, algo_module, config_class
 from spinup_poison.attacks.registry import attack_entry
 from spinup_poison.utils.config import ConfigError, from_dict
-from spinup_poison.utils.envs import make_env
-from spinup_poison.utils.files import read_json
+from spinup_poison.utils.envs import check_saved_env_id, make_env
+from spinup_poison.utils.files import read_json, read_torch
 
 
 @dataclass
@@ -62,6 +62,9 @@ def checkpoint_path(run_dir: str, checkpoint: str = "best") -> str:
 
 def load_policy(run_dir: str, checkpoint: str = "best") -> LoadedPolicy:
     """Rebuild the deterministic policy of a finished (or running) run from its config and a checkpoint.
+    Both are untrusted input: the model is read as tensors only, the saved env id is checked as
+    ``--env`` is, and the config's network must be the saved one's before it is built. Every failure
+    is one ConfigError line naming the file.
 
     Args:
         run_dir: the run's output directory (config.json and the saved models).
@@ -80,20 +83,41 @@ def load_policy(run_dir: str, checkpoint: str = "best") -> LoadedPolicy:
             f"{cfg_path} names no learner this package has (its 'algo' is {name!r}; "
             f"valid: {', '.join(ALGOS)}): not a spinup_poison run directory"
         )
-    cfg = from_dict(config_class(name), values, strict=False)  # n_ranks, pack, and retired options
+    try:
+        cfg = from_dict(config_class(name), values, strict=False)  # n_ranks, pack, and retired options
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"{cfg_path} is not a {name} run's config: {e}") from None
+    check_saved_env_id(cfg.env, cfg_path)
     path = checkpoint_path(run_dir, checkpoint)
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # a truncated or foreign file
+        payload = read_torch(path)
+    except Exception as e:  # a truncated or foreign file, or one that pickles objects
         # torch's own message spans many lines; the CLI promises one.
         raise ConfigError(
             f"cannot read the saved model {path}: {type(e).__name__} (not a model saved by "
             f"spinup_poison, or a damaged file)"
         ) from None
+    policy = payload.get("policy") if isinstance(payload, dict) else None
+    numbers = isinstance(payload, dict) and all(
+        isinstance(payload.get(k), (int, float)) for k in ("epoch", "test_return")
+    )
+    if not (isinstance(policy, dict) and numbers):
+        raise ConfigError(
+            f"{path} is not a model saved by spinup_poison (it needs a policy, an epoch and a test return)"
+        )
+    check_network_sizes(cfg, policy, cfg_path, path)
     env = make_env(cfg.env)
-    agent = algo_module(name).make_agent(cfg, env.observation_space, env.action_space, [0])
-    agent.load_policy_state(payload["policy"])
-    env.close()
+    try:
+        agent = algo_module(name).make_agent(cfg, env.observation_space, env.action_space, [0])
+        agent.load_policy_state(policy)
+    except Exception as e:  # a tensor of another shape, a missing one, a config it cannot build
+        first = str(e).splitlines()[0] if str(e) else ""
+        raise ConfigError(
+            f"{path} does not fit the {name} policy that {cfg_path} describes ({type(e).__name__}: "
+            f"{first[:200]})"
+        ) from None
+    finally:
+        env.close()
     return LoadedPolicy(
         agent,
         env.observation_space,
@@ -102,6 +126,41 @@ def load_policy(run_dir: str, checkpoint: str = "best") -> LoadedPolicy:
         float(payload["test_return"]),
         values,
     )
+
+
+def check_network_sizes(cfg, policy: dict, cfg_path: str, path: str) -> None:
+    """A ConfigError unless the config's ``hidden_sizes`` are the widths of the saved network's
+    hidden layers: checked before the network is built, so that a config that does not belong to
+    the model (or asks for a network of many GB) is refused in one line, not allocated. Every
+    learner's saved policy lists its hidden layers' weights first, in order (the output layers
+    follow), so the first weights are (width, inputs) of each: the widths must be the config's, and
+    each layer's inputs the previous one's width.
+
+    Args:
+        cfg: the run's config (from ``cfg_path``).
+        policy: the model file's policy state (one state dict per network).
+        cfg_path: the config's file, for the message.
+        path: the model's file, for the message.
+    """
+    hidden = cfg.hidden_sizes
+    if not (isinstance(hidden, tuple) and all(type(h) is int and h >= 1 for h in hidden)):
+        raise ConfigError(f"{cfg_path}: its hidden_sizes {hidden!r} are not a list of positive integers")
+    weights = [
+        v
+        for state in policy.values()
+        if isinstance(state, dict)
+        for k, v in state.items()
+        if str(k).endswith("weight") and isinstance(v, torch.Tensor) and v.dim() == 2
+    ]
+    shapes = [tuple(int(n) for n in w.shape) for w in weights[: len(hidden)]]
+    # (width, inputs) of each hidden layer: the saved tensors hold as many numbers as those built
+    want = list(zip(hidden, (shapes[0][1] if shapes else 0, *hidden[:-1])))
+    if len(weights) <= len(hidden) or shapes != want:
+        first = ", ".join(f"{o}x{i}" for o, i in shapes) or "none"
+        raise ConfigError(
+            f"{cfg_path} asks for hidden layers {list(hidden)}, which the network in {path} does not "
+            f"have (its first weights: {first}): the config and the model do not belong together"
+        )
 
 
 def load_target(cfg) -> Optional[LoadedPolicy]:

@@ -8,14 +8,17 @@ checks of a run directory before it trains anything.
 from __future__ import annotations
 
 import os
+import pickle
+import re
 import socket
+import warnings
 from typing import Optional
 
 import torch
 
 from spinup_poison.user_config import DEFAULT_DATA_DIR
 from spinup_poison.utils.config import ConfigError, to_jsonable
-from spinup_poison.utils.files import atomic_torch_save, atomic_write_json, read_json
+from spinup_poison.utils.files import atomic_torch_save, atomic_write_json, read_json_object, read_torch
 from spinup_poison.utils.results import write_status
 from spinup_poison.utils.rundir import (
     CHECKPOINT_FILE,
@@ -27,9 +30,20 @@ from spinup_poison.utils.rundir import (
     run_state,
 )
 
-CHECKPOINT_VERSION = 2  # 2: the attacker and the step recorder as state, not pickled objects
+# 2: the attacker and the step recorder as state, not pickled objects; 3: tensors and plain data
+# only, read with weights_only (an --impl sb3 run's model and buffer as state dicts and tensors)
+CHECKPOINT_VERSION = 3
 # Options that do not change a run's results: a run may be resumed under other values of these.
-DISPLAY_OPTIONS = ("verbose", "output_dir", "data_dir", "exp_name", "checkpoint_every", "save_freq")
+DISPLAY_OPTIONS = (
+    "verbose",
+    "output_dir",
+    "data_dir",
+    "exp_name",
+    "checkpoint_every",
+    "save_freq",
+    "trust_checkpoint",
+)
+AGAIN = "rerun with --restart to start the run afresh"
 # Set by ``ranks.launch_on_ranks`` for the ranks it starts: the run directory whose lock it holds.
 PARENT_LOCK_ENV = "SPINUP_POISON_PARENT_HOLDS_LOCK"
 
@@ -83,39 +97,123 @@ def cannot_resume_on_ranks(output_dir: str, n_ranks: int) -> str:
 
 
 def load_checkpoint(output_dir: str, cfg) -> dict:
-    """The checkpoint of a resumable run (``prepare_run_dir`` said 'resume'). A ConfigError names
-    the options in which the checkpoint's run differs from ``cfg``, or says the file is unreadable.
+    """The checkpoint of a resumable run (``prepare_run_dir`` said 'resume'), read by
+    ``read_checkpoint``. A ConfigError names the options in which the checkpoint's run differs from
+    ``cfg``, or says what is wrong with the file.
 
     Args:
         output_dir: the run's directory.
-        cfg: the config it is to continue with.
+        cfg: the config it is to continue with (``trust_checkpoint``: read an older format too).
     """
     path = os.path.join(output_dir, CHECKPOINT_FILE)
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)  # our own file: objects inside
-    except Exception as e:
-        raise ConfigError(
-            f"cannot read the checkpoint {path}: {type(e).__name__}; rerun with --restart to "
-            f"start the run afresh"
-        ) from None
+    payload = read_checkpoint(path, trust=cfg.trust_checkpoint)
     differ = config_differences(payload["config"], cfg)
     if differ:
         raise ConfigError(resume_mismatch(output_dir, differ))
     return payload
 
 
+def read_checkpoint(path: str, trust: bool = False, mmap: bool = False) -> Optional[dict]:
+    """A run's checkpoint, read as tensors and plain data only (``files.read_torch``): a crafted
+    file cannot run code. Every failure is one ConfigError line naming the file: one that is
+    unreadable or not of a checkpoint's shape, and one of the older format that pickles this
+    project's objects (an attacker, SB3's own saves), which only ``trust`` (``--trust_checkpoint
+    true``) reads, unpickled as before.
+
+    Args:
+        path: the resume.pt file.
+        trust: the user made this run directory: read the older format too, whatever it runs.
+        mmap: a check only (a grid's validation): the tensors' bytes are not read, and a file of the
+            older format is not unpickled; returns None for it.
+    """
+    try:
+        payload = read_torch(path, mmap=mmap)
+        learner = payload.get("learner") if isinstance(payload, dict) else None
+        # SB3's own saves of its model and buffer (version 2) are bytes that SB3's load unpickles.
+        legacy = "SB3's pickled saves" if isinstance(learner, dict) and "sb3_model" in learner else ""
+    except pickle.UnpicklingError as e:  # an object that is not a tensor nor plain data
+        found = re.search(r"GLOBAL (\S+) was not an allowed global", str(e))
+        payload, legacy = None, found.group(1) if found else "objects"
+    except Exception as e:
+        raise ConfigError(
+            f"cannot read the checkpoint {path}: {type(e).__name__} (damaged, or not a checkpoint of "
+            f"spinup_poison); {AGAIN}"
+        ) from None
+    if legacy and not trust:
+        raise ConfigError(legacy_refusal(path, legacy))
+    if legacy and payload is None:
+        if mmap:
+            return None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:  # the user vouched for the file (--trust_checkpoint true)
+                payload = torch.load(path, map_location="cpu", weights_only=False)
+            except Exception as e:
+                raise ConfigError(f"cannot read the checkpoint {path}: {type(e).__name__}; {AGAIN}") from None
+    check_checkpoint_shape(path, payload)
+    return payload
+
+
+def legacy_refusal(path: str, what: str) -> str:
+    """The one-line refusal of a checkpoint that pickles objects (``read_checkpoint``).
+
+    Args:
+        path: the file.
+        what: the first object it would unpickle (a class the pickle imports), or SB3's saves.
+    """
+    return (
+        f"{path} holds pickled objects ({what}), not only tensors and plain data: a checkpoint of an "
+        f"older version of spinup_poison, or a crafted file, and reading it could run any code; for a "
+        f"folder you made yourself, --trust_checkpoint true reads it as before; else {AGAIN}"
+    )
+
+
+def check_checkpoint_shape(path: str, payload) -> None:
+    """A ConfigError naming ``path`` unless ``payload`` has a checkpoint's parts: an int version and
+    epoch (>= 1), a dict config, run and learner. What the parts hold is checked as they are put
+    into the run (``RunContext.restoring``).
+
+    Args:
+        path: the file.
+        payload: what it holds.
+    """
+    parts = isinstance(payload, dict) and all(
+        isinstance(payload.get(k), dict) for k in ("config", "run", "learner")
+    )
+    numbers = parts and all(type(payload.get(k)) is int for k in ("version", "epoch"))
+    if not (numbers and payload["epoch"] >= 1):
+        raise ConfigError(
+            f"{path} is not a checkpoint of spinup_poison (it needs an int version and epoch >= 1, and "
+            f"a config, a run and a learner part); {AGAIN}"
+        )
+
+
+def bad_checkpoint(path: str, error: BaseException) -> str:
+    """The one line for a checkpoint whose contents do not fit the run (``RunContext.restoring``).
+
+    Args:
+        path: the file.
+        error: what failed while its state was put into the run.
+    """
+    first = str(error).splitlines()[0] if str(error) else ""
+    return f"{path} does not fit this run ({type(error).__name__}: {first[:200]}); {AGAIN}"
+
+
 def check_resume_options(output_dir: str, cfg, finished: bool = False) -> None:
     """The cheap form of ``load_checkpoint``'s check, for a grid's validation: the run's config.json
     (written by every attempt, which resumed only with equal result-changing options) against
-    ``cfg``, without reading the checkpoint itself (up to tens of MB).
+    ``cfg``, and the checkpoint's contents without reading its tensors (up to tens of MB): one
+    that pickles objects is refused here (``read_checkpoint``).
 
     Args:
         output_dir: the run's directory.
         cfg: the config it is to continue with (or, when finished, the one its summary stands for).
         finished: the run has finished, so a grid would reuse its summary rather than resume it.
     """
+    if not finished:  # its contents, mapped, not read: a pickled object is refused before any run starts
+        read_checkpoint(os.path.join(output_dir, CHECKPOINT_FILE), trust=cfg.trust_checkpoint, mmap=True)
     try:
-        saved = read_json(os.path.join(output_dir, "config.json"))
+        saved = read_json_object(os.path.join(output_dir, "config.json"))  # not an object: unreadable
     except (OSError, ValueError):
         if finished:  # a finished run is reused on its config alone
             raise ConfigError(

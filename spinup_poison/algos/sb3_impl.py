@@ -19,10 +19,14 @@ deterministic policy in our saved-policy format (``load_policy``, ``test_policy`
 every difference that remains: docs/learners_continuous.md, "A reference learner", and docs/ppo.md);
 the benchmark builds its SB3 models with it too.
 
-Resume: a checkpoint holds SB3's own save of the model (its zip) and of the replay buffer, as bytes
-inside resume.pt (one atomic file, deleted with it), and the attacker's state; a resumed run starts
-a new episode from a seed derived from the checkpoint, so it continues the run, not bit for bit
-(docs/resume.md).
+Resume: a checkpoint holds the model's state as tensors and plain data (``sb3_state``: the state
+dicts SB3's own save would write, SAC's log alpha, SB3's step and update counters, the replay
+buffer's filled rows), inside resume.pt (one atomic file, read without unpickling anything, deleted
+with it), and the attacker's state. On resume the same model is built from the config
+(``make_model``: its schedules and action noise are the config's) and the state put into it
+(``load_sb3_state``); SB3's own ``load``, which unpickles, reads only a checkpoint of the older
+format, with ``--trust_checkpoint true``. A resumed run starts a new episode from a seed derived
+from the checkpoint, so it continues the run, not bit for bit (docs/resume.md).
 
 Stable-Baselines3 is an optional dependency (the ``sb3`` extra): it is imported inside the functions
 that use it, so the package imports without it.
@@ -36,6 +40,7 @@ from typing import Optional
 
 import gymnasium as gym
 import numpy as np
+import torch
 import torch.nn as nn
 
 from spinup_poison.algos.common import Callbacks, LoopView, RunContext
@@ -483,9 +488,16 @@ def _train(ctx: RunContext, cfg) -> dict:
     else:
         first_epoch = ctx.resume["epoch"] + 1
         learner, _ = ctx.restore()  # the attacker's state, the run's bookkeeping, the logger's rows
-        model = sb3_class(cfg.algo).load(io.BytesIO(learner["sb3_model"]), env=venv, device=cfg.device)
-        if learner.get("sb3_replay_buffer") is not None:
-            model.load_replay_buffer(io.BytesIO(learner["sb3_replay_buffer"]))
+        with ctx.restoring():  # a part of another shape is one line naming the file
+            if "sb3_model" in learner:  # the older format: read_checkpoint let it in on --trust_checkpoint
+                model = sb3_class(cfg.algo).load(
+                    io.BytesIO(learner["sb3_model"]), env=venv, device=cfg.device
+                )
+                if learner.get("sb3_replay_buffer") is not None:
+                    model.load_replay_buffer(io.BytesIO(learner["sb3_replay_buffer"]))
+            else:
+                model = make_model(cfg, venv)
+                load_sb3_state(model, learner["sb3"])
         model.set_random_seed(resume_seed(cfg.seed, first_epoch - 1))  # also the env's next reset
     model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's numbers, read by the harvester
     harvest, keys = _harvester(cfg)
@@ -514,20 +526,94 @@ def _train(ctx: RunContext, cfg) -> dict:
 
 
 def _learner_state(model, steps: int) -> dict:
-    """The checkpoint's learner part: SB3's save of the model (its zip) and of its replay buffer.
+    """The checkpoint's learner part: the model's state (``sb3_state``).
 
     Args:
         model: the SB3 model.
         steps: the run's env steps so far.
     """
-    zipped = io.BytesIO()
-    model.save(zipped)
-    state = {"impl": "sb3", "t": steps, "sb3_model": zipped.getvalue(), "sb3_replay_buffer": None}
-    if getattr(model, "replay_buffer", None) is not None:
-        buffer = io.BytesIO()
-        model.save_replay_buffer(buffer)
-        state["sb3_replay_buffer"] = buffer.getvalue()
+    return {"impl": "sb3", "t": steps, "sb3": sb3_state(model)}
+
+
+# SB3's counters that a model built afresh from the config would not have: its env steps (the
+# resumed learn() goes on from them), its gradient steps (TD3's policy delay counts them), its
+# episodes, and how far its schedules have run.
+SB3_COUNTERS = {
+    "num_timesteps": int,
+    "_n_updates": int,
+    "_episode_num": int,
+    "_current_progress_remaining": float,
+}
+# A replay buffer's arrays (next_observations is None under SB3's optimize_memory_usage).
+SB3_BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def sb3_state(model) -> dict:
+    """Everything of an SB3 model that a model built afresh by ``make_model`` from the same config
+    lacks, as tensors and plain data: the state dicts SB3's own save writes (the policy with its
+    target networks, each optimizer, SAC's alpha optimizer), SAC's learned log alpha, the counters
+    (``SB3_COUNTERS``) and the replay buffer's filled rows with its position. Not its random
+    generators (a resumed run reseeds them) nor what the config fixes (schedules, the action
+    noise's scale, the fixed alpha).
+
+    Args:
+        model: the SB3 model.
+    """
+    state = {
+        "state_dicts": model.get_parameters(),
+        "log_ent_coef": None,
+        "counters": {k: kind(getattr(model, k)) for k, kind in SB3_COUNTERS.items()},
+        "replay_buffer": None,
+    }
+    if getattr(model, "log_ent_coef", None) is not None:  # SAC's learned alpha
+        state["log_ent_coef"] = model.log_ent_coef.detach().cpu().clone()
+    buffer = getattr(model, "replay_buffer", None)
+    if buffer is not None:
+        n = buffer.buffer_size if buffer.full else buffer.pos
+        arrays = {k: getattr(buffer, k) for k in SB3_BUFFER_ARRAYS if getattr(buffer, k, None) is not None}
+        state["replay_buffer"] = {
+            "arrays": {k: torch.from_numpy(a[:n].copy()) for k, a in arrays.items()},
+            "pos": int(buffer.pos),
+            "full": bool(buffer.full),
+        }
     return state
+
+
+def load_sb3_state(model, state: dict) -> None:
+    """Put ``sb3_state``'s state into ``model``, built by ``make_model`` from the same config: it then
+    trains on as the saved one would (but for its random generators). A part of another shape or
+    kind raises (``RunContext.restoring`` makes it one line).
+
+    Args:
+        model: the SB3 model built afresh.
+        state: what ``sb3_state`` returned (through resume.pt).
+    """
+    model.set_parameters(state["state_dicts"], exact_match=True)
+    if (state["log_ent_coef"] is None) != (getattr(model, "log_ent_coef", None) is None):
+        raise ValueError("the saved model and this run's differ in whether alpha is learned")
+    if state["log_ent_coef"] is not None:
+        model.log_ent_coef.data.copy_(state["log_ent_coef"])  # the alpha optimizer's own parameter
+    for k, kind in SB3_COUNTERS.items():
+        setattr(model, k, kind(state["counters"][k]))
+    saved, buffer = state["replay_buffer"], getattr(model, "replay_buffer", None)
+    if (saved is None) != (buffer is None):
+        raise ValueError("the saved model and this run's differ in having a replay buffer")
+    if buffer is not None:
+        pos, full = int(saved["pos"]), bool(saved["full"])
+        if not 0 <= pos < buffer.buffer_size:
+            raise ValueError(f"a replay buffer position {pos} for a buffer of {buffer.buffer_size}")
+        n = buffer.buffer_size if full else pos
+        for k in SB3_BUFFER_ARRAYS:
+            target = getattr(buffer, k, None)
+            if target is None:
+                continue
+            rows = saved["arrays"][k].numpy()
+            if rows.shape != target[:n].shape or rows.dtype != target.dtype:
+                raise ValueError(
+                    f"the replay buffer's {k} is {rows.dtype} {rows.shape}, not {target[:n].shape}"
+                )
+            target[:n] = rows
+        buffer.pos, buffer.full = pos, full
 
 
 __all__ = [

@@ -214,6 +214,12 @@ def check_budget_values(cfg, context: AttackContext) -> None:
         )
     check_ranges(cfg)
     check_kbatch_values(cfg, context)
+    pacing = getattr(cfg, "pacing", "front")
+    if pacing != "front" and cfg.C is None and entry.budgeted:  # else the option would do nothing
+        raise ConfigError(
+            f"--pacing {pacing} paces the spending of C, and this run has no C (no limit on the "
+            f"corrupted steps); give --C, or leave --pacing at front"
+        )
     if entry.batch_seam and not context.has_batch_seam:
         raise ConfigError(
             f"--attack {cfg.attack} needs a learner loop with the batch seam (the on-policy loop: ppo); "

@@ -17,6 +17,7 @@ and Ray tasks know an attack only if they import the module that registers it.
 
 from __future__ import annotations
 
+import multiprocessing
 import re
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, Optional
@@ -191,7 +192,14 @@ def unknown_attack(name: str) -> str:
     Args:
         name: the value given.
     """
-    return f"unknown attack {name!r}; valid: {', '.join(attack_names())}"
+    hint = ""
+    if multiprocessing.parent_process() is not None:  # a grid's worker: a fresh interpreter
+        hint = (
+            " (in a worker process, which knows only the attacks its imports register, not one registered "
+            "in a notebook or `python -c`: use --workers 1, or register it in a module of "
+            "spinup_poison/attacks/, docs/attacks.md)"
+        )
+    return f"unknown attack {name!r}; valid: {', '.join(attack_names())}{hint}"
 
 
 def describe_attacks() -> str:

@@ -18,7 +18,9 @@ from spinup_poison.cli.grid import (
     GRID_FLAGS,
     describe_runs,
     expand_grid,
+    finished_summary,
     format_table,
+    identical_runs,
     make_packs,
     plan_runs,
     previous_attempt,
@@ -30,7 +32,8 @@ from spinup_poison.defences import DefenceConfig
 from spinup_poison.utils.config import ConfigError, field_docs, parse_value, resolved_hints, type_text
 from spinup_poison.utils.files import atomic_write_json
 from spinup_poison.utils.flags import parse_flags, split_flags, unknown_flag
-from spinup_poison.utils.rundir import check_ownable, check_writable
+from spinup_poison.utils.results import SUMMARY_KEYS
+from spinup_poison.utils.rundir import check_ownable, check_writable, describe_failure, run_state
 
 
 def algo_help(algo: str) -> str:
@@ -112,8 +115,17 @@ def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None
         state = previous_attempt(run)
         if state == "resumable" and not restart:
             check_resume_options(run.output_dir, cfg)  # a ConfigError names the options that differ
-        elif state == "finished":  # its summary is reused, so it must be the run asked for
+        elif state == "finished":  # its summary is reused, so it must be the run asked for, and whole
             check_resume_options(run.output_dir, cfg, finished=True)
+            finished_summary(run.output_dir, SUMMARY_KEYS)
+
+
+def unfinished_reason(run_dir: str) -> str:
+    """Why a single run has no summary.json, in a few words: its recorded failure, else the line
+    above (held by another process, damaged, or refused)."""
+    if run_state(run_dir) == "failed":
+        return f"it failed ({describe_failure(run_dir)}); its files are kept in {run_dir}"
+    return f"see the line above; no summary.json was written in {run_dir}"
 
 
 def check_exp_name(name: str) -> None:
@@ -169,6 +181,17 @@ def main_algo(algo: str, argv: list[str]) -> int:
     runs = expand_grid(
         algo, options, exp_name=exp_name[0], data_dir=data_dir[0], short_names=short, default_env=default_env
     )
+    same = identical_runs(runs)
+    for run, kept in same:  # stderr: a dry run's stdout lists run directories only
+        differ = [k for k, v in run.options.items() if repr(v) != repr(kept.options.get(k))]
+        defence = run.options.get("defence", DefenceConfig().defence)
+        print(
+            f"{os.path.basename(run.output_dir)}: the same run as {os.path.basename(kept.output_dir)} "
+            f"(--defence {defence} does not read {', '.join('--' + k for k in differ)}); trained once, "
+            f"as that one",
+            file=sys.stderr,
+        )
+    runs = [run for run in runs if all(run is not r for r, _ in same)]
     if flags["shard"] is not None:
         runs = select_shard(runs, flags["shard"])
     if "verbose" not in options:
@@ -200,7 +223,9 @@ def main_algo(algo: str, argv: list[str]) -> int:
     table = summarize(runs, results)
     print("\n" + format_table(table), flush=True)
     legend = "\nV = best epoch's mean test return (clean env); "
-    if output_dir:  # one run at an explicit place: its summary.json is the record
+    if output_dir and results[0] is None:  # it failed or was skipped: no summary.json to point at
+        print(legend + f"the run did not finish: {unfinished_reason(runs[0].output_dir)}")
+    elif output_dir:  # one run at an explicit place: its summary.json is the record
         print(legend + f"summary in {runs[0].output_dir}/summary.json")
     else:
         atomic_write_json(os.path.join(root, "grid_summary.json"), table)

@@ -14,6 +14,7 @@ Progress: every run's per-epoch line reaches the terminal through the grid's pro
 from __future__ import annotations
 
 import _thread
+import dataclasses
 import itertools
 import math
 import multiprocessing as mp
@@ -32,12 +33,15 @@ from tqdm import tqdm
 from spinup_poison.algos import Callbacks, RunSpec, plan_run, train_pack
 from spinup_poison.attacks import AttackConfig
 from spinup_poison.cli.ray_backend import run_packs_on_ray
+from spinup_poison.defences import DefenceConfig, defence_entries, ignored_options
 from spinup_poison.user_config import DEFAULT_DATA_DIR, DEFAULT_SHORTHAND, DEFAULT_WORKERS
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import Interruption, atomic_write
 from spinup_poison.utils.flags import Flag
-from spinup_poison.utils.results import load_summary, read_status
+from spinup_poison.utils.results import SUMMARY_KEYS, load_summary, read_status
 from spinup_poison.utils.rundir import RunBusy, damage, describe_failure, holder, run_state
+
+DEFENCE_OPTIONS = tuple(f.name for f in dataclasses.fields(DefenceConfig) if f.name != "defence")
 
 # The grid's own flags (not options of a run), shared by the ALGO command and ``paper``.
 GRID_FLAGS = {
@@ -119,6 +123,7 @@ def expand_grid(
     exp = exp_name or (f"{algo}_{env[0]}" if len(env) == 1 else algo)
     root = os.path.join(data_dir or DEFAULT_DATA_DIR, exp)
     axes = [k for k, v in options.items() if len(v) > 1]
+    check_defence_axes(options, axes)
     runs = []
     for combo in itertools.product(*options.values()):
         chosen = dict(zip(options, combo))
@@ -134,6 +139,45 @@ def expand_grid(
     if len(set(names)) != len(names):
         raise ConfigError("two runs of the grid would share an output directory; give distinct values")
     return runs
+
+
+def check_defence_axes(options: dict[str, list], axes: list[str]) -> None:
+    """A ConfigError for a grid axis that is a defence option no defence of the grid reads
+    (``--defence clip --trim_q 0.1 0.2``): its runs would train alike under several names.
+
+    Args:
+        options: option name -> its values.
+        axes: the options with several values.
+    """
+    defences = options.get("defence") or [DefenceConfig().defence]
+    for key in axes:
+        if key in DEFENCE_OPTIONS and all(key in ignored_options(d) for d in defences):
+            readers = [e.name for e in defence_entries() if e.options is not None and key in e.options]
+            raise ConfigError(
+                f"--{key} {' '.join(map(str, options[key]))}: --defence {' '.join(defences)} does not read "
+                f"--{key} (only {' and '.join(readers) or 'no defence'} does), so these runs would train "
+                f"alike under {len(options[key])} names; give --{key} one value, or a --defence that reads it"
+            )
+
+
+def identical_runs(runs: list[GridRun]) -> list[tuple[GridRun, GridRun]]:
+    """(run, the earlier run it equals) for every run of a grid that differs from an earlier one
+    only in defence options its own defence does not read (``--defence clip trimmed_td --trim_q 0.1
+    0.2``: the two clip runs are one run); the command trains each such run once.
+
+    Args:
+        runs: the grid's runs (``expand_grid``).
+    """
+    seen: dict[tuple, GridRun] = {}
+    same = []
+    for run in runs:
+        ignored = ignored_options(run.options.get("defence", DefenceConfig().defence))
+        key = tuple(sorted((k, repr(v)) for k, v in run.options.items() if k not in ignored))
+        if key in seen:
+            same.append((run, seen[key]))
+        else:
+            seen[key] = run
+    return same
 
 
 class Skipped(str):
@@ -155,7 +199,7 @@ def run_pack(cfgs: list, lines=None, restart: bool = False) -> list:
     write = getattr(lines, "put", lines)
     # A run another process finished after the grid was planned (a second command on some of its
     # cells) is done: its summary, not an error for a finished directory.
-    outcomes = [finished_summary(cfg.output_dir) for cfg in cfgs]
+    outcomes = [finished_summary(cfg.output_dir, SUMMARY_KEYS) for cfg in cfgs]
     for cfg, summary in zip(cfgs, outcomes):
         if summary is not None:
             (write or print)(
@@ -211,13 +255,15 @@ def make_packs(runs: list[GridRun], indices: list[int], pack: int) -> list[list[
     return [g[j : j + pack] for g in groups.values() for j in range(0, len(g), max(pack, 1))]
 
 
-def finished_summary(run_dir: str) -> Optional[dict]:
-    """The run's summary.json, or None while it has not finished (or when it failed).
+def finished_summary(run_dir: str, keys: tuple = ("V",)) -> Optional[dict]:
+    """The run's summary.json, or None while it has not finished (or when it failed); a damaged
+    one is one ``DamagedFile`` line naming it (``results.load_summary``).
 
     Args:
         run_dir: the run directory.
+        keys: the keys the caller reads (``results.SUMMARY_KEYS``: the grid's table, the paper).
     """
-    return load_summary(run_dir) if os.path.isfile(os.path.join(run_dir, "summary.json")) else None
+    return load_summary(run_dir, keys) if os.path.isfile(os.path.join(run_dir, "summary.json")) else None
 
 
 # What a results folder may hold of a run: its numbers, never checkpoints, models or buffers.
@@ -303,8 +349,9 @@ def run_grid(
 
     A run whose directory already holds ``summary.json`` is not run again: its summary is reused,
     so an interrupted grid resumes where it stopped. A run that failed before (its status.json says
-    failed) is started afresh: resuming would meet the same failure. A failing run is reported in
-    one line (and in its status.json) and the others go on; its summary is None.
+    failed) or is damaged is kept and named in one line; only ``restart`` trains it afresh (resuming
+    would meet the same failure). A failing run is reported in one line (and in its status.json,
+    whether it failed in training or while being set up) and the others go on; its summary is None.
 
     Args:
         algo: the learner's name.
@@ -324,7 +371,7 @@ def run_grid(
         state = previous_attempt(run)
         name = os.path.basename(run.output_dir)
         if state == "finished":
-            results[i] = finished_summary(run.output_dir)
+            results[i] = finished_summary(run.output_dir, SUMMARY_KEYS)
             print(f"{name}: finished earlier, summary reused", flush=True)
             continue
         if state == "running":

@@ -5,7 +5,9 @@ run's checkpoints (``RUN_DIR/checkpoints/model_epoch*.pt``, written with ``--sav
 whose test return lies closest to halfway between a uniformly random policy's return and the
 expert's (``RUN_DIR/model_best.pt``, AE(3)). Every return is measured again here on the same
 seeded, clean, deterministic episodes, so the comparison is fair. The choice and every measured
-return go to ``RUN_DIR/medium.json``.
+return go to ``RUN_DIR/medium.json``, written only into a run directory the tool made (its run
+marker, or an older version's run, which is adopted) that holds no link, under the run's lock: a
+run being trained now is refused as busy (``utils.rundir.lock_existing``).
 """
 
 from __future__ import annotations
@@ -19,8 +21,10 @@ import numpy as np
 from spinup_poison.algos import load_policy
 from spinup_poison.cli.test_policy import run_policy
 from spinup_poison.utils.config import ConfigError
+from spinup_poison.utils.envs import check_saved_env_id
 from spinup_poison.utils.files import atomic_write_json, read_json
 from spinup_poison.utils.flags import Flag, parse_command
+from spinup_poison.utils.rundir import lock_existing
 
 COMMAND = "python -m spinup_poison.run medium"
 FLAGS = {
@@ -74,7 +78,7 @@ def choose_medium(run_dir: str, episodes: int = 10, seed: int = 0, max_ep_len=No
             f"train the clean run with --save_freq N (for example --save_freq 5)"
         )
     cfg = read_json(os.path.join(run_dir, "config.json"))
-    env_id = cfg["env"]
+    env_id = check_saved_env_id(cfg["env"], os.path.join(run_dir, "config.json"))  # imports no module
     max_ep_len = int(max_ep_len or cfg.get("max_ep_len", 1000))
 
     def measure(policy):
@@ -133,11 +137,18 @@ def main(argv: list[str]) -> int:
     """CLI entry point (``python -m spinup_poison.run medium ...``); returns the exit status.
 
     Args:
-        argv: the arguments after ``medium``: RUN_DIR then --episodes, --seed, --max_ep_len.
+        argv: the arguments after ``medium``: RUN_DIR (a run directory the tool made, not being
+            trained now) then --episodes, --seed, --max_ep_len.
     """
     (run_dir, *_), f = parse_command(argv, FLAGS, COMMAND, "RUN_DIR", min_positional=1)
-    rec = choose_medium(run_dir, episodes=f["episodes"], seed=f["seed"], max_ep_len=f["max_ep_len"])
-    atomic_write_json(os.path.join(run_dir, "medium.json"), rec)
+    # Only into a run the tool made, holding no link, and under its lock: never into another
+    # program's folder, nor into a run that a process trains now (``RunBusy``).
+    lock = lock_existing(run_dir)
+    try:
+        rec = choose_medium(run_dir, episodes=f["episodes"], seed=f["seed"], max_ep_len=f["max_ep_len"])
+        atomic_write_json(os.path.join(run_dir, "medium.json"), rec)
+    finally:
+        lock.release()
     print(
         f"{describe_medium(rec)}; pass --target_policy {run_dir} --target_checkpoint {rec['medium_epoch']} "
         f"(written to {os.path.join(run_dir, 'medium.json')})"

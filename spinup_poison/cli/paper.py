@@ -4,7 +4,7 @@
 
 Every figure and table of the paper as one command (the items are declared in ``paper_items``):
 
-    python -m spinup_poison.run paper list                       # items, runs and CPU-hours per scale
+    python -m spinup_poison.run paper list                       # per item and scale: new runs, CPU-h, done
     python -m spinup_poison.run paper whole --scale small --workers 2 --pack 8
     python -m spinup_poison.run paper whole --scale paper --env CartPole-v1 --C 0.01 0.05 --seeds 5
     python -m spinup_poison.run paper report                     # docs/REPRODUCTION.md from results/paper
@@ -21,6 +21,13 @@ the same name and options is reused (``shared_run``), not trained twice.
 The filters (``--env``, ``--algo``, ``--attack``, ``--C``) and ``--seeds`` choose what runs; the
 outputs hold every finished run of the item at that scale all the same (other cells, more seeds),
 so commands for one env after another add up and none drops what an earlier one finished.
+
+``--out`` and ``--report`` follow one rule (``paper_report.checkout_root``): run from the checkout
+or any folder below it, they default to the checkout's ``results/paper`` and
+``docs/REPRODUCTION.md``, so ``paper NAME`` finds the committed records from anywhere in it; run
+from elsewhere (or with the package installed outside a checkout) they have no default, and a
+command that needs them and is given neither says so in one line. An explicit ``--out`` is taken
+as given (relative to the current folder).
 """
 
 from __future__ import annotations
@@ -66,13 +73,14 @@ from spinup_poison.cli.paper_items import (
     Item,
     Scale,
 )
-from spinup_poison.cli.paper_report import write_report
+from spinup_poison.cli.paper_report import default_out, no_default, write_report
 from spinup_poison.cli.speeds import run_speed, update_runs, update_va2cp_costs, va2cp_cost
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json
+from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json, read_json_object
 from spinup_poison.utils.flags import Flag, parse_command
 from spinup_poison.utils.logger import read_progress
 from spinup_poison.utils.plotting import plt, save_figure
+from spinup_poison.utils.results import SUMMARY_KEYS, check_progress
 from spinup_poison.utils.stats import N_BOOTSTRAP, seed_stats
 
 COMMAND = "python -m spinup_poison.run paper"
@@ -82,7 +90,13 @@ DEFAULT_PAPER_DATA = os.environ.get(
 FLAGS = {
     "scale": Flag(str, "smoke", "smoke (seconds), small (shorter T, 3 seeds) or paper", choices=SCALES),
     "data_dir": Flag(str, DEFAULT_PAPER_DATA, "where runs write (env SPINUP_POISON_PAPER_DATA)"),
-    "out": Flag(str, "results/paper", "where summaries, tables and figures go (<out>/<item>/<scale>/)"),
+    # None: the checkout's results/paper when run inside it (``paper_report.default_out``).
+    "out": Flag(
+        str,
+        None,
+        "where summaries, tables and figures go (<out>/<item>/<scale>/; default: the checkout's "
+        "results/paper, run inside it)",
+    ),
     "seeds": Flag(Optional[int], None, "seeds per variant (default: the scale's: 1, 3, 10)", at_least=1),
     # str, not Optional[str]: the label "none" must stay a word (Optional would read it as no filter).
     "env": Flag(str, None, "run only these envs", many=True, choices=DISCRETE + CONTINUOUS),
@@ -98,7 +112,12 @@ FLAGS = {
     "C": Flag(Optional[float], None, "keep only these C values of a C sweep", many=True),
     **{k: f for k, f in GRID_FLAGS.items() if k != "shard"},  # the grid's flags, as for ALGO
     "collect_only": Flag(bool, False, "run nothing: draw the outputs from the runs already finished"),
-    "report": Flag(Optional[str], None, "paper report's file (default: the checkout's docs/REPRODUCTION.md)"),
+    "report": Flag(
+        Optional[str],
+        None,
+        "paper report's file, new or an earlier report (default: the checkout's docs/REPRODUCTION.md, run "
+        "inside it)",
+    ),
     "sweep": Flag(str, None, "keep only these values of the item's swept option", many=True),
     "impl": Flag(
         str,
@@ -276,9 +295,12 @@ def _one(value):
     return value[0] if isinstance(value, list) else value
 
 
+PLACEHOLDER_EXPERT = "EXPERT"  # a two-stage item's target policy before its experts exist
+
+
 def _all_experts(item: Item, scale: Scale) -> dict:
     """Placeholder experts for counting a two-stage item's runs before its experts exist."""
-    return {(g.env, g.algo): ("EXPERT", 0) for g in item.grids(scale) if g.role == "expert"}
+    return {(g.env, g.algo): (PLACEHOLDER_EXPERT, 0) for g in item.grids(scale) if g.role == "expert"}
 
 
 def policy_name(target_policy) -> str:
@@ -302,11 +324,13 @@ def same_run(path: str, run: GridRun) -> bool:
     ):
         return False
     try:
-        saved = read_json(os.path.join(path, "config.json"))
+        saved = read_json_object(os.path.join(path, "config.json"))  # a damaged one: not this run
         cfg = make_config(saved["algo"], **run.options)
-    except (OSError, ValueError, KeyError, ConfigError):
+    except (OSError, ValueError, KeyError, TypeError, ConfigError):
         return False
     differ = config_differences(saved, cfg)
+    if cfg.target_policy == PLACEHOLDER_EXPERT:  # a count before the experts exist: any expert will do
+        differ = [d for d in differ if d not in ("target_policy", "target_checkpoint")]
     if "target_policy" in differ and policy_name(saved.get("target_policy", "")) == policy_name(
         cfg.target_policy
     ):
@@ -462,7 +486,7 @@ def run_grids(
             )
     out = []
     for g, runs in planned:
-        sums = [finished_summary(r.output_dir) for r in runs]
+        sums = [finished_summary(r.output_dir, SUMMARY_KEYS) for r in runs]  # a damaged one: one line
         out.append((g, runs, sums))
     return out
 
@@ -867,6 +891,27 @@ def draw_reference(done: list[tuple[Grid, list, list]], path: str) -> bool:
     return True
 
 
+def check_records(done: list[tuple[Grid, list, list]]) -> None:
+    """A ConfigError, before any output is written, when a finished run's progress.txt is not whole
+    (``results.check_progress``, with one row per epoch of its summary): the records would keep it
+    and the figures would draw from it.
+
+    Args:
+        done: (grid, runs, summaries), a summary None for a run not finished.
+    """
+    for _, runs, sums in done:
+        for run, s in zip(runs, sums):
+            if s is None:
+                continue
+            try:
+                check_progress(run.output_dir, rows=s["epochs"])
+            except ConfigError as e:
+                raise ConfigError(
+                    f"{e}; a finished run's records must be whole: restore the file, or delete the run's "
+                    f"summary.json (or its record under --out) to train it again"
+                ) from None
+
+
 def copy_records(done: list[tuple[Grid, list, list]], out_dir: str) -> None:
     """Copy each finished run's records (``grid.RUN_RECORD_FILES``) to ``out_dir/runs/<run>/``."""
     copy_run_records((run.output_dir for _, runs, sums in done for run, s in zip(runs, sums) if s), out_dir)
@@ -892,7 +937,10 @@ def budget_curves(done: list[tuple[Grid, list, list]]) -> dict:
 
 
 def write_outputs(item: Item, scale: Scale, done, out_root: str) -> dict:
-    """Table, JSON, figure and run records of an item at a scale; returns the JSON's content."""
+    """Table, JSON, figure and run records of an item at a scale; returns the JSON's content. A
+    finished run whose progress file is damaged is refused first (``check_records``): nothing is
+    written."""
+    check_records(done)
     out_dir = os.path.join(out_root, item.name, scale.name)
     os.makedirs(out_dir, exist_ok=True)
     rows = cell_stats(item, done)
@@ -1154,29 +1202,99 @@ def run_item(name: str, flags: dict) -> int:
     return 1 if missing else 0
 
 
-def list_items(flags: dict) -> int:
-    """Print every item: what it regenerates, and its runs and CPU-hours per scale."""
-    print(f"{'item':9} {'paper':45} " + " ".join(f"{s + ' runs/CPU-h':>20}" for s in SCALES))
-    distinct: dict = {s: {} for s in SCALES}  # a run several items share (``shared_run``) trains once
+def listed_grids(item: Item, scale: Scale, flags: dict) -> Optional[list[Grid]]:
+    """``planned_grids`` for ``paper list``, which spans every item: None where ``--C`` or ``--sweep``
+    names no value of this item's grids (``paper NAME`` refuses that; ``paper list`` counts the
+    item as no runs and refuses only a value that no item has)."""
+    try:
+        return planned_grids(item, scale, flags)
+    except ConfigError:
+        return None
+
+
+def run_standing(name: str, scale: Scale, flags: dict, grids: list[Grid]) -> list[tuple[str, float, bool]]:
+    """Per planned run of an item at a scale: (its identity, ``run_identity``; its estimated
+    CPU-seconds, ``run_seconds``; whether it has finished). Finished is decided as ``paper NAME``
+    decides it (``plan_runs``): recorded in ``--out``, finished in ``--data_dir``, or finished as
+    the same run of another item.
+
+    Args:
+        name: the item's name.
+        scale: the scale.
+        flags: the command's flags (``data_dir``, ``out``: None for no records).
+        grids: the item's grids under the filters (``listed_grids``).
+    """
+    root = os.path.join(os.path.abspath(flags["data_dir"]), name, scale.name)
+    records = os.path.join(flags["out"], name, scale.name, "runs") if flags.get("out") else None
+    planned, _, _ = plan_runs(grids, scale, root, records)
+    rows = []
+    for g, runs in planned:
+        for run, found in zip(grid_runs(g, scale, root), runs):
+            done = not trains_here(found, root) or finished_summary(found.output_dir) is not None
+            rows.append((run_identity(g.algo, run), run_seconds(g.algo, g.env, run), done))
+    return rows
+
+
+def list_items(flags: dict, scales: tuple = SCALES) -> int:
+    """Print every item: what it regenerates, and per scale its new runs, their estimated CPU-hours
+    and its runs already finished, under the filters that ``paper NAME`` takes.
+
+    Args:
+        flags: the command's flags (the filters, ``--seeds``, ``--data_dir``, ``--out``).
+        scales: the scales to show (``--scale`` given: that one).
+    """
+    distinct: dict = {s: {} for s in scales}  # a run several items share (``shared_run``) trains once
+    lines, matched = [], False
     for name, item in ITEMS.items():
         cells = []
-        for s in SCALES:
-            costs = planned_costs(item, item_scale(item, s, flags["seeds"]), flags)
-            distinct[s].update(costs)
-            cells.append(f"{len(costs):>8} / {sum(c for _, c in costs) / 3600:>9.2f}")
-        print(f"{name:9} {item.paper[:45]:45} " + " ".join(f"{c:>20}" for c in cells))
-    cells = [f"{len(d):>8} / {sum(d.values()) / 3600:>9.2f}" for d in distinct.values()]
+        for s in scales:
+            sc = item_scale(item, s, flags["seeds"])
+            grids = listed_grids(item, sc, flags)
+            matched |= grids is not None
+            rows = run_standing(name, sc, flags, grids or [])
+            for identity, seconds, done in rows:
+                seen = distinct[s].get(identity, (seconds, False))
+                distinct[s][identity] = (seconds, seen[1] or done)
+            cells.append(_standing_cell(rows))
+        lines.append(f"{name:9} {item.paper[:45]:45} " + " ".join(f"{c:>26}" for c in cells))
+    if not matched:  # refused before anything is printed
+        every = [  # --C's refusal over every item's grids names every C value an item has
+            g
+            for item in ITEMS.values()
+            for s in scales
+            for g in item.grids(
+                item_scale(item, s, None), experts=_all_experts(item, item_scale(item, s, None))
+            )
+        ]
+        select(every, {"C": flags.get("C")})
+        raise ConfigError(
+            f"--sweep {' '.join(flags['sweep'])} (with these filters): no item's grids have these values; "
+            f"`paper NAME --sweep` lists an item's"
+        )
+    heading = "new / CPU-h / done"
+    print(f"{'item':9} {'paper':45} " + " ".join(f"{s + ' ' + heading:>26}" for s in scales))
+    print("\n".join(lines))
+    cells = [_standing_cell([(k, *v) for k, v in d.items()]) for d in distinct.values()]
     print(
-        f"{'all':9} {'every item, a run items share counted once':45} " + " ".join(f"{c:>20}" for c in cells)
+        f"{'all':9} {'every item, a run items share counted once':45} " + " ".join(f"{c:>26}" for c in cells)
     )
     print(
-        "\nCPU-hours at the measured speeds of spinup_poison/cli/speeds.json: a learner-env pair's committed "
-        "paper-scale runs\nwhere they exist (`paper speeds` measures them again), else the benchmark's "
-        "(packs of 8, one core each) plus the test episodes' share; the filters (--env, --algo, --attack, "
-        "--C, --seeds) apply.\n'all' counts a run several items share (the same name and result-changing "
-        "options) once, as `paper NAME` trains it once and reuses it."
+        "\nnew: runs to train (with the CPU-hours they take); done: runs finished in --out's records, in "
+        "--data_dir, or as the same\nrun of another item. CPU-hours at the measured speeds of "
+        "spinup_poison/cli/speeds.json: a learner-env pair's committed\npaper-scale runs where they exist "
+        "(`paper speeds` measures them again), else the benchmark's (packs of 8, one core\neach) plus the "
+        "test episodes' share. The filters (--env, --algo, --attack, --C, --sweep, --impl, --seeds) are "
+        "paper NAME's;\nan item none of whose grids has a --C or --sweep value lists no runs. 'all' counts a "
+        "run several items share (the same\nname and result-changing options) once, as `paper NAME` trains "
+        "it once and reuses it."
     )
     return 0
+
+
+def _standing_cell(rows) -> str:
+    """``new / CPU-h / done`` of (identity, seconds, finished) rows."""
+    new = [seconds for _, seconds, done in rows if not done]
+    return f"{len(new):>7} / {sum(new) / 3600:>8.2f} / {len(rows) - len(new):>5}"
 
 
 def main(argv: list[str]) -> int:
@@ -1188,9 +1306,15 @@ def main(argv: list[str]) -> int:
     (what, *_), flags = parse_command(
         argv, FLAGS, COMMAND, "list|report|speeds|" + "|".join(ITEMS), min_positional=1
     )
-    if what == "list":
-        return list_items(flags)
+    if flags["out"] is None:  # one rule with --report's default: inside the checkout only, else None
+        flags["out"] = default_out()
+    if what == "list":  # --scale given: that scale alone
+        return list_items(
+            flags, (flags["scale"],) if any(a.split("=")[0] == "--scale" for a in argv) else SCALES
+        )
     if what == "speeds":  # measure the runs' speeds again from the records in --out
+        if flags["out"] is None:
+            raise no_default(["--out"])
         if flags["measure"]:  # and the VA2C-P comparison's cost model, by two short runs here
             for key, seconds in update_va2cp_costs().items():
                 print(f"va2cp {key:26} {seconds:.4g} s")
@@ -1199,8 +1323,13 @@ def main(argv: list[str]) -> int:
         print("written: spinup_poison/cli/speeds.json")
         return 0
     if what == "report":
-        # Into the checkout's docs/REPRODUCTION.md (never one under the current directory) or --report.
+        # From the checkout's results/paper into its docs/REPRODUCTION.md when run inside it (never
+        # ones under another current folder), else from --out into --report, both given.
+        if flags["out"] is None:
+            raise no_default(["--out"] + ([] if flags["report"] else ["--report"]))
         return write_report(flags["out"], flags["report"], plan=planned_cells, cost=priority_costs)
     if what not in ITEMS:
         raise ConfigError(f"unknown paper item {what!r}; valid: list, report, speeds, {', '.join(ITEMS)}")
+    if flags["out"] is None:  # its records are read from --out, and its outputs go there
+        raise no_default(["--out"])
     return run_item(what, flags)

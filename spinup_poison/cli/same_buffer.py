@@ -46,8 +46,12 @@ random warm-up, SB3 from ``learning_starts`` (= ``start_steps``, 10000); docs/le
 updates ours makes before step 10000 at the paper's settings.
 
 Output: a table on stdout and, with ``--out DIR``, ``same_buffer.json`` and ``same_buffer.md`` in it
-(written atomically). Needs the ``sb3`` extra. The findings for the paper's decisive cell:
-docs/learners_continuous.md, "Same buffer, same batches".
+(written atomically). ``DIR`` is the command's own folder, marked ``.spinup_poison_same_buffer``: a
+new or empty folder, a marked one or one holding only an earlier version's two files (then marked);
+any other folder, or one where a file of these names is a link, is refused in one line before
+anything is recorded or trained (``check_out_dir``), and nothing in it is touched. Needs the
+``sb3`` extra. The findings for the paper's decisive cell: docs/learners_continuous.md, "Same
+buffer, same batches".
 """
 
 from __future__ import annotations
@@ -69,8 +73,9 @@ from spinup_poison.algos.registry import check_config
 from spinup_poison.attacks import build_attacker
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.envs import env_spaces, make_env
-from spinup_poison.utils.files import atomic_write_json, atomic_write_text
+from spinup_poison.utils.files import TEMP_PREFIX, atomic_write_json, atomic_write_text, read_json
 from spinup_poison.utils.flags import Flag, parse_command
+from spinup_poison.utils.rundir import check_no_links, is_regular
 
 ALGOS = ("td3", "ddpg")
 FLOOR_FACTOR = 2.0  # the noisy mode's rule: ours-SB3 gap <= this x ours-ours gap -> agree
@@ -102,8 +107,55 @@ FLAGS = {
         at_least=1,
     ),
     "modes": Flag(str, ["exact", "noisy"], "Which modes to run.", many=True, choices=("exact", "noisy")),
-    "out": Flag(Optional[str], None, "Also write same_buffer.json and same_buffer.md into this directory."),
+    "out": Flag(
+        Optional[str],
+        None,
+        "Also write same_buffer.json and same_buffer.md into this directory (new, empty, or made by it).",
+    ),
 }
+OUT_MARKER = ".spinup_poison_same_buffer"  # marks an --out folder as this command's (as a run's marker)
+OUT_FILES = ("same_buffer.json", "same_buffer.md")
+COMMAND = "python -m spinup_poison.run same_buffer"
+
+
+def check_out_dir(out_dir: str) -> None:
+    """A ConfigError (one line; nothing written) unless ``--out`` may take this command's files: it
+    is new or empty, carries ``OUT_MARKER``, or holds only the two files of an earlier version
+    (``same_buffer.json`` recording this command); and none of its names of ours is a link.
+
+    Args:
+        out_dir: the ``--out`` folder.
+    """
+    if not os.path.lexists(out_dir):
+        return
+    if not os.path.isdir(out_dir):
+        raise ConfigError(f"--out {out_dir} is a file; give a directory")
+    check_no_links(out_dir, "--out", (OUT_MARKER, *OUT_FILES))
+    if is_regular(os.path.join(out_dir, OUT_MARKER)):
+        return
+    names = {n for n in os.listdir(out_dir) if not n.startswith(TEMP_PREFIX)}  # ours, half-written
+    if not names or (names <= set(OUT_FILES) and _earlier_record(out_dir)):
+        return
+    raise ConfigError(
+        f"--out {out_dir} was not made by same_buffer (it holds other files and no {OUT_MARKER}); "
+        "nothing written: choose another --out, or an empty or new directory"
+    )
+
+
+def _earlier_record(out_dir: str) -> bool:
+    """Whether ``out_dir`` holds a same_buffer.json this command wrote (before folders were marked)."""
+    path = os.path.join(out_dir, "same_buffer.json")
+    if not is_regular(path):
+        return False
+    try:
+        record = read_json(path)
+    except (OSError, ValueError):
+        return False
+    return (
+        isinstance(record, dict)
+        and str(record.get("command", "")).startswith(COMMAND)
+        and "results" in record
+    )
 
 
 # -- 1. the recorded warm-up ----------------------------------------------------------------
@@ -407,6 +459,9 @@ def main(argv: list[str]) -> int:
         argv: the command's arguments.
     """
     _, o = parse_command(argv, FLAGS, "same_buffer")
+    out_dir = o["out"]
+    if out_dir is not None:  # before the minutes of recording and training
+        check_out_dir(out_dir)
     sb3_impl.require_sb3()
     cfg = make_config(
         o["algo"], env=o["env"], attack=o["attack"], preset=o["preset"], C=o["C"], seed=o["seed"]
@@ -420,20 +475,21 @@ def main(argv: list[str]) -> int:
         )
     if o["buffer_steps"] > cfg.total_steps:
         raise ConfigError(f"--buffer_steps {o['buffer_steps']} is more than the run's T = {cfg.total_steps}")
-    out_dir = o["out"]
-    if out_dir is not None and os.path.exists(out_dir) and not os.path.isdir(out_dir):
-        raise ConfigError(f"--out {out_dir} is a file; give a directory")
     buffer = record_warmup(cfg, o["buffer_steps"])
     print(f"recorded {o['buffer_steps']} warm-up steps, {buffer['corrupted']} rewards corrupted", flush=True)
     results = [
         compare(cfg, buffer, mode, *_schedule(mode, o), progress=lambda s: print(s, flush=True))
         for mode in o["modes"]
     ]
-    command = "python -m spinup_poison.run same_buffer " + " ".join(argv)
+    command = f"{COMMAND} " + " ".join(argv)
     text = markdown(cfg, buffer, results, command)
     print(text)
     if out_dir is not None:
+        check_out_dir(out_dir)  # again: the folder may have changed during the run
         os.makedirs(out_dir, exist_ok=True)
+        atomic_write_json(
+            os.path.join(out_dir, OUT_MARKER), {"tool": "spinup_poison", "command": "same_buffer"}
+        )
         record = {
             "algo": cfg.algo,
             "env": cfg.env,

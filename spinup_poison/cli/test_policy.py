@@ -6,11 +6,13 @@ return and their mean.
 
 from __future__ import annotations
 
+import os
 from typing import Optional
 
 import numpy as np
 
 from spinup_poison.algos import load_policy
+from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.envs import make_env
 from spinup_poison.utils.evaluate import run_episodes
 from spinup_poison.utils.flags import Flag, parse_command
@@ -51,8 +53,12 @@ def main(argv: list[str]) -> int:
         argv: the arguments after ``test_policy``: RUN_DIR, then the flags in ``FLAGS``.
     """
     (run_dir, *extra), f = parse_command(argv, FLAGS, COMMAND, "RUN_DIR", min_positional=1)
-    policy = load_policy(run_dir, f["checkpoint"])
-    max_ep_len = f["max_ep_len"] or int(policy.config.get("max_ep_len", 1000))
+    policy = load_policy(run_dir, f["checkpoint"])  # its env id checked as --env is
+    saved = policy.config.get("max_ep_len", 1000)
+    if type(saved) is not int or saved < 1:  # the config is a file of the run directory: untrusted
+        path = os.path.join(run_dir, "config.json")
+        raise ConfigError(f"{path}: its max_ep_len {saved!r} is not a positive integer")
+    max_ep_len = f["max_ep_len"] or saved
     rets = run_policy(policy, policy.config["env"], f["episodes"], max_ep_len, f["seed"])
     for i, r in enumerate(rets):
         print(f"episode {i}: return {r:.2f}")

@@ -7,11 +7,13 @@ defence is named here.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Optional
 
 from gymnasium import spaces
 
 from spinup_poison.defences.base import DefenceStats, RewardFilter
+from spinup_poison.defences.config import DefenceConfig
 from spinup_poison.defences.registry import DefenceContext, DefenceParts, defence_entry, unknown_defence
 from spinup_poison.utils.config import ConfigError, check_ranges
 
@@ -82,6 +84,21 @@ def filters_rewards(cfg) -> bool:
     """
     entry = defence_entry(cfg.defence)
     return entry is not None and entry.filters_rewards
+
+
+def ignored_options(defence: str) -> tuple[str, ...]:
+    """The defence options (``DefenceConfig``'s, ``--defence`` aside) that defence ``defence`` does
+    not read: a run's results do not depend on them. Empty for a defence that does not declare
+    what it reads (its entry's ``options``) and for an unknown one (``check_defence_values`` names it).
+
+    Args:
+        defence: a ``--defence`` value.
+    """
+    entry = defence_entry(defence)
+    if entry is None or entry.options is None:
+        return ()
+    names = [f.name for f in dataclasses.fields(DefenceConfig) if f.name != "defence"]
+    return tuple(n for n in names if n not in entry.options)
 
 
 def td_trim_q(cfg) -> float:

@@ -9,6 +9,8 @@ give either end.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from spinup_poison.attacks.presets import REWARD_BOUNDS
@@ -42,11 +44,16 @@ class ClipFilter(RewardFilter):
 
 def resolve_range(cfg) -> tuple[float, float]:
     """(low, high): ``--reward_low``/``--reward_high``, the env's declared range for an end not
-    given; one ConfigError line when an end is missing or the range is empty.
+    given; one ConfigError line when an end is not a finite number, is missing, or the range is
+    empty.
 
     Args:
         cfg: a config with ``env``, ``reward_low`` and ``reward_high``.
     """
+    for key in ("reward_low", "reward_high"):  # nan compares false: it would read as an empty range
+        value = getattr(cfg, key)
+        if value is not None and not math.isfinite(value):
+            raise ConfigError(f"--{key} {value}: must be a finite number (or none: the env's declared bound)")
     declared = REWARD_BOUNDS.get(cfg.env)
     low = cfg.reward_low if cfg.reward_low is not None else (declared[0] if declared else None)
     high = cfg.reward_high if cfg.reward_high is not None else (declared[1] if declared else None)
@@ -73,5 +80,6 @@ register_defence(
         summary="clip each reward to the env's declared per-step range (or --reward_low/--reward_high)",
         build=lambda cfg, parts: ClipFilter(*resolve_range(cfg)),
         check=lambda cfg, context: resolve_range(cfg),
+        options=("reward_low", "reward_high"),
     )
 )

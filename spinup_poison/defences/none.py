@@ -11,5 +11,6 @@ register_defence(
         summary="no defence: the learner stores the rewards the attacker left",
         build=lambda cfg, parts: RewardFilter(),
         filters_rewards=False,
+        options=(),
     )
 )

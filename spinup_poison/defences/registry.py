@@ -75,6 +75,9 @@ class DefenceEntry:
             errors in each minibatch (off-policy learners only).
         check: ``check(cfg, context) -> None``: validation of its own options after the option
             ranges; raises one ConfigError line.
+        options: the ``DefenceConfig`` options it reads (``--defence`` aside): a grid over any other
+            one would train its runs identically under several names (``build.ignored_options``).
+            None: not declared, so it may read any of them.
     """
 
     name: str
@@ -83,6 +86,7 @@ class DefenceEntry:
     filters_rewards: bool = True
     trims_td: bool = False
     check: Optional[Callable[[Any, DefenceContext], None]] = None
+    options: Optional[tuple[str, ...]] = None
 
 
 _ENTRIES: dict[str, DefenceEntry] = {}

@@ -233,5 +233,6 @@ register_defence(
         summary="replace (or drop) rewards farther than k robust deviations from an online model r_hat(s, a)",
         build=build,
         check=check,
+        options=("defence_k", "defence_action", "defence_warmup", "defence_window", "defence_fit_every"),
     )
 )

@@ -54,5 +54,6 @@ register_defence(
         filters_rewards=False,
         trims_td=True,
         check=check,
+        options=("trim_q",),
     )
 )

@@ -16,8 +16,11 @@ def make_env(env_id: str) -> gym.Env:
     """A Gymnasium env; its own TimeLimit gives ``truncated``, never ``terminated``.
 
     Args:
-        env_id: a registered Gymnasium id (see ``check_env_id``).
+        env_id: a registered Gymnasium id (checked: ``check_env_id``).
     """
+    # Never an unregistered id: gymnasium imports the module that "module:Env-v0" names, and an id
+    # can come from a file in a run directory.
+    check_env_id(env_id)
     return gym.make(env_id)
 
 
@@ -27,11 +30,29 @@ def check_env_id(env_id: str) -> None:
     Args:
         env_id: the id to check.
     """
-    if env_id in gym.registry:
+    if isinstance(env_id, str) and env_id in gym.registry:
         return
+    if not isinstance(env_id, str):
+        raise ConfigError(f"env id {env_id!r} is not a string")
     close = difflib.get_close_matches(env_id, list(gym.registry.keys()), n=4, cutoff=0.5)
     hint = f"; closest valid ids: {', '.join(close)}" if close else ""
     raise ConfigError(f"unknown env id {env_id!r}{hint}")
+
+
+def check_saved_env_id(env_id, path: str) -> str:
+    """``env_id`` as read from the file ``path`` (a run's config.json), checked as ``--env`` is
+    (``check_env_id``), so that a saved id imports no module; returns it. One ConfigError line naming
+    the file.
+
+    Args:
+        env_id: the saved value.
+        path: the file it was read from.
+    """
+    try:
+        check_env_id(env_id)
+    except ConfigError as e:
+        raise ConfigError(f"{path}: {e}") from None
+    return env_id
 
 
 @functools.lru_cache(maxsize=None)

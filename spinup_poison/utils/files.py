@@ -4,6 +4,10 @@ Every write goes to a temporary file beside its target, is flushed and fsynced, 
 it, so the previous version survives any failure while writing. A failure of the disk itself (full,
 read-only, gone) is a ``DiskWriteError``: an ``Interruption``, which stops a run as Ctrl-C does
 (unfinished and resumable from its last good checkpoint, never marked failed).
+
+The ``.pt`` files the tool writes (checkpoints, models) hold tensors and plain data only, and are
+read back as such (``read_torch``): a file in a run directory is untrusted input, and unpickling
+anything else could run code.
 """
 
 from __future__ import annotations
@@ -13,8 +17,23 @@ import json
 import math
 import os
 import tempfile
+import warnings
 
+import numpy as np
 import torch
+
+from spinup_poison.utils.config import ConfigError
+
+# What ``read_torch`` allows beyond torch's own tensors and plain Python data: numpy's arrays and
+# scalars of numbers and booleans (observations, actions, a defence's window, a buffer's flags), by
+# the functions and classes their pickles name. None of them runs code of the file's choosing.
+NUMPY_GLOBALS = [
+    np.ndarray,
+    np.dtype,
+    np.zeros(0).__reduce__()[0],  # numpy's array reconstructor (its module moved in numpy 2)
+    np.float64(0).__reduce__()[0],  # numpy's scalar constructor
+    *(type(np.dtype(c)) for c in "?bhilqBHILQefd"),  # the dtype classes of bool, ints and floats
+]
 
 
 class Interruption(BaseException):
@@ -125,11 +144,33 @@ def atomic_write_text(path: str, text: str) -> None:
 
 def atomic_torch_save(path: str, obj) -> None:
     """``torch.save(obj)`` to ``path`` atomically. The object is serialised in memory first, so an
-    object that cannot be saved raises its own error (a pickling error), and only the disk's own
-    errors become a ``DiskWriteError`` (torch's file writer reports a full disk as a RuntimeError)."""
+    object that cannot be saved raises its own error (a pickling error, or a TypeError for one that
+    ``read_torch`` could not read back), and only the disk's own errors become a ``DiskWriteError``
+    (torch's file writer reports a full disk as a RuntimeError)."""
     buffer = io.BytesIO()
     torch.save(obj, buffer)
+    buffer.seek(0)  # the check reads data.pkl alone, not the tensors' bytes
+    with torch.serialization.safe_globals(NUMPY_GLOBALS):
+        others = torch.serialization.get_unsafe_globals_in_checkpoint(buffer)
+    if others:  # e.g. a user's attacker object without ``state()``: such a file would be refused
+        raise TypeError(f"it holds objects, not only tensors and plain data: {', '.join(sorted(others))}")
     atomic_write(path, lambda f: f.write(buffer.getbuffer()))
+
+
+def read_torch(path: str, mmap: bool = False):
+    """A ``.pt`` file as tensors and plain data only (``torch.load(weights_only=True)``, with
+    ``NUMPY_GLOBALS``), on the CPU: a crafted file cannot run code through it. A file that pickles
+    anything else is a ``pickle.UnpicklingError``; torch's warnings on the way (a foreign pickle
+    protocol) are not shown, since the caller reports the failure in one line.
+
+    Args:
+        path: the file.
+        mmap: map the tensors' bytes instead of reading them (a check of the file's contents).
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with torch.serialization.safe_globals(NUMPY_GLOBALS):
+            return torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
 
 
 def _json_default(o):
@@ -140,6 +181,61 @@ def _json_default(o):
     return str(o)
 
 
+class DamagedFile(ConfigError):
+    """A record of the tool's (a run's config, status or summary) that does not read back as the
+    tool writes it; the message is one line naming the file, what is wrong and what to do."""
+
+
+class _TooDeep(json.JSONDecodeError):
+    """JSON nested too deeply for Python's parser (``json`` itself raises RecursionError)."""
+
+
 def read_json(path: str):
+    """The JSON value in ``path``. A file that is not JSON raises ``json.JSONDecodeError`` (a
+    ValueError), and so does one nested too deeply to parse (``[[[...`` 100,000 deep, where
+    ``json`` raises RecursionError), so a reader that handles a damaged file handles that one too."""
     with open(path) as f:
-        return json.load(f)
+        text = f.read()
+    try:
+        return json.loads(text)
+    except RecursionError:
+        raise _TooDeep("nested too deeply to read", text, 0) from None
+
+
+_JSON_KINDS = {list: "an array", str: "a string", int: "a number", float: "a number", bool: "true or false"}
+
+
+def read_json_object(path: str, fix: str = "") -> dict:
+    """The JSON object in ``path``, as every record of a run holds (config, status, summary). A file
+    that is not JSON, is nested too deeply to read, or holds another value (an array, a number) is
+    a ``DamagedFile``: one line naming the file and what is wrong, then ``fix``. A missing or
+    unreadable file raises its OSError.
+
+    Args:
+        path: the file.
+        fix: what the user can do about a damaged one (appended after ``; ``).
+    """
+    try:
+        value = read_json(path)
+    except _TooDeep:
+        raise damaged_file(path, "JSON nested too deeply to read", fix) from None
+    except json.JSONDecodeError as e:
+        where = f"{e.msg} at line {e.lineno} column {e.colno}"
+        raise damaged_file(path, f"not valid JSON: {where}", fix) from None
+    except UnicodeDecodeError:
+        raise damaged_file(path, "not text (not UTF-8)", fix) from None
+    if not isinstance(value, dict):
+        kind = "null" if value is None else _JSON_KINDS.get(type(value), type(value).__name__)
+        raise damaged_file(path, f"it holds {kind}, not a JSON object", fix)
+    return value
+
+
+def damaged_file(path: str, problem: str, fix: str = "") -> DamagedFile:
+    """The one-line error for a damaged record: ``PATH is damaged: PROBLEM; FIX``.
+
+    Args:
+        path: the file.
+        problem: what is wrong with it, in a few words.
+        fix: what the user can do ('' for nothing to add).
+    """
+    return DamagedFile(f"{path} is damaged: {problem}" + (f"; {fix}" if fix else ""))

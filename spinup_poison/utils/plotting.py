@@ -2,9 +2,10 @@
 
 Every run directory found under the given directories is grouped by variant (its name without
 the ``_s<seed>`` suffix); each variant is one line, the mean over its seeds, with a band of one
-standard deviation. A damaged progress.txt (a row with more or fewer fields than its header, or a
-field that is not a number) and an output that cannot be written (a format other than PNG, PDF or
-SVG, a parent that is a file or not writable) are refused in one line, before anything is drawn.
+standard deviation. A damaged progress.txt (a row with more or fewer fields than its header, a
+field that is not a number, a header with no row, a last line cut off) and an output that cannot
+be written (a format other than PNG, PDF or SVG, a parent that is a file or not writable) are
+refused in one line, before anything is drawn.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np  # noqa: E402
 from spinup_poison.utils.config import ConfigError  # noqa: E402
 from spinup_poison.utils.files import DiskWriteError, atomic_write  # noqa: E402
 from spinup_poison.utils.logger import read_progress  # noqa: E402
-from spinup_poison.utils.results import find_runs  # noqa: E402
+from spinup_poison.utils.results import check_progress, find_runs  # noqa: E402
 
 FIGURE_FORMATS = ("png", "pdf", "svg")  # what ``plot --out`` may end in
 
@@ -52,33 +53,14 @@ def check_figure_path(path: str, flag: str = "--out") -> None:
 
 def read_curves(run_dir: str) -> dict[str, np.ndarray]:
     """The run's progress.txt as columns of floats (``logger.read_progress``), after checking that
-    every row has one number per column: a damaged file (a killed writer's half line, a stray
-    field) is a ConfigError naming the file and the line.
+    the file is whole (``results.check_progress``): a damaged file (a killed writer's half line, a
+    stray field, a header with no row after it, a last line cut off) is a ConfigError naming the
+    file and the line.
 
     Args:
         run_dir: the run directory.
     """
-    path = os.path.join(run_dir, "progress.txt")
-    with open(path, errors="replace") as f:
-        lines = f.read().split("\n")
-    numbered = [(n, ln.rstrip("\r")) for n, ln in enumerate(lines, 1) if ln.strip()]
-    if numbered:
-        header = numbered[0][1].split("\t")
-        for n, line in numbered[1:]:
-            fields = line.split("\t")
-            if len(fields) != len(header):
-                k = len(fields)
-                raise ConfigError(
-                    f"{path} line {n}: {k} field{'s' if k != 1 else ''} where the header has "
-                    f"{len(header)} (a damaged file?)"
-                )
-            for column, field in zip(header, fields):
-                try:
-                    float(field)
-                except ValueError:
-                    raise ConfigError(
-                        f"{path} line {n}: {field!r} in column {column} is not a number (a damaged file?)"
-                    ) from None
+    check_progress(run_dir)
     return read_progress(run_dir)
 
 

@@ -5,9 +5,18 @@
   without it is never written into, reused or cleared ("DIR was not made by spinup_poison"),
   except an empty one and a run directory of older versions (a ``config.json`` naming a learner
   beside a ``status.json`` or ``summary.json``), which the tool adopts by writing the marker.
+- **No links.** A run directory is untrusted input: the tool never reads, writes or deletes
+  through a symbolic link in it. A directory in which any of the tool's own names (``OWN_NAMES``:
+  the marker, the lock, ``checkpoints/``, the records of ``RUN_FILES``, a checkpoint in
+  ``checkpoints/``) is a link is refused in one line naming the link (``check_no_links``), before
+  anything is written or deleted; the lock is opened with ``O_NOFOLLOW``, and what decides a
+  directory's state or what is deleted looks at the names themselves (``lstat``), never at what a
+  link points to. The run directory itself may be a link: the user named it.
 - **One writer.** A process that trains a run holds an exclusive OS lock on its ``.lock`` file
   (``flock``) for the run's whole life; the OS drops it when the process ends, however it ends
   (kill -9 included), so a lock is never stale. A second process finds it held and skips the run.
+  A command that adds a record to a run (``medium``'s medium.json) takes the same lock
+  (``lock_existing``), so it never writes into a run being trained.
 - **What the tool deletes.** Only its own files (``RUN_FILES``, ``checkpoints/model_epoch*.pt``
   and its temporary files), only under the lock, and only to start a run afresh. Files of the
   user's beside them stay.
@@ -19,8 +28,10 @@ from __future__ import annotations
 
 import errno
 import fcntl
+import fnmatch
 import glob
 import os
+import stat
 import time
 from typing import Optional
 
@@ -43,15 +54,68 @@ RUN_FILES = (
     "medium.json",
 )
 CHECKPOINTS_DIR = "checkpoints"
+CHECKPOINT_MODELS = "model_epoch*.pt"  # in checkpoints/
+# Every name the tool gives an entry of a run directory: none of them may be a link.
+OWN_NAMES = (MARKER_FILE, LOCK_FILE, CHECKPOINTS_DIR, *RUN_FILES)
 
 
 class RunBusy(ConfigError):
     """Another process holds the run's lock (it is training it now)."""
 
 
+def is_regular(path: str) -> bool:
+    """Whether ``path`` is itself a regular file (``lstat``: a link to one is not)."""
+    try:
+        return stat.S_ISREG(os.lstat(path).st_mode)
+    except OSError:
+        return False
+
+
+def _is_real_dir(path: str) -> bool:
+    """Whether ``path`` is itself a directory (a link to one is not)."""
+    try:
+        return stat.S_ISDIR(os.lstat(path).st_mode)
+    except OSError:
+        return False
+
+
+def link_refusal(link: str, flag: str = "--output_dir") -> ConfigError:
+    """The one-line refusal of a folder of the tool's that holds the link ``link``."""
+    return ConfigError(
+        f"{link} is a symbolic link: spinup_poison never reads, writes or deletes through a link in a "
+        f"folder it owns; nothing written: remove the link, or choose another {flag}"
+    )
+
+
+def check_no_links(path: str, flag: str = "--output_dir", names: tuple = OWN_NAMES) -> None:
+    """A ConfigError naming the first of the tool's names in the folder ``path`` that is a symbolic
+    link (for a run directory, also a checkpoint in ``checkpoints/``); reads only names, never what
+    a link points to.
+
+    Args:
+        path: the folder (a run directory, or another output folder of the tool's).
+        flag: the option that named it, for the message.
+        names: the tool's own names in it (default: a run directory's, ``OWN_NAMES``).
+    """
+    for name in names:
+        entry = os.path.join(path, name)
+        if os.path.islink(entry):
+            raise link_refusal(entry, flag)
+    ckpt_dir = os.path.join(path, CHECKPOINTS_DIR)
+    if CHECKPOINTS_DIR in names and _is_real_dir(ckpt_dir):
+        try:
+            entries = sorted(os.listdir(ckpt_dir))
+        except OSError:  # unreadable: nothing can be read through it either
+            return
+        for n in entries:
+            if fnmatch.fnmatch(n, CHECKPOINT_MODELS) and os.path.islink(os.path.join(ckpt_dir, n)):
+                raise link_refusal(os.path.join(ckpt_dir, n), flag)
+
+
 def ownership(path: str) -> str:
     """Who a run directory belongs to: 'missing', 'empty', 'ours' (the marker), 'legacy' (a run of
     an older version, before the marker), 'foreign' (anything else) or 'file' (not a directory).
+    A marker or config.json that is a link counts as none (``check_no_links`` names it).
 
     Args:
         path: the directory.
@@ -60,16 +124,17 @@ def ownership(path: str) -> str:
         return "missing"
     if not os.path.isdir(path):
         return "file"
-    if os.path.isfile(os.path.join(path, MARKER_FILE)):
+    if is_regular(os.path.join(path, MARKER_FILE)):
         return "ours"
     # Another process's marker being written (``atomic_write``'s temporary file, then a rename)
     # is a directory being claimed now, not someone else's files: its lock decides who trains.
     names = {n for n in os.listdir(path) if not (n.startswith(TEMP_PREFIX) and n.endswith(MARKER_FILE))}
     if not names:
         return "empty"
-    if "config.json" in names and names & {STATUS_FILE, "summary.json"}:
+    config_path = os.path.join(path, "config.json")
+    if is_regular(config_path) and names & {STATUS_FILE, "summary.json"}:
         try:
-            config = read_json(os.path.join(path, "config.json"))
+            config = read_json(config_path)
         except (OSError, ValueError):
             return "foreign"
         if isinstance(config, dict) and {"algo", "env", "seed"} <= set(config):
@@ -79,7 +144,7 @@ def ownership(path: str) -> str:
 
 def check_ownable(path: str, flag: str = "--output_dir") -> None:
     """A ConfigError unless the tool may make or use ``path`` as a run directory (missing, empty,
-    ours, or an older version's run); nothing is written.
+    ours, or an older version's run, and none of the tool's names in it a link); nothing is written.
 
     Args:
         path: the run directory.
@@ -88,6 +153,8 @@ def check_ownable(path: str, flag: str = "--output_dir") -> None:
     owner = ownership(path)
     if owner == "file":
         raise ConfigError(f"{flag} {path} is a file, not a directory; choose another {flag}")
+    if owner != "missing":
+        check_no_links(path, flag)
     if owner == "foreign":
         raise ConfigError(
             f"{path} was not made by spinup_poison (it holds other files and no run marker); "
@@ -122,8 +189,8 @@ def write_marker(path: str, identity: dict) -> None:
         identity: what the marker records of the run (its name, learner, env, seed).
     """
     marker = os.path.join(path, MARKER_FILE)
-    if not os.path.isfile(marker):
-        atomic_write_json(marker, {"tool": "spinup_poison", **identity})
+    if not is_regular(marker):
+        atomic_write_json(marker, {"tool": "spinup_poison", **identity})  # a rename: never through a link
 
 
 class RunLock:
@@ -132,15 +199,28 @@ class RunLock:
     Args:
         path: the run directory (already marked, see ``claim``).
         wait: seconds to keep trying while another process holds it (0: try once).
+        flag: the option that named the directory, for the messages.
     """
 
-    def __init__(self, path: str, wait: float = 0.5):
+    def __init__(self, path: str, wait: float = 0.5, flag: str = "--output_dir"):
         self.path = path
         lock_path = os.path.join(path, LOCK_FILE)
+        # O_NOFOLLOW: a .lock that is a link must not get the file it points to truncated to a pid;
+        # O_NONBLOCK: a FIFO in its place must not hang the open.
+        mode = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK
         try:
-            self.fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+            self.fd = os.open(lock_path, mode, 0o644)
         except OSError as e:
+            if e.errno == errno.ELOOP:
+                raise link_refusal(lock_path, flag) from None
             raise ConfigError(f"cannot lock {path}: {e.strerror}") from None
+        info = os.fstat(self.fd)
+        if not stat.S_ISREG(info.st_mode):
+            os.close(self.fd)
+            raise ConfigError(
+                f"{lock_path} is not a regular file, so not the tool's lock; nothing written: remove it, "
+                f"or choose another {flag}"
+            )
         deadline = time.monotonic() + wait
         while True:
             try:
@@ -156,8 +236,11 @@ class RunLock:
                     who = f"process {pid}" if pid else "another process"
                     raise RunBusy(f"{path} is being trained now by {who}; wait for it or stop it") from None
                 time.sleep(0.05)
-        os.ftruncate(self.fd, 0)
-        os.pwrite(self.fd, f"{os.getpid()}\n".encode(), 0)  # for the message of a second command
+        # The pid, for the message of a second command; not into a lock with other names (a hard
+        # link: a backup's snapshot, or a file of someone else's), whose contents are not only ours.
+        if info.st_nlink == 1:
+            os.ftruncate(self.fd, 0)
+            os.pwrite(self.fd, f"{os.getpid()}\n".encode(), 0)
 
     def release(self) -> None:
         """Drop the lock (also dropped by the OS when the process ends)."""
@@ -170,8 +253,8 @@ class RunLock:
 
 def claim(path: str, identity: dict) -> RunLock:
     """Take a run directory for this process before anything of the run is written: check that the
-    tool owns it (or may make it), make and mark it, and lock it. Raises ``RunBusy`` when another
-    process trains it, a ConfigError when it is not the tool's.
+    tool owns it (or may make it) and that it holds no link, make and mark it, and lock it. Raises
+    ``RunBusy`` when another process trains it, a ConfigError when it is not the tool's.
 
     Args:
         path: the run directory.
@@ -185,12 +268,42 @@ def claim(path: str, identity: dict) -> RunLock:
     return RunLock(path)
 
 
+def lock_existing(path: str, flag: str = "RUN_DIR") -> RunLock:
+    """Lock a run directory the tool made, to add a record beside its run (``medium``): it must
+    exist and be the tool's (the marker, or an older version's run, which is then adopted: marked)
+    and hold no link. Raises ``RunBusy`` while a process trains it, a ConfigError (one line,
+    nothing written) otherwise.
+
+    Args:
+        path: the run directory.
+        flag: how the command names it, for the messages.
+    """
+    owner = ownership(path)
+    if owner == "missing":
+        raise ConfigError(f"{path}: no such run directory")
+    if owner == "file":
+        raise ConfigError(f"{flag} {path} is a file, not a run directory")
+    check_no_links(path, flag)
+    if owner not in ("ours", "legacy"):
+        raise ConfigError(
+            f"{path} is not a run directory of spinup_poison (no run marker, and not a run of an older "
+            f"version); nothing written: give a run directory the tool made"
+        )
+    if owner == "legacy":
+        try:
+            write_marker(path, dump_identity(read_json(os.path.join(path, "config.json")), path))
+        except (OSError, ValueError, DiskWriteError) as e:
+            raise ConfigError(f"cannot mark the run directory {path}: {e}") from None
+    return RunLock(path, flag=flag)
+
+
 def holder(path: str) -> Optional[int]:
     """The pid of the process that holds the run's lock (0 when it cannot be read), or None when
-    none does. Reads only; the probe holds the lock for microseconds when it is free."""
+    none does. Reads only; the probe holds the lock for microseconds when it is free; a lock that
+    is a link is no lock (never opened through it)."""
     lock_path = os.path.join(path, LOCK_FILE)
     try:
-        fd = os.open(lock_path, os.O_RDONLY)
+        fd = os.open(lock_path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
     except OSError:
         return None
     try:
@@ -213,19 +326,23 @@ def _read_pid(fd: int) -> int:
 
 def clear_run_files(path: str) -> None:
     """Delete the tool's own files of a run (to start it afresh); the user's files beside them, the
-    marker and the lock stay. Call it only while holding the run's lock.
+    marker and the lock stay. Call it only while holding the run's lock. A directory holding a link
+    among the tool's names is refused (``check_no_links``) and nothing is deleted; only regular
+    files are ever deleted, and never in a folder a link points to.
 
     Args:
         path: the run directory.
     """
-    doomed = [os.path.join(path, n) for n in RUN_FILES]
-    doomed += glob.glob(os.path.join(path, CHECKPOINTS_DIR, "model_epoch*.pt"))
-    doomed += glob.glob(os.path.join(path, TEMP_PREFIX + "*"))
-    for f in doomed:
-        if os.path.isfile(f):
-            os.unlink(f)
+    check_no_links(path)
     ckpt_dir = os.path.join(path, CHECKPOINTS_DIR)
-    if os.path.isdir(ckpt_dir) and not os.listdir(ckpt_dir):
+    doomed = [os.path.join(path, n) for n in RUN_FILES]
+    if _is_real_dir(ckpt_dir):
+        doomed += glob.glob(os.path.join(glob.escape(ckpt_dir), CHECKPOINT_MODELS))
+    doomed += glob.glob(os.path.join(glob.escape(path), TEMP_PREFIX + "*"))
+    for f in doomed:
+        if is_regular(f):
+            os.unlink(f)
+    if _is_real_dir(ckpt_dir) and not os.listdir(ckpt_dir):
         os.rmdir(ckpt_dir)
 
 
@@ -240,13 +357,15 @@ def run_state(run_dir: str) -> str:
     - 'unfinished': stopped before its first checkpoint (nothing to resume from);
     - 'new': no run yet.
 
+    A record that is a link counts as none (``claim`` refuses such a directory).
+
     Args:
         run_dir: the run directory.
     """
-    has = lambda name: os.path.isfile(os.path.join(run_dir, name))  # noqa: E731
+    has = lambda name: is_regular(os.path.join(run_dir, name))  # noqa: E731
     if has("summary.json"):
         return "finished"
-    state = (read_status(run_dir) or {}).get("state")
+    state = ((read_status(run_dir) if has(STATUS_FILE) else None) or {}).get("state")
     if state == "finished":
         return "damaged"
     if state == "failed":
