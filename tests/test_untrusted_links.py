@@ -212,6 +212,19 @@ def test_medium_refuses_a_linked_medium_json(run_dir, tmp_path, capsys):
     refused_untouched(capsys, tmp_path, ["medium", str(run_dir), "--episodes", "1"], run_dir / "medium.json")
 
 
+@pytest.mark.parametrize(
+    "text, what", [("[1, 2]", "it holds an array"), ('{"algo": "duel"}', "names no env")]
+)
+def test_medium_of_a_run_whose_config_is_of_the_wrong_shape_is_one_line(
+    run_dir, tmp_path, capsys, text, what
+):
+    (run_dir / "config.json").write_text(text)
+    before = snapshot(tmp_path)
+    assert main(["medium", str(run_dir), "--episodes", "1"]) == 2
+    one_error_line(capsys, f"{run_dir / 'config.json'} is damaged", what)
+    assert snapshot(tmp_path) == before
+
+
 def test_medium_adopts_an_older_versions_run(run_dir):
     os.unlink(run_dir / MARKER_FILE)  # a run of a version before the marker
     lock = lock_existing(str(run_dir))

@@ -22,7 +22,7 @@ from spinup_poison.algos import load_policy
 from spinup_poison.cli.test_policy import run_policy
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.envs import check_saved_env_id
-from spinup_poison.utils.files import atomic_write_json, read_json
+from spinup_poison.utils.files import atomic_write_json, read_json_object
 from spinup_poison.utils.flags import Flag, parse_command
 from spinup_poison.utils.rundir import lock_existing
 
@@ -77,8 +77,13 @@ def choose_medium(run_dir: str, episodes: int = 10, seed: int = 0, max_ep_len=No
             f"{run_dir} has no checkpoints ({os.path.join(run_dir, 'checkpoints', 'model_epoch*.pt')}); "
             f"train the clean run with --save_freq N (for example --save_freq 5)"
         )
-    cfg = read_json(os.path.join(run_dir, "config.json"))
-    env_id = check_saved_env_id(cfg["env"], os.path.join(run_dir, "config.json"))  # imports no module
+    config_path = os.path.join(run_dir, "config.json")
+    cfg = read_json_object(config_path, fix="restore it, or train the clean run again")
+    if "env" not in cfg:
+        raise ConfigError(
+            f"{config_path} is damaged: it names no env; restore it, or train the clean run again"
+        )
+    env_id = check_saved_env_id(cfg["env"], config_path)  # imports no module
     max_ep_len = int(max_ep_len or cfg.get("max_ep_len", 1000))
 
     def measure(policy):
