@@ -17,6 +17,7 @@ from test_bad_input_outputs import cli  # python -m spinup_poison.run ARGS in a 
 
 from spinup_poison.run import main
 from spinup_poison.utils.config import ConfigError
+from spinup_poison.utils.logger import EpochLogger
 from spinup_poison.utils.rundir import MARKER_FILE, RunLock, clear_run_files, lock_existing
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -362,3 +363,16 @@ def test_both_defaults_are_the_checkouts_from_any_folder_of_it(monkeypatch):
         monkeypatch.chdir(folder)
         assert default_out() == os.path.join(REPO, "results", "paper")  # paper NAME's committed records
         assert default_report_path() == REAL_REPORT
+
+
+def test_the_progress_file_is_never_opened_through_a_link(tmp_path):
+    # A progress.txt swapped for a link after the folder was checked (a race): the logger's own
+    # open refuses it, and the file it points to keeps its contents.
+    victim = tmp_path / "theirs.txt"
+    victim.write_text("their notes\n")
+    run = tmp_path / "run"
+    run.mkdir()
+    os.symlink(victim, run / "progress.txt")
+    with pytest.raises(ConfigError, match="progress.txt is a symbolic link"):
+        EpochLogger(str(run), verbose=False)
+    assert victim.read_text() == "their notes\n"

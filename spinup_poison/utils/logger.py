@@ -19,6 +19,7 @@ import numpy as np
 
 from spinup_poison.utils import mpi
 from spinup_poison.utils.files import DiskWriteError, OutputClosed, atomic_write_json, atomic_write_text
+from spinup_poison.utils.rundir import link_refusal
 
 # Columns that hold wall-clock time (excluded when comparing runs for determinism).
 TIME_COLUMNS = ("Time", "EpochTime", "TestTime", "StepsPerSecond")
@@ -66,10 +67,15 @@ class EpochLogger:
                 self._file = self._open("a")
 
     def _open(self, mode: str):
+        # O_NOFOLLOW: a progress.txt swapped for a link after the run's folder was checked must not
+        # get the file it points to truncated or appended to (docs/threat_model.md).
+        flags = os.O_WRONLY | os.O_CREAT | os.O_NOFOLLOW | (os.O_TRUNC if mode == "w" else os.O_APPEND)
         try:
             os.makedirs(self.output_dir, exist_ok=True)
-            return open(self.path, mode)
+            return os.fdopen(os.open(self.path, flags, 0o644), mode)
         except OSError as e:
+            if e.errno == errno.ELOOP:
+                raise link_refusal(self.path) from None
             raise DiskWriteError.of(self.path, e) from None
 
     def save_config(self, config: dict) -> None:
