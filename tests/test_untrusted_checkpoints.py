@@ -30,6 +30,7 @@ import zipfile
 import numpy as np
 import pytest
 import torch
+from test_attack_registry import assert_same
 from test_bad_input_outputs import assert_one_error_line, cli
 from test_old_runs import ARGS as OLD_ARGS
 from test_old_runs import OLD
@@ -226,20 +227,6 @@ def test_an_sb3_models_state_round_trips_exactly(tmp_path):
     from spinup_poison.algos.sb3_impl import load_sb3_state, make_model, sb3_state
     from spinup_poison.utils.envs import make_env
 
-    def same(a, b, where=""):
-        if isinstance(a, dict):
-            assert set(a) == set(b), where
-            for k in a:
-                same(a[k], b[k], f"{where}.{k}")
-        elif isinstance(a, (list, tuple)):
-            assert len(a) == len(b), where
-            for i, (x, y) in enumerate(zip(a, b)):
-                same(x, y, f"{where}[{i}]")
-        elif isinstance(a, torch.Tensor):
-            assert torch.equal(a, b), where
-        else:
-            assert a == b, (where, a, b)
-
     cases = [
         ("td3", dict(env="Pendulum-v1")),
         ("sac", dict(env="Pendulum-v1", alpha="auto", alpha_lr=1e-3, pi_lr=1e-3, q_lr=1e-3)),
@@ -254,7 +241,7 @@ def test_an_sb3_models_state_round_trips_exactly(tmp_path):
         atomic_torch_save(str(tmp_path / "state.pt"), sb3_state(a))
         b = make_model(cfg, make_env(cfg.env))
         load_sb3_state(b, read_torch(str(tmp_path / "state.pt")))
-        same(a.get_parameters(), b.get_parameters(), algo)  # networks, targets, every optimizer
+        assert_same(a.get_parameters(), b.get_parameters(), algo)  # networks, targets, every optimizer
         for k in ("num_timesteps", "_n_updates", "_episode_num", "_current_progress_remaining"):
             assert getattr(a, k) == getattr(b, k), (algo, k)
         if algo == "sac":
@@ -271,7 +258,7 @@ def test_an_sb3_models_state_round_trips_exactly(tmp_path):
             model.set_random_seed(7)
             model._last_obs = None
             model.learn(60, reset_num_timesteps=False)
-        same(a.get_parameters(), b.get_parameters(), algo)
+        assert_same(a.get_parameters(), b.get_parameters(), algo)
 
 
 # -- model files and saved configs ----------------------------------------------------------------
