@@ -460,3 +460,19 @@ def test_an_object_that_could_not_be_read_back_is_never_written(tmp_path):
     with pytest.raises(TypeError, match="not only tensors and plain data: .*UserAttacker"):
         atomic_torch_save(path, {"run": {"attacker": UserAttacker()}})
     assert not os.path.exists(path)
+
+
+@pytest.mark.parametrize("trust", [False, True])
+def test_paper_forwards_trust_checkpoint_to_its_runs_and_keeps_their_names(tmp_path, monkeypatch, trust):
+    import spinup_poison.cli.paper as paper
+
+    trained = {}
+    monkeypatch.setattr(paper, "run_grid", lambda algo, runs, **kw: trained.setdefault(algo, runs))
+    argv = ["paper", "lemma", "--scale", "smoke", "--data_dir", str(tmp_path / "d"), "--out", str(tmp_path / "o")]
+    main([*argv, *(["--trust_checkpoint", "true"] if trust else [])])
+    runs = [r for rs in trained.values() for r in rs]
+    assert runs and all(r.spec.cfg.trust_checkpoint is trust for r in runs)
+    names = sorted(os.path.basename(r.output_dir) for r in runs)
+    trained.clear()
+    main(argv if trust else [*argv, "--trust_checkpoint", "true"])
+    assert sorted(os.path.basename(r.output_dir) for rs in trained.values() for r in rs) == names

@@ -292,3 +292,49 @@ def test_plot_of_a_progress_file_cut_short_is_one_line_and_draws_nothing(tmp_pat
     proc = run_main(["plot", tmp_path / "exp", "--out", tmp_path / "curve.png"], capsys)
     assert_one_error_line(proc, f"{run / 'progress.txt'} {what}", "damaged")
     assert not (tmp_path / "curve.png").exists()
+
+
+# -- a resume refused inside the run (the Python API, a worker) ----------------------------------
+def test_a_damaged_checkpoint_met_by_the_run_itself_is_recorded_failed(tmp_path, resumable_base, capsys):
+    data = tmp_path / "data"
+    shutil.copytree(resumable_base, data)
+    run = data / "r" / "r_s0"
+    (run / "resume.pt").write_bytes(b"not a checkpoint")
+    options = dict(env="CartPole-v1", epochs=3, steps_per_epoch=100, checkpoint_every=1, verbose=False)
+    with pytest.raises(Exception, match="cannot read the checkpoint"):
+        train("duel", output_dir=str(run), **options)  # no parent checked it first
+    assert status(run)["state"] == "failed" and status(run)["stage"] == "resume"
+    assert "DamagedCheckpoint: cannot read the checkpoint" in status(run)["error"]
+    argv = ["duel", *RESUMABLE, "--data_dir", data, "--exp_name", "r"]
+    again = run_main(argv, capsys)  # the next command keeps it and says why
+    assert again.returncode == 1 and "r_s0: failed earlier (DamagedCheckpoint: cannot read" in again.stdout
+    assert run_main([*argv, "--restart"], capsys).returncode == 0
+    assert status(run)["state"] == "finished"
+
+
+def test_a_resume_refused_for_its_options_leaves_the_run_resumable(tmp_path, resumable_base):
+    # not a failure of the run: the same call with its own options resumes it
+    data = tmp_path / "data"
+    shutil.copytree(resumable_base, data)
+    run = data / "r" / "r_s0"
+    before = status(run)
+    options = dict(env="CartPole-v1", epochs=3, steps_per_epoch=100, checkpoint_every=1, verbose=False)
+    with pytest.raises(Exception, match="gamma"):
+        train("duel", output_dir=str(run), gamma=0.5, **options)
+    assert status(run) == before
+    train("duel", output_dir=str(run), **options)
+    assert status(run)["state"] == "finished"
+
+
+@pytest.mark.parametrize("text", ["[1, 2]", '{"state": "bogus"}'])
+def test_restart_gets_past_a_damaged_status(tmp_path, capsys, resumable_base, text):
+    data = tmp_path / "data"
+    shutil.copytree(resumable_base, data)
+    run = data / "r" / "r_s0"
+    (run / "status.json").write_text(text)
+    argv = ["duel", *RESUMABLE, "--data_dir", data, "--exp_name", "r"]
+    assert_one_error_line(run_main(argv, capsys), "status.json is damaged")  # not guessed at
+    assert (run / "status.json").read_text() == text
+    done = run_main([*argv, "--restart"], capsys)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert status(run)["state"] == "finished"

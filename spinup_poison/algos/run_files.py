@@ -44,6 +44,14 @@ DISPLAY_OPTIONS = (
     "trust_checkpoint",
 )
 AGAIN = "rerun with --restart to start the run afresh"
+
+
+class DamagedCheckpoint(ConfigError):
+    """A resume.pt that is unreadable or not of a checkpoint's shape: no command resumes that run
+    (unlike a refusal that other options lift: options that differ, ``--trust_checkpoint``), so a
+    worker that meets one records the run failed."""
+
+
 # Set by ``ranks.launch_on_ranks`` for the ranks it starts: the run directory whose lock it holds.
 PARENT_LOCK_ENV = "SPINUP_POISON_PARENT_HOLDS_LOCK"
 
@@ -115,10 +123,10 @@ def load_checkpoint(output_dir: str, cfg) -> dict:
 
 def read_checkpoint(path: str, trust: bool = False, mmap: bool = False) -> Optional[dict]:
     """A run's checkpoint, read as tensors and plain data only (``files.read_torch``): a crafted
-    file cannot run code. Every failure is one ConfigError line naming the file: one that is
-    unreadable or not of a checkpoint's shape, and one of the older format that pickles this
-    project's objects (an attacker, SB3's own saves), which only ``trust`` (``--trust_checkpoint
-    true``) reads, unpickled as before.
+    file cannot run code. Every failure is one ConfigError line naming the file: a
+    ``DamagedCheckpoint`` for one that is unreadable or not of a checkpoint's shape, and a refusal
+    of the older format that pickles this project's objects (an attacker, SB3's own saves), which
+    only ``trust`` (``--trust_checkpoint true``) reads, unpickled as before.
 
     Args:
         path: the resume.pt file.
@@ -131,14 +139,13 @@ def read_checkpoint(path: str, trust: bool = False, mmap: bool = False) -> Optio
         learner = payload.get("learner") if isinstance(payload, dict) else None
         # SB3's own saves of its model and buffer (version 2) are bytes that SB3's load unpickles.
         legacy = "SB3's pickled saves" if isinstance(learner, dict) and "sb3_model" in learner else ""
-    except pickle.UnpicklingError as e:  # an object that is not a tensor nor plain data
+    except pickle.UnpicklingError as e:  # an object that is not a tensor nor plain data, or not a pickle
         found = re.search(r"GLOBAL (\S+) was not an allowed global", str(e))
-        payload, legacy = None, found.group(1) if found else "objects"
+        if found is None:
+            raise unreadable_checkpoint(path, e) from None
+        payload, legacy = None, found.group(1)
     except Exception as e:
-        raise ConfigError(
-            f"cannot read the checkpoint {path}: {type(e).__name__} (damaged, or not a checkpoint of "
-            f"spinup_poison); {AGAIN}"
-        ) from None
+        raise unreadable_checkpoint(path, e) from None
     if legacy and not trust:
         raise ConfigError(legacy_refusal(path, legacy))
     if legacy and payload is None:
@@ -149,9 +156,19 @@ def read_checkpoint(path: str, trust: bool = False, mmap: bool = False) -> Optio
             try:  # the user vouched for the file (--trust_checkpoint true)
                 payload = torch.load(path, map_location="cpu", weights_only=False)
             except Exception as e:
-                raise ConfigError(f"cannot read the checkpoint {path}: {type(e).__name__}; {AGAIN}") from None
+                raise DamagedCheckpoint(
+                    f"cannot read the checkpoint {path}: {type(e).__name__}; {AGAIN}"
+                ) from None
     check_checkpoint_shape(path, payload)
     return payload
+
+
+def unreadable_checkpoint(path: str, error: BaseException) -> DamagedCheckpoint:
+    """The one line for a resume.pt that does not read back (cut, not a pickle, not torch's)."""
+    return DamagedCheckpoint(
+        f"cannot read the checkpoint {path}: {type(error).__name__} (damaged, or not a checkpoint of "
+        f"spinup_poison); {AGAIN}"
+    )
 
 
 def legacy_refusal(path: str, what: str) -> str:
@@ -169,7 +186,7 @@ def legacy_refusal(path: str, what: str) -> str:
 
 
 def check_checkpoint_shape(path: str, payload) -> None:
-    """A ConfigError naming ``path`` unless ``payload`` has a checkpoint's parts: an int version and
+    """A ``DamagedCheckpoint`` naming ``path`` unless ``payload`` has a checkpoint's parts: an int version and
     epoch (>= 1), a dict config, run and learner. What the parts hold is checked as they are put
     into the run (``RunContext.restoring``).
 
@@ -182,7 +199,7 @@ def check_checkpoint_shape(path: str, payload) -> None:
     )
     numbers = parts and all(type(payload.get(k)) is int for k in ("version", "epoch"))
     if not (numbers and payload["epoch"] >= 1):
-        raise ConfigError(
+        raise DamagedCheckpoint(
             f"{path} is not a checkpoint of spinup_poison (it needs an int version and epoch >= 1, and "
             f"a config, a run and a learner part); {AGAIN}"
         )
@@ -290,7 +307,11 @@ class RunFiles:
             self.start = prepare_run_dir(self.output_dir, restart, clear=self.writer)
             if self.start == "resume" and n_ranks > 1:
                 raise ConfigError(cannot_resume_on_ranks(self.output_dir, n_ranks))
-            self.checkpoint = load_checkpoint(self.output_dir, cfg) if self.start == "resume" else None
+            try:
+                self.checkpoint = load_checkpoint(self.output_dir, cfg) if self.start == "resume" else None
+            except DamagedCheckpoint as e:  # recorded, so the next command says why, not 'running'
+                self.status("failed", error=f"{type(e).__name__}: {e}", stage="resume")
+                raise
             if self.writer:
                 self.status("running")
             if self.writer and cfg.save_freq > 0:

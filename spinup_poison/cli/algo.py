@@ -32,7 +32,7 @@ from spinup_poison.defences import DefenceConfig
 from spinup_poison.utils.config import ConfigError, field_docs, parse_value, resolved_hints, type_text
 from spinup_poison.utils.files import atomic_write_json
 from spinup_poison.utils.flags import parse_flags, split_flags, unknown_flag
-from spinup_poison.utils.results import SUMMARY_KEYS
+from spinup_poison.utils.results import SUMMARY_KEYS, read_status
 from spinup_poison.utils.rundir import check_ownable, check_writable, describe_failure, run_state
 
 
@@ -112,6 +112,8 @@ def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None
     for run, cfg in zip(runs, cfgs):
         check_ownable(run.output_dir)
         check_writable(run.output_dir)
+        if not restart:  # a damaged status.json is one line here; --restart starts that run afresh
+            read_status(run.output_dir)
         state = previous_attempt(run)
         if state == "resumable" and not restart:
             check_resume_options(run.output_dir, cfg)  # a ConfigError names the options that differ

@@ -36,7 +36,7 @@ from spinup_poison.cli.ray_backend import run_packs_on_ray
 from spinup_poison.defences import DefenceConfig, defence_entries, ignored_options
 from spinup_poison.user_config import DEFAULT_DATA_DIR, DEFAULT_SHORTHAND, DEFAULT_WORKERS
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.files import Interruption, atomic_write
+from spinup_poison.utils.files import DamagedFile, Interruption, atomic_write
 from spinup_poison.utils.flags import Flag
 from spinup_poison.utils.results import SUMMARY_KEYS, load_summary, read_status
 from spinup_poison.utils.rundir import RunBusy, damage, describe_failure, holder, run_state
@@ -302,11 +302,16 @@ def previous_attempt(run: GridRun) -> str:
 
 def resume_epoch(run: GridRun) -> int:
     """The epoch a resumable run's checkpoint holds (0 for a run that starts afresh)."""
-    return (
-        int((read_status(run.output_dir) or {}).get("checkpoint_epoch", 0))
-        if previous_attempt(run) == "resumable"
-        else 0
-    )
+    return checkpoint_epoch(run.output_dir) if previous_attempt(run) == "resumable" else 0
+
+
+def checkpoint_epoch(run_dir: str) -> int:
+    """The epoch of the last checkpoint the run's status records (0: none, or a damaged status.json
+    of a run that another process trains now)."""
+    try:
+        return int((read_status(run_dir) or {}).get("checkpoint_epoch", 0) or 0)
+    except DamagedFile:
+        return 0
 
 
 def describe_runs(runs: list[GridRun]) -> str:
@@ -320,7 +325,7 @@ def describe_runs(runs: list[GridRun]) -> str:
     states: dict[str, list[int]] = {}
     for run in runs:
         state = previous_attempt(run)
-        epoch = int((read_status(run.output_dir) or {}).get("checkpoint_epoch", 0) or 0)
+        epoch = checkpoint_epoch(run.output_dir) if state in ("running", "resumable") else 0
         states.setdefault(state, []).append(epoch)
     parts = []
     for state in ("finished", "running", "resumable", "unfinished", "failed", "damaged", "new"):

@@ -112,6 +112,12 @@ FLAGS = {
     "C": Flag(Optional[float], None, "keep only these C values of a C sweep", many=True),
     **{k: f for k, f in GRID_FLAGS.items() if k != "shard"},  # the grid's flags, as for ALGO
     "collect_only": Flag(bool, False, "run nothing: draw the outputs from the runs already finished"),
+    "trust_checkpoint": Flag(
+        bool,
+        False,
+        "resume checkpoints of the older format that pickles objects too, which runs the code they "
+        "carry: only for a --data_dir you made yourself (docs/threat_model.md)",
+    ),
     "report": Flag(
         Optional[str],
         None,
@@ -461,6 +467,8 @@ def run_grids(
         return flags["pack"] if trains_in_packs(algo, impl) else 1
 
     for (algo, impl), runs in by_algo.items():
+        for r in runs:  # a display option: the runs stay the same runs
+            r.options["trust_checkpoint"] = flags["trust_checkpoint"]
         if not flags["collect_only"]:  # collecting reads finished runs only, even beside live ones
             validate_runs(algo, runs, pack_of(algo, impl), flags["restart"])
     if flags["dry_run"]:

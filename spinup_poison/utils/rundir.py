@@ -36,7 +36,7 @@ import time
 from typing import Optional
 
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.files import TEMP_PREFIX, DiskWriteError, atomic_write_json, read_json
+from spinup_poison.utils.files import TEMP_PREFIX, DamagedFile, DiskWriteError, atomic_write_json, read_json
 from spinup_poison.utils.results import STATUS_FILE, read_status
 
 MARKER_FILE = ".spinup_poison_run"
@@ -350,8 +350,8 @@ def run_state(run_dir: str) -> str:
     """What a run directory holds, from its files alone (``holder`` says whether it runs now):
 
     - 'finished': its summary.json;
-    - 'damaged': its status says finished but summary.json is gone, or a checkpoint without the
-      progress.txt it continues;
+    - 'damaged': its status.json does not read back as the tool writes it, its status says
+      finished but summary.json is gone, or a checkpoint without the progress.txt it continues;
     - 'failed': its status says failed (the error and epoch are in status.json);
     - 'resumable': a checkpoint (resume.pt) of an unfinished run;
     - 'unfinished': stopped before its first checkpoint (nothing to resume from);
@@ -365,7 +365,10 @@ def run_state(run_dir: str) -> str:
     has = lambda name: is_regular(os.path.join(run_dir, name))  # noqa: E731
     if has("summary.json"):
         return "finished"
-    state = ((read_status(run_dir) if has(STATUS_FILE) else None) or {}).get("state")
+    try:
+        state = ((read_status(run_dir) if has(STATUS_FILE) else None) or {}).get("state")
+    except DamagedFile:  # nothing it says can be trusted; --restart clears it (``damage`` says why)
+        return "damaged"
     if state == "finished":
         return "damaged"
     if state == "failed":
@@ -379,7 +382,11 @@ def run_state(run_dir: str) -> str:
 
 def damage(run_dir: str) -> str:
     """Why a 'damaged' run cannot be reused or resumed, in a few words."""
-    if (read_status(run_dir) or {}).get("state") == "finished":
+    try:
+        status = read_status(run_dir) or {}
+    except DamagedFile as e:  # its own line, the folder's path left to the caller
+        return "its " + str(e).replace(os.path.join(run_dir, ""), "", 1)
+    if status.get("state") == "finished":
         return "its status says finished but its summary.json is missing"
     return "its checkpoint has no progress.txt beside it"
 
