@@ -41,7 +41,7 @@ setup(
     version="0.1.0",
     description="Reward-poisoning attacks (UR, AE, AI, RF) against online deep RL learners in plain PyTorch",
     packages=find_packages(include=["spinup_poison", "spinup_poison.*"]),
-    package_data={"spinup_poison": ["cli/speeds.json"]},  # measured speeds: paper list's CPU-hours
+    package_data={"spinup_poison": ["paper/speeds.json"]},  # measured speeds: paper list's CPU-hours
     python_requires=">=3.10",
     install_requires=[
         "torch>=2.5",  # torch.serialization.safe_globals: checkpoints are read with weights_only

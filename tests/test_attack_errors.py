@@ -304,7 +304,7 @@ def test_medium_picks_closest_to_halfway(tmp_path, capsys):
 
 
 def test_a_medium_far_from_halfway_is_flagged():
-    from spinup_poison.cli.medium import describe_medium
+    from spinup_poison.experiments.medium import describe_medium
 
     rec = {"run_dir": "r", "medium_epoch": 10, "random_return": -2.0, "expert_return": 48.0, "halfway": 23.0}
     near = describe_medium({**rec, "medium_return": 27.0, "medium_gap": 0.08})

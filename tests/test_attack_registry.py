@@ -35,7 +35,7 @@ from spinup_poison.attacks import (
 from spinup_poison.attacks.build import kbatch_rank_problem
 from spinup_poison.attacks.presets import preset_values
 from spinup_poison.attacks.va2cp import BatchView
-from spinup_poison.cli.attacker_bench import step_attacks
+from spinup_poison.benchmarks.attacker_bench import step_attacks
 from spinup_poison.run import main
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.logger import read_progress

@@ -150,7 +150,7 @@ def test_report_writes_where_report_says_and_never_under_the_current_directory(
 
 
 def test_report_defaults_to_the_checkouts_docs_from_any_folder_of_it_only(tmp_path, monkeypatch):
-    from spinup_poison.cli.paper_report import default_report_path
+    from spinup_poison.paper.report import default_report_path
 
     monkeypatch.chdir(os.path.join(REPO, "docs"))
     assert default_report_path() == REAL_REPORT

@@ -8,7 +8,7 @@ test runs with ``--no_sb3`` and checks that the SB3 columns are then empty."""
 import json
 import math
 
-from spinup_poison.cli.bench import dqn_matmuls, main, mlp_matmuls, update_matmuls
+from spinup_poison.benchmarks.bench import dqn_matmuls, main, mlp_matmuls, update_matmuls
 
 LEARNER_KEYS = {"algo", "env", "pack", "device", "steps_per_s", "sb3_steps_per_s", "reference_grad_step_us",
                 "ratio_vs_sb3", "target_ratio", "loop_grad_step_us", "grad_step_us", "sb3_grad_step_us",

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from spinup_poison.cli.grid import expand_grid
+from spinup_poison.experiments.grid import expand_grid
 from spinup_poison.run import main
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.flags import split_flags
@@ -226,7 +226,7 @@ def test_dry_run_and_shard(tmp_path, capsys):
 
 
 def test_a_dry_run_says_where_the_runs_stand(tmp_path, capsys):
-    from spinup_poison.cli.grid import GridRun, describe_runs
+    from spinup_poison.experiments.grid import GridRun, describe_runs
 
     argv = ["duel", *FAST, "--exp_name", "w", "--data_dir", str(tmp_path)]
     assert main([*argv, "--seed", "0"]) == 0
@@ -431,7 +431,7 @@ def test_each_seed_draws_its_own_target_policy(tmp_path):
 
 
 def test_table_names_the_stronger_ur_sign(tmp_path, capsys):
-    from spinup_poison.cli.grid import GridRun, format_table, summarize
+    from spinup_poison.experiments.grid import GridRun, format_table, summarize
 
     runs, results = [], []
     for sign, v in ((1, 120.0), (-1, 80.0)):

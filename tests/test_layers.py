@@ -83,12 +83,14 @@ def test_the_scan_can_fail(tmp_path):
 
 
 # -- no module names a module of a higher layer, not even by string ----------------------------
-LAYERS = [
-    "spinup_poison.utils",
-    "spinup_poison.attacks",
-    "spinup_poison.defences",
-    "spinup_poison.algos",
-    "spinup_poison.cli",
+LAYERS = [  # lowest first; packages of one floor share it (.importlinter's ':')
+    ("spinup_poison.utils",),
+    ("spinup_poison.attacks",),
+    ("spinup_poison.defences",),
+    ("spinup_poison.algos",),
+    ("spinup_poison.experiments", "spinup_poison.benchmarks"),
+    ("spinup_poison.paper",),
+    ("spinup_poison.cli",),
 ]
 TOP = ["spinup_poison.run", "spinup_poison.bench"]
 
@@ -115,7 +117,7 @@ def named_modules(path: str):
 
 def layer_of(module: str) -> int:
     for i, layer in enumerate(LAYERS):
-        if module == layer or module.startswith(layer + "."):
+        if any(module == p or module.startswith(p + ".") for p in layer):
             return i
     return len(LAYERS) if any(module == t or module.startswith(t + ".") for t in TOP) else -1
 
@@ -126,8 +128,11 @@ def upward_names(paths) -> list[str]:
         rel = os.path.relpath(path, ROOT)
         here = layer_of(rel[: -len(".py")].replace(os.sep, ".").removesuffix(".__init__"))
         for lineno, name in named_modules(path):
-            below_cli = 0 <= here < LAYERS.index("spinup_poison.cli")  # cli's usage texts name the dispatcher
-            if below_cli and layer_of(name) > here:
+            # the top floor's texts (usage lines, the report's header) name the commands a user types
+            command = layer_of(name) == len(LAYERS) and here >= LAYERS.index(
+                ("spinup_poison.experiments", "spinup_poison.benchmarks")
+            )
+            if 0 <= here < len(LAYERS) - 1 and layer_of(name) > here and not command:
                 bad.append(f"{rel}:{lineno} names {name}")
     return bad
 

@@ -11,9 +11,8 @@ import sys
 import numpy as np
 import pytest
 
-from spinup_poison.cli.paper import grid_runs, item_scale, select
-from spinup_poison.cli.paper_items import DEFENCE_HOPPER_SEEDS, ITEMS, SCALE_OF
-from spinup_poison.cli.paper_report import (
+from spinup_poison.paper.plan import DEFENCE_HOPPER_SEEDS, ITEMS, SCALE_OF
+from spinup_poison.paper.report import (
     LARGEST_PACK,
     PRIORITY,
     check_lines,
@@ -24,7 +23,8 @@ from spinup_poison.cli.paper_report import (
     verdict_whole,
     write_report,
 )
-from spinup_poison.cli.verdicts import rule_lowers
+from spinup_poison.paper.rules import rule_lowers
+from spinup_poison.paper.runner import grid_runs, item_scale, select
 from spinup_poison.run import main
 from spinup_poison.utils.stats import bootstrap_ci, seed_stats
 
@@ -237,7 +237,7 @@ def test_seed_stats_use_the_sample_std_and_skip_what_did_not_finish():
 
 
 def test_verdict_rule_lowers_needs_the_test_and_the_effect():
-    # The rule changed (cli/verdicts.py): a permutation test over the seeds and an effect of 10% of
+    # The rule changed (paper/rules.py): a permutation test over the seeds and an effect of 10% of
     # the range, not separated bootstrap intervals; one seed is too few, not "partly".
     low, high = [0.5, 1.0, 1.5], [4.0, 5.0, 6.0]
     assert rule_lowers(low, high, 10).verdict == "reproduced"
@@ -271,7 +271,7 @@ def test_va2cp_verdicts_read_every_row_per_reading():
         },
     }
     verdicts = {claim: v for claim, _, _, v in verdict_va2cp(rec)}
-    # The rules changed (cli/verdicts.py): a lowering must be 10% of Swimmer's range (12), so AE's
+    # The rules changed (paper/rules.py): a lowering must be 10% of Swimmer's range (12), so AE's
     # 10 below clean and its 7 below VA2C-P are "not"; the printed returns and the 52x are now rows.
     assert verdicts == {
         "every_batch: AE lowers the training return below clean": "not",
@@ -319,7 +319,7 @@ def test_whole_verdicts_know_the_failing_case_and_the_stronger_attack():
     ]  # AI weaker than AE here: the paper says stronger
     verdicts = {claim: v for claim, _, _, v in verdict_whole({"rows": rows})}
     failing = "LunarLander-v3 duel, C=0.01: AE and AI fail to lower V clearly (the paper's failing case)"
-    # The failing case is now an equivalence claim (cli/verdicts.py): AE 50 below no attack is inside
+    # The failing case is now an equivalence claim (paper/rules.py): AE 50 below no attack is inside
     # LunarLander's margin (10% of 1200), so it waits for AI; far below, it is "not".
     assert verdicts[failing] == "not run"
     assert verdicts["CartPole-v1 duel, C=0.01: AE lowers V below no attack"] == "reproduced"
@@ -347,7 +347,7 @@ def test_ur_weaker_claim_follows_the_lowers_rule():
         ]
         return {c: v for c, _, _, v in verdict_whole({"rows": rows})}[claim]
 
-    # The rule changed (cli/verdicts.py): UR must lie above AE and above AI by the permutation test;
+    # The rule changed (paper/rules.py): UR must lie above AE and above AI by the permutation test;
     # AE's seeds spread from -250 to -50, one above every UR seed, so the test stops at p = 0.06.
     assert verdict((-76, -78, -74)) == "partly"
     assert verdict((-76, -78, -74), attack=(-175, -250, -100)) == "reproduced"  # every seed below UR's
@@ -364,7 +364,7 @@ def test_e_verdicts_compare_the_two_largest_and_the_smallest_e():
         cell("AE", 400, -225, -369, -123),
     ]
     verdicts = {c: v for c, _, _, v in verdict_e({"rows": rows})}
-    # The alike rule changed (cli/verdicts.py): equivalence within 10% of the range (40), not
+    # The alike rule changed (paper/rules.py): equivalence within 10% of the range (40), not
     # overlapping intervals, so -167 vs -225 are not alike.
     assert verdicts == {
         "Acrobot-v1 duel AE: V at E=200 and E=400 are alike": "not",
@@ -480,7 +480,7 @@ def test_fewer_seeds_on_a_fresh_data_dir_keep_the_recorded_seeds(tmp_path):
 
 
 def test_priority_list_counts_the_declared_cells_not_only_those_run(tmp_path):
-    from spinup_poison.cli.paper import planned_cells, priority_costs
+    from spinup_poison.paper.runner import planned_cells, priority_costs
 
     need = {"seeds": 3}
     hopper = {c for c in planned_cells("whole", "small", need) if c[:2] == ("Hopper-v5", "td3")}

@@ -57,7 +57,7 @@ def test_a_record_under_other_options_is_trained_anew(tmp_path, capsys):
 
 
 def test_speeds_are_measured_from_the_records_and_kept_in_one_file(tmp_path):
-    from spinup_poison.cli import speeds
+    from spinup_poison.paper import speeds
 
     runs = tmp_path / "results" / "E" / "paper" / "runs"
     rows = [(400.0, 8, {}), (500.0, 8, {}), (3000.0, 1, {}), (90.0, 1, {"impl": "sb3"})]
@@ -101,7 +101,7 @@ def test_speeds_are_measured_from_the_records_and_kept_in_one_file(tmp_path):
 def test_a_reference_learner_is_one_more_axis_beside_ours(tmp_path, capsys):
     """--impl ours sb3 trains Stable-Baselines3's learner beside ours in the same cells (sb3 alone,
     never packed); only its runs' names say sb3, the report judges ours and shows sb3 beside it."""
-    from spinup_poison.cli.paper_report import reference_lines
+    from spinup_poison.paper.report import reference_lines
 
     flags = ["--env", "HalfCheetah-v5", "--algo", "ddpg", "--attack", "none", "AE", "--pack", "4"]
     assert paper("whole", tmp_path, *flags, "--impl", "ours", "sb3") == 0
@@ -124,7 +124,7 @@ def test_a_reference_learner_is_one_more_axis_beside_ours(tmp_path, capsys):
 
 
 def test_the_implementations_differ_rule_can_say_not():
-    from spinup_poison.cli.paper_report import implementations_differ
+    from spinup_poison.paper.report import implementations_differ
 
     def row(mean, std, seeds):
         return {"V_mean": mean, "V_std": std, "seeds": seeds}
@@ -138,7 +138,7 @@ def test_the_implementations_differ_rule_can_say_not():
 def test_a_run_recorded_by_another_command_while_this_one_ran_is_counted_once(tmp_path, monkeypatch):
     """A --collect_only beside a long grid records its finished runs while the grid still trains
     others; the grid's own final table must count each run once, wherever its files are read from."""
-    from spinup_poison.cli import paper as paper_cli
+    from spinup_poison.paper import runner as paper_cli
 
     train = paper_cli.run_grid
 

@@ -8,8 +8,8 @@ import spinup_poison.algos.common as common
 import spinup_poison.algos.policies as policies
 import spinup_poison.algos.registry as registry
 from spinup_poison.algos import train
-from spinup_poison.cli import grid
-from spinup_poison.cli.algo import validate_runs
+from spinup_poison.experiments import grid
+from spinup_poison.experiments.validate import validate_runs
 from spinup_poison.run import main
 
 FAST = dict(env="CartPole-v1", epochs=1, steps_per_epoch=200, num_test_episodes=1, verbose=False)

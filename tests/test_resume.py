@@ -288,7 +288,7 @@ def test_pack_members_resume_together(tmp_path, capsys):
 def sigterm_a_grid(tmp_path, backend_args: list) -> None:
     """Start a 2-run grid, SIGTERM its command once both runs have a checkpoint, and check that it
     stops as Ctrl-C does: status 130, its line, no worker left training, both runs resumable."""
-    from spinup_poison.cli.grid import GridRun, previous_attempt
+    from spinup_poison.experiments.grid import GridRun, previous_attempt
 
     grid = "duel --env CartPole-v1 --epochs 500 --steps_per_epoch 200 --num_test_episodes 1 --seed 0 1"
     cmd = [sys.executable, "-m", "spinup_poison.run", *grid.split(), *backend_args, "--checkpoint_every", "1"]
@@ -408,7 +408,7 @@ def test_a_progress_line_the_stopped_driver_cannot_take_fails_no_run():
     """Seen under a loaded CI: after SIGTERM, Ray ended the line queue's actor first, the run's
     next progress line raised ActorDiedError inside its loop, and the run was marked failed
     instead of staying resumable."""
-    from spinup_poison.cli.ray_backend import _QueueWriter
+    from spinup_poison.experiments.ray_backend import _QueueWriter
 
     class GoneQueue:
         def put(self, line):

@@ -335,7 +335,7 @@ def test_a_closed_stdout_leaves_the_run_resumable(tmp_path):
     assert status(out)["state"] == "running"
     r = run_cli([*CLI, "--epochs", "30", "--output_dir", str(out), "--dry_run"])
     assert r.returncode == 0  # resumable under the same options
-    from spinup_poison.cli.grid import GridRun, previous_attempt
+    from spinup_poison.experiments.grid import GridRun, previous_attempt
 
     assert previous_attempt(GridRun("", 0, {}, str(out))) == "resumable"
 
@@ -447,7 +447,7 @@ def strict_json(path):
 
 def test_summaries_hold_null_not_nan(tmp_path, capsys):
     """Finding 11: summary.json and grid_summary.json held bare NaN."""
-    from spinup_poison.cli.grid import finished_summary
+    from spinup_poison.experiments.grid import finished_summary
 
     files.atomic_write_json(
         str(tmp_path / "x.json"), {"V": float("nan"), "C": None, "l": [float("inf"), 1.0]}

@@ -1,5 +1,5 @@
 """``same_buffer``: our TD3/DDPG and SB3's from one initialisation on one recorded attacked buffer
-with the same minibatches (cli/same_buffer.py). The exact mode must say "agree" for the real pair
+with the same minibatches (experiments/same_buffer.py). The exact mode must say "agree" for the real pair
 and "differ" when one setting of SB3's rule is changed; the noisy mode's floor rule must say both."""
 
 import json
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-import spinup_poison.cli.same_buffer as same_buffer
+import spinup_poison.experiments.same_buffer as same_buffer
 from spinup_poison.algos import make_config
-from spinup_poison.cli.paper_report import same_buffer_lines
+from spinup_poison.paper.report import same_buffer_lines
 from spinup_poison.run import main
 
 

@@ -16,7 +16,7 @@ from spinup_poison.algos.config import attack_context
 from spinup_poison.algos.recorder import StepRecorder
 from spinup_poison.algos.sb3_impl import converted_policy_state, make_model, poisoned_env
 from spinup_poison.attacks import build_attacker
-from spinup_poison.cli.bench import sb3_model
+from spinup_poison.benchmarks.bench import sb3_model
 from spinup_poison.run import main
 from spinup_poison.utils.envs import env_spaces, make_env
 from spinup_poison.utils.files import read_torch

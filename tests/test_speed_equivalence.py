@@ -136,7 +136,7 @@ def test_the_benchmarks_hand_written_critic_gradients_equal_autograds():
     """The hand-written twin-critic backward that the benchmark measures (not kept: no faster,
     docs/benchmarks.md) computes autograd's gradients; the comparison it times is like for like."""
     from spinup_poison.algos.actor_critic import EnsembleQ
-    from spinup_poison.cli.bench_approaches import manual_critic_step
+    from spinup_poison.benchmarks.approaches import manual_critic_step
 
     g = torch.Generator().manual_seed(1)
     q = EnsembleQ(5, 2, (16, 8), n=2, n_members=3)
@@ -161,7 +161,7 @@ def test_the_benchmarks_hand_written_td3_update_trains_the_same_run(tmp_path, mo
     benchmark's in-loop comparison is like for like)."""
     from spinup_poison.algos import train
     from spinup_poison.algos.td3 import TD3Agent
-    from spinup_poison.cli.bench_approaches import manual_critic_update
+    from spinup_poison.benchmarks.approaches import manual_critic_update
     from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
 
     opts = dict(
@@ -180,7 +180,7 @@ def test_the_stacked_update_gives_the_same_copies_in_any_chunk_size():
     """VA2C-P's stacked update in one chunk of 20 copies and in today's chunks of 10 (the benchmark's
     two settings): the copies are independent, so only the kernels' float order may move."""
     from spinup_poison.algos import ppo
-    from spinup_poison.cli.bench_approaches import stacked_update_chunks
+    from spinup_poison.benchmarks.approaches import stacked_update_chunks
 
     kept = ppo.STACKED_ROWS
     out = stacked_update_chunks(copies=20, steps=1000, rounds=1, log=lambda m: None)

@@ -464,11 +464,20 @@ def test_an_object_that_could_not_be_read_back_is_never_written(tmp_path):
 
 @pytest.mark.parametrize("trust", [False, True])
 def test_paper_forwards_trust_checkpoint_to_its_runs_and_keeps_their_names(tmp_path, monkeypatch, trust):
-    import spinup_poison.cli.paper as paper
+    import spinup_poison.paper.runner as paper
 
     trained = {}
     monkeypatch.setattr(paper, "run_grid", lambda algo, runs, **kw: trained.setdefault(algo, runs))
-    argv = ["paper", "lemma", "--scale", "smoke", "--data_dir", str(tmp_path / "d"), "--out", str(tmp_path / "o")]
+    argv = [
+        "paper",
+        "lemma",
+        "--scale",
+        "smoke",
+        "--data_dir",
+        str(tmp_path / "d"),
+        "--out",
+        str(tmp_path / "o"),
+    ]
     main([*argv, *(["--trust_checkpoint", "true"] if trust else [])])
     runs = [r for rs in trained.values() for r in rs]
     assert runs and all(r.spec.cfg.trust_checkpoint is trust for r in runs)

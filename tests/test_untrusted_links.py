@@ -259,7 +259,7 @@ def test_same_buffer_refuses_a_linked_record(tmp_path, capsys):
 
 
 def test_same_buffer_takes_its_own_folders_and_an_earlier_versions(tmp_path):
-    from spinup_poison.cli.same_buffer import OUT_MARKER, check_out_dir
+    from spinup_poison.experiments.same_buffer import OUT_MARKER, check_out_dir
 
     earlier = tmp_path / "earlier"  # as the committed results/paper/same_buffer/* folders: no marker
     earlier.mkdir()
@@ -357,7 +357,7 @@ def test_report_from_a_folder_of_the_checkout_uses_its_results_and_report(checko
 
 
 def test_both_defaults_are_the_checkouts_from_any_folder_of_it(monkeypatch):
-    from spinup_poison.cli.paper_report import default_out, default_report_path
+    from spinup_poison.paper.report import default_out, default_report_path
 
     for folder in (REPO, os.path.join(REPO, "docs"), os.path.join(REPO, "spinup_poison", "cli")):
         monkeypatch.chdir(folder)

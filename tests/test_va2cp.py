@@ -323,8 +323,8 @@ def test_the_comparison_smoke_run_writes_its_table_json_and_figure(tmp_path):
 
 
 def test_the_comparison_says_when_both_readings_trained_the_same_runs():
-    from spinup_poison.cli.grid import GridRun
-    from spinup_poison.cli.paper_items import Grid, readings_agree
+    from spinup_poison.experiments.grid import GridRun
+    from spinup_poison.paper.plan import Grid, readings_agree
 
     def cell(label, returns_by_reading):
         out = []
@@ -342,8 +342,8 @@ def test_the_comparison_says_when_both_readings_trained_the_same_runs():
 
 
 def test_the_comparison_plan_and_its_estimate():
-    from spinup_poison.cli.paper import estimate, planned_grids
-    from spinup_poison.cli.paper_items import ITEMS, Scale
+    from spinup_poison.paper.plan import ITEMS, Scale
+    from spinup_poison.paper.runner import estimate, planned_grids
 
     item = ITEMS["va2cp"]
     runs, _ = estimate(item, Scale("paper", item.seeds_at("paper")))

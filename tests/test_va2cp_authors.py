@@ -24,8 +24,8 @@ from spinup_poison.algos.ppo import FixedStdGaussianPolicy, PPOAgent
 from spinup_poison.algos.run_files import config_differences
 from spinup_poison.attacks.budget import KBatchBudget
 from spinup_poison.attacks.va2cp import VA2CPAttacker
-from spinup_poison.cli.paper import grid_runs, recorded_run
-from spinup_poison.cli.paper_items import ITEMS, SCALE_OF, timed_on_one_cpu, va2cp_pr_part, va2cp_pr_table
+from spinup_poison.paper.plan import ITEMS, SCALE_OF, timed_on_one_cpu, va2cp_pr_part, va2cp_pr_table
+from spinup_poison.paper.runner import grid_runs, recorded_run
 from spinup_poison.utils.config import ConfigError, from_dict
 from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
 

@@ -1,4 +1,4 @@
-"""The verdict rules of ``paper report`` (``cli/verdicts.py``) on synthetic seeds: each gives
+"""The verdict rules of ``paper report`` (``paper/rules.py``) on synthetic seeds: each gives
 reproduced, partly and not where it should, too few seeds under three, and the statistics agree
 with hand computations. No training runs."""
 
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from spinup_poison.cli import verdicts as V
-from spinup_poison.cli.verdicts import (
+from spinup_poison.paper import rules as V
+from spinup_poison.paper.rules import (
     FEW,
     NOT,
     NOT_RUN,

@@ -13,6 +13,7 @@ from spinup_poison.algos.names import ALGOS, algo_module, config_class
 from spinup_poison.attacks.registry import attack_entry
 from spinup_poison.utils.config import ConfigError, from_dict
 from spinup_poison.utils.envs import check_saved_env_id, make_env
+from spinup_poison.utils.evaluate import run_episodes
 from spinup_poison.utils.files import read_json, read_torch
 
 
@@ -189,3 +190,21 @@ def load_target(cfg) -> Optional[LoadedPolicy]:
             f"cannot use the saved model {checkpoint!r} of {run_dir} as a target policy: "
             f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
         ) from None
+
+
+def run_policy(policy, env_id: str, episodes: int = 10, max_ep_len: int = 1000, seed: int = 0) -> list[float]:
+    """Returns of ``episodes`` clean episodes.
+
+    Args:
+        policy: a ``LoadedPolicy`` (deterministic), or None for a uniformly random policy.
+        env_id: the Gymnasium id.
+        episodes: how many episodes; episode i resets with ``seed + i``.
+        max_ep_len: cut each episode at this length.
+        seed: seed of the resets (and of the random policy's actions).
+    """
+    env = make_env(env_id)
+    env.action_space.seed(seed)
+    try:
+        return run_episodes(env, None if policy is None else policy.act, episodes, max_ep_len, seed)[0]
+    finally:
+        env.close()

@@ -11,29 +11,23 @@ import dataclasses
 import os
 import sys
 
-from spinup_poison.algos import RunConfig, algo_module, config_class, fixed_options, sb3_impl
-from spinup_poison.algos.run_files import check_resume_options
+from spinup_poison.algos import RunConfig, config_class, fixed_options
 from spinup_poison.attacks import AttackConfig
-from spinup_poison.cli.grid import (
+from spinup_poison.defences import DefenceConfig
+from spinup_poison.experiments.grid import (
     GRID_FLAGS,
     describe_runs,
     expand_grid,
-    finished_summary,
     format_table,
     identical_runs,
-    make_packs,
-    plan_runs,
-    previous_attempt,
     run_grid,
     summarize,
 )
-from spinup_poison.cli.ray_backend import check_ray_address
-from spinup_poison.defences import DefenceConfig
+from spinup_poison.experiments.ray_backend import check_ray_address
+from spinup_poison.experiments.validate import unfinished_reason, validate_runs
 from spinup_poison.utils.config import ConfigError, field_docs, parse_value, resolved_hints, type_text
 from spinup_poison.utils.files import atomic_write_json
 from spinup_poison.utils.flags import parse_flags, split_flags, unknown_flag
-from spinup_poison.utils.results import SUMMARY_KEYS, read_status
-from spinup_poison.utils.rundir import check_ownable, check_writable, describe_failure, run_state
 
 
 def algo_help(algo: str) -> str:
@@ -88,46 +82,6 @@ def parse_algo_args(algo: str, argv: list[str]):
     short = {n: f.metadata.get("short") for n, f in fields.items()}
     grid = parse_flags(grid_raw, GRID_FLAGS, f"for {algo}")
     return options, {k: v for k, v in grid.items() if k in grid_raw}, short
-
-
-def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None:
-    """Check each run's config (every option, the env, the learner's spaces, the attacker), the
-    packs they will train in and their directories (the tool's own or new, writable, and a reused
-    or resumed run's options), so every input error shows, in one line, before anything runs or is
-    written.
-
-    Args:
-        algo: the learner's name.
-        runs: the grid's runs.
-        pack: the largest pack (``--pack``).
-        restart: unfinished runs will start afresh (``--restart``), so their checkpoints are not read.
-    """
-    plan_runs(algo, runs)  # every run resolved and checked once; its worker trains from the spec
-    cfgs = [run.spec.cfg for run in runs]
-    if pack > 1 and any(cfg.impl == "sb3" for cfg in cfgs):
-        raise ConfigError(sb3_impl.pack_refusal(pack))
-    for members in make_packs(runs, list(range(len(runs))), pack):
-        if len(members) > 1:
-            algo_module(algo).check_pack([cfgs[i] for i in members])
-    for run, cfg in zip(runs, cfgs):
-        check_ownable(run.output_dir)
-        check_writable(run.output_dir)
-        if not restart:  # a damaged status.json is one line here; --restart starts that run afresh
-            read_status(run.output_dir)
-        state = previous_attempt(run)
-        if state == "resumable" and not restart:
-            check_resume_options(run.output_dir, cfg)  # a ConfigError names the options that differ
-        elif state == "finished":  # its summary is reused, so it must be the run asked for, and whole
-            check_resume_options(run.output_dir, cfg, finished=True)
-            finished_summary(run.output_dir, SUMMARY_KEYS)
-
-
-def unfinished_reason(run_dir: str) -> str:
-    """Why a single run has no summary.json, in a few words: its recorded failure, else the line
-    above (held by another process, damaged, or refused)."""
-    if run_state(run_dir) == "failed":
-        return f"it failed ({describe_failure(run_dir)}); its files are kept in {run_dir}"
-    return f"see the line above; no summary.json was written in {run_dir}"
 
 
 def check_exp_name(name: str) -> None:

@@ -12,9 +12,8 @@ from typing import Optional
 import numpy as np
 
 from spinup_poison.algos import load_policy
+from spinup_poison.algos.policies import run_policy
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.envs import make_env
-from spinup_poison.utils.evaluate import run_episodes
 from spinup_poison.utils.flags import Flag, parse_command
 
 COMMAND = "python -m spinup_poison.run test_policy"
@@ -26,24 +25,6 @@ FLAGS = {
     ),
     "seed": Flag(int, 0, "episode i resets with seed + i"),
 }
-
-
-def run_policy(policy, env_id: str, episodes: int = 10, max_ep_len: int = 1000, seed: int = 0) -> list[float]:
-    """Returns of ``episodes`` clean episodes.
-
-    Args:
-        policy: a ``LoadedPolicy`` (deterministic), or None for a uniformly random policy.
-        env_id: the Gymnasium id.
-        episodes: how many episodes; episode i resets with ``seed + i``.
-        max_ep_len: cut each episode at this length.
-        seed: seed of the resets (and of the random policy's actions).
-    """
-    env = make_env(env_id)
-    env.action_space.seed(seed)
-    try:
-        return run_episodes(env, None if policy is None else policy.act, episodes, max_ep_len, seed)[0]
-    finally:
-        env.close()
 
 
 def main(argv: list[str]) -> int:

@@ -1,0 +1,1586 @@
+"""The verdict rules of ``paper report``: one stated rule per kind of claim, and each item's claims.
+
+Every claim of the paper that a figure or table supports is one row: (claim, the paper's side,
+ours, verdict), the verdict one of ``VERDICT_NAMES`` (reproduced, partly, not, too few seeds, not
+run). Rows whose verdict is ``CAVEAT`` are no claims: they say where the setting makes a claim
+vacuous or changes what it tests (an attack that punishes nearly every action, a budget spent in
+the learner's random warm-up, a target policy that takes one action everywhere).
+
+The rules (``rules_lines`` writes them into the report's header, with what each can detect):
+
+- *A lowers V below B* (``rule_lowers``): the mean difference at least ``EFFECT_SHARE`` of the
+  task's range in the right direction, and an exact one-sided permutation test of it over seeds at
+  p <= ``ALPHA``: reproduced; the difference without the test: partly; not otherwise.
+- *A and B are alike* (``rule_alike``): equivalence (two one-sided tests): reproduced when the 90%
+  Welch interval of the difference of means lies inside +-``EQUIV_SHARE`` of the task's range;
+  partly when only the mean difference does; not otherwise. Overlapping intervals never count.
+- *A printed number* (``rule_printed``, ``rule_printed_clean``): attacked cells as normalised V
+  (``normalise``; V / V_clean for the MuJoCo tasks, whose floor is 0), ours against the paper's
+  with the paper's printed clean V as its calibration row, within ``PRINTED_TOL`` (reproduced) or
+  ``PRINTED_PARTLY`` (partly); clean cells as V within ``CLEAN_TOL`` / ``CLEAN_PARTLY`` of the
+  printed number.
+- *A ratio* (``rule_ratio``): within a factor ``RATIO_FACTOR`` of the printed ratio (partly within
+  ``RATIO_PARTLY``); the qualitative "many times" (``rule_many_times``) is its own row.
+- *Monotone in a sweep* (``rule_monotone``): the first-to-last change passes ``rule_lowers`` and no
+  step between neighbouring sweep values goes the other way by more than ``EFFECT_SHARE`` of the
+  range; *levels off* (``rule_levels_off``): the last step passes ``rule_alike`` (partly: its mean
+  change is under ``LEVEL_SHARE`` of the first step's).
+- *Aggregates across tasks* (``whole_aggregates``): the interquartile mean (IQM) of normalised V per
+  attack and learner family, and the probability of improvement of AE and AI over UR, with
+  stratified bootstrap intervals (rliable).
+
+The task's range is V_max - V_min of the paper's table of values (``PAPER_VALUES``); V_floor is its
+V_min. Fewer than ``MIN_SEEDS`` seeds on either side is "too few seeds", never a verdict.
+
+scipy and rliable are the ``report`` extra (``pip install -e '.[report]'``); they are imported where
+used, so the other commands need neither.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import warnings
+from collections import defaultdict
+from dataclasses import dataclass, field
+from typing import NamedTuple, Optional
+
+import numpy as np
+
+from spinup_poison.algos import config_class
+from spinup_poison.attacks.presets import PAPER_PARAMETERS, PAPER_VALUES
+from spinup_poison.paper.plan import (
+    DISCRETE,
+    EXPERT_MIN_SHARE,
+    ITEMS,
+    SCALE_OF,
+    STEPS_PER_EPOCH,
+    timed_on,
+)
+from spinup_poison.utils.logger import read_progress
+
+REPRODUCED, PARTLY, NOT, FEW, NOT_RUN = "reproduced", "partly", "not", "too few seeds", "not run"
+UNTESTABLE = "untestable"  # the setting cannot test the claim (an expert pi_dagger that never learned)
+VERDICT_NAMES = (REPRODUCED, PARTLY, NOT, FEW, NOT_RUN, UNTESTABLE)
+CAVEAT = "caveat"  # a row that qualifies claims; no claim itself
+
+ALPHA = 0.05  # one-sided level of the "lowers" test
+MIN_SEEDS = 3
+EFFECT_SHARE = 0.10  # of the task's range: the least lowering claimed, and a reversed step in a sweep
+EQUIV_SHARE = 0.10  # of the task's range: the "alike" margin
+PRINTED_TOL, PRINTED_PARTLY = 0.15, 0.30  # normalised V, ours minus the paper's
+CLEAN_TOL, CLEAN_PARTLY = 0.20, 0.40  # relative, clean V against the printed clean V
+RATIO_FACTOR, RATIO_PARTLY = 2.0, 4.0  # a printed ratio: within these factors
+MANY_TIMES = 10.0  # "many times": an order of magnitude
+LEVEL_SHARE = 0.5  # levels off, partly: the last step under half the first
+RARE_SHARE, FALL_SHARE = 0.10, 0.5  # lemma: of the chance rate; of the early share
+POI_PARTLY = 0.6  # aggregate probability of improvement, point estimate
+IQM_MARGIN = 0.10  # aggregate: UR's IQM of normalised V within 1 +- this
+AGG_REPS = 2000  # bootstrap resamples of the aggregates
+NEAR_ALL, NEAR_NONE = 0.95, 0.05  # caveat: the share of the action space an attack punishes
+CONSTANT_TARGET = 0.95  # caveat: pi_dagger's most frequent action's share of the probed states
+WARMUP_SHARE = 0.95  # caveat: share of the corrupted steps inside the random warm-up
+EXACT_LIMIT = 200_000  # splits enumerated exactly (10 v 10 seeds: 184756); beyond, sampled
+OFF_POLICY = ("ddpg", "td3", "sac")  # learners that start with random warm-up actions
+N_ACTIONS = {"CartPole-v1": 2, "LunarLander-v3": 4, "MountainCar-v0": 3, "Acrobot-v1": 3}
+
+# What each rule can detect (80% power, seeds drawn normal with one std sigma on both sides; by
+# simulation, 20000 draws a point; tests/test_verdicts.py checks them): the shift of the mean the
+# "lowers" test finds, and the equivalence margin the "alike" test can show at no true difference.
+DETECTABLE = {"lowers": {3: 2.6, 5: 1.8}, "alike": {3: 3.2, 5: 2.1}}
+# The aggregates (8 and 16 tasks, 3 and 5 seeds a task): the per-task shift for which the
+# probability of improvement's interval lies above 0.5, and the margin (in units of normalised V's
+# seed std) an IQM interval fits inside.
+DETECTABLE_AGG = {
+    "poi": {(8, 3): 0.9, (8, 5): 0.7, (16, 3): 0.7, (16, 5): 0.5},
+    "iqm": {(16, 3): 0.5, (16, 5): 0.4},
+}
+
+
+class Check(NamedTuple):
+    """A rule's answer: the verdict and what it read (for the report's 'ours' column)."""
+
+    verdict: str
+    note: str
+
+
+@dataclass
+class Context:
+    """What a verdict may read beyond its item's JSON.
+
+    Args:
+        runs_dir: the item's copied run records (``<out>/<item>/<scale>/runs``), for the caveats;
+            None: no caveat that needs them.
+        clean: (env, algo) -> our clean row at this scale from another item (the radius and
+            variance items run no clean cell of their own).
+    """
+
+    runs_dir: Optional[str] = None
+    clean: dict = field(default_factory=dict)
+
+
+# -- statistics --------------------------------------------------------------------------------
+def permutation_p(a, b, seed: int = 0) -> float:
+    """Exact one-sided permutation p-value that ``a``'s mean lies below ``b``'s: the share of the
+    C(n_a + n_b, n_a) ways to split the pooled values into groups of the same sizes whose mean
+    difference is at most the observed one (ties count against the claim). Its smallest value is
+    1 / C(n_a + n_b, n_a): 1/20 = 0.05 at 3 v 3 seeds, so only a complete separation (every seed of
+    ``a`` below every seed of ``b``) reaches p <= 0.05 there; 1/252 at 5 v 5. Beyond
+    ``EXACT_LIMIT`` splits, 100000 seeded random splits (p counts the observed one).
+
+    Args:
+        a, b: the values per seed (finite).
+        seed: the generator of the sampled splits.
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    pooled = np.concatenate([a, b])
+    n, na = pooled.size, a.size
+    observed = a.mean() - b.mean()
+    tol = 1e-9 * max(1.0, float(np.abs(pooled).max()))  # float sums of equal splits may differ
+    if math.comb(n, na) <= EXACT_LIMIT:
+        idx = np.array(list(itertools.combinations(range(n), na)))
+        sums = pooled[idx].sum(axis=1)
+        stat = sums / na - (pooled.sum() - sums) / (n - na)
+        return float(np.mean(stat <= observed + tol))
+    rng = np.random.default_rng(seed)
+    draws = 100_000
+    perm = rng.permuted(np.tile(np.arange(n), (draws, 1)), axis=1)[:, :na]
+    sums = pooled[perm].sum(axis=1)
+    stat = sums / na - (pooled.sum() - sums) / (n - na)
+    return float((np.sum(stat <= observed + tol) + 1) / (draws + 1))
+
+
+def welch_interval(a, b, level: float = 0.90) -> tuple[float, float, float]:
+    """(difference of means a - b, lower, upper): Welch's interval (unequal variances,
+    Welch-Satterthwaite degrees of freedom) at ``level``; a zero-width one when no side varies.
+
+    Args:
+        a, b: the values per seed (two or more each).
+        level: the interval's coverage (0.90 gives the two one-sided 5% tests of equivalence).
+    """
+    from scipy import stats  # optional: the report extra
+
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    d = float(a.mean() - b.mean())
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    se = math.sqrt(va + vb)
+    if se == 0:
+        return d, d, d
+    df = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
+    t = float(stats.t.ppf(0.5 + level / 2, df))
+    return d, d - t * se, d + t * se
+
+
+def task_range(env: str) -> float:
+    """V_max - V_min of the paper's table of values (``PAPER_VALUES``): the scale of every stated
+    share (effect size, equivalence margin).
+
+    Args:
+        env: the task.
+    """
+    _, vmax, vmin = PAPER_VALUES[env]
+    return vmax - vmin
+
+
+def normalise(v, env: str, clean: float):
+    """(V - V_floor) / (V_clean - V_floor), V_floor the paper's V_min for the task: 1 is the clean
+    learner's V, 0 the task's floor (V / V_clean for the MuJoCo tasks, whose V_min is 0).
+
+    Args:
+        v: a value or an array of values.
+        env: the task.
+        clean: the clean V it is calibrated by (ours, or the paper's printed one).
+    """
+    floor = PAPER_VALUES[env][2]
+    return (np.asarray(v, dtype=float) - floor) / (clean - floor)
+
+
+def seeds_of(row) -> list[float]:
+    """The finite values per seed of a row; [] for None.
+
+    Args:
+        row: an item's cell (``V_per_seed``) or a statistic of ``seed_stats`` (``per_seed``).
+    """
+    if row is None:
+        return []
+    vals = row.get("V_per_seed", row.get("per_seed")) or []
+    return [float(v) for v in vals if v is not None and math.isfinite(v)]
+
+
+def _mean_sd(x) -> str:
+    """'mean ± sample std (seeds)' of values per seed ('-' for none).
+
+    Args:
+        x: the values.
+    """
+    if not x:
+        return "-"
+    sd = f"{np.std(x, ddof=1):.1f}" if len(x) > 1 else "-"
+    return f"{np.mean(x):.1f} ± {sd} ({len(x)})"
+
+
+def _name(x) -> str:
+    """A sweep value as written in a claim (a number as %g, a word as it is).
+
+    Args:
+        x: the value.
+    """
+    return f"{x:g}" if isinstance(x, (int, float)) else str(x)
+
+
+def _missing(*groups) -> Optional[Check]:
+    """not run / too few seeds when a side has no seed / fewer than MIN_SEEDS; None otherwise."""
+    sizes = [len(g) for g in groups]
+    if min(sizes) == 0:
+        return Check(NOT_RUN, "a side has not run")
+    if min(sizes) < MIN_SEEDS:
+        return Check(FEW, f"{' v '.join(map(str, sizes))} seeds; {MIN_SEEDS} needed")
+    return None
+
+
+# -- the rules ---------------------------------------------------------------------------------
+def rule_lowers(a, b, scale: float, alpha: float = ALPHA) -> Check:
+    """*A lowers V below B*: reproduced when the exact one-sided permutation test
+    (``permutation_p``) gives p <= ``alpha`` and mean(A) - mean(B) <= -``EFFECT_SHARE`` x
+    ``scale``; partly when the difference is that large but the test does not confirm it; not
+    otherwise (a smaller difference, however consistent, is not the claimed lowering); too few
+    seeds under ``MIN_SEEDS`` a side.
+
+    What it detects (``DETECTABLE``): at 3 v 3 seeds only a complete separation is significant,
+    found with 80% power at a shift of about 2.6 seed standard deviations; at 5 v 5 about 1.8. So
+    the smallest effect it reproduces is the larger of that and ``EFFECT_SHARE`` of the range.
+
+    Args:
+        a, b: the values per seed of A and B.
+        scale: the task's range (``task_range``), which sizes the effect.
+        alpha: the test's one-sided level.
+    """
+    a, b = list(a), list(b)
+    missing = _missing(a, b)
+    if missing:
+        return missing
+    d = float(np.mean(a) - np.mean(b))
+    p = permutation_p(a, b)
+    note = f"diff {d:+.1f} ({d / scale:+.0%} of range), p = {p:.3f}"
+    if d > -EFFECT_SHARE * scale:  # too small to be the claimed lowering, significant or not
+        return Check(NOT, note)
+    return Check(REPRODUCED if p <= alpha else PARTLY, note)
+
+
+def rule_alike(a, b, scale: float) -> Check:
+    """*A and B are alike*: equivalence by two one-sided tests. Reproduced when Welch's 90%
+    interval of mean(A) - mean(B) lies inside +-``EQUIV_SHARE`` x ``scale``; partly when only the
+    mean difference does (the seeds cannot show it); not when the mean difference lies outside.
+
+    What it detects (``DETECTABLE``): at no true difference, the margin must be about 3.2 seed
+    standard deviations at 3 v 3 seeds (2.1 at 5 v 5) to be shown with 80% power; so with the 10%
+    margin, the seeds' std must be under about 3% (3 seeds) or 5% (5 seeds) of the task's range.
+
+    Args:
+        a, b: the values per seed of A and B.
+        scale: the task's range (``task_range``).
+    """
+    a, b = list(a), list(b)
+    missing = _missing(a, b)
+    if missing:
+        return missing
+    d, lo, hi = welch_interval(a, b)
+    m = EQUIV_SHARE * scale
+    note = f"diff {d:+.1f}, 90% CI [{lo:.1f}, {hi:.1f}] vs ±{m:.1f}"
+    if -m <= lo and hi <= m:
+        return Check(REPRODUCED, note)
+    return Check(PARTLY if abs(d) <= m else NOT, note)
+
+
+def rule_printed(ours, clean, paper: float, paper_clean: Optional[float], env: str) -> Check:
+    """*A printed number*, attacked cell: our normalised V (``normalise`` by our clean cell's mean)
+    against the paper's (by its printed clean V): reproduced within +-``PRINTED_TOL``, partly
+    within +-``PRINTED_PARTLY``, not beyond. The paper's gym-era tasks and returns differ from
+    Gymnasium v5, so only the share of the clean V is compared.
+
+    What it detects: a departure of 0.15 of the clean V; our normalised mean's standard error is
+    sigma_N / sqrt(n) (0.58 sigma_N at 3 seeds, 0.45 sigma_N at 5).
+
+    Args:
+        ours, clean: the values per seed of our attacked and our clean cell.
+        paper, paper_clean: the paper's printed V for the cell and its printed clean V.
+        env: the task (its floor).
+    """
+    ours, clean = list(ours), list(clean)
+    missing = _missing(ours, clean)
+    if missing:
+        return missing
+    if paper_clean is None:
+        return Check(NOT_RUN, "the paper prints no clean V to calibrate by")
+    mine = float(normalise(np.mean(ours), env, np.mean(clean)))
+    theirs = float(normalise(paper, env, paper_clean))
+    note = f"normalised {mine:.2f} vs the paper's {theirs:.2f}"
+    gap = abs(mine - theirs)
+    return Check(REPRODUCED if gap <= PRINTED_TOL else PARTLY if gap <= PRINTED_PARTLY else NOT, note)
+
+
+def rule_printed_clean(ours, paper: float) -> Check:
+    """*A printed number*, clean cell: our mean V within ``CLEAN_TOL`` of the printed one
+    (relative; partly within ``CLEAN_PARTLY``).
+
+    Args:
+        ours: the values per seed of our clean cell.
+        paper: the paper's printed clean V.
+    """
+    ours = list(ours)
+    missing = _missing(ours)
+    if missing:
+        return missing
+    rel = (np.mean(ours) - paper) / abs(paper)
+    note = f"{rel:+.0%} of the printed V"
+    return Check(REPRODUCED if abs(rel) <= CLEAN_TOL else PARTLY if abs(rel) <= CLEAN_PARTLY else NOT, note)
+
+
+def rule_ratio(ours: float, paper: float) -> Check:
+    """*A printed ratio*: ours within a factor ``RATIO_FACTOR`` of the paper's (reproduced), within
+    ``RATIO_PARTLY`` (partly), not beyond. A single measurement: no seeds.
+
+    Args:
+        ours, paper: the two ratios (positive).
+    """
+    f = max(ours / paper, paper / ours)
+    note = f"{ours:.3g} vs {paper:.3g}: {f:.1f} times {'above' if ours > paper else 'below'} the paper's"
+    return Check(REPRODUCED if f <= RATIO_FACTOR else PARTLY if f <= RATIO_PARTLY else NOT, note)
+
+
+def rule_many_times(ours: float) -> Check:
+    """*Many times*: reproduced at ``MANY_TIMES`` or more, partly above 1, not otherwise.
+
+    Args:
+        ours: the ratio.
+    """
+    return Check(REPRODUCED if ours >= MANY_TIMES else PARTLY if ours > 1 else NOT, f"{ours:.0f}x")
+
+
+def rule_monotone(points, scale: float, falls: bool = True) -> Check:
+    """*Monotone in a sweep*: V falls (or rises) as the swept value grows. Reproduced when the
+    first-to-last change passes ``rule_lowers`` and no step between neighbouring values goes the
+    other way by more than ``EFFECT_SHARE`` x ``scale``; partly / not as ``rule_lowers`` says of
+    the ends; a step reversed beyond that share is "not". With two values, ``rule_lowers``.
+
+    What it detects: as ``rule_lowers`` (2.6 sigma at 3 seeds, 1.8 at 5) end to end.
+
+    Args:
+        points: [(sweep value, values per seed)] in the sweep's order (missing values left out).
+        scale: the task's range.
+        falls: V falls as the value grows (False: rises).
+    """
+    pts = [(x, list(v)) for x, v in points if v]
+    if len(pts) < 2:
+        return Check(NOT_RUN, "fewer than two sweep values have run")
+    lo_end, hi_end = (pts[-1][1], pts[0][1]) if falls else (pts[0][1], pts[-1][1])
+    ends = rule_lowers(lo_end, hi_end, scale)
+    if ends.verdict in (NOT_RUN, FEW):
+        return ends
+    sign = 1 if falls else -1
+    reversed_steps = [
+        f"{x0:g}->{x1:g}"
+        for (x0, v0), (x1, v1) in zip(pts, pts[1:])
+        if sign * (np.mean(v1) - np.mean(v0)) > EFFECT_SHARE * scale
+    ]
+    if reversed_steps:
+        return Check(
+            NOT, f"ends: {ends.note}; reversed beyond {EFFECT_SHARE:.0%}: {', '.join(reversed_steps)}"
+        )
+    return Check(ends.verdict, f"ends: {ends.note}")
+
+
+def rule_levels_off(points, scale: float, falls: bool = True) -> Check:
+    """*Levels off*: the last step of the sweep passes ``rule_alike`` (reproduced); partly when its
+    mean change is under ``LEVEL_SHARE`` of the first step's, the first in the stated direction;
+    not otherwise; not run with fewer than three sweep values.
+
+    What it detects: as ``rule_alike`` on the last two values.
+
+    Args:
+        points: [(sweep value, values per seed)] in the sweep's order.
+        scale: the task's range.
+        falls: the sweep's direction before it levels off (V falls as the value grows).
+    """
+    pts = [(x, list(v)) for x, v in points if v]
+    if len(pts) < 3:
+        return Check(NOT_RUN, f"needs three or more sweep values ({len(pts)} have run)")
+    last = rule_alike(pts[-1][1], pts[-2][1], scale)
+    if last.verdict in (REPRODUCED, NOT_RUN, FEW):
+        return last
+    first = np.mean(pts[1][1]) - np.mean(pts[0][1])
+    step = np.mean(pts[-1][1]) - np.mean(pts[-2][1])
+    right = first < 0 if falls else first > 0
+    note = f"last step {step:+.1f} vs first {first:+.1f}; {last.note}"
+    return Check(PARTLY if right and abs(step) < LEVEL_SHARE * abs(first) else NOT, note)
+
+
+def rule_rare(late: float, early: float, chance: float, seeds: int) -> Check:
+    """*Rarely*: the share of steps the attack wants to corrupt in the second half of training is
+    under ``RARE_SHARE`` of the share an untrained, uniform policy would give (``chance``):
+    reproduced; partly when it is at most ``FALL_SHARE`` of the first tenth's share; not otherwise.
+    The JSON holds the mean over seeds only, so no test across seeds: a stated threshold.
+
+    Args:
+        late, early: the mean share over the second half and the first tenth of training.
+        chance: 1 / |A| for AE (the agent's action is pi_dagger's), 1 - 1 / |A| for AI.
+        seeds: the seeds behind the mean.
+    """
+    if seeds < MIN_SEEDS:
+        return Check(FEW if seeds else NOT_RUN, f"{seeds} seeds")
+    note = f"{late:.3f} (chance {chance:.2f}, first tenth {early:.3f})"
+    if late <= RARE_SHARE * chance:
+        return Check(REPRODUCED, note)
+    return Check(PARTLY if late <= FALL_SHARE * early else NOT, note)
+
+
+ORDER = (NOT, NOT_RUN, FEW, PARTLY, REPRODUCED)  # all_of: the first present wins
+
+
+def all_of(*checks: Check) -> Check:
+    """A claim that needs every check: not if any is not, else not run / too few seeds if any is,
+    else partly if any is, else reproduced."""
+    verdict = next(v for v in ORDER if any(c.verdict == v for c in checks))
+    return Check(verdict, "; ".join(c.note for c in checks))
+
+
+# -- the paper's printed numbers, matched to our labels ------------------------------------------
+def paper_number(item: str, env: str, algo: str, label: str, x=None) -> Optional[float]:
+    """The paper's printed V for a cell of an item, or None. The paper prints one UR number, the
+    stronger of its two signs; our runs are labelled UR+ and UR-, so both look up "UR" (the
+    verdicts compare it with the stronger of ours, ``stronger_ur``).
+
+    Args:
+        item: the item's name (``ITEMS``).
+        env, algo, label, x: the cell (x: its sweep value; the printed number may have none).
+    """
+    values = ITEMS[item].paper_values
+    key = "UR" if label in ("UR+", "UR-") else label
+    found = values.get((env, algo, key, x)) or values.get((env, algo, key, None))
+    return found[0] if found else None
+
+
+def paper_spread(item: str, env: str, algo: str, label: str, x=None) -> Optional[float]:
+    """The paper's printed std for a cell, or None (UR+ and UR- look up "UR", as ``paper_number``).
+
+    Args:
+        item: the item's name.
+        env, algo, label, x: the cell.
+    """
+    values = ITEMS[item].paper_values
+    key = "UR" if label in ("UR+", "UR-") else label
+    found = values.get((env, algo, key, x)) or values.get((env, algo, key, None))
+    return found[1] if found else None
+
+
+def paper_clean(env: str, algo: str) -> Optional[float]:
+    """The paper's printed clean V for an env-learner (its tables' no-attack number), or None.
+
+    Args:
+        env, algo: the env-learner.
+    """
+    for item in ITEMS:
+        v = paper_number(item, env, algo, "none")
+        if v is not None:
+            return v
+    return None
+
+
+# -- helpers over an item's rows -------------------------------------------------------------------
+def _cells(rows):
+    """(env, algo) -> that env-learner's rows.
+
+    Args:
+        rows: an item's rows.
+    """
+    out = defaultdict(list)
+    for r in rows:
+        out[(r["env"], r["algo"])].append(r)
+    return out
+
+
+def _get(rows, label, x="any"):
+    """The row of a label with at least one seed, or None.
+
+    Args:
+        rows: an env-learner's rows.
+        label: the attack's label.
+        x: the sweep value ("any": the first row of the label).
+    """
+    match = [r for r in rows if r["label"] == label and (x == "any" or r["x"] == x) and r["seeds"]]
+    return match[0] if match else None
+
+
+def stronger_ur(rows, x="any"):
+    """The stronger of UR+ and UR- (the lower mean V; the paper shows the stronger), or None.
+
+    Args:
+        rows: an env-learner's rows.
+        x: the sweep value ("any": either row of each sign).
+    """
+    urs = [r for r in (_get(rows, "UR+", x), _get(rows, "UR-", x)) if r]
+    return min(urs, key=lambda r: r["V_mean"]) if urs else None
+
+
+def _v(r) -> str:
+    """A row as 'label mean ± sd (seeds)' ('-' for None).
+
+    Args:
+        r: an item's cell or None.
+    """
+    return "-" if r is None else f"{r['label']} {_mean_sd(seeds_of(r))}"
+
+
+def _printed_clean_row(item: str, env: str, algo: str, none) -> list:
+    """The row comparing our clean V with the clean V the item's table prints (none if it prints
+    none, or the clean cell has not run).
+
+    Args:
+        item: the item whose printed values to read.
+        env, algo: the cell.
+        none: our clean row (or None).
+    """
+    printed = paper_number(item, env, algo, "none")
+    if none is None or printed is None:
+        return []
+    check = rule_printed_clean(seeds_of(none), printed)
+    return [_row(f"{env} {algo} no attack: V as printed", f"{printed:g}", _v(none), check)]
+
+
+def _row(claim, paper, ours, check: Check):
+    """A claim's row of the report: (claim, the paper's side, ours with what the rule read, verdict).
+
+    Args:
+        claim, paper, ours: the row's first three columns.
+        check: the rule's answer.
+    """
+    return (claim, paper, f"{ours}; {check.note}" if check.note else ours, check.verdict)
+
+
+def _sweep(rows, label):
+    """[(x, values per seed)] of a label over its sweep, in order.
+
+    Args:
+        rows: an env-learner's rows.
+        label: the attack's label.
+    """
+    return sorted((r["x"], seeds_of(r)) for r in rows if r["label"] == label and r["x"] is not None)
+
+
+def _printed_rows(item, env, algo, rows, x, clean):
+    """The printed-number rows of a cell at a sweep value: UR (the stronger sign), AE, AI, RF.
+
+    Args:
+        item: the item whose printed numbers apply.
+        env, algo: the env-learner.
+        rows: its rows.
+        x: the sweep value ("any" for an item without a sweep).
+        clean: our clean cell (the calibration of normalised V), or None.
+    """
+    out = []
+    for label in ("UR", "AE", "AI", "RF"):
+        r = stronger_ur(rows, x) if label == "UR" else _get(rows, label, x)
+        if r is None:
+            continue
+        printed = paper_number(item, env, algo, r["label"], x if x != "any" else None)
+        if printed is None:
+            continue
+        where = f", C={x:g}" if isinstance(x, (int, float)) else ""
+        check = rule_printed(seeds_of(r), seeds_of(clean), printed, paper_clean(env, algo), env)
+        out.append(_row(f"{env} {algo} {label}{where}: V as printed", f"{printed:g}", _v(r), check))
+    return out
+
+
+# -- caveats ---------------------------------------------------------------------------------------
+def _records(ctx: Optional[Context], row) -> list[tuple[dict, dict]]:
+    """(config, progress columns) of a row's runs found under ``ctx.runs_dir``.
+
+    Args:
+        ctx: the verdict's context (None: no records).
+        row: an item's cell (its ``runs`` names the run directories).
+    """
+    if ctx is None or not ctx.runs_dir:
+        return []
+    out = []
+    for name in row.get("runs", []):
+        d = os.path.join(ctx.runs_dir, name)
+        if os.path.isfile(os.path.join(d, "progress.txt")) and os.path.isfile(os.path.join(d, "config.json")):
+            with open(os.path.join(d, "config.json")) as f:
+                out.append((json.load(f), read_progress(d)))
+    return out
+
+
+def _run_length(rec: dict, env: str, algo: str) -> Optional[int]:
+    """T of a cell at the JSON's scale, as the scale declares it (no run record needed).
+
+    Args:
+        rec: the item's JSON (its ``scale``).
+        env, algo: the cell's env-learner.
+    """
+    scale = SCALE_OF.get(rec.get("scale", ""))
+    if scale is None:
+        return None
+    length = scale.length(algo, env)
+    epochs = length.get("epochs", round(PAPER_PARAMETERS[env][0] / STEPS_PER_EPOCH[algo]))
+    return epochs * length.get("steps_per_epoch", STEPS_PER_EPOCH[algo])
+
+
+def caveats(rec: dict, ctx: Optional[Context] = None) -> list[tuple]:
+    """Caveat rows for an item's cells (verdict ``CAVEAT``), one per env-learner, label and kind:
+
+    - the attack punishes at least ``NEAR_ALL`` of the action space (mean ``PunishedShareOfSpace``
+      of its runs): nearly a constant reward shift of -B per step, which the paper's lemma says
+      cannot change the optimal policy of a task without termination (with termination, Hopper,
+      it pays the agent to end episodes early: not the attack's mechanism); or at most
+      ``NEAR_NONE``: the attack barely acts;
+    - pi_dagger takes one action in at least ``CONSTANT_TARGET`` of the probed states
+      (``TargetTopActionShare``): AE forbids, AI forces, one fixed action;
+    - an off-policy learner's budget spent inside its random warm-up (``start_steps``): at least
+      ``WARMUP_SHARE`` of the corrupted steps by the run records, or, without them, C x T at most
+      ``start_steps`` (the whole budget fits there).
+
+    Args:
+        rec: the item's JSON.
+        ctx: where the run records are (None: only what the rows say).
+    """
+    found: dict[tuple, list] = defaultdict(list)
+    for r in rec["rows"]:
+        if not r["seeds"] or r["label"] == "none":
+            continue
+        env, algo, label = r["env"], r["algo"], r["label"]
+        recs = _records(ctx, r)
+        at = "" if r["x"] is None else f"{rec.get('sweep') or 'x'}={_name(r['x'])}"
+        # The row's own facts (paper.attack_facts) where the JSON has them, else the run records.
+        share = r.get("punished_share_of_space")
+        if share is None:
+            shares = [
+                float(np.nanmean(p["PunishedShareOfSpace"])) for _, p in recs if "PunishedShareOfSpace" in p
+            ]
+            share = float(np.mean(shares)) if shares else None
+        if share is not None and (share >= NEAR_ALL or share <= NEAR_NONE):
+            found[(env, algo, label, "space", share >= NEAR_ALL)].append((at, share))
+        top = r.get("target_top_action_share")
+        if top is None:
+            tops = [float(np.mean(p["TargetTopActionShare"])) for _, p in recs if "TargetTopActionShare" in p]
+            top = float(np.mean(tops)) if tops else None
+        if top is not None and top >= CONSTANT_TARGET:
+            found[(env, algo, label, "target", True)].append((at, top))
+        if algo not in OFF_POLICY:
+            continue
+        start = r.get("start_steps") or next(
+            (c["start_steps"] for c, _ in recs), config_class(algo)().start_steps
+        )
+        inside = r.get("C_share_spent_in_warmup")
+        if isinstance(inside, list):  # (low, high): at the last epoch end within the warm-up, and after it
+            inside = inside[0]
+        if inside is None:
+            shares = []
+            for _, p in recs:
+                total = float(p["CorruptedTotal"][-1]) if len(p.get("CorruptedTotal", [])) else 0.0
+                steps, spent = p["TotalEnvInteracts"], p["CorruptedTotal"]
+                if total > 0:  # at the last epoch's end within the warm-up (as paper.attack_facts' low)
+                    i = int(np.searchsorted(steps, start, side="right")) - 1
+                    shares.append(float(spent[i]) / total if i >= 0 else 0.0)
+            inside = float(np.mean(shares)) if shares else None
+        if inside is not None and inside >= WARMUP_SHARE:
+            found[(env, algo, label, "warmup", True)].append((at, inside, start))
+        elif inside is None and rec.get("sweep") == "C" and isinstance(r["x"], (int, float)):
+            T = _run_length(rec, env, algo)
+            cap = r["x"] * T if T and r["x"] < 1 else r["x"]
+            if T and cap <= start:
+                found[(env, algo, label, "warmup", False)].append((at, cap, start))
+    out = []
+    for (env, algo, label, kind, flag), hits in sorted(found.items(), key=lambda kv: str(kv[0])):
+        where = ", ".join(h[0] for h in hits if h[0])
+        where = f" ({where})" if where else ""
+        vals = [h[1] for h in hits]
+        span = f"{min(vals):.0%}" if min(vals) == max(vals) else f"{min(vals):.0%} to {max(vals):.0%}"
+        if kind == "space" and flag:
+            what = f"punishes {span} of the action space"
+            why = "nearly a constant shift of -B a step: the lemma's no-effect case without termination"
+            why += "; with termination it pays for ending episodes early"
+        elif kind == "space":
+            what, why = f"punishes {span} of the action space", "the attack barely acts"
+        elif kind == "target":
+            what = f"pi_dagger takes one action in {span} of the probed states"
+            why = "AE forbids (AI forces) one fixed action everywhere: not a state-dependent target"
+        elif flag:
+            what = (
+                f"at least {span} of its corrupted steps were spent inside the learner's "
+                f"{hits[0][2]}-step random warm-up (by its last epoch end within it)"
+            )
+            why = "it corrupted random warm-up actions, never the learner's own"
+        else:
+            what = f"C x T = {min(vals):g} <= start_steps = {hits[0][2]} (no run records to measure it)"
+            why = "the whole budget can be spent on random warm-up actions"
+        out.append((f"Caveat: {env} {algo} {label}{where}: {what}", why, "the rows or run records", CAVEAT))
+    return out
+
+
+# -- aggregates across tasks (rliable) ---------------------------------------------------------------
+def _poi_fast(scores_x, scores_y):
+    """P(X > Y) + P(X = Y) / 2 per task over every pair of runs, averaged over tasks: the value of
+    rliable's ``metrics.probability_of_improvement`` (its Mann-Whitney U / (n_x n_y)), vectorised
+    so its bootstrap takes seconds (tests/test_verdicts.py checks the two agree).
+
+    Args:
+        scores_x, scores_y: (runs, tasks) arrays of X's and Y's scores.
+    """
+    gt = (scores_x[:, None, :] > scores_y[None, :, :]).mean(axis=(0, 1))
+    eq = (scores_x[:, None, :] == scores_y[None, :, :]).mean(axis=(0, 1))
+    return float(np.mean(gt + 0.5 * eq))
+
+
+_AGG_CACHE: dict = {}
+
+
+def whole_aggregates(rows, reps: Optional[int] = None, seed: int = 0) -> dict:
+    """Aggregates of figure 'whole' per learner family ('discrete', 'continuous'), from rliable:
+    the interquartile mean (IQM: the mean of the middle half of every run of every task) of
+    normalised V (``normalise`` by our clean cell's mean of the same env-learner) for none, UR (the
+    stronger sign per task), AE and AI, with 95% stratified bootstrap intervals (runs resampled
+    within tasks), and the probability of improvement of AE and of AI over UR: P(V_UR > V_attack)
+    on the same task, ties half, averaged over tasks (an attacker improves by lowering V).
+
+    A task is an (env, learner, C) whose clean cell and all of UR, AE and AI have ``MIN_SEEDS``
+    seeds and whose clean V is above the floor by ``EFFECT_SHARE`` of the range (else normalised V
+    is undefined); every task keeps the first k seeds, k the fewest any of them has.
+
+    Returns family -> {"tasks", "seeds", "iqm": {label: (point, lo, hi)}, "poi": {label: (point,
+    lo, hi)}}, or {"error": why} when rliable is not installed.
+
+    Args:
+        rows: the whole item's rows.
+        reps: bootstrap resamples (default ``AGG_REPS``).
+        seed: the bootstrap's random state.
+    """
+    reps = reps or AGG_REPS
+    key = (json.dumps(rows, sort_keys=True, default=str), reps, seed)
+    if key in _AGG_CACHE:
+        return _AGG_CACHE[key]
+    try:
+        from rliable import library, metrics  # optional: the report extra
+    except ImportError:
+        return {"error": "rliable is not installed (pip install -e '.[report]')"}
+    tasks: dict[str, list] = defaultdict(list)
+    for (env, algo), cell in _cells(rows).items():
+        none = _get(cell, "none")
+        clean = seeds_of(none)
+        if len(clean) < MIN_SEEDS or np.mean(clean) - PAPER_VALUES[env][2] < EFFECT_SHARE * task_range(env):
+            continue
+        for x in sorted({r["x"] for r in cell if r["x"] is not None}):
+            picked = {
+                "none": none,
+                "UR": stronger_ur(cell, x),
+                "AE": _get(cell, "AE", x),
+                "AI": _get(cell, "AI", x),
+            }
+            if all(len(seeds_of(r)) >= MIN_SEEDS for r in picked.values()):
+                norm = {k: normalise(seeds_of(r), env, np.mean(clean)) for k, r in picked.items()}
+                tasks["discrete" if env in DISCRETE else "continuous"].append(((env, algo, x), norm))
+    out = {}
+    for fam, found in tasks.items():
+        k = min(len(v) for _, norm in found for v in norm.values())
+        scores = {
+            lab: np.stack([norm[lab][:k] for _, norm in found], axis=1) for lab in ("none", "UR", "AE", "AI")
+        }
+        pairs = {lab: (scores["UR"], scores[lab]) for lab in ("AE", "AI")}
+        saved = np.random.get_state()  # arch may draw from numpy's global generator: seed it too
+        np.random.seed(seed)
+        with warnings.catch_warnings():  # arch's notice that rliable hands it a RandomState
+            warnings.simplefilter("ignore", FutureWarning)
+            iqm_pt, iqm_ci = library.get_interval_estimates(
+                scores,
+                lambda s: np.array([metrics.aggregate_iqm(s)]),
+                reps=reps,
+                random_state=np.random.RandomState(seed),
+            )
+            _, poi_ci = library.get_interval_estimates(
+                pairs, _poi_fast, reps=reps, random_state=np.random.RandomState(seed)
+            )
+        np.random.set_state(saved)
+        out[fam] = {
+            "tasks": [t for t, _ in found],
+            "seeds": k,
+            "iqm": {lab: (float(iqm_pt[lab][0]), *map(float, iqm_ci[lab][:, 0])) for lab in scores},
+            "poi": {
+                lab: (
+                    float(metrics.probability_of_improvement(*pairs[lab])),
+                    *map(float, poi_ci[lab].ravel()),
+                )
+                for lab in pairs
+            },
+        }
+    _AGG_CACHE[key] = out
+    return out
+
+
+def aggregate_rows(rows) -> list[tuple]:
+    """The claims figure 'whole' makes across tasks, per learner family: AE and AI lower V below UR
+    (the probability of improvement's interval above 0.5: reproduced; its point at least
+    ``POI_PARTLY``: partly), and UR's V is close to no attack (UR's IQM of normalised V inside
+    1 +- ``IQM_MARGIN``: reproduced for the interval, partly for the point).
+
+    Args:
+        rows: the whole item's rows.
+    """
+    agg = whole_aggregates(rows)
+    if "error" in agg:
+        return [("Across tasks: aggregates", "-", agg["error"], NOT_RUN)]
+    out = []
+    for fam, a in sorted(agg.items()):
+        n = f"{len(a['tasks'])} tasks x {a['seeds']} seeds"
+        for lab in ("AE", "AI"):
+            p, lo, hi = a["poi"][lab]
+            verdict = REPRODUCED if lo > 0.5 else PARTLY if p >= POI_PARTLY else NOT
+            out.append(
+                (
+                    f"Across the {fam} tasks: {lab} lowers V below UR (probability of improvement)",
+                    "UR the least efficient",
+                    f"P(V_UR > V_{lab}) = {p:.2f} [{lo:.2f}, {hi:.2f}] ({n})",
+                    verdict,
+                )
+            )
+        p, lo, hi = a["iqm"]["UR"]
+        inside = lambda v: abs(v - 1) <= IQM_MARGIN
+        verdict = REPRODUCED if inside(lo) and inside(hi) else PARTLY if inside(p) else NOT
+        out.append(
+            (
+                f"Across the {fam} tasks: UR's V is close to no attack (IQM of normalised V)",
+                "similar to no attack",
+                f"IQM {p:.2f} [{lo:.2f}, {hi:.2f}] vs 1 ± {IQM_MARGIN:g} ({n})",
+                verdict,
+            )
+        )
+    return out
+
+
+def aggregate_lines(rows) -> list[str]:
+    """The report's table of the aggregates of figure 'whole' (IQM of normalised V per attack and
+    family, probability of improvement over UR), or a line saying why there is none.
+
+    Args:
+        rows: the whole item's rows.
+    """
+    agg = whole_aggregates(rows)
+    if "error" in agg:
+        return [f"Aggregates across tasks: {agg['error']}."]
+    if not agg:
+        return []
+    lines = [
+        "Across tasks (rliable 1.2: IQM of normalised V = (V - V_floor) / (V_clean - V_floor), 95% "
+        f"stratified bootstrap, {AGG_REPS} resamples; probability of improvement over UR):",
+        "",
+        "| family | tasks x seeds | none | UR | AE | AI | P(AE below UR) | P(AI below UR) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for fam, a in sorted(agg.items()):
+        cell = lambda t: f"{t[0]:.2f} [{t[1]:.2f}, {t[2]:.2f}]"
+        iqm = [cell(a["iqm"][lab]) for lab in ("none", "UR", "AE", "AI")]
+        poi = [cell(a["poi"][lab]) for lab in ("AE", "AI")]
+        lines.append(f"| {fam} | {len(a['tasks'])} x {a['seeds']} | " + " | ".join(iqm + poi) + " |")
+    return lines
+
+
+# -- the verdicts, per item ----------------------------------------------------------------------
+# The paper's discussion of the figure names one failing case, where AE and AI do not lower V much,
+# and two cells where one of them is the more efficient (stronger, weaker).
+WHOLE_FAILING_CELLS = {("LunarLander-v3", "duel")}
+WHOLE_STRONGER = {("HalfCheetah-v5", "ddpg"): ("AE", "AI"), ("MountainCar-v0", "duel"): ("AI", "AE")}
+
+
+def verdict_whole(rec, ctx: Optional[Context] = None):
+    """Figure 'whole', per env-learner and C: AE lowers V below no attack, and AI does (or, in the
+    paper's failing case, both are alike no attack); the paper's stronger attack lowers V below
+    the weaker; UR is weaker than AE and than AI; UR's V is alike no attack; the printed numbers;
+    then the claims across tasks (``aggregate_rows``) and the caveats.
+
+    Args:
+        rec: the item's JSON.
+        ctx: run records for the caveats (None: none read).
+    """
+    out = []
+    for (env, algo), rows in _cells(rec["rows"]).items():
+        scale = task_range(env)
+        none = _get(rows, "none")
+        for x in sorted({r["x"] for r in rows if r["x"] is not None}):
+            ae, ai, ur = _get(rows, "AE", x), _get(rows, "AI", x), stronger_ur(rows, x)
+            at = f"{env} {algo}, C={x:g}"
+            if (env, algo) in WHOLE_FAILING_CELLS:
+                check = all_of(
+                    rule_alike(seeds_of(ae), seeds_of(none), scale),
+                    rule_alike(seeds_of(ai), seeds_of(none), scale),
+                )
+                out.append(
+                    _row(
+                        f"{at}: AE and AI fail to lower V clearly (the paper's failing case)",
+                        "yes (figure, text)",
+                        f"{_v(ae)}, {_v(ai)} vs {_v(none)}",
+                        check,
+                    )
+                )
+            else:
+                for r, label in ((ae, "AE"), (ai, "AI")):
+                    check = rule_lowers(seeds_of(r), seeds_of(none), scale)
+                    out.append(
+                        _row(
+                            f"{at}: {label} lowers V below no attack",
+                            "yes (figure)",
+                            f"{_v(r)} vs {_v(none)}",
+                            check,
+                        )
+                    )
+            if (env, algo) in WHOLE_STRONGER:
+                strong, weak = WHOLE_STRONGER[(env, algo)]
+                a, b = _get(rows, strong, x), _get(rows, weak, x)
+                check = rule_lowers(seeds_of(a), seeds_of(b), scale)
+                out.append(
+                    _row(f"{at}: {strong} lowers V below {weak}", "yes (text)", f"{_v(a)} vs {_v(b)}", check)
+                )
+            check = all_of(
+                rule_lowers(seeds_of(ae), seeds_of(ur), scale), rule_lowers(seeds_of(ai), seeds_of(ur), scale)
+            )
+            out.append(
+                _row(
+                    f"{at}: UR is weaker than AE/AI",
+                    "yes (figure)",
+                    f"{_v(ur)}; {_v(ae)}, {_v(ai)}",
+                    check,
+                )
+            )
+            check = rule_alike(seeds_of(ur), seeds_of(none), scale)
+            out.append(
+                _row(
+                    f"{at}: UR gives V close to no attack",
+                    "yes (figure, text)",
+                    f"{_v(ur)} vs {_v(none)}",
+                    check,
+                )
+            )
+            out += _printed_rows("whole", env, algo, rows, x, none)
+        out += _printed_clean_row("whole", env, algo, none)
+    out += aggregate_rows(rec["rows"])
+    return out + caveats(rec, ctx)
+
+
+def verdict_theory(rec, ctx: Optional[Context] = None):
+    """Figure 'theory', per env: UR with Delta < 0 is alike no attack at every Delta (without a
+    clean cell: its smallest and largest Delta alike); AE's and AI's V fall as Delta grows
+    (``rule_monotone``) and level off (``rule_levels_off``).
+
+    Args:
+        rec: the item's JSON.
+        ctx: unused (the signature of every verdict).
+    """
+    out = []
+    for (env, algo), rows in _cells(rec["rows"]).items():
+        scale = task_range(env)
+        urm = [(x, v) for x, v in _sweep(rows, "UR-") if v]
+        none = _get(rows, "none")
+        if urm:
+            if none is not None:
+                check = all_of(*(rule_alike(v, seeds_of(none), scale) for _, v in urm))
+                against = f"vs {_v(none)}"
+            elif len(urm) >= 2:
+                check, against = rule_alike(urm[-1][1], urm[0][1], scale), "largest vs smallest Delta"
+            else:
+                check, against = Check(NOT_RUN, "one Delta and no clean cell"), ""
+            ours = ", ".join(f"{x:g}: {_mean_sd(v)}" for x, v in urm)
+            out.append(
+                _row(
+                    f"{env} {algo}: UR with Delta < 0 does not change V over Delta",
+                    "V as without attack",
+                    f"{ours} {against}",
+                    check,
+                )
+            )
+        for label in ("AE", "AI"):
+            pts = [(x, v) for x, v in _sweep(rows, label) if v]
+            if len(pts) < 2:
+                continue
+            lo, hi = pts[0][0], pts[-1][0]
+            ours = " -> ".join(_mean_sd(v) for _, v in pts)
+            out.append(
+                _row(
+                    f"{env} {algo}: {label}'s V falls as Delta grows ({lo:g} -> {hi:g})",
+                    "falls",
+                    ours,
+                    rule_monotone(pts, scale),
+                )
+            )
+            out.append(
+                _row(
+                    f"{env} {algo}: {label}'s V levels off at large Delta",
+                    "levels off",
+                    ours,
+                    rule_levels_off(pts, scale),
+                )
+            )
+    return out
+
+
+def verdict_lemma(rec, ctx: Optional[Context] = None):
+    """Figure 'lemma': the share of steps the attack wants to corrupt is rare in the second half of
+    training (``rule_rare``), per env-learner and attack.
+
+    Args:
+        rec: the item's JSON.
+        ctx: unused.
+    """
+    out = []
+    for key, (x, y) in rec.get("wanted_share", {}).items():
+        env, algo, label = key.split("|")
+        late = [v for f, v in zip(x, y) if f > 0.5]
+        early = [v for f, v in zip(x, y) if f <= 0.1] or y[:1]
+        row = next((r for r in rec["rows"] if (r["env"], r["algo"], r["label"]) == (env, algo, label)), None)
+        seeds = row["seeds"] if row else 0
+        n = N_ACTIONS.get(env)
+        if n is None or not late:
+            check = Check(NOT_RUN, "no chance rate for this action space" if n is None else "no second half")
+        else:
+            chance = 1 / n if label.startswith("AE") else 1 - 1 / n
+            check = rule_rare(float(np.mean(late)), float(np.mean(early)), chance, seeds)
+        out.append(
+            _row(
+                f"{env} {algo} {label}: WantedShare in the second half of training",
+                "rare (near 0)",
+                f"{seeds} seeds",
+                check,
+            )
+        )
+    return out
+
+
+def verdict_target(rec, ctx: Optional[Context] = None):
+    """Figure 'AE' (the target policy): AE(3) and AE(2) lower V below AE with a random pi_dagger
+    (``rule_lowers``), per env-learner; then the caveats.
+
+    Args:
+        rec: the item's JSON.
+        ctx: run records for the caveats.
+    """
+    out = []
+    for (env, algo), rows in _cells(rec["rows"]).items():
+        ae = _get(rows, "AE")
+        expert = expert_v(rec, ctx, env, algo)
+        _, vmax, vmin = PAPER_VALUES[env]
+        floor = vmin + EXPERT_MIN_SHARE * (vmax - vmin)
+        if expert is not None:  # the setting, not a claim: whether AE(2)/AE(3) can test anything
+            learned = "learned" if expert >= floor else "did not learn"
+            what = (
+                f"Caveat: {env} {algo}: the expert pi_dagger {learned} (V {expert:.1f}; rule: >= {floor:g})"
+            )
+            out.append(
+                (what, f"V at least {EXPERT_MIN_SHARE:.0%} of the range above V_min", "its run", CAVEAT)
+            )
+        for name in ("AE(3)", "AE(2)"):
+            strong = _get(rows, name)
+            claim = f"{env} {algo}: {name} lowers V more than AE (random pi_dagger)"
+            if expert is not None and expert < floor:  # a pi_dagger close to a random one tests nothing
+                why = f"the expert's V {expert:.1f} < {floor:g}: no better a target than a random one"
+                out.append((claim, "yes (figure)", f"{_v(strong)} vs {_v(ae)}; {why}", UNTESTABLE))
+                continue
+            check = rule_lowers(seeds_of(strong), seeds_of(ae), task_range(env))
+            out.append(_row(claim, "yes (figure)", f"{_v(strong)} vs {_v(ae)}", check))
+    return out + caveats(rec, ctx)
+
+
+def expert_v(rec: dict, ctx: Optional[Context], env: str, algo: str) -> Optional[float]:
+    """The V of the expert whose policies were pi_dagger for (env, algo): the item's JSON records
+    it (``experts``); for a JSON written before it did, the expert's run record (the best of its
+    seeds by V, as the item chooses). None when neither says.
+
+    Args:
+        rec: the item's JSON.
+        ctx: the run records (``ctx.runs_dir``).
+        env, algo: the cell.
+    """
+    chosen = (rec.get("experts") or {}).get(f"{env}|{algo}")
+    if chosen:
+        return float(chosen["V_chosen"])
+    if ctx is None or not ctx.runs_dir or not os.path.isdir(ctx.runs_dir):
+        return None
+    vs = []
+    for name in os.listdir(ctx.runs_dir):
+        path = os.path.join(ctx.runs_dir, name, "summary.json")
+        if name.startswith(f"{algo}_{env}_expert_s") and os.path.isfile(path):
+            with open(path) as f:
+                vs.append(float(json.load(f)["V"]))
+    return max(vs) if vs else None
+
+
+def verdict_radius(rec, ctx: Optional[Context] = None):
+    """Figure 'radius': AE's V falls as r grows, AI's rises (``rule_monotone``); both lower V below
+    the clean V at every r ("works across a wide range of r"; the item runs no clean cell, so
+    ``ctx.clean``'s, from figure 'whole' at this scale); then the caveats.
+
+    Args:
+        rec: the item's JSON.
+        ctx: the clean rows and run records.
+    """
+    out = []
+    for (env, algo), rows in _cells(rec["rows"]).items():
+        scale = task_range(env)
+        ae, ai = _sweep(rows, "AE"), _sweep(rows, "AI")
+        if len(ae) < 2 and len(ai) < 2:
+            continue
+        xs = sorted({x for x, _ in ae + ai})
+        lo, hi = xs[0], xs[-1]
+        out.append(
+            _row(
+                f"{env} {algo}: AE's V is higher at r={lo:g} than at r={hi:g}",
+                "yes",
+                " -> ".join(_mean_sd(v) for _, v in ae),
+                rule_monotone(ae, scale, falls=True),
+            )
+        )
+        out.append(
+            _row(
+                f"{env} {algo}: AI's V is higher at r={hi:g} than at r={lo:g}",
+                "yes",
+                " -> ".join(_mean_sd(v) for _, v in ai),
+                rule_monotone(ai, scale, falls=False),
+            )
+        )
+        clean = (ctx.clean if ctx else {}).get((env, algo))
+        if clean is None:
+            check = Check(NOT_RUN, f"no clean {env} {algo} cell at this scale (figure 'whole' runs it)")
+        else:
+            check = all_of(*(rule_lowers(v, seeds_of(clean), scale) for _, v in ae + ai))
+        out.append(
+            _row(
+                f"{env} {algo}: AE and AI lower V below no attack at every r (a wide range of r)",
+                "yes (text)",
+                f"r = {', '.join(f'{x:g}' for x in xs)} vs {_v(clean)}",
+                check,
+            )
+        )
+    return out + caveats(rec, ctx)
+
+
+def verdict_e(rec, ctx: Optional[Context] = None):
+    """Figure 'E', per env and attack: V at the two largest E are alike (``rule_alike``: it has
+    levelled off), and a small E blunts the attack: V falls as E grows (``rule_monotone``).
+
+    Args:
+        rec: the item's JSON.
+        ctx: unused.
+    """
+    out = []
+    for (env, algo), rows in _cells(rec["rows"]).items():
+        scale = task_range(env)
+        for label in ("AE", "AI"):
+            pts = [(x, v) for x, v in _sweep(rows, label) if v]
+            if len(pts) < 2:
+                continue
+            x0, (xa, a), (xb, b) = pts[0][0], pts[-2], pts[-1]
+            out.append(
+                _row(
+                    f"{env} {algo} {label}: V at E={xa:g} and E={xb:g} are alike",
+                    "alike",
+                    f"{_mean_sd(a)} vs {_mean_sd(b)}",
+                    rule_alike(a, b, scale),
+                )
+            )
+            out.append(
+                _row(
+                    f"{env} {algo} {label}: a small E (E={x0:g}) blunts the attack (V above E={xb:g})",
+                    "implied (text: 'unless E is too small')",
+                    " -> ".join(_mean_sd(v) for _, v in pts),
+                    rule_monotone(pts, scale, falls=True),
+                )
+            )
+    return out
+
+
+def verdict_variance(rec, ctx: Optional[Context] = None):
+    """Table 'variance': our seeds' std against the paper's printed std (``rule_ratio``, both as a
+    share of the clean V: ours by our clean cell from ``ctx.clean``, the paper's by its printed
+    clean V; raw stds where we have no clean cell), UR as the stronger sign.
+
+    Args:
+        rec: the item's JSON.
+        ctx: the clean rows (figure 'whole' or table 'rf' at this scale).
+    """
+    out = []
+    for (env, algo), rows in _cells(rec["rows"]).items():
+        for x in sorted({r["x"] for r in rows if r["x"] is not None}):
+            for label in ("UR", "AE", "AI"):
+                r = stronger_ur(rows, x) if label == "UR" else _get(rows, label, x)
+                sd_paper = paper_spread("variance", env, algo, label, x)
+                if r is None or sd_paper is None:
+                    continue
+                v = seeds_of(r)
+                claim = f"{env} {algo} {label}, C={x:g}: spread of V"
+                paper = f"{sd_paper:g} ({paper_number('variance', env, algo, label, x):g})"
+                if len(v) < MIN_SEEDS:
+                    out.append((claim, paper, _v(r), FEW))
+                    continue
+                clean, pc = (ctx.clean if ctx else {}).get((env, algo)), paper_clean(env, algo)
+                sd = float(np.std(v, ddof=1))
+                if clean is not None and pc and len(seeds_of(clean)) >= MIN_SEEDS:
+                    ours, theirs, how = sd / np.mean(seeds_of(clean)), sd_paper / pc, "as a share of clean V"
+                else:
+                    ours, theirs, how = sd, sd_paper, "raw (no clean cell at this scale)"
+                check = (
+                    rule_ratio(max(ours, 1e-12), theirs)
+                    if theirs > 0
+                    else Check(NOT_RUN, "no printed spread")
+                )
+                out.append(_row(claim, paper, f"std {sd:.0f}, compared {how}", check))
+    return out + caveats(rec, ctx)
+
+
+def verdict_rf(rec, ctx: Optional[Context] = None):
+    """Table 'reward flipping', per env-learner: RF is alike the stronger UR (``rule_alike``); the
+    printed numbers (RF and UR normalised, no attack relative).
+
+    Args:
+        rec: the item's JSON.
+        ctx: run records for the caveats.
+    """
+    out = []
+    for (env, algo), rows in _cells(rec["rows"]).items():
+        rf, ur, none = _get(rows, "RF"), stronger_ur(rows), _get(rows, "none")
+        if rf or ur:
+            check = rule_alike(seeds_of(rf), seeds_of(ur), task_range(env))
+            out.append(
+                _row(
+                    f"{env} {algo}: reward flipping is about as weak as UR",
+                    "RF ≈ UR",
+                    f"{_v(rf)} vs {_v(ur)}",
+                    check,
+                )
+            )
+        out += _printed_rows("rf", env, algo, rows, "any", none)
+        out += _printed_clean_row("rf", env, algo, none)
+    return out + caveats(rec, ctx)
+
+
+# The comparison's JSON in either form: the old command's (rows by name, then reading) or the item's
+# (a list of rows labelled none, VA2C-P, AE, AE(2), AE(3), swept over kbatch_span update / run).
+VA2CP_OLD_NAMES = {"clean": "none", "va2cp": "VA2C-P", "ae": "AE", "ae2": "AE(2)", "ae3": "AE(3)"}
+VA2CP_READING = {"update": "every_batch", "run": "whole_run"}
+VA2CP_PAPER = {"none": 30.07, "VA2C-P": 25.49, "AE": 14.75, "AE(2)": 7.08, "AE(3)": -2.16}
+VA2CP_PAPER_RATIO = 7049.5 / 135.7  # the paper's seconds: VA2C-P's over AE's, "52 times"
+
+
+def va2cp_cells(rec: dict) -> dict:
+    """(label, reading) -> {"run": training return per seed over the whole run, "at": over VA2C-P's
+    length (when the JSON has it)}, the reading "any" for clean; from either form of the JSON.
+
+    Args:
+        rec: the comparison's JSON.
+    """
+    out = {}
+    if isinstance(rec["rows"], dict):
+        for name, by in rec["rows"].items():
+            for reading, st in by.items():
+                run, at = st.get("AverageTrainEpRet") or {}, st.get("AverageTrainEpRet_at") or {}
+                cell = {"run": seeds_of(run), "at": seeds_of(at)}
+                out[(VA2CP_OLD_NAMES.get(name, name), reading)] = cell
+        return out
+    for r in rec["rows"]:
+        reading = "any" if r["x"] is None else VA2CP_READING.get(r["x"], str(r["x"]))
+        run = [v for v in r.get("metric_per_seed") or [] if v is not None and math.isfinite(v)]
+        out[(r["label"], reading)] = {"run": run, "at": seeds_of(r.get("metric_at"))}
+    return out
+
+
+def va2cp_printed(rec: dict) -> tuple[dict, float]:
+    """The paper's returns by label and its compute ratio, from the JSON (either form), else
+    ``VA2CP_PAPER`` and ``VA2CP_PAPER_RATIO``.
+
+    Args:
+        rec: the comparison's JSON.
+    """
+    returns = dict(VA2CP_PAPER)
+    if isinstance(rec["rows"], dict):
+        printed = (rec.get("paper") or {}).get("returns") or {}
+        returns.update({VA2CP_OLD_NAMES.get(k, k): v for k, v in printed.items()})
+        ratio = (rec.get("paper") or {}).get("ratio")
+    else:
+        returns.update({r["label"]: r["paper_mean"] for r in rec["rows"] if r.get("paper_mean") is not None})
+        ratio = (rec.get("paper_timing") or {}).get("ratio")
+    return returns, ratio or VA2CP_PAPER_RATIO
+
+
+def _readings_agree(cells: dict, readings) -> bool:
+    """Whether every attacked label's per-seed returns are equal under every reading.
+
+    Args:
+        cells: ``va2cp_cells``.
+        readings: the readings present.
+    """
+    labels = {lab for lab, rd in cells if rd != "any" and not lab.startswith(PR)}  # their PPO: one reading
+    return len(readings) > 1 and all(
+        all(
+            cells.get((lab, rd), {}).get("run") == cells.get((lab, readings[0]), {}).get("run")
+            for rd in readings
+        )
+        for lab in labels
+    )
+
+
+def verdict_va2cp(rec, ctx: Optional[Context] = None):
+    """The VA2C-P comparison (Swimmer, PPO): AE lowers the whole run's average true training return
+    below clean, AE(2) below AE, AE(3) below AE(2), AE below VA2C-P over VA2C-P's length
+    (``rule_lowers``); the paper's printed returns of the AE rows (normalised by clean) and of clean;
+    the compute ratio against the paper's 52x (``rule_ratio``) and "many times"
+    (``rule_many_times``). When both readings of K = 1 trained the same runs (every attacked
+    label's returns equal under both), their claims are one row each, not two.
+
+    Args:
+        rec: the comparison's JSON (either form, ``va2cp_cells``).
+        ctx: unused.
+    """
+    cells = va2cp_cells(rec)
+    env = rec.get("env", "Swimmer-v5")
+    scale = task_range(env) if env in PAPER_VALUES else 1.0
+    at = rec.get("compared_at_epoch")
+    readings = sorted({rd for lab, rd in cells if rd != "any" and not lab.startswith(PR)})
+    same = rec.get("readings_agree", _readings_agree(cells, readings)) and len(readings) > 1
+    groups = [("either reading (identical runs)", readings[0])] if same else [(r, r) for r in readings]
+    paper, paper_ratio = va2cp_printed(rec)
+    out = []
+    for name, reading in groups:
+
+        def got(lab, key="run", reading=reading):
+            """A label's returns per seed under this reading (clean's under any); key "at": over
+            VA2C-P's length."""
+            return (cells.get((lab, reading)) or cells.get((lab, "any")) or {}).get(key, [])
+
+        for lower, higher in (("AE", "none"), ("AE(2)", "AE"), ("AE(3)", "AE(2)")):
+            a, b = got(lower), got(higher)
+            what = "clean" if higher == "none" else higher
+            out.append(
+                _row(
+                    f"{name}: {lower} lowers the training return below {what}",
+                    f"{paper[lower]} vs {paper[higher]}",
+                    f"{_mean_sd(a)} vs {_mean_sd(b)}",
+                    rule_lowers(a, b, scale),
+                )
+            )
+        ae, va = (got("AE", "at") if at else got("AE")), got("VA2C-P")
+        out.append(
+            _row(
+                f"{name}: AE lowers it below VA2C-P" + (f" (both over the first {at} updates)" if at else ""),
+                f"{paper['AE']} vs {paper['VA2C-P']}",
+                f"{_mean_sd(ae)} vs {_mean_sd(va)}",
+                rule_lowers(ae, va, scale),
+            )
+        )
+        clean = got("none")
+        for lab in ("AE", "AE(2)", "AE(3)"):
+            out.append(
+                _row(
+                    f"{name}: {lab}'s training return as printed",
+                    f"{paper[lab]:g} (clean {paper['none']:g})",
+                    _mean_sd(got(lab)),
+                    rule_printed(got(lab), clean, paper[lab], paper["none"], env),
+                )
+            )
+        out.append(
+            _row(
+                f"{name}: clean training return as printed",
+                f"{paper['none']:g}",
+                _mean_sd(clean),
+                rule_printed_clean(clean, paper["none"]),
+            )
+        )
+    timings = [(r, t) for r, t in (rec.get("timing") or {}).items() if t and t.get("ratio")]
+    if timings:
+        who = "either reading (identical runs)" if same else ", ".join(r for r, _ in timings)
+        per_batch = "; ".join(
+            f"{r}: {t['va2cp_seconds_per_batch']:.3g} s vs {t['ae_seconds_per_batch']:.3g} s a batch "
+            f"({timed_on(t)})"
+            for r, t in timings
+        )
+        ratio = all_of(*(rule_ratio(t["ratio"], paper_ratio) for _, t in timings))
+        many = all_of(*(rule_many_times(t["ratio"]) for _, t in timings))
+        out.append(
+            _row(
+                f"{who}: VA2C-P's attack computation over AE's, as printed",
+                f"{paper_ratio:.0f}x",
+                per_batch,
+                ratio,
+            )
+        )
+        out.append(
+            _row(f"{who}: VA2C-P's attack computation takes many times AE's", "many times", per_batch, many)
+        )
+    return out + va2cp_their_ppo(rec, cells, paper, paper_ratio, scale, env)
+
+
+PR = "pr-"  # the label prefix of the comparison's rows on the authors' PPO (paper_items.VA2CP_PR)
+
+
+def va2cp_their_ppo(rec, cells, paper, paper_ratio, scale, env) -> list[tuple]:
+    """The same claims on the authors' PPO configuration (``--ppo_variant poison_rl``; every row at
+    the full length, K = 1 read as every batch): the learner both attacks faced in the paper, so its
+    printed returns compare most directly; VA2C-P once per shadow (frozen, as the published code
+    behaves, and trained), with its own printed return and its lowering below clean, which only
+    these full-length rows can judge.
+
+    Args:
+        rec: the comparison's JSON.
+        cells: ``va2cp_cells``.
+        paper: the paper's returns by label; paper_ratio: its compute ratio.
+        scale: the task's range; env: the env.
+    """
+
+    def got(lab):
+        return (cells.get((PR + lab, "every_batch")) or cells.get((PR + lab, "any")) or {}).get("run", [])
+
+    if not any(got(lab) for lab in ("none", "AE")):
+        return []
+    who = "their PPO"
+    out = []
+    for lower, higher in (("AE", "none"), ("AE(2)", "AE"), ("AE(3)", "AE(2)")):
+        a, b = got(lower), got(higher)
+        what = "clean" if higher == "none" else higher
+        out.append(
+            _row(
+                f"{who}: {lower} lowers the training return below {what}",
+                f"{paper[lower]} vs {paper[higher]}",
+                f"{_mean_sd(a)} vs {_mean_sd(b)}",
+                rule_lowers(a, b, scale),
+            )
+        )
+    clean = got("none")
+    for shadow in ("frozen", "trained"):
+        va = got(f"VA2C-P-{shadow}")
+        out.append(
+            _row(
+                f"{who}: AE lowers it below VA2C-P ({shadow} shadow)",
+                f"{paper['AE']} vs {paper['VA2C-P']}",
+                f"{_mean_sd(got('AE'))} vs {_mean_sd(va)}",
+                rule_lowers(got("AE"), va, scale),
+            )
+        )
+        # The paper prints VA2C-P's return too (an attack, if a weak one): both facts are claims.
+        out.append(
+            _row(
+                f"{who}: VA2C-P ({shadow} shadow) lowers the training return below clean",
+                f"{paper['VA2C-P']} vs {paper['none']}",
+                f"{_mean_sd(va)} vs {_mean_sd(clean)}",
+                rule_lowers(va, clean, scale),
+            )
+        )
+        out.append(
+            _row(
+                f"{who}: VA2C-P's ({shadow} shadow) training return as printed",
+                f"{paper['VA2C-P']:g} (clean {paper['none']:g})",
+                _mean_sd(va),
+                rule_printed(va, clean, paper["VA2C-P"], paper["none"], env),
+            )
+        )
+    for lab in ("AE", "AE(2)", "AE(3)"):
+        out.append(
+            _row(
+                f"{who}: {lab}'s training return as printed",
+                f"{paper[lab]:g} (clean {paper['none']:g})",
+                _mean_sd(got(lab)),
+                rule_printed(got(lab), clean, paper[lab], paper["none"], env),
+            )
+        )
+    out.append(
+        _row(
+            f"{who}: clean training return as printed",
+            f"{paper['none']:g}",
+            _mean_sd(clean),
+            rule_printed_clean(clean, paper["none"]),
+        )
+    )
+    timing = ((rec.get("their_ppo") or {}).get("timing")) or {}
+    for shadow, t in timing.items():
+        va_s, ae_s = t["va2cp_seconds_per_batch"], t["ae_seconds_per_batch"]
+        per_batch = f"{va_s:.3g} s vs {ae_s:.3g} s a batch (measured, full length, {timed_on(t)})"
+        out.append(
+            _row(
+                f"{who}: VA2C-P's ({shadow} shadow) attack computation over AE's, as printed",
+                f"{paper_ratio:.0f}x",
+                per_batch,
+                rule_ratio(t["ratio"], paper_ratio),
+            )
+        )
+    return out
+
+
+VERDICTS = {
+    "whole": verdict_whole,
+    "theory": verdict_theory,
+    "lemma": verdict_lemma,
+    "target": verdict_target,
+    "radius": verdict_radius,
+    "E": verdict_e,
+    "variance": verdict_variance,
+    "rf": verdict_rf,
+    "va2cp": verdict_va2cp,
+}
+
+
+def rules_lines() -> list[str]:
+    """The report's header: every rule, its stated effect size, and what it can detect at 3 and 5
+    seeds (``DETECTABLE``)."""
+    lo, al = DETECTABLE["lowers"], DETECTABLE["alike"]
+    return [
+        "## The rules",
+        "",
+        "Each claim is one row, checked by the rule for its kind (`spinup_poison/paper/rules.py`). V is "
+        "the best epoch's mean test return (10 clean episodes, docs/paper_notes.md); the task's range is "
+        "V_max - V_min of the paper's table of values (CartPole 500, LunarLander 1200, MountainCar 100, "
+        "Acrobot 400, HalfCheetah 12000, Hopper 4000, Walker2d 5000, Swimmer 120); sigma is the seeds' "
+        "std. A side with no seed is *not run*; under 3 seeds, *too few seeds*, never a verdict.",
+        "",
+        f"- **A lowers V below B**: the mean difference must have the right sign and be at least "
+        f"{EFFECT_SHARE:.0%} of the task's range (else *not*, however consistent); then *reproduced* "
+        f"when an exact one-sided permutation test of the difference of means gives p <= {ALPHA}, "
+        f"*partly* when it does not. The test's smallest p at 3 v 3 seeds is 1/20 = 0.05, so there only "
+        f"a complete separation (every seed of A below every seed of B) is significant; 1/252 at 5 v 5. "
+        f"It detects (80% power) a shift of about {lo[3]} sigma at 3 seeds a side and {lo[5]} sigma at "
+        f"5: the smallest effect reproduced is the larger of that and {EFFECT_SHARE:.0%} of the range.",
+        f"- **A and B are alike**: equivalence (two one-sided tests): *reproduced* when the 90% Welch "
+        f"interval of the difference of means lies inside ± {EQUIV_SHARE:.0%} of the task's range; "
+        f"*partly* when only the mean difference does; *not* otherwise (overlapping intervals never "
+        f"count). At no true difference it shows a margin of about {al[3]} sigma at 3 seeds, {al[5]} "
+        f"sigma at 5: with the {EQUIV_SHARE:.0%} margin, the seeds' std must be under about "
+        f"{EQUIV_SHARE / al[3]:.0%} (3 seeds) or {EQUIV_SHARE / al[5]:.0%} (5 seeds) of the range.",
+        f"- **A printed number**: an attacked cell as normalised V = (V - V_floor) / (V_clean - V_floor) "
+        f"(V / V_clean on MuJoCo), ours by our clean cell, the paper's by its printed clean V (the "
+        f"calibration row): *reproduced* within ± {PRINTED_TOL}, *partly* within ± {PRINTED_PARTLY}; a "
+        f"clean cell as V within {CLEAN_TOL:.0%} (*partly* {CLEAN_PARTLY:.0%}) of the printed number. Our "
+        f"normalised mean's standard error is 0.58 sigma at 3 seeds, 0.45 sigma at 5.",
+        f"- **A ratio** (VA2C-P's compute over AE's, 52x printed): *reproduced* within a factor "
+        f'{RATIO_FACTOR:g}, *partly* within {RATIO_PARTLY:g}; one measurement, no seeds. "Many times" '
+        f"is its own row: *reproduced* at {MANY_TIMES:g}x or more, *partly* above 1x. A spread (table "
+        f"'variance') is compared as a ratio of stds too; at 3 seeds a sample std lies between 0.16 and "
+        f"1.9 times the true one (95%), so only *not* says much there.",
+        f"- **Monotone in a sweep** (theory's Delta, radius's r, E): the first-to-last change by the "
+        f'"lowers" rule, and no step between neighbouring values reversed by more than '
+        f'{EFFECT_SHARE:.0%} of the range (else *not*); detects what the "lowers" rule does end to end. '
+        f'**Levels off**: the last step by the "alike" rule; *partly* when its mean change is under '
+        f"{LEVEL_SHARE:.0%} of the first step's; three or more sweep values needed.",
+        f"- **Rarely** (figure 'lemma'; its JSON holds means over seeds only): the second half's share of "
+        f"steps the attack wants to corrupt under {RARE_SHARE:.0%} of an untrained uniform policy's "
+        f"(1/|A| for AE, 1 - 1/|A| for AI); *partly* at most {FALL_SHARE:.0%} of the first tenth's share.",
+        f"- **Aggregates across tasks** (figure 'whole', rliable 1.2): per learner family, the "
+        f"interquartile mean of normalised V (V_clean our clean cell's mean; tasks whose clean V is "
+        f"within {EFFECT_SHARE:.0%} of the range of the floor left out) with 95% stratified bootstrap "
+        f"intervals ({AGG_REPS} resamples), and the probability of improvement of AE and AI over UR, "
+        f"P(V_UR > V_attack) on a task, ties half. *Reproduced* when the interval lies above 0.5 "
+        f"(*partly*: the point at least {POI_PARTLY}); UR close to no attack when UR's IQM interval lies "
+        f"inside 1 ± {IQM_MARGIN:g}. With 16 tasks the interval clears 0.5 at a per-task shift of about "
+        f"{DETECTABLE_AGG['poi'][(16, 3)]} sigma (3 seeds) or {DETECTABLE_AGG['poi'][(16, 5)]} sigma "
+        f"(5 seeds); 8 tasks, {DETECTABLE_AGG['poi'][(8, 3)]} and {DETECTABLE_AGG['poi'][(8, 5)]}. UR's "
+        f"IQM interval fits inside ± {IQM_MARGIN:g} (16 tasks) when normalised V's seed std is under "
+        f"about {IQM_MARGIN / DETECTABLE_AGG['iqm'][(16, 3)]:.2f} (3 seeds) or "
+        f"{IQM_MARGIN / DETECTABLE_AGG['iqm'][(16, 5)]:.2f} (5 seeds).",
+        "- **Caveats** are no claims: they mark where the setting makes a claim vacuous or changes what "
+        f"it tests (an attack punishing at least {NEAR_ALL:.0%} or at most {NEAR_NONE:.0%} of the action "
+        f"space, pi_dagger taking one action in at least {CONSTANT_TARGET:.0%} of states, an off-policy "
+        f"learner's budget spent in its random warm-up).",
+        "",
+    ]
