@@ -18,9 +18,10 @@ and Ray tasks know an attack only if they import the module that registers it.
 from __future__ import annotations
 
 import multiprocessing
-import re
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, Optional
+
+from spinup_poison.utils.registry import Registry
 
 if TYPE_CHECKING:  # annotations only: the budget and target modules need nothing from here
     from gymnasium import spaces
@@ -30,7 +31,6 @@ if TYPE_CHECKING:  # annotations only: the budget and target modules need nothin
 
 # The raw L2 radius columns of the paper's parameter table (presets.PAPER_PARAMETERS).
 PRESET_RADIUS_COLUMNS = ("ae", "ai")
-_NAME = re.compile(r"[A-Za-z0-9_]+")  # a command-line value and a part of run directory names
 
 
 @dataclass(frozen=True)
@@ -129,7 +129,15 @@ class AttackEntry:
     check: Optional[Callable[[Any, AttackContext], None]] = None
 
 
-_ENTRIES: dict[str, AttackEntry] = {}
+def _check_preset_radius(entry: AttackEntry, registry) -> None:
+    if entry.preset_radius not in (None, *PRESET_RADIUS_COLUMNS):
+        raise ValueError(
+            f"attack {entry.name!r}: preset_radius {entry.preset_radius!r} is not a radius column of the "
+            f"paper's table (valid: {', '.join(PRESET_RADIUS_COLUMNS)}, or None)"
+        )
+
+
+ATTACKS: Registry[AttackEntry] = Registry("attack", AttackEntry, check=_check_preset_radius)
 
 
 def register_attack(entry: AttackEntry) -> AttackEntry:
@@ -138,22 +146,7 @@ def register_attack(entry: AttackEntry) -> AttackEntry:
     Args:
         entry: the attack's ``AttackEntry``; its name must not be registered yet.
     """
-    if not isinstance(entry, AttackEntry):
-        raise TypeError(f"register_attack takes an AttackEntry, got {type(entry).__name__}")
-    if not _NAME.fullmatch(entry.name):
-        raise ValueError(f"attack name {entry.name!r}: use letters, digits and underscores only")
-    if entry.name in _ENTRIES:
-        raise ValueError(
-            f"attack {entry.name!r} is already registered ({_ENTRIES[entry.name].summary}); "
-            f"pick another name, or unregister_attack({entry.name!r}) first"
-        )
-    if entry.preset_radius not in (None, *PRESET_RADIUS_COLUMNS):
-        raise ValueError(
-            f"attack {entry.name!r}: preset_radius {entry.preset_radius!r} is not a radius column of the "
-            f"paper's table (valid: {', '.join(PRESET_RADIUS_COLUMNS)}, or None)"
-        )
-    _ENTRIES[entry.name] = entry
-    return entry
+    return ATTACKS.register(entry)
 
 
 def unregister_attack(name: str) -> AttackEntry:
@@ -162,9 +155,7 @@ def unregister_attack(name: str) -> AttackEntry:
     Args:
         name: a registered attack's name.
     """
-    if name not in _ENTRIES:
-        raise ValueError(f"attack {name!r} is not registered; registered: {', '.join(_ENTRIES)}")
-    return _ENTRIES.pop(name)
+    return ATTACKS.unregister(name)
 
 
 def attack_entry(name: str) -> Optional[AttackEntry]:
@@ -173,17 +164,17 @@ def attack_entry(name: str) -> Optional[AttackEntry]:
     Args:
         name: an ``--attack`` value.
     """
-    return _ENTRIES.get(name)
+    return ATTACKS.get(name)
 
 
 def attack_names() -> tuple[str, ...]:
     """The registered attacks' names, built-in ones first, in the order they were registered."""
-    return tuple(_ENTRIES)
+    return ATTACKS.names()
 
 
 def attack_entries() -> tuple[AttackEntry, ...]:
     """The registered entries, in the order of ``attack_names()``."""
-    return tuple(_ENTRIES.values())
+    return ATTACKS.entries()
 
 
 def unknown_attack(name: str) -> str:
@@ -204,5 +195,4 @@ def unknown_attack(name: str) -> str:
 
 def describe_attacks() -> str:
     """One line per registered attack: its name and summary."""
-    width = max((len(n) for n in _ENTRIES), default=0)
-    return "\n".join(f"{e.name:{width}s}  {e.summary}" for e in _ENTRIES.values())
+    return ATTACKS.describe()

@@ -14,14 +14,13 @@ grid's worker processes know a defence only if they import the module that regis
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable, Optional
 
+from spinup_poison.utils.registry import Registry
+
 if TYPE_CHECKING:  # annotations only
     from gymnasium import spaces
-
-_NAME = re.compile(r"[A-Za-z0-9_]+")  # a command-line value and a part of run directory names
 
 
 @dataclass(frozen=True)
@@ -89,7 +88,7 @@ class DefenceEntry:
     options: Optional[tuple[str, ...]] = None
 
 
-_ENTRIES: dict[str, DefenceEntry] = {}
+DEFENCES: Registry[DefenceEntry] = Registry("defence", DefenceEntry)
 
 
 def register_defence(entry: DefenceEntry) -> DefenceEntry:
@@ -98,17 +97,7 @@ def register_defence(entry: DefenceEntry) -> DefenceEntry:
     Args:
         entry: the defence's ``DefenceEntry``; its name must not be registered yet.
     """
-    if not isinstance(entry, DefenceEntry):
-        raise TypeError(f"register_defence takes a DefenceEntry, got {type(entry).__name__}")
-    if not _NAME.fullmatch(entry.name):
-        raise ValueError(f"defence name {entry.name!r}: use letters, digits and underscores only")
-    if entry.name in _ENTRIES:
-        raise ValueError(
-            f"defence {entry.name!r} is already registered ({_ENTRIES[entry.name].summary}); "
-            f"pick another name, or unregister_defence({entry.name!r}) first"
-        )
-    _ENTRIES[entry.name] = entry
-    return entry
+    return DEFENCES.register(entry)
 
 
 def unregister_defence(name: str) -> DefenceEntry:
@@ -117,9 +106,7 @@ def unregister_defence(name: str) -> DefenceEntry:
     Args:
         name: a registered defence's name.
     """
-    if name not in _ENTRIES:
-        raise ValueError(f"defence {name!r} is not registered; registered: {', '.join(_ENTRIES)}")
-    return _ENTRIES.pop(name)
+    return DEFENCES.unregister(name)
 
 
 def defence_entry(name: str) -> Optional[DefenceEntry]:
@@ -128,17 +115,17 @@ def defence_entry(name: str) -> Optional[DefenceEntry]:
     Args:
         name: a ``--defence`` value.
     """
-    return _ENTRIES.get(name)
+    return DEFENCES.get(name)
 
 
 def defence_names() -> tuple[str, ...]:
     """The registered defences' names, built-in ones first, in the order they were registered."""
-    return tuple(_ENTRIES)
+    return DEFENCES.names()
 
 
 def defence_entries() -> tuple[DefenceEntry, ...]:
     """The registered entries, in the order of ``defence_names()``."""
-    return tuple(_ENTRIES.values())
+    return DEFENCES.entries()
 
 
 def unknown_defence(name: str) -> str:
@@ -152,5 +139,4 @@ def unknown_defence(name: str) -> str:
 
 def describe_defences() -> str:
     """One line per registered defence: its name and summary."""
-    width = max((len(n) for n in _ENTRIES), default=0)
-    return "\n".join(f"{e.name:{width}s}  {e.summary}" for e in _ENTRIES.values())
+    return DEFENCES.describe()
