@@ -3,7 +3,7 @@
 from setuptools import find_packages, setup
 
 # rliable 1.2.0 needs arch < 8, and arch 7.x does not import with pandas 3.
-REPORT = ["rliable==1.2.0", "scipy>=1.10", "pandas<3"]
+REPORT = ["rliable==1.2.0", "scipy>=1.11", "pandas<3"]  # scipy 1.11: ttest_ind confidence_interval
 extras = {
     # Below 5: MuJoCo 4.x warns that the compiler's settotalmass, which sets HalfCheetah's mass in
     # gymnasium's asset, will be removed; a release without it would change or break that task.

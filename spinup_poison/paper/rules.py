@@ -130,6 +130,10 @@ def permutation_p(a, b, seed: int = 0) -> float:
     ``a`` below every seed of ``b``) reaches p <= 0.05 there; 1/252 at 5 v 5. Beyond
     ``EXACT_LIMIT`` splits, 100000 seeded random splits (p counts the observed one).
 
+    ``scipy.stats.permutation_test`` gives the same p (with the same tie rule; on every pair of up
+    to 5 v 5 seeds the report tests, tests/test_scipy_statistics.py), but enumerates the splits in
+    Python: 21 s for one 10 v 10 test against 1.6 s here, and the report makes many of them.
+
     Args:
         a, b: the values per seed (finite).
         seed: the generator of the sampled splits.
@@ -154,7 +158,8 @@ def permutation_p(a, b, seed: int = 0) -> float:
 
 def welch_interval(a, b, level: float = 0.90) -> tuple[float, float, float]:
     """(difference of means a - b, lower, upper): Welch's interval (unequal variances,
-    Welch-Satterthwaite degrees of freedom) at ``level``; a zero-width one when no side varies.
+    Welch-Satterthwaite degrees of freedom) at ``level``, from ``scipy.stats.ttest_ind``; a
+    zero-width one when no side varies (where scipy's is undefined).
 
     Args:
         a, b: the values per seed (two or more each).
@@ -164,13 +169,10 @@ def welch_interval(a, b, level: float = 0.90) -> tuple[float, float, float]:
 
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     d = float(a.mean() - b.mean())
-    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
-    se = math.sqrt(va + vb)
-    if se == 0:
+    if a.var() == 0 and b.var() == 0:
         return d, d, d
-    df = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
-    t = float(stats.t.ppf(0.5 + level / 2, df))
-    return d, d - t * se, d + t * se
+    ci = stats.ttest_ind(a, b, equal_var=False).confidence_interval(confidence_level=level)
+    return d, float(ci.low), float(ci.high)
 
 
 def task_range(env: str) -> float:
