@@ -132,57 +132,30 @@ def test_ppo_closed_form_log_probs_match_torch_distributions(space):
         torch.testing.assert_close(a.grad, b.grad, rtol=1e-4, atol=1e-6)
 
 
-def test_the_benchmarks_hand_written_critic_gradients_equal_autograds():
-    """The hand-written twin-critic backward that the benchmark measures (not kept: no faster,
-    docs/benchmarks.md) computes autograd's gradients; the comparison it times is like for like."""
-    from spinup_poison.algos.actor_critic import EnsembleQ
-    from spinup_poison.benchmarks.approaches import manual_critic_step
+def test_the_stacked_update_gives_the_same_copies_in_any_chunk_size(monkeypatch):
+    """VA2C-P's stacked PPO update (``PPOAgent.update_rule_many``) on 20 copies in one chunk and in
+    today's chunks (``ppo.STACKED_ROWS``, 10 copies of a 1000-step batch): the copies are
+    independent, so only the kernels' float order may move."""
+    import torch
 
-    g = torch.Generator().manual_seed(1)
-    q = EnsembleQ(5, 2, (16, 8), n=2, n_members=3)
-    obs, act, y = (
-        torch.randn(3, 7, 5, generator=g),
-        torch.randn(3, 7, 2, generator=g),
-        torch.randn(3, 7, generator=g),
-    )
-    loss = (q(obs, act) - y[:, None]).pow(2).mean(2).sum(1)
-    loss.sum().backward()
-    want = [p.grad.clone() for p in q.parameters()]
-    q.zero_grad(set_to_none=True)
-    got_loss, got_q = manual_critic_step(q, obs, act, y)
-    torch.testing.assert_close(got_q, q(obs, act).detach(), rtol=0, atol=0)
-    torch.testing.assert_close(got_loss, loss.detach(), rtol=0, atol=0)
-    for w, p in zip(want, q.parameters()):
-        torch.testing.assert_close(p.grad, w, rtol=1e-6, atol=1e-7)
+    from spinup_poison.algos import make_config, ppo
+    from spinup_poison.algos.ppo import PPOAgent
+    from spinup_poison.utils.envs import env_spaces
 
-
-def test_the_benchmarks_hand_written_td3_update_trains_the_same_run(tmp_path, monkeypatch):
-    """In the real loop, TD3 with the hand-written critic step writes the same progress file (the
-    benchmark's in-loop comparison is like for like)."""
-    from spinup_poison.algos import train
-    from spinup_poison.algos.td3 import TD3Agent
-    from spinup_poison.benchmarks.approaches import manual_critic_update
-    from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
-
-    opts = dict(
-        env="Pendulum-v1", epochs=2, steps_per_epoch=300, start_steps=100, update_after=100,
-        update_every=50, hidden_sizes=(16, 16), num_test_episodes=1, seed=0, verbose=False,
-    )  # fmt: skip
-    train("td3", output_dir=str(tmp_path / "eager"), **opts)
-    monkeypatch.setattr(TD3Agent, "critic_step", manual_critic_update)
-    train("td3", output_dir=str(tmp_path / "manual"), **opts)
-    a, b = read_progress(str(tmp_path / "eager")), read_progress(str(tmp_path / "manual"))
-    for c in (c for c in a if c not in TIME_COLUMNS):
-        np.testing.assert_allclose(b[c], a[c], rtol=1e-6, err_msg=c)
-
-
-def test_the_stacked_update_gives_the_same_copies_in_any_chunk_size():
-    """VA2C-P's stacked update in one chunk of 20 copies and in today's chunks of 10 (the benchmark's
-    two settings): the copies are independent, so only the kernels' float order may move."""
-    from spinup_poison.algos import ppo
-    from spinup_poison.benchmarks.approaches import stacked_update_chunks
-
-    kept = ppo.STACKED_ROWS
-    out = stacked_update_chunks(copies=20, steps=1000, rounds=1, log=lambda m: None)
-    assert out["max_abs_diff"] < 1e-5
-    assert ppo.STACKED_ROWS == kept  # the benchmark leaves the setting as it was
+    cfg = make_config("ppo", env="Swimmer-v5", ppo_variant="poison_rl", seed=0)
+    spaces = env_spaces("Swimmer-v5")
+    agent = PPOAgent(cfg, *spaces, seed=0)
+    net = agent.make_network()
+    gen = torch.Generator().manual_seed(0)
+    steps, copies = 1000, 20
+    obs = torch.randn(steps, spaces[0].shape[0], generator=gen)
+    act = torch.randn(steps, spaces[1].shape[0], generator=gen).clamp(-1, 1)
+    with torch.no_grad():
+        logp = net.pi.log_prob_entropy(obs, act)[0]
+    adv, ret = torch.randn(copies, steps, generator=gen), torch.randn(copies, steps, generator=gen)
+    data = {"obs": obs, "act": act, "adv": adv, "ret": ret, "logp": logp}
+    chunked = agent.update_rule_many(net, None, data, cfg.pr_epochs)
+    monkeypatch.setattr(ppo, "STACKED_ROWS", copies * steps)  # one chunk
+    whole = agent.update_rule_many(net, None, data, cfg.pr_epochs)
+    assert whole.shape == chunked.shape
+    assert float((whole - chunked).abs().max()) < 1e-5

@@ -44,7 +44,6 @@ from spinup_poison.algos.onpolicy import GAEBuffer
 from spinup_poison.attacks import AttackConfig, AttackContext, build_attacker
 from spinup_poison.attacks.presets import preset_values
 from spinup_poison.attacks.registry import attack_entries
-from spinup_poison.benchmarks.approaches import run_approaches
 from spinup_poison.experiments.grid import expand_grid, run_grid
 from spinup_poison.utils.envs import make_env
 from spinup_poison.utils.files import atomic_write_json
@@ -699,11 +698,6 @@ FLAGS = {
     "skip_workers": Flag(bool, False, "leave out the two-worker grid"),
     "workers_only": Flag(bool, False, "measure only the two-worker grid"),
     "checkpoint_cost": Flag(bool, False, "measure only what writing a full checkpoint costs"),
-    "approaches": Flag(
-        bool,
-        False,
-        "measure only the update and acting alternatives not kept (docs/benchmarks.md, round two)",
-    ),
     "device": Flag(str, "cpu", "where our learners run: cpu, cuda or cuda:N (SB3 stays on one CPU core)"),
     "flush_denormal": Flag(
         bool, True, "flush denormal floats to zero (ours and SB3 alike; our runs' default); false keeps them"
@@ -742,12 +736,6 @@ def _measure(f: dict) -> int:
         scale = dataclasses.replace(scale, steps=f["steps"])
     if f["repeats"] is not None:
         scale = dataclasses.replace(scale, repeats=f["repeats"])
-    if f["approaches"]:  # the in-loop comparison at --steps (default 1000 measured steps)
-        in_loop = dataclasses.replace(scale, steps=f["steps"] or 1000)
-        rep = run_approaches(loop_measure, in_loop, log=lambda m: print(m, flush=True))
-        if f["out"]:
-            atomic_write_json(f["out"], rep)
-        return 0
     rep = run_benchmark(
         packs=f["pack"],
         only=f["only"],
