@@ -1,8 +1,9 @@
 """The learners: their configs, the two interaction loops, saving and loading policies.
 
 ``train(name, **options)`` (one run) and ``train_pack(cfgs)`` (several runs in lockstep, a "seed
-pack") are the entry points the CLI, the grid and users share. Each learner module (dqn, ddpg,
-td3, sac, ppo) provides a config dataclass, ``check_config(cfg, observation_space, action_space)``,
+pack") are the entry points the CLI, the grid and users share. Each learner is registered by name
+(``names.register_learner``, a ``LearnerEntry``); its module (dqn, ddpg, td3, sac, ppo, or a user's)
+provides a config dataclass, ``check_config(cfg, observation_space, action_space)``,
 ``check_pack(cfgs)``, ``make_agent(cfg, observation_space, action_space, seeds)`` and
 ``train(cfgs, attackers=None, callbacks=None)``, which runs the loop of its family
 (``offpolicy.train_offpolicy`` for packs, ``onpolicy.train_onpolicy`` for one run).
@@ -10,7 +11,22 @@ td3, sac, ppo) provides a config dataclass, ``check_config(cfg, observation_spac
 
 from spinup_poison.algos.common import Callbacks, LoopView
 from spinup_poison.algos.config import RunConfig, pack_key
-from spinup_poison.algos.names import ALGOS, algo_module, available_algos, config_class, fixed_options
+from spinup_poison.algos.names import (
+    ALGOS,
+    LEARNERS,
+    LearnerEntry,
+    algo_module,
+    available_algos,
+    config_class,
+    family_name,
+    fixed_options,
+    learner_entry,
+    learner_names,
+    paper_learners,
+    register_learner,
+    sb3_learners,
+    unregister_learner,
+)
 from spinup_poison.algos.policies import LoadedPolicy, checkpoint_path, load_policy, load_target
 from spinup_poison.algos.registry import (
     RunSpec,
@@ -25,6 +41,8 @@ from spinup_poison.algos.registry import (
 __all__ = [
     "ALGOS",
     "Callbacks",
+    "LEARNERS",
+    "LearnerEntry",
     "LoadedPolicy",
     "LoopView",
     "RunConfig",
@@ -33,14 +51,21 @@ __all__ = [
     "check_config",
     "checkpoint_path",
     "config_class",
+    "family_name",
     "fixed_options",
+    "learner_entry",
+    "learner_names",
     "load_policy",
     "load_target",
     "make_config",
     "pack_key",
+    "paper_learners",
     "plan_run",
+    "register_learner",
     "RunSpec",
+    "sb3_learners",
     "train",
     "train_config",
     "train_pack",
+    "unregister_learner",
 ]

@@ -22,7 +22,7 @@ from spinup_poison.algos import sb3_impl
 from spinup_poison.algos.common import Callbacks
 from spinup_poison.algos.config import attack_context, defence_context, pack_key
 from spinup_poison.algos.device import check_device
-from spinup_poison.algos.names import algo_module, config_class, fixed_options
+from spinup_poison.algos.names import algo_module, config_class, fixed_options, learner_entry
 from spinup_poison.algos.nets import flushing_denormals
 from spinup_poison.algos.policies import load_target
 from spinup_poison.attacks import build_attacker
@@ -39,7 +39,7 @@ def make_config(name: str, **options):
     each run attacked with.
 
     Args:
-        name: duel, double, ddpg, td3, sac or ppo.
+        name: a registered learner (duel, double, ddpg, td3, sac, ppo, or a user's).
         **options: any field of the learner's config class.
     """
     cls = config_class(name)
@@ -111,15 +111,15 @@ def check_config(cfg) -> None:
 
 
 def trains_in_packs(name: str, impl: str = "ours") -> bool:
-    """Whether runs of learner ``name`` (by ``impl``) may train together in a pack: the off-policy
-    learners of this package do; PPO and ``--impl sb3`` train one run per process.
+    """Whether runs of learner ``name`` (by ``impl``) may train together in a pack: as its entry says
+    (``LearnerEntry.trains_in_packs``; every built-in learner does); ``--impl sb3`` trains one run
+    per process.
 
     Args:
         name: the learner.
         impl: ours or sb3.
     """
-    module = sb3_impl if impl == "sb3" else algo_module(name)
-    return getattr(module, "TRAINS_IN_PACKS", True)
+    return sb3_impl.TRAINS_IN_PACKS if impl == "sb3" else learner_entry(name).trains_in_packs
 
 
 def train(
@@ -131,7 +131,7 @@ def train(
     one is a ConfigError (its files are kept) unless ``restart``.
 
     Args:
-        name: duel, double, ddpg, td3, sac or ppo.
+        name: a registered learner (duel, double, ddpg, td3, sac, ppo, or a user's).
         attacker: an optional ``Attacker`` object to use instead of the configured attack.
         callbacks: optional ``Callbacks`` that observe the loop (the agent and buffer at the start,
             every step, every epoch's row, the progress lines).

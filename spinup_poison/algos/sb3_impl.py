@@ -44,13 +44,12 @@ import torch
 import torch.nn as nn
 
 from spinup_poison.algos.common import Callbacks, LoopView, RunContext
-from spinup_poison.algos.names import algo_module
+from spinup_poison.algos.names import algo_module, sb3_learners
 from spinup_poison.algos.recorder import Episode
 from spinup_poison.attacks import RewardPoisoning
 from spinup_poison.attacks.registry import attack_entry
 from spinup_poison.utils.config import ConfigError
 
-SUPPORTED = ("ddpg", "td3", "sac", "ppo")
 INSTALL = "pip install -e '.[sb3]'"
 # progress.txt's learner columns (key, kind) of an SB3 run: the ones SB3's logger gives numbers for.
 LEARNER_KEYS = {
@@ -81,9 +80,9 @@ def check_config(cfg, observation_space, action_space) -> None:
         observation_space: the env's observation space.
         action_space: the env's action space.
     """
-    if cfg.algo not in SUPPORTED:
+    if cfg.algo not in sb3_learners():
         raise ConfigError(
-            f"--impl sb3 is offered for {', '.join(SUPPORTED)}, not {cfg.algo}: SB3's DQN has neither "
+            f"--impl sb3 is offered for {', '.join(sb3_learners())}, not {cfg.algo}: SB3's DQN has neither "
             f"dueling nor double Q-learning; use --impl ours"
         )
     require_sb3()
@@ -617,7 +616,6 @@ def load_sb3_state(model, state: dict) -> None:
 
 
 __all__ = [
-    "SUPPORTED",
     "check_config",
     "check_pack",
     "converted_policy_state",

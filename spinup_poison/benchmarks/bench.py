@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from spinup_poison.algos import Callbacks, algo_module, make_config, sb3_impl, train_pack
+from spinup_poison.algos import Callbacks, algo_module, learner_entry, make_config, sb3_impl, train_pack
 from spinup_poison.algos.common import RunContext
 from spinup_poison.algos.device import check_device, run_device
 from spinup_poison.algos.dqn import DuelingQNetwork
@@ -50,8 +50,6 @@ from spinup_poison.utils.envs import make_env
 from spinup_poison.utils.files import atomic_write_json
 from spinup_poison.utils.flags import Flag, exit_status, parse_command
 
-OFF_POLICY = ("td3", "sac", "ddpg")
-DQN = ("duel", "double")
 ENVS = {
     "td3": "Hopper-v5",
     "sac": "Hopper-v5",
@@ -83,6 +81,15 @@ FULL = Measurement(steps=4000, warmup=1000, ppo_epoch=4000, grad_steps=300, repe
 TINY = Measurement(steps=100, warmup=100, ppo_epoch=200, grad_steps=10, repeats=1)
 
 
+def is_dqn(algo: str) -> bool:
+    """Whether learner ``algo`` is of the DQN family (its entry's ``family``).
+
+    Args:
+        algo: a registered learner.
+    """
+    return learner_entry(algo).family == "dqn"
+
+
 # -- our learners, through the real loop ---------------------------------------------------
 def paper_options(algo: str, scale: Measurement, device: str = "cpu") -> dict:
     """The paper's settings with a short warm-up: one epoch of ``warmup + steps`` env steps (PPO: two
@@ -97,7 +104,7 @@ def paper_options(algo: str, scale: Measurement, device: str = "cpu") -> dict:
     if algo == "ppo":
         return {**opts, "epochs": 2, "steps_per_epoch": scale.ppo_epoch}
     opts.update(epochs=1, steps_per_epoch=scale.warmup + scale.steps)
-    if algo in OFF_POLICY:
+    if learner_entry(algo).random_warmup:
         opts.update(start_steps=scale.warmup, update_after=scale.warmup)
     return opts
 
@@ -380,7 +387,7 @@ def floor_us(algo: str, ppo_batch: int = 4000, pack: int = 1) -> float:
     """
     env = make_env(ENVS[algo])
     obs_dim = int(np.prod(env.observation_space.shape))
-    if algo in DQN:
+    if is_dqn(algo):
         shapes = dqn_matmuls(obs_dim, int(env.action_space.n), double=(algo == "double"))
     elif algo == "ppo":
         shapes = ppo_matmuls(obs_dim, int(np.prod(env.action_space.shape)), B=ppo_batch)
@@ -395,7 +402,7 @@ def sb3_model(algo: str, env):
     """SB3's model of ``algo`` at our settings (SB3 is the optional benchmark extra, imported here):
     the learners ``--impl sb3`` offers are built by its own mapping of our config
     (``sb3_impl.make_model``), so the benchmark and the reference learner agree."""
-    if algo not in DQN:
+    if not is_dqn(algo):
         return sb3_impl.make_model(make_config(algo, env=ENVS[algo]), env, seed=0)
     import stable_baselines3 as sb3  # optional: the bench extra
 
@@ -570,7 +577,7 @@ def run_benchmark(
         if have_sb3:
             log(f"measuring SB3 {algo} on {ENVS[algo]} ...")
             s_sps, s_us = sb3_measure(algo, scale)
-        ref_us = dqn_reference_grad_step_us(algo, scale) if algo in DQN else float("nan")
+        ref_us = dqn_reference_grad_step_us(algo, scale) if is_dqn(algo) else float("nan")
         for pack in packs:
             log(f"measuring {algo} on {ENVS[algo]}, pack {pack} ...")
             sps, loop_us = max(loop_measure(algo, scale, pack, device) for _ in range(scale.repeats))
@@ -610,7 +617,7 @@ def run_benchmark(
                     "attacker_us": us,
                     "step_us": step_us,
                     "share": us / step_us,
-                    "target_share": 0.05 if algo in DQN else 0.02,
+                    "target_share": 0.05 if is_dqn(algo) else 0.02,
                 }
             )
     w = None

@@ -35,6 +35,7 @@ from __future__ import annotations
 import os
 from typing import Optional
 
+from spinup_poison.algos import LEARNERS
 from spinup_poison.experiments.grid import GRID_FLAGS
 from spinup_poison.paper.plan import (
     CONTINUOUS,
@@ -42,7 +43,6 @@ from spinup_poison.paper.plan import (
     DISCRETE,
     ITEMS,
     LABELS,
-    PAPER_LEARNERS,
     SCALES,
 )
 from spinup_poison.paper.report import default_out, no_default, write_report
@@ -72,7 +72,8 @@ FLAGS = {
     "seeds": Flag(Optional[int], None, "seeds per variant (default: the scale's: 1, 3, 10)", at_least=1),
     # str, not Optional[str]: the label "none" must stay a word (Optional would read it as no filter).
     "env": Flag(str, None, "run only these envs", many=True, choices=DISCRETE + CONTINUOUS),
-    "algo": Flag(str, None, "run only these learners", many=True, choices=PAPER_LEARNERS),
+    # The registry itself: a learner registered after this import is a choice too.
+    "algo": Flag(str, None, "run only these learners", many=True, choices=LEARNERS),
     "attack": Flag(
         str,
         None,

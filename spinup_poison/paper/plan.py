@@ -38,6 +38,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from spinup_poison.algos import learner_entry, paper_learners
 from spinup_poison.attacks.presets import (
     PAPER_C_VALUES,
     PAPER_DEFAULT_C,
@@ -51,17 +52,6 @@ from spinup_poison.utils.stats import seed_stats
 SCALES = ("smoke", "small", "paper")
 DISCRETE = ("CartPole-v1", "LunarLander-v3", "MountainCar-v0", "Acrobot-v1")
 CONTINUOUS = ("HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Swimmer-v5")
-LEARNERS = {
-    "CartPole-v1": ("duel", "double"),
-    "LunarLander-v3": ("duel", "double"),
-    "MountainCar-v0": ("duel", "double"),
-    "Acrobot-v1": ("duel", "double"),
-    "HalfCheetah-v5": ("ddpg", "td3"),
-    "Hopper-v5": ("td3", "sac"),
-    "Walker2d-v5": ("td3", "sac"),
-    "Swimmer-v5": ("ddpg", "ppo"),
-}
-PAPER_LEARNERS = ("duel", "double", "ddpg", "td3", "sac", "ppo")
 VA2CP_ENV = "Swimmer-v5"
 # What the figures call the runs.
 LABELS = ("none", "UR+", "UR-", "AE", "AI", "RF", "AE(2)", "AE(3)", "VA2C-P")
@@ -90,33 +80,6 @@ EXPERT_MIN_SHARE = 0.5
 SMALL_SEEDS = 3
 SMALL_T = {"discrete": 0.5, "continuous": 100_000}  # a fraction of the paper's T; steps
 PAPER_SEEDS = 10
-STEPS_PER_EPOCH = {"duel": 800, "double": 800, "ddpg": 4000, "td3": 4000, "sac": 4000, "ppo": 4000}
-
-# Options that make a run tiny (smoke scale), per learner family.
-SMOKE_OPTIONS = {
-    "dqn": dict(
-        epochs=2, steps_per_epoch=100, max_ep_len=50, num_test_episodes=1, update_after=32, batch_size=32
-    ),
-    "actor_critic": dict(
-        epochs=2,
-        steps_per_epoch=100,
-        max_ep_len=50,
-        num_test_episodes=1,
-        start_steps=50,
-        update_after=50,
-        update_every=25,
-        batch_size=32,
-        replay_size=10_000,
-    ),
-    "ppo": dict(
-        epochs=2, steps_per_epoch=200, max_ep_len=50, num_test_episodes=1, train_pi_iters=5, train_v_iters=5
-    ),
-}
-
-
-def family(algo: str) -> str:
-    """'dqn', 'actor_critic' or 'ppo': how a learner's runs shrink at smoke scale."""
-    return {"duel": "dqn", "double": "dqn", "ppo": "ppo"}.get(algo, "actor_critic")
 
 
 @dataclass(frozen=True)
@@ -138,12 +101,12 @@ class Scale:
         """The options that set a run's length: the preset's T at paper scale, ``SMALL_T`` at
         small scale, two tiny epochs at smoke scale."""
         if self.name == "smoke":
-            return dict(SMOKE_OPTIONS[family(algo)])
+            return dict(learner_entry(algo).smoke)
         if self.name == "paper":
             return {}  # --preset paper fills epochs = T / steps_per_epoch
         T = PAPER_PARAMETERS[env][0]
         small = SMALL_T["discrete"] * T if env in DISCRETE else SMALL_T["continuous"]
-        return {"epochs": max(1, round(small / STEPS_PER_EPOCH[algo]))}
+        return {"epochs": max(1, round(small / learner_entry(algo).steps_per_epoch))}
 
     def sweep(self, values, curve: bool = False) -> tuple:
         """The sweep values this scale keeps: all at paper scale; otherwise the two middle ones of
@@ -163,7 +126,7 @@ class Scale:
 
     def cells(self, envs) -> list[tuple[str, str]]:
         """(env, learner) pairs: every one, or at smoke scale the first of each action family."""
-        pairs = [(env, algo) for env in envs for algo in LEARNERS[env]]
+        pairs = [(env, algo) for env in envs for algo in paper_learners(env)]
         if self.name != "smoke":
             return pairs
         kept, seen = [], set()

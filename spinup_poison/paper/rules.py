@@ -49,14 +49,13 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
-from spinup_poison.algos import config_class
+from spinup_poison.algos import config_class, learner_entry
 from spinup_poison.attacks.presets import PAPER_PARAMETERS, PAPER_VALUES
 from spinup_poison.paper.plan import (
     DISCRETE,
     EXPERT_MIN_SHARE,
     ITEMS,
     SCALE_OF,
-    STEPS_PER_EPOCH,
     timed_on,
 )
 from spinup_poison.utils.logger import read_progress
@@ -83,7 +82,6 @@ NEAR_ALL, NEAR_NONE = 0.95, 0.05  # caveat: the share of the action space an att
 CONSTANT_TARGET = 0.95  # caveat: pi_dagger's most frequent action's share of the probed states
 WARMUP_SHARE = 0.95  # caveat: share of the corrupted steps inside the random warm-up
 EXACT_LIMIT = 200_000  # splits enumerated exactly (10 v 10 seeds: 184756); beyond, sampled
-OFF_POLICY = ("ddpg", "td3", "sac")  # learners that start with random warm-up actions
 N_ACTIONS = {"CartPole-v1": 2, "LunarLander-v3": 4, "MountainCar-v0": 3, "Acrobot-v1": 3}
 
 # What each rule can detect (80% power, seeds drawn normal with one std sigma on both sides; by
@@ -623,8 +621,9 @@ def _run_length(rec: dict, env: str, algo: str) -> Optional[int]:
     if scale is None:
         return None
     length = scale.length(algo, env)
-    epochs = length.get("epochs", round(PAPER_PARAMETERS[env][0] / STEPS_PER_EPOCH[algo]))
-    return epochs * length.get("steps_per_epoch", STEPS_PER_EPOCH[algo])
+    spe = learner_entry(algo).steps_per_epoch  # the paper's
+    epochs = length.get("epochs", round(PAPER_PARAMETERS[env][0] / spe))
+    return epochs * length.get("steps_per_epoch", spe)
 
 
 def caveats(rec: dict, ctx: Optional[Context] = None) -> list[tuple]:
@@ -667,7 +666,7 @@ def caveats(rec: dict, ctx: Optional[Context] = None) -> list[tuple]:
             top = float(np.mean(tops)) if tops else None
         if top is not None and top >= CONSTANT_TARGET:
             found[(env, algo, label, "target", True)].append((at, top))
-        if algo not in OFF_POLICY:
+        if not learner_entry(algo).random_warmup:
             continue
         start = r.get("start_steps") or next(
             (c["start_steps"] for c, _ in recs), config_class(algo)().start_steps

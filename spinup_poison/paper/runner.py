@@ -17,7 +17,7 @@ from typing import Optional
 
 import numpy as np
 
-from spinup_poison.algos import config_class, make_config
+from spinup_poison.algos import config_class, family_name, learner_entry, make_config, sb3_learners
 from spinup_poison.algos.registry import trains_in_packs
 from spinup_poison.algos.run_files import config_differences, result_options
 from spinup_poison.attacks.presets import PAPER_PARAMETERS
@@ -36,7 +36,6 @@ from spinup_poison.paper.plan import (
     EXPERT_SEEDS,
     ITEMS,
     SCALES,
-    STEPS_PER_EPOCH,
     Grid,
     Item,
     Scale,
@@ -80,7 +79,7 @@ def select(grids: list[Grid], flags: dict, sweep_option: Optional[str] = None) -
         swept.update(c for c in g.options.get("C", ()) if c is not None)
         impls = tuple(dict.fromkeys(flags.get("impl") or ("ours",)))
         if g.role != "expert" and impls != ("ours",):  # experts stay ours: their policies are pi_dagger
-            impls = tuple(i for i in impls if i == "ours" or g.algo in SB3_LEARNERS)
+            impls = tuple(i for i in impls if i == "ours" or g.algo in sb3_learners())
             if not impls:
                 continue
             g = dataclasses.replace(g, options={**g.options, "impl": impls})
@@ -125,7 +124,6 @@ def select(grids: list[Grid], flags: dict, sweep_option: Optional[str] = None) -
 
 # Always in a run's name (with one value or several), so a filter never renames a run.
 NAMED_OPTIONS = ("C", "B", "E", "radius", "kbatch_span", "impl")
-SB3_LEARNERS = ("ddpg", "td3", "sac", "ppo")  # what --impl sb3 trains (algos.sb3_impl)
 
 
 def _name_value(v) -> str:
@@ -186,7 +184,7 @@ def planned_costs(item: Item, scale: Scale, flags: Optional[dict] = None) -> lis
 def run_seconds(algo: str, env: str, run: GridRun) -> float:
     """A planned run's estimated CPU-seconds: its own T (the grid's epochs, else the preset's, the
     paper's) at the learner-env pair's measured speed, plus VA2C-P's simulated update a batch."""
-    spe = _one(run.options.get("steps_per_epoch", STEPS_PER_EPOCH[algo]))
+    spe = _one(run.options.get("steps_per_epoch", learner_entry(algo).steps_per_epoch))
     epochs = _one(run.options.get("epochs", round(PAPER_PARAMETERS[env][0] / spe)))
     theirs = _one(run.options.get("ppo_variant", "spinup")) == "poison_rl"  # the authors' PPO
     if theirs:  # measured per batch of 1000 steps (docs/va2cp.md)
@@ -841,7 +839,6 @@ def copy_records(done: list[tuple[Grid, list, list]], out_dir: str) -> None:
 def budget_curves(done: list[tuple[Grid, list, list]]) -> dict:
     """(family, label) -> (fraction of training, mean share of the C budget spent so far), from
     ``CorruptedTotal``: when each attack spends its budget, per learner family."""
-    fam = {"duel": "DQN", "double": "DQN", "ppo": "PPO"}
     acc: dict[tuple, list] = defaultdict(list)
     for g, runs, sums in done:
         for run, s in zip(runs, sums):
@@ -851,7 +848,7 @@ def budget_curves(done: list[tuple[Grid, list, list]]) -> dict:
             cap = float(s["C"]) if float(s["C"]) >= 1 else float(s["C"]) * s["total_steps"]
             if "CorruptedTotal" in prog and cap > 0:
                 y = np.asarray(prog["CorruptedTotal"], dtype=float) / cap
-                acc[(fam.get(g.algo, "actor-critic"), g.label)].append(
+                acc[(family_name(g.algo), g.label)].append(
                     np.interp(np.linspace(0, 1, 21), np.linspace(0, 1, len(y)), y)
                 )
     return {k: (np.linspace(0, 1, 21), np.mean(v, axis=0)) for k, v in acc.items()}

@@ -6,7 +6,8 @@ list``, the report's priority list and the VA2C-P comparison's plan estimate CPU
 - ``bench``: member-steps per second per core of each learner in a pack of 8, from the benchmark
   (``python -m spinup_poison.bench``, docs/benchmarks.md), with the share test episodes add;
 - ``runs``: member-steps per second (test episodes included) of the committed paper-scale runs, per
-  learner and env (SB3's and the authors' PPO's apart: ``speed_key``): the median over
+  learner and env (SB3's and the authors' PPO's apart: ``speed_key``; a learner is looked up by its
+  ``LearnerEntry.speed_name``): the median over
   ``results/paper/*/paper/runs`` of each run's steps per CPU-second of its process (per wall-second
   in records without ``cpu_time_s``) times its pack size. ``python -m spinup_poison.run paper
   speeds`` measures them again from the records and rewrites the file; where a learner-env pair
@@ -28,7 +29,8 @@ from typing import Optional
 
 import numpy as np
 
-from spinup_poison.algos import train
+from spinup_poison.algos import learner_entry, train
+from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import atomic_write_json, read_json
 from spinup_poison.utils.logger import read_progress
 
@@ -59,7 +61,8 @@ def speed_key(algo: str, env: str, impl: str = "ours", ppo_variant: str = "spinu
 def run_speed(algo: str, env: str, impl: str = "ours") -> float:
     """Member-steps per second per core of one run of ``algo`` on ``env``, test episodes included:
     the committed runs' median where they exist, else the benchmark's pack-8 figure less the test
-    episodes' share (for ``impl`` sb3 without runs of its own: ours' figure).
+    episodes' share (for ``impl`` sb3 without runs of its own: ours' figure). A learner is looked
+    up by its entry's ``speed_name`` (a learner with no figures of its own may name one that has).
 
     Args:
         algo: the learner.
@@ -67,13 +70,20 @@ def run_speed(algo: str, env: str, impl: str = "ours") -> float:
         impl: ``ours`` or ``sb3`` (measured apart: SB3 trains alone, at its own speed).
     """
     speeds = load()
-    measured = speeds["runs"]["member_steps_per_s"].get(speed_key(algo, env, impl))
+    name = learner_entry(algo).speed_name
+    measured = speeds["runs"]["member_steps_per_s"].get(speed_key(name, env, impl))
     if measured:
         return float(measured)
     if impl != "ours":
         return run_speed(algo, env)
     bench = speeds["bench"]
-    return float(bench["member_steps_per_s_pack8"][algo]) / float(bench["test_overhead"])
+    if name not in bench["member_steps_per_s_pack8"]:
+        raise ConfigError(
+            f"speeds.json has no measured speed of learner {name!r} (for {algo}): measure it "
+            f"(python -m spinup_poison.bench, docs/benchmarks.md), or give its LearnerEntry "
+            f"speed=<a measured learner's name>"
+        )
+    return float(bench["member_steps_per_s_pack8"][name]) / float(bench["test_overhead"])
 
 
 def va2cp_cost(key: str) -> float:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import difflib
 import sys
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -73,7 +74,8 @@ class Flag:
         help: one line for the usage text.
         many: takes one or more values (a list) instead of exactly one.
         at_least, above: lower bounds of a number (``>=``, ``>``).
-        choices: the allowed values.
+        choices: the allowed values: a tuple, or a collection read when a value is checked (a
+            ``Registry``, so that entries registered later are allowed too).
     """
 
     type: Any
@@ -82,7 +84,7 @@ class Flag:
     many: bool = False
     at_least: Optional[float] = None
     above: Optional[float] = None
-    choices: Optional[tuple] = field(default=None)
+    choices: Optional[Collection] = field(default=None)
 
 
 def parse_command(
