@@ -122,7 +122,11 @@ def unregister_learner(name: str) -> LearnerEntry:
 
 
 def _present(entry: LearnerEntry) -> bool:
-    """Whether the entry's module is imported already or can be found in this install."""
+    """Whether the entry's module is imported already or can be found in this install.
+
+    Args:
+        entry: a registered learner's entry.
+    """
     if entry.module in sys.modules:
         return True
     try:
