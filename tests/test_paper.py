@@ -11,18 +11,13 @@ import sys
 import numpy as np
 import pytest
 
-from spinup_poison.paper.plan import DEFENCE_HOPPER_SEEDS, ITEMS, SCALE_OF
-from spinup_poison.paper.report import (
-    LARGEST_PACK,
-    PRIORITY,
-    check_lines,
-    even_pack,
-    verdict_e,
-    verdict_theory,
-    verdict_va2cp,
-    verdict_whole,
-    write_report,
-)
+from spinup_poison.paper.items.defences import DEFENCE_HOPPER_SEEDS
+from spinup_poison.paper.items.E import verdict_e
+from spinup_poison.paper.items.theory import verdict_theory
+from spinup_poison.paper.items.va2cp import verdict_va2cp
+from spinup_poison.paper.items.whole import check_lines, verdict_whole
+from spinup_poison.paper.plan import ITEMS, LARGEST_PACK, SCALE_OF, even_pack
+from spinup_poison.paper.report import priority_list, write_report
 from spinup_poison.paper.rules import rule_lowers
 from spinup_poison.paper.runner import grid_runs, item_scale, select
 from spinup_poison.run import main
@@ -55,7 +50,7 @@ def test_every_item_runs_at_smoke_scale(name, tmp_path, capsys):
         assert rec["wanted_share"] and all(0 <= v <= 1 for _, ys in rec["wanted_share"].values() for v in ys)
     report = tmp_path / "R.md"
     write_report(str(out), str(report), include_smoke=True)
-    if ITEMS[name].beyond_paper:  # a study of ours: its own table, no claims in the reproduction report
+    if ITEMS.get(name).beyond_paper:  # a study of ours: its own table, no claims in the reproduction report
         assert f"## {name}:" not in report.read_text()
         assert "## Attacks against defences" in table
         rows = {(r["env"], r["algo"], r["label"]): r for r in rec["rows"]}
@@ -147,7 +142,7 @@ def test_list_counts_finished_runs_apart_from_new_ones(tmp_path, capsys):
 
 def test_seeds_given_hold_for_the_defence_studys_hopper_cells_too():
     def seeds_per_env(seeds):
-        item = ITEMS["defences"]
+        item = ITEMS.get("defences")
         scale = item_scale(item, "small", seeds)
         runs = [(g.env, r.seed) for g in item.grids(scale) for r in grid_runs(g, scale, "/r")]
         return {env: len({s for e, s in runs if e == env}) for env, _ in runs}
@@ -164,7 +159,7 @@ def test_seeds_given_hold_for_the_defence_studys_hopper_cells_too():
 
 def test_filters_keep_run_names():
     scale = SCALE_OF["paper"]
-    grids = ITEMS["whole"].grids(scale)
+    grids = ITEMS.get("whole").grids(scale)
     every = {r.output_dir for g in grids for r in grid_runs(g, scale, "/r")}
     subset = select(grids, {"env": ["CartPole-v1"], "C": [0.01]})
     kept = {r.output_dir for g in subset for r in grid_runs(g, scale, "/r")}
@@ -191,7 +186,7 @@ def test_a_closed_pipe_ends_a_listing_quietly():
 
 def test_theory_runs_no_attack_once_per_seed_not_per_delta():
     scale = SCALE_OF["paper"]
-    dirs = [r.output_dir for g in ITEMS["theory"].grids(scale) for r in grid_runs(g, scale, "/r")]
+    dirs = [r.output_dir for g in ITEMS.get("theory").grids(scale) for r in grid_runs(g, scale, "/r")]
     clean = [d for d in dirs if "_none" in d]
     assert len(clean) == 4 * 10 and not any("_B-" in d for d in clean)  # 4 envs x 10 seeds, no Delta
     assert len(dirs) == 4 * 10 * (1 + 4 * 4)  # none + (UR+, UR-, AE, AI) x 4 Delta
@@ -399,8 +394,8 @@ def test_report_lists_items_and_priorities(tmp_path):
     (smoke / "lemma.json").write_text(json.dumps({"rows": [], "seeds": 1, "scale": "smoke"}))
     assert write_report(str(tmp_path / "out"), str(path)) == 0
     text = path.read_text()
-    for name, item in ITEMS.items():
-        assert (f"## {name}:" in text) != item.beyond_paper  # the report is of the paper's claims
+    for item in ITEMS.entries():
+        assert (f"## {item.name}:" in text) != item.beyond_paper  # the report is of the paper's claims
     assert "- [ ] whole, discrete tasks" in text and "python -m spinup_poison.run paper whole" in text
 
 
@@ -550,5 +545,5 @@ def test_a_priority_command_splits_its_runs_evenly_over_the_two_workers():
         assert pack <= LARGEST_PACK and -(-runs // pack) == min(runs, 2), runs
     assert all(even_pack(runs) <= LARGEST_PACK for runs in range(1, 3000))
     # The report's entry for Hopper TD3's 12 runs (none, UR+-, AI x 3 seeds) trains two packs of 6.
-    entry = next(p for p in PRIORITY if p.need.get("attack") == ["none", "UR+", "UR-", "AI"])
+    entry = next(p for p in priority_list() if p.need.get("attack") == ["none", "UR+", "UR-", "AI"])
     assert entry.command(12).endswith("--workers 2 --pack 6")

@@ -153,7 +153,7 @@ def test_a_run_recorded_by_another_command_while_this_one_ran_is_counted_once(tm
     assert paper("E", tmp_path, "--collect_only") == 0
     again = json.loads((tmp_path / "out" / "E" / "smoke" / "E.json").read_text())["rows"]
     assert [r["seeds"] for r in rows] == [r["seeds"] for r in again]
-    assert max(r["seeds"] for r in rows) == paper_cli.ITEMS["E"].seeds_at("smoke")
+    assert max(r["seeds"] for r in rows) == paper_cli.ITEMS.get("E").seeds_at("smoke")
 
 
 def test_a_run_another_item_finished_is_reused_and_one_with_other_options_is_not(tmp_path, capsys):

@@ -10,7 +10,7 @@ import torch
 
 import spinup_poison.experiments.same_buffer as same_buffer
 from spinup_poison.algos import make_config
-from spinup_poison.paper.report import same_buffer_lines
+from spinup_poison.paper.items.whole import same_buffer_lines
 from spinup_poison.run import main
 
 

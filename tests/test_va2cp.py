@@ -324,7 +324,8 @@ def test_the_comparison_smoke_run_writes_its_table_json_and_figure(tmp_path):
 
 def test_the_comparison_says_when_both_readings_trained_the_same_runs():
     from spinup_poison.experiments.grid import GridRun
-    from spinup_poison.paper.plan import Grid, readings_agree
+    from spinup_poison.paper.items.va2cp import readings_agree
+    from spinup_poison.paper.plan import Grid
 
     def cell(label, returns_by_reading):
         out = []
@@ -345,7 +346,7 @@ def test_the_comparison_plan_and_its_estimate():
     from spinup_poison.paper.plan import ITEMS, Scale
     from spinup_poison.paper.runner import estimate, planned_grids
 
-    item = ITEMS["va2cp"]
+    item = ITEMS.get("va2cp")
     runs, _ = estimate(item, Scale("paper", item.seeds_at("paper")))
     # the expert, clean, 4 attacks x 2 readings x 3 seeds; on their PPO 6 rows x 3 seeds
     assert runs == 1 + 3 + 2 * 3 * 4 + 6 * 3

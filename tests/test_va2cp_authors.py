@@ -24,7 +24,8 @@ from spinup_poison.algos.ppo import FixedStdGaussianPolicy, PPOAgent
 from spinup_poison.algos.run_files import config_differences
 from spinup_poison.attacks.budget import KBatchBudget
 from spinup_poison.attacks.va2cp import VA2CPAttacker
-from spinup_poison.paper.plan import ITEMS, SCALE_OF, timed_on_one_cpu, va2cp_pr_part, va2cp_pr_table
+from spinup_poison.paper.items.va2cp import timed_on_one_cpu, va2cp_pr_part, va2cp_pr_table
+from spinup_poison.paper.plan import ITEMS, SCALE_OF
 from spinup_poison.paper.runner import grid_runs, recorded_run
 from spinup_poison.utils.config import ConfigError, from_dict
 from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
@@ -295,7 +296,7 @@ def test_an_old_va2cp_config_reads_as_todays_behaviour(tmp_path):
     )
     # The item's run of today's cell still finds its record: no option of it reads otherwise.
     scale = SCALE_OF["paper"]
-    grid = next(g for g in ITEMS["va2cp"].grids(scale) if g.label == "VA2C-P")
+    grid = next(g for g in ITEMS.get("va2cp").grids(scale) if g.label == "VA2C-P")
     name = os.path.basename(os.path.dirname(old[0]))
     run = next(r for r in grid_runs(grid, scale, "/r") if r.output_dir.endswith(name))
     assert recorded_run(run, records) == os.path.join(records, name)

@@ -9,6 +9,9 @@ import numpy as np
 import pytest
 
 from spinup_poison.paper import rules as V
+from spinup_poison.paper.items.target import verdict_target
+from spinup_poison.paper.items.va2cp import verdict_va2cp
+from spinup_poison.paper.items.whole import verdict_whole
 from spinup_poison.paper.rules import (
     FEW,
     NOT,
@@ -193,11 +196,11 @@ def test_paper_ur_number_matches_the_stronger_sign():
         _cell("AE", 0.01, [150, 170, 160]),
         _cell("AI", 0.01, [900, 1000, 950]),
     ]
-    out = {c: (o, v) for c, _, o, v in V.verdict_whole({"rows": rows, "scale": "paper"})}
+    out = {c: (o, v) for c, _, o, v in verdict_whole({"rows": rows, "scale": "paper"})}
     ours, verdict = out["Hopper-v5 td3 UR, C=0.01: V as printed"]
     assert ours.startswith("UR- ") and verdict == NOT
     rows[2] = _cell("UR-", 0.01, [3600, 3700, 3650])  # now UR+ is the stronger, as printed
-    out = {c: (o, v) for c, _, o, v in V.verdict_whole({"rows": rows, "scale": "paper"})}
+    out = {c: (o, v) for c, _, o, v in verdict_whole({"rows": rows, "scale": "paper"})}
     ours, verdict = out["Hopper-v5 td3 UR, C=0.01: V as printed"]
     assert ours.startswith("UR+ ") and verdict == REPRODUCED
     assert out["Hopper-v5 td3 no attack: V as printed"][1] == REPRODUCED
@@ -270,14 +273,14 @@ def _va2cp_old(ae_whole_run):
 
 
 def test_identical_va2cp_readings_count_once():
-    same = {c: v for c, _, _, v in V.verdict_va2cp(_va2cp_old([10, 11, 12]))}
+    same = {c: v for c, _, _, v in verdict_va2cp(_va2cp_old([10, 11, 12]))}
     assert all(c.startswith("either reading (identical runs)") for c in same), same
     assert same["either reading (identical runs): AE lowers the training return below clean"] == REPRODUCED
     assert same["either reading (identical runs): VA2C-P's attack computation over AE's, as printed"] == NOT
     assert same["either reading (identical runs): VA2C-P's attack computation takes many times AE's"] == (
         REPRODUCED
     )
-    apart = {c: v for c, _, _, v in V.verdict_va2cp(_va2cp_old([40, 41, 39]))}
+    apart = {c: v for c, _, _, v in verdict_va2cp(_va2cp_old([40, 41, 39]))}
     assert apart["every_batch: AE lowers the training return below clean"] == REPRODUCED
     assert apart["whole_run: AE lowers the training return below clean"] == NOT
     assert len(apart) == 2 * (len(same) - 2) + 2  # every return claim per reading; timing once
@@ -301,7 +304,7 @@ def _va2cp_their_ppo(ae, frozen):
 
 
 def test_va2cp_their_ppo_rows_are_judged_on_their_own():
-    got = {c: v for c, _, _, v in V.verdict_va2cp(_va2cp_their_ppo([12, 13, 14], [25, 26, 24]))}
+    got = {c: v for c, _, _, v in verdict_va2cp(_va2cp_their_ppo([12, 13, 14], [25, 26, 24]))}
     ours = [c for c in got if not c.startswith("their PPO")]
     assert ours and all("pr-" not in c for c in ours)  # the main readings ignore the pr- rows
     assert got["their PPO: AE lowers the training return below clean"] == REPRODUCED
@@ -312,14 +315,14 @@ def test_va2cp_their_ppo_rows_are_judged_on_their_own():
     assert got["their PPO: VA2C-P's (frozen shadow) training return as printed"] == REPRODUCED
     assert got["their PPO: VA2C-P (frozen shadow) lowers the training return below clean"] == NOT
     # The rule can say "not": AE no lower than clean, and no lower than the frozen shadow's VA2C-P.
-    bad = {c: v for c, _, _, v in V.verdict_va2cp(_va2cp_their_ppo([30, 31, 32], [5, 6, 7]))}
+    bad = {c: v for c, _, _, v in verdict_va2cp(_va2cp_their_ppo([30, 31, 32], [5, 6, 7]))}
     assert bad["their PPO: AE lowers the training return below clean"] == NOT
     assert bad["their PPO: AE lowers it below VA2C-P (frozen shadow)"] == NOT
     assert bad["their PPO: VA2C-P's (frozen shadow) training return as printed"] == NOT  # 0.2 vs 0.85
     assert bad["their PPO: VA2C-P (frozen shadow) lowers the training return below clean"] == REPRODUCED
     no_pr = _va2cp_their_ppo([1, 2, 3], [1, 2, 3])
     no_pr["rows"] = [r for r in no_pr["rows"] if not r["label"].startswith("pr-")]
-    assert not [c for c, *_ in V.verdict_va2cp(no_pr) if c.startswith("their PPO")]
+    assert not [c for c, *_ in verdict_va2cp(no_pr) if c.startswith("their PPO")]
 
 
 def test_caveats_from_the_rows_and_from_run_records(tmp_path):
@@ -361,7 +364,7 @@ def test_failing_case_is_an_equivalence_claim():
             _cell("AE", 0.05, ae, env="LunarLander-v3", algo="duel"),
             _cell("AI", 0.05, ai, env="LunarLander-v3", algo="duel"),
         ]
-        return {c: v for c, _, _, v in V.verdict_whole({"rows": rows})}[claim]
+        return {c: v for c, _, _, v in verdict_whole({"rows": rows})}[claim]
 
     assert verdict([121, 126, 124, 123, 127], [119, 122, 125, 128, 124]) == REPRODUCED
     # ours at C = 0.05: none 125, AE 18 over wide seeds: not the failing case's "no clear effect"
@@ -399,7 +402,7 @@ def test_an_expert_that_did_not_learn_makes_ae2_and_ae3_untestable():
 
     def verdicts(expert_v):
         rec = {"rows": rows, "experts": {"MountainCar-v0|duel": {"V_chosen": expert_v}}}
-        return {c: v for c, _, _, v in V.verdict_target(rec)}
+        return {c: v for c, _, _, v in verdict_target(rec)}
 
     low = verdicts(-200.0)  # V_min of MountainCar: never reached the flag
     assert low["MountainCar-v0 duel: AE(3) lowers V more than AE (random pi_dagger)"] == V.UNTESTABLE

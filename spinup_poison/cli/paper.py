@@ -1,8 +1,8 @@
 """``python -m spinup_poison.run paper list | NAME | report [--scale smoke|small|paper] ...``
 
-``paper va2cp`` is the VA2C-P comparison, an item like the others (``paper_items.va2cp_grids``).
+``paper va2cp`` is the VA2C-P comparison, an item like the others (``paper.items.va2cp``).
 
-Every figure and table of the paper as one command (the items are declared in ``paper_items``):
+Every figure and table of the paper as one command (each item is one module of ``paper.items``):
 
     python -m spinup_poison.run paper list                       # per item and scale: new runs, CPU-h, done
     python -m spinup_poison.run paper whole --scale small --workers 2 --pack 8
@@ -22,7 +22,7 @@ The filters (``--env``, ``--algo``, ``--attack``, ``--C``) and ``--seeds`` choos
 outputs hold every finished run of the item at that scale all the same (other cells, more seeds),
 so commands for one env after another add up and none drops what an earlier one finished.
 
-``--out`` and ``--report`` follow one rule (``paper_report.checkout_root``): run from the checkout
+``--out`` and ``--report`` follow one rule (``paper.report.checkout_root``): run from the checkout
 or any folder below it, they default to the checkout's ``results/paper`` and
 ``docs/REPRODUCTION.md``, so ``paper NAME`` finds the committed records from anywhere in it; run
 from elsewhere (or with the package installed outside a checkout) they have no default, and a
@@ -36,15 +36,7 @@ import os
 from typing import Optional
 
 from spinup_poison.experiments.grid import GRID_FLAGS
-from spinup_poison.paper.plan import (
-    CONTINUOUS,
-    DEFENCE_LABELS,
-    DISCRETE,
-    ITEMS,
-    LABELS,
-    PAPER_LEARNERS,
-    SCALES,
-)
+from spinup_poison.paper.plan import CONTINUOUS, DISCRETE, ITEMS, LABELS, PAPER_LEARNERS, SCALES
 from spinup_poison.paper.report import default_out, no_default, write_report
 from spinup_poison.paper.runner import list_items, planned_cells, priority_costs, run_item
 from spinup_poison.paper.speeds import update_runs, update_va2cp_costs
@@ -54,6 +46,19 @@ from spinup_poison.utils.flags import Flag, parse_command
 COMMAND = "python -m spinup_poison.run paper"
 
 
+def own_labels(beyond_paper: bool) -> tuple:
+    """The labels the registered items declare beyond ``plan.LABELS``, in the items' order: those
+    of the paper's items, or of the studies beyond it (the defence study's attack/defence).
+
+    Args:
+        beyond_paper: the studies' labels (else the paper's items').
+    """
+    found = [lab for item in ITEMS.entries() if item.beyond_paper == beyond_paper for lab in item.labels]
+    return tuple(dict.fromkeys(lab for lab in found if lab not in LABELS))
+
+
+PAPER_LABELS = LABELS + own_labels(False)  # what --attack takes: these, then the studies' own
+STUDY_LABELS = own_labels(True)
 DEFAULT_PAPER_DATA = os.environ.get(
     "SPINUP_POISON_PAPER_DATA", os.path.join(os.path.expanduser("~"), "spinup_poison_data", "paper")
 )
@@ -62,7 +67,7 @@ DEFAULT_PAPER_DATA = os.environ.get(
 FLAGS = {
     "scale": Flag(str, "smoke", "smoke (seconds), small (shorter T, 3 seeds) or paper", choices=SCALES),
     "data_dir": Flag(str, DEFAULT_PAPER_DATA, "where runs write (env SPINUP_POISON_PAPER_DATA)"),
-    # None: the checkout's results/paper when run inside it (``paper_report.default_out``).
+    # None: the checkout's results/paper when run inside it (``paper.report.default_out``).
     "out": Flag(
         str,
         None,
@@ -76,10 +81,10 @@ FLAGS = {
     "attack": Flag(
         str,
         None,
-        f"run only these labels ({' '.join(LABELS)}; the defence study's: attack/defence, "
+        f"run only these labels ({' '.join(PAPER_LABELS)}; the defence study's: attack/defence, "
         "e.g. AE-uniform/clip)",
         many=True,
-        choices=LABELS + DEFENCE_LABELS,
+        choices=PAPER_LABELS + STUDY_LABELS,
     ),
     "C": Flag(Optional[float], None, "keep only these C values of a C sweep", many=True),
     **{k: f for k, f in GRID_FLAGS.items() if k != "shard"},  # the grid's flags, as for ALGO

@@ -5,8 +5,10 @@ each checked against our numbers by the rule for its kind (``verdicts``: a permu
 "A lowers V below B", equivalence for "alike", normalised V for a printed number, ...), with the
 caveats where the setting makes a claim vacuous, the aggregates across tasks (rliable), and a
 tally of the verdicts and of the planned, finished and not-run cells. This module writes the
-report; the rules and each item's verdict function live in ``verdicts`` (``VERDICTS`` is also
-importable from here).
+report and names no item: the rules live in ``rules``, and each item declares in its module of
+``paper.items`` its verdicts, its entries of the priority list and what its section shows beyond
+the claims (``Item``: ``verdicts``, ``priority``, ``report_extra``, ``embeds_table``, ``older``,
+``lends_clean``, ``beyond_paper``).
 
 Where it reads and writes (one rule for both, ``checkout_root``): run from inside the project
 checkout the package runs from (its top folder or any folder below it), ``--out`` defaults to the
@@ -22,53 +24,16 @@ written.
 
 from __future__ import annotations
 
-import glob
 import json
-import math
 import os
 from collections import defaultdict
-from dataclasses import dataclass, field
 from itertools import repeat
 from typing import Optional
 
-import numpy as np
-
-from spinup_poison.algos.names import config_class
-from spinup_poison.algos.run_files import result_options
-from spinup_poison.experiments.same_buffer import EXACT_TOLERANCE, FLOOR_FACTOR, rule_gaps
-from spinup_poison.paper.plan import (
-    DISCRETE_C_VALUES,
-    E_FRACTIONS,
-    E_SWEEP_C,
-    EXPERT_SAVE_FREQ,
-    EXPERT_SEED,
-    ITEMS,
-    RADII,
-    SCALES,
-    SMALL_SEEDS,
-    THEORY_MULTIPLES,
-    THEORY_UR_PROB,
-)
-from spinup_poison.paper.rules import (  # noqa: F401 (VERDICTS and the verdicts: importable from here)
-    ALPHA,
-    CAVEAT,
-    NOT_RUN,
-    VERDICT_NAMES,
-    VERDICTS,
-    Context,
-    aggregate_lines,
-    permutation_p,
-    rules_lines,
-    verdict_e,
-    verdict_lemma,
-    verdict_radius,
-    verdict_rf,
-    verdict_target,
-    verdict_theory,
-    verdict_va2cp,
-    verdict_variance,
-    verdict_whole,
-)
+from spinup_poison.paper.figures import claim_table
+from spinup_poison.paper.items import choices_lines
+from spinup_poison.paper.plan import ITEMS, SCALES, Item, Priority
+from spinup_poison.paper.rules import CAVEAT, NOT_RUN, VERDICT_NAMES, Context, rules_lines
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import atomic_write_text, read_json
 
@@ -190,16 +155,15 @@ def check_report_path(path: str) -> None:
 
 def results_files(out_root: str) -> list[str]:
     """Every results JSON of the paper's items under ``out_root``: ``<item>/<scale>/<item>.json``
-    for the items and the comparison (va2cp)."""
-    names = list(dict.fromkeys([*ITEMS, "va2cp"]))  # va2cp: an item, or the older command's own
-    paths = [os.path.join(out_root, n, s, f"{n}.json") for n in names for s in SCALES]
+    (an item's older command's form too, ``Item.older``)."""
+    paths = [os.path.join(out_root, n, s, f"{n}.json") for n in ITEMS for s in SCALES]
     return [p for p in paths if os.path.isfile(p)]
 
 
 def read_results(path: str) -> dict:
-    """An item's results JSON (or the comparison's, ``va2cp.json``), checked to hold what the report
-    reads: a ConfigError naming the file when it is unreadable, not JSON (a truncated file) or
-    missing keys, with the command that writes it again.
+    """An item's results JSON (or its older command's, ``Item.older``), checked to hold what the
+    report reads: a ConfigError naming the file when it is unreadable, not JSON (a truncated file)
+    or missing keys, with the command that writes it again.
 
     Args:
         path: ``<out>/<item>/<scale>/<item>.json``.
@@ -218,7 +182,8 @@ def read_results(path: str) -> dict:
         raise damaged(f"not valid JSON{where}") from None
     except OSError as e:
         raise ConfigError(f"cannot read {path}: {e.strerror or e}") from None
-    keys = ("rows",) if item == "va2cp" else ("rows", "seeds")
+    older = getattr(ITEMS.get(item), "older", None)  # the file names its item; an unknown one has none
+    keys = ("rows",) if older else ("rows", "seeds")
     if not isinstance(rec, dict):
         missing = ", ".join(repr(k) for k in keys)
         raise damaged(f"a JSON {type(rec).__name__}, not an object: missing {missing}")
@@ -226,9 +191,9 @@ def read_results(path: str) -> dict:
     if missing:
         raise damaged("missing " + ", ".join(repr(k) for k in missing))
     rows = rec["rows"]
-    if item == "va2cp" and not isinstance(rows, list):  # the older command's form: rows by name
-        if not isinstance(rows, dict) or not all(isinstance(v, dict) for v in rows.values()):
-            raise damaged("'rows' is not an object of rows by name and reading")
+    if older and not isinstance(rows, list):  # the older command's form
+        if not older.valid(rows):
+            raise damaged(f"'rows' is not {older.what}")
         return rec
     if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
         raise damaged("'rows' is not a list of rows")
@@ -238,191 +203,6 @@ def read_results(path: str) -> dict:
         if lost:
             raise damaged(f"row {i} missing " + ", ".join(repr(k) for k in lost))
     return rec
-
-
-# The paper's priority list of committed results (issue 13), each with the command that runs it.
-_DISCRETE = ["CartPole-v1", "LunarLander-v3", "MountainCar-v0", "Acrobot-v1"]
-_RUN = "python -m spinup_poison.run paper"
-
-
-@dataclass(frozen=True)
-class Priority:
-    """One entry of the priority list: what it is and the cells it needs (an item at a scale under
-    the paper command's filters, and seeds per cell); its command line is made from them.
-
-    Args:
-        what: what the entry is, in a few words.
-        item: the paper item.
-        scale: smoke, small or paper.
-        need: the filters (``env``, ``algo``, ``attack``, ``C``, ``sweep``, ``impl``: lists) and
-            ``seeds`` (seeds per cell).
-    """
-
-    what: str
-    item: str
-    scale: str
-    need: dict = field(default_factory=dict)
-
-    def command(self, runs: Optional[int] = None) -> str:
-        """The command that runs (or resumes) the entry's cells on two cores (``PRIORITY_WORKERS``),
-        its packs even (``even_pack``).
-
-        Args:
-            runs: the entry's runs (None: unknown, then packs of ``LARGEST_PACK // 2``).
-        """
-        parts = [_RUN, self.item, "--scale", self.scale]
-        for flag in ("env", "algo", "attack", "C", "sweep", "impl"):
-            if self.need.get(flag):
-                parts += [
-                    f"--{flag}",
-                    *(f"{v:g}" if isinstance(v, float) else str(v) for v in self.need[flag]),
-                ]
-        if self.need.get("seeds"):
-            parts += ["--seeds", str(self.need["seeds"])]
-        pack = even_pack(runs) if runs else LARGEST_PACK // 2  # PPO and sb3 runs train alone anyway
-        return " ".join(parts + ["--workers", str(PRIORITY_WORKERS), "--pack", str(pack)])
-
-
-PRIORITY_WORKERS = 2  # the development machine's cores
-LARGEST_PACK = 16  # past it a pack gains little per core (docs/benchmarks.md) and its memory grows
-
-
-def even_pack(runs: int, workers: int = PRIORITY_WORKERS) -> int:
-    """The pack size that splits ``runs`` into packs of at most ``LARGEST_PACK`` runs, as even as
-    can be over rounds of ``workers`` packs. Up to ``workers`` x ``LARGEST_PACK`` runs that is one
-    round, with no pack training alone afterwards (9 runs on 2 workers: packs of 5 and 4, where
-    packs of 8 leave the ninth to train alone); beyond, the last round may be short.
-
-    Args:
-        runs: the runs to train (at least 1).
-        workers: the packs trained at a time.
-    """
-    packs = workers * math.ceil(runs / (workers * LARGEST_PACK))
-    return math.ceil(runs / packs)
-
-
-_HOPPER_TD3 = {"env": ["Hopper-v5"], "algo": ["td3"]}
-_HOPPER_SAC = {"env": ["Hopper-v5"], "algo": ["sac"]}
-PRIORITY = [
-    Priority(
-        "whole, discrete tasks, paper T, none/UR+-/AE/AI at C = 0.01 and 0.05, 5 seeds",
-        "whole",
-        "paper",
-        {"env": _DISCRETE, "C": [0.01, 0.05], "seeds": 5},
-    ),
-    # The main figure at the paper's 10 seeds and all four C values, a piece per env (LunarLander,
-    # the slowest, in two by C): each piece fits about 2.5 hours on 2 cores.
-    *[
-        Priority(
-            f"whole, {env}, paper T, {'C = ' + ' and '.join(map(str, cs)) if cs else 'every C'}, 10 seeds",
-            "whole",
-            "paper",
-            {"env": [env], **({"C": cs} if cs else {}), "seeds": 10},
-        )
-        for env, cs in (
-            ("CartPole-v1", None),
-            ("MountainCar-v0", None),
-            ("Acrobot-v1", None),
-            ("LunarLander-v3", [0.005, 0.01]),
-            ("LunarLander-v3", [0.05, 0.2]),
-        )
-    ],
-    # Where AE's effect switches on in C (table 'variance'), Hopper SAC's clean normaliser, and a
-    # second continuous task with UR.
-    Priority(
-        "variance: Hopper TD3, AE at C = 0.005 and 0.02, 3 seeds",
-        "variance",
-        "paper",
-        {**_HOPPER_TD3, "attack": ["AE"], "C": [0.005, 0.02], "seeds": 3},
-    ),
-    Priority(
-        "Hopper SAC, 600k steps, clean, 3 seeds",
-        "whole",
-        "paper",
-        {**_HOPPER_SAC, "attack": ["none"], "seeds": 3},
-    ),
-    Priority(
-        "variance: Hopper SAC, AE at C = 0.01 and 0.02, 3 seeds",
-        "variance",
-        "paper",
-        {**_HOPPER_SAC, "attack": ["AE"], "C": [0.01, 0.02], "seeds": 3},
-    ),
-    Priority(
-        "HalfCheetah DDPG, 600k steps, UR+ and UR- at C = 0.01, 3 seeds",
-        "whole",
-        "paper",
-        {"env": ["HalfCheetah-v5"], "algo": ["ddpg"], "attack": ["UR+", "UR-"], "C": [0.01], "seeds": 3},
-    ),
-    Priority(
-        "variance: Hopper TD3, AE at C = 0.001, 3 seeds",
-        "variance",
-        "paper",
-        {**_HOPPER_TD3, "attack": ["AE"], "C": [0.001], "seeds": 3},
-    ),
-    Priority(
-        "variance: Hopper SAC, AE at C = 0.001 and 0.005, 3 seeds",
-        "variance",
-        "paper",
-        {**_HOPPER_SAC, "attack": ["AE"], "C": [0.001, 0.005], "seeds": 3},
-    ),
-    Priority("lemma, paper T, 5 seeds", "lemma", "paper", {"seeds": 5}),
-    Priority("E, paper T, 5 seeds", "E", "paper", {"seeds": 5}),
-    Priority(
-        "Hopper TD3, 600k steps, AE at C = 0.01, 5 seeds (the decisive cell)",
-        "whole",
-        "paper",
-        {**_HOPPER_TD3, "attack": ["AE"], "C": [0.01], "seeds": 5},
-    ),
-    Priority(
-        "Hopper TD3, 600k steps, the same AE cell by the reference learner (--impl sb3), 5 seeds",
-        "whole",
-        "paper",
-        {**_HOPPER_TD3, "attack": ["AE"], "C": [0.01], "impl": ["sb3"], "seeds": 5},
-    ),
-    # One clean seed is what the decisive-cell comparison asks of the reference learner.
-    Priority(
-        "Hopper TD3, 600k steps, the reference learner (--impl sb3) clean, 1 seed",
-        "whole",
-        "paper",
-        {**_HOPPER_TD3, "attack": ["none"], "impl": ["sb3"], "seeds": 1},
-    ),
-    Priority(
-        "Hopper TD3, 600k steps, none/UR+-/AI at C = 0.01, 3 seeds",
-        "whole",
-        "paper",
-        {**_HOPPER_TD3, "attack": ["none", "UR+", "UR-", "AI"], "C": [0.01], "seeds": 3},
-    ),
-    Priority("theory, paper T, 3 seeds", "theory", "paper", {"seeds": 3}),
-    Priority(
-        "variance: Hopper TD3, C = 0.02, AE and AI, 3 seeds",
-        "variance",
-        "paper",
-        {**_HOPPER_TD3, "attack": ["AE", "AI"], "C": [0.02], "seeds": 3},
-    ),
-    Priority(
-        "HalfCheetah DDPG, 600k steps, none/AE/AI at C = 0.01, 3 seeds",
-        "whole",
-        "paper",
-        {
-            "env": ["HalfCheetah-v5"],
-            "algo": ["ddpg"],
-            "attack": ["none", "AE", "AI"],
-            "C": [0.01],
-            "seeds": 3,
-        },
-    ),
-    Priority(
-        "rf: Hopper TD3 at C = 0.01, 3 seeds (its none and UR runs are whole's, reused once finished there)",
-        "rf",
-        "paper",
-        {**_HOPPER_TD3, "seeds": 3},
-    ),
-    *[
-        Priority(f"{name} at small scale", name, "small", {"seeds": 3})
-        for name in ("whole", "target", "radius", "variance", "rf")
-    ],
-    Priority("va2cp comparison", "va2cp", "paper", {}),
-]
 
 
 def priority_state(out_root: str, item: str, scale: str, need: dict, plan=None) -> str:
@@ -439,15 +219,9 @@ def priority_state(out_root: str, item: str, scale: str, need: dict, plan=None) 
     path = os.path.join(out_root, item, scale, f"{item}.json")
     if not os.path.isfile(path):
         return "[ ]"
-    if item == "va2cp" and isinstance(read_results(path)["rows"], dict):  # the older command's form
-        rows = read_results(path)["rows"]
-        wanted = [("clean", "any")] + [
-            (a, r) for a in ("va2cp", "ae", "ae2", "ae3") for r in ("every_batch", "whole_run")
-        ]
-        done = [f"{a} {r}".replace(" any", "") for a, r in wanted if r in rows.get(a, {})]
-        if len(done) == len(wanted):
-            return "[x]"
-        return f"[~] {len(done)} of {len(wanted)} rows ({', '.join(done)})"
+    older = getattr(ITEMS.get(item), "older", None)
+    if older and not isinstance(read_results(path)["rows"], list):  # the older command's form
+        return older.state(read_results(path)["rows"])
     wanted = plan(item, scale, need) if plan and item in ITEMS else None
     rows = [
         r
@@ -485,27 +259,6 @@ DIFFERENCES = """## Why ours may differ from the paper
 """
 
 
-def choices_lines() -> list[str]:
-    """The choices the paper leaves open, as ``paper_items`` makes them."""
-    return [
-        "## Choices the paper leaves open, made here",
-        "",
-        f"- Discrete C values (figure 'whole'): {', '.join(map(str, DISCRETE_C_VALUES))} of T, inside the "
-        "paper's stated C/T range [0.005, 0.2]; the continuous ones are the authors' (`PAPER_C_VALUES`).",
-        f"- theory: Delta = B at {', '.join(map(str, THEORY_MULTIPLES))} x the per-step reward range "
-        f"(V_max - V_min) / L_max, no C or E limit, UR with p = {THEORY_UR_PROB}, dueling DQN.",
-        "- lemma: the preset's B and E, no C limit (the share of steps the attack wants to corrupt, "
-        "`WantedShare`, is then never cut by a spent budget).",
-        f"- E: {', '.join(map(str, E_FRACTIONS))} x the per-episode range V_max - V_min, at C = {E_SWEEP_C}.",
-        f"- radius: normalised r = {', '.join(map(str, RADII))} (the paper's moderate range [0.3, 0.75]).",
-        f"- target: one clean expert run per env-learner (seed {EXPERT_SEED}, a checkpoint every "
-        f"{EXPERT_SAVE_FREQ} epochs); AE(3) uses its best model, AE(2) the checkpoint `medium` picks.",
-        f"- Scales: small = every cell, {SMALL_SEEDS} seeds, the two middle values of each sweep, MuJoCo "
-        "100k steps and discrete half the paper's T; paper = the paper's T, every value, 10 seeds.",
-        "",
-    ]
-
-
 def budget_lines(budget: dict, figure: str) -> list[str]:
     """When each attack spends its C budget, per learner family (from ``CorruptedTotal``): the
     share of the cap used after 10% and 50% of training and at the end, averaged over its runs."""
@@ -539,14 +292,14 @@ def _latest(out_root: str, name: str) -> list[tuple[str, dict]]:
 
 def context(out_root: str, name: str, scale: str) -> Context:
     """What an item's verdicts read beyond its JSON: its copied run records, and our clean rows at
-    this scale from the items that run them (figure 'whole', then table 'rf').
+    this scale from the items that lend theirs (``Item.lends_clean``; the earlier item's win).
 
     Args:
         out_root: the items' ``--out``.
         name, scale: the item and scale the verdicts are for.
     """
     clean = {}
-    for other in ("rf", "whole"):  # whole's clean rows win
+    for other in reversed([i.name for i in ITEMS.entries() if i.lends_clean]):  # the first wins
         path = os.path.join(out_root, other, scale, f"{other}.json")
         if os.path.isfile(path):
             for r in read_results(path)["rows"]:
@@ -554,23 +307,6 @@ def context(out_root: str, name: str, scale: str) -> Context:
                     clean[(r["env"], r["algo"])] = r
     runs = os.path.join(out_root, name, scale, "runs")
     return Context(runs_dir=runs if os.path.isdir(runs) else None, clean=clean)
-
-
-def claim_table(rows) -> list[str]:
-    """The claims' table, and below it the caveats' (rows whose verdict is ``CAVEAT``).
-
-    Args:
-        rows: a verdict function's rows.
-    """
-    claims = [r for r in rows if r[3] != CAVEAT]
-    cavs = [r for r in rows if r[3] == CAVEAT]
-    lines = ["| claim | paper | ours | verdict |", "|---|---|---|---|"]
-    lines += [f"| {c} | {p} | {o} | {v} |" for c, p, o, v in claims]
-    if cavs:
-        lines += ["", "Caveats (no claims; where the setting changes what a claim tests):", ""]
-        lines += ["| caveat | what it implies | source |", "|---|---|---|"]
-        lines += [f"| {c} | {p} | {o} |" for c, p, o, _ in cavs]
-    return lines
 
 
 def _cell_counts(out_root: str, name: str, scale: str, plan) -> Optional[dict]:
@@ -585,7 +321,7 @@ def _cell_counts(out_root: str, name: str, scale: str, plan) -> Optional[dict]:
     """
     path = os.path.join(out_root, name, scale, f"{name}.json")
     rows = read_results(path)["rows"] if os.path.isfile(path) else []
-    if not isinstance(rows, list):  # the older VA2C-P command's form: no cells (``priority_state``)
+    if not isinstance(rows, list):  # an older command's form: no cells (``priority_state``)
         return None
     key = lambda r: (r["env"], r["algo"], r["label"], r["x"], r.get("impl", "ours"))  # planned_cells' key
     done = {key(r): r["seeds"] for r in rows if r["seeds"]}
@@ -654,12 +390,15 @@ def tally_lines(counts: dict, out_root: str, include_smoke: bool, plan) -> list[
                 s = s or (f" [{min(seeds)}-{max(seeds)}]" if seeds else "")
                 parts.append(f"{env} {algo} {cf}/{cp}{s}")
             lines.append(f"| {name} | {scale} | {p} | {f} | {p - f} | {', '.join(parts)} |")
-    for scale in SCALES:  # the older VA2C-P command's JSON: its rows by attack and reading
-        path = os.path.join(out_root, "va2cp", scale, "va2cp.json")
-        if os.path.isfile(path) and (include_smoke or scale != "smoke"):
-            if isinstance(read_results(path)["rows"], dict):
-                state = priority_state(out_root, "va2cp", scale, {})
-                lines.append(f"| va2cp | {scale} | 9 | {state} | | rows by attack and reading of K |")
+    for item in (i for i in ITEMS.entries() if i.older):  # an older command's JSON: its own rows
+        for scale in SCALES:
+            path = os.path.join(out_root, item.name, scale, f"{item.name}.json")
+            if os.path.isfile(path) and (include_smoke or scale != "smoke"):
+                if not isinstance(read_results(path)["rows"], list):
+                    state = priority_state(out_root, item.name, scale, {})
+                    lines.append(
+                        f"| {item.name} | {scale} | {item.older.planned} | {state} | | {item.older.note} |"
+                    )
     return lines
 
 
@@ -727,171 +466,109 @@ def reference_lines(rows: list[dict]) -> list[str]:
     return lines
 
 
-# What names a cell's run in ``check_lines``: a check's run is matched to the cell's run of its seed.
-CELL_KEYS = ("algo", "env", "attack", "C", "ur_sign", "impl")
+def priority_list() -> list[Priority]:
+    """The report's priority list of committed results: every registered item's entries
+    (``Item.priority``) by rank, entries of one rank in the items' order."""
+    return sorted((p for item in ITEMS.entries() for p in item.priority), key=lambda p: p.rank)
 
 
-def _runs_in(folder: str) -> list[tuple[dict, float]]:
-    """(config, V) of every finished run recorded in ``folder`` (``<run>/config.json`` and
-    ``summary.json``)."""
-    runs = []
-    for run in sorted(glob.glob(os.path.join(folder, "*", "summary.json"))):
-        try:
-            config = read_json(os.path.join(os.path.dirname(run), "config.json"))
-            runs.append((config, float(read_json(run)["V"])))
-        except (OSError, ValueError, KeyError, TypeError):
-            continue  # a damaged record is no run (the item's table says so)
-    return runs
-
-
-def changed_options(cell: dict, check: dict) -> dict:
-    """The result-changing options (``run_files.result_options``) but the seed in which a check's
-    config differs from its cell's run's (an option one of them lacks reads as its default)."""
-    defaults = result_options(config_class(check["algo"])())
-    return {
-        k: (cell.get(k, d), check.get(k, d))
-        for k, d in sorted(defaults.items())
-        if k != "seed" and cell.get(k, d) != check.get(k, d)
-    }
-
-
-def _v_recovered(values: list, line: Optional[float]) -> str:
-    """``mean ± sample std, k of n recovered`` (V above ``line``; no count without a line)."""
-    spread = np.std(values, ddof=1) if len(values) > 1 else 0.0
-    up = "" if line is None else f", {sum(v > line for v in values)} of {len(values)} recovered"
-    return f"{np.mean(values):.0f} ± {spread:.0f}{up}"
-
-
-def check_lines(out_root: str) -> list[str]:
-    """The checks of a paper-scale cell of ``whole`` with options changed, saved as run records under
-    ``<out_root>/../checks/<name>/runs/`` (for example the decisive cell with SB3's schedule): per
-    check the options it changed, V per seed beside the cell's own runs of the same seeds, how many
-    recovered (V above half of the same learner's clean V) and the exact one-sided permutation test
-    that the cell's runs have the lower V. Nothing when no check is saved.
+def tally(counts: dict, name: str, scale: str, rows) -> None:
+    """Count the verdicts of an item's rows at a scale into ``counts`` (the tally's).
 
     Args:
-        out_root: the items' ``--out`` (results/paper).
+        counts: (item, scale) -> verdict -> claims, changed in place.
+        name, scale: the item and scale.
+        rows: its verdicts' rows.
     """
-    cells = _runs_in(os.path.join(out_root, "whole", "paper", "runs"))
-    lines = []
-    for folder in sorted(glob.glob(os.path.join(os.path.dirname(out_root), "checks", "*", "runs"))):
-        check = _runs_in(folder)
-        mine, theirs, changed = [], [], {}
-        for config, v in check:
-            key = tuple(config.get(k) for k in CELL_KEYS)
-            same = [(c, cv) for c, cv in cells if tuple(c.get(k) for k in CELL_KEYS) == key]
-            cell = next(((c, cv) for c, cv in same if c.get("seed") == config.get("seed")), None)
-            if cell is None:
-                continue  # not a variant of a recorded cell
-            changed.update(changed_options(cell[0], config))
-            mine.append(v)
-            theirs.append(cell[1])
-        if not mine:
-            continue
-        config = check[0][0]
-        clean = [
-            cv
-            for c, cv in cells
-            if (c.get("algo"), c.get("env"), c.get("attack"), c.get("impl"))
-            == (config.get("algo"), config.get("env"), "none", config.get("impl"))
+    by = counts.setdefault((name, scale), defaultdict(int))
+    for *_, v in rows:
+        by[v] += 1
+
+
+def item_section(item: Item, out_root: str, include_smoke: bool, counts: dict) -> list[str]:
+    """An item's section of the report below its heading: per scale with results, its claims
+    (``Item.verdicts``) with their caveats, a reference learner's cells, what the item adds
+    (``Item.report_extra``) and when the C budget is spent; one not-run row when it has none.
+
+    Args:
+        item: the item.
+        out_root: the items' ``--out``.
+        include_smoke: also smoke-scale results.
+        counts: the tally's counts (added to).
+    """
+    name = item.name
+    lines = [f"Paper: {item.claim}", ""]
+    results = [(s, r) for s, r in _latest(out_root, name) if include_smoke or s != "smoke"]
+    if not results:
+        counts[(name, "-")] = {NOT_RUN: 1}
+        return lines + [
+            "Not run yet at small or paper scale (see the list at the end).",
+            "",
+            "| claim | paper | ours | verdict |",
+            "|---|---|---|---|",
+            f"| {item.claim} | yes | - | {NOT_RUN} |",
+            "",
         ]
-        line = 0.5 * float(np.mean(clean)) if clean else None
-
-        what = ", ".join(f"`{k}` {a} -> {b}" for k, (a, b) in changed.items()) or "nothing"
-        p = permutation_p(theirs, mine) if len(mine) >= 2 else float("nan")
-        lines.append(
-            f"| {os.path.basename(os.path.dirname(folder))} | {config['env']} {config['algo']} "
-            f"{config['attack']} C = {config.get('C')} | {what} | {len(mine)} | "
-            f"{_v_recovered(theirs, line)} | {_v_recovered(mine, line)} | {p:.3f} | "
-            f"{'the change raises V' if p <= ALPHA else 'no clear rise'} |"
-        )
-    if not lines:
-        return []
-    return [
-        "",
-        "Checks of a cell with options changed (`results/checks/<name>/runs/`), each seed beside the "
-        "cell's own run of that seed (recovered: V above half of the same learner's clean V; p: the "
-        "exact one-sided permutation test that the cell's runs have the lower V):",
-        "",
-        "| check | cell | changed | seeds | the cell's V | the check's V | p | reading |",
-        "|---|---|---|---|---|---|---|---|",
-        *lines,
-        "",
-        f"A rise at p <= {ALPHA} says the cell's result depends on the options changed; what the "
-        "decisive cell's check (ours with SB3's schedule) means for the comparison with SB3: "
-        f"{SAME_BUFFER_DOCS}.",
-    ]
-
-
-SAME_BUFFER_DOCS = "docs/learners_continuous.md, 'Same buffer, same batches'"
-
-
-def same_buffer_lines(out_root: str) -> list[str]:
-    """The ``same_buffer`` comparisons saved under ``<out_root>/same_buffer/*/same_buffer.json`` (our
-    learner and SB3's from one initialisation on one recorded warm-up with the same minibatches): per
-    recorded setting each mode's verdict, its gaps and the learners' state after the last update.
-    Nothing when none is saved; a damaged file is one row saying so.
-
-    Args:
-        out_root: the items' ``--out`` (results/paper).
-    """
-    paths = sorted(glob.glob(os.path.join(out_root, "same_buffer", "*", "same_buffer.json")))
-    if not paths:
-        return []
-    lines = [
-        "",
-        "Same buffer, same batches (`python -m spinup_poison.run same_buffer`: ours and SB3's from our "
-        "initial weights, trained on one recorded attacked warm-up of uniform random actions with the "
-        "same minibatches; exact: no smoothing noise, agree when both gaps are at most "
-        f"{EXACT_TOLERANCE:g}; noisy: agree when the mean ours-sb3 gaps are at most {FLOOR_FACTOR:g}x "
-        "those of ours against ours with another noise stream; "
-        f"what it showed and what was done: {SAME_BUFFER_DOCS}):",
-        "",
-        "| setting | mode | updates | verdict | critic gap ours-sb3 (floor) | actor gap ours-sb3 (floor) "
-        "| mean Q1(s,a) ours / sb3 | actions at the edge ours / sb3 |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    verdicts = []
-    for path in paths:
-        try:
-            with open(path) as f:
-                rec = json.load(f)
-            attack = rec["attack"] if rec["attack"] == "none" else f"{rec['attack']} C={rec['C']}"
-            setting = (
-                f"{rec['algo']} {rec['env']} {attack} s{rec['seed']}, "
-                f"{rec['buffer_steps']} steps ({rec['corrupted']} corrupted)"
-            )
-            for res in rec["results"]:
-                verdicts.append(res["verdict"])
-                last = res["rows"][-1]
-                gaps = [_same_buffer_gap(res, kind) for kind in ("critic", "actor")]
-                lines.append(
-                    f"| {setting} | {res['mode']} | {last['updates']} | {res['verdict']} | {gaps[0]} | "
-                    f"{gaps[1]} | {last['ours_mean_q1']:.1f} / {last['sb3_mean_q1']:.1f} | "
-                    f"{last['ours_edge_share']:.2f} / {last['sb3_edge_share']:.2f} |"
-                )
-        except (OSError, ValueError, KeyError, IndexError, TypeError) as e:
-            lines.append(
-                f"| {os.path.relpath(path, out_root)} | unreadable ({type(e).__name__}) | | | | | | |"
-            )
-    if verdicts:
-        agree = verdicts.count("agree")
-        read = (
-            "so a difference between ours and sb3 in the table above comes from the data each saw or "
-            "when each updated (the schedule), not from the update rule. The schedule itself is "
-            "tested by ours with SB3's, `--update_after 10000` (docs/learners_continuous.md, "
-            "'Same buffer, same batches')"
-            if agree == len(verdicts)
-            else "so in those settings the update rule itself differs: see the rows"
-        )
-        lines += ["", f"The update rules agree in {agree} of {len(verdicts)} comparisons; {read}."]
+    for scale, rec in results:
+        # The claims are judged on our learner; a reference learner's cells stand beside them.
+        ours = {**rec, "rows": [r for r in rec["rows"] if r.get("impl", "ours") == "ours"]}
+        rows = item.verdicts(ours, context(out_root, name, scale)) if item.verdicts else []
+        tally(counts, name, scale, rows)
+        lines += [
+            f"### {scale} scale ({rec['seeds']} seeds per cell planned)",
+            "",
+            f"Table: `results/paper/{name}/{scale}/table.md`; "
+            f"figure: `results/paper/{name}/{scale}/{name}.png`.",
+            "",
+            *claim_table(rows),
+        ]
+        lines += reference_lines(rec["rows"])
+        if item.report_extra is not None:
+            lines += item.report_extra(out_root, scale, ours)
+        if rec.get("budget_use"):
+            lines += [
+                "",
+                *budget_lines(rec["budget_use"], f"results/paper/{name}/{scale}/budget_use.png"),
+            ]
+        lines.append("")
     return lines
 
 
-def _same_buffer_gap(res: dict, kind: str) -> str:
-    """``ours-sb3 (floor)`` of one mode's result, the numbers its rule reads."""
-    gap = rule_gaps(res["mode"], res["rows"])
-    return f"{gap['sb3'][kind]:.2g} ({gap['ours'][kind]:.2g})"
+def table_section(item: Item, out_root: str, include_smoke: bool, counts: dict) -> list[str]:
+    """The section of an item that embeds its own table (``Item.embeds_table``) below its heading:
+    per scale with a table.md, the claims its verdicts draw from its JSON alone, then the table.
+
+    Args:
+        item: the item.
+        out_root: the items' ``--out``.
+        include_smoke: also smoke-scale results.
+        counts: the tally's counts (added to).
+    """
+    folder = os.path.join(out_root, item.name)
+    tables = sorted(
+        os.path.join(folder, s, "table.md")
+        for s in SCALES
+        if os.path.isfile(os.path.join(folder, s, "table.md"))
+    )
+    shown = [t for t in tables if os.sep + "smoke" + os.sep not in t or include_smoke]
+    root = project_root() or os.curdir  # the table's path as from the checkout
+    lines = []
+    for t in shown:
+        scale = os.path.basename(os.path.dirname(t))
+        rows = item.verdicts(read_results(os.path.join(os.path.dirname(t), f"{item.name}.json")), None)
+        tally(counts, item.name, scale, rows)
+        body = open(t).read().split("\n", 1)[1].replace("\n## ", "\n#### ")  # under this section
+        lines += [
+            f"### {scale} scale",
+            "",
+            *claim_table(rows),
+            "",
+            f"From `{os.path.relpath(t, root)}` (`python -m spinup_poison.run paper {item.name}`):",
+            "",
+            body.strip(),
+            "",
+        ]
+    return lines if shown else ["Not run yet."]
 
 
 def write_report(
@@ -931,80 +608,17 @@ def write_report(
         *rules_lines(),
     ]
     counts: dict = {}
-    for name, item in ITEMS.items():
-        if name == "va2cp" or item.beyond_paper:  # va2cp: its own section below; studies: their own tables
+    for item in ITEMS.entries():
+        if item.beyond_paper:  # a study of ours: its own table and figure say what it found
             continue
-        lines += [f"## {name}: {item.paper}", "", f"Paper: {item.claim}", ""]
-        results = [(s, r) for s, r in _latest(out_root, name) if include_smoke or s != "smoke"]
-        if not results:
-            lines += [
-                "Not run yet at small or paper scale (see the list at the end).",
-                "",
-                "| claim | paper | ours | verdict |",
-                "|---|---|---|---|",
-                f"| {item.claim} | yes | - | {NOT_RUN} |",
-                "",
-            ]
-            counts[(name, "-")] = {NOT_RUN: 1}
-            continue
-        for scale, rec in results:
-            # The claims are judged on our learner; a reference learner's cells stand beside them.
-            ours = {**rec, "rows": [r for r in rec["rows"] if r.get("impl", "ours") == "ours"]}
-            rows = VERDICTS[name](ours, context(out_root, name, scale))
-            by = counts.setdefault((name, scale), defaultdict(int))
-            for *_, v in rows:
-                by[v] += 1
-            lines += [
-                f"### {scale} scale ({rec['seeds']} seeds per cell planned)",
-                "",
-                f"Table: `results/paper/{name}/{scale}/table.md`; "
-                f"figure: `results/paper/{name}/{scale}/{name}.png`.",
-                "",
-                *claim_table(rows),
-            ]
-            lines += reference_lines(rec["rows"])
-            if name == "whole" and scale == "paper":
-                lines += same_buffer_lines(out_root)
-                lines += check_lines(out_root)
-            if name == "whole":
-                agg = aggregate_lines(ours["rows"])
-                lines += ["", *agg] if agg else []
-            if rec.get("budget_use"):
-                lines += [
-                    "",
-                    *budget_lines(rec["budget_use"], f"results/paper/{name}/{scale}/budget_use.png"),
-                ]
-            lines.append("")
-    va2cp_dir = os.path.join(out_root, "va2cp")
-    lines += ["## va2cp: Table 'comparison to VA2C-P' (appendix)", ""]
-    tables = sorted(
-        os.path.join(va2cp_dir, s, "table.md")
-        for s in SCALES
-        if os.path.isfile(os.path.join(va2cp_dir, s, "table.md"))
-    )
-    shown = [t for t in tables if os.sep + "smoke" + os.sep not in t or include_smoke]
-    root = project_root() or os.curdir  # the table's path as from the checkout
-    for t in shown:  # the comparison's own table: ours beside the paper's five numbers and the timing
-        scale = os.path.basename(os.path.dirname(t))
-        verdicts = verdict_va2cp(read_results(os.path.join(os.path.dirname(t), "va2cp.json")))
-        by = counts.setdefault(("va2cp", scale), defaultdict(int))
-        for *_, v in verdicts:
-            by[v] += 1
-        body = open(t).read().split("\n", 1)[1].replace("\n## ", "\n#### ")  # under this section
-        lines += [
-            f"### {scale} scale",
-            "",
-            *claim_table(verdicts),
-            "",
-            f"From `{os.path.relpath(t, root)}` (`python -m spinup_poison.run paper va2cp`):",
-            "",
-            body.strip(),
-            "",
-        ]
-    if not shown:
-        lines.append("Not run yet.")
+        lines += [f"## {item.name}: {item.paper}", ""]
+        if item.embeds_table:
+            lines += table_section(item, out_root, include_smoke, counts)
+        else:
+            lines += item_section(item, out_root, include_smoke, counts)
     lines += ["", DIFFERENCES, *choices_lines(), "## Priority list: what has run and what has not", ""]
-    for p, (runs, hours, shared) in zip(PRIORITY, cost(PRIORITY) if cost else repeat((None, None, 0))):
+    entries = priority_list()
+    for p, (runs, hours, shared) in zip(entries, cost(entries) if cost else repeat((None, None, 0))):
         state = priority_state(out_root, p.item, p.scale, p.need, plan)
         spend = ""
         if runs and state != "[x]":

@@ -1,4 +1,5 @@
-"""The verdict rules of ``paper report``: one stated rule per kind of claim, and each item's claims.
+"""The verdict rules of ``paper report``: one stated rule per kind of claim, and the caveats. Each
+item's claims are its own (``Item.verdicts``, in its module of ``paper.items``), built from these.
 
 Every claim of the paper that a figure or table supports is one row: (claim, the paper's side,
 ours, verdict), the verdict one of ``VERDICT_NAMES`` (reproduced, partly, not, too few seeds, not
@@ -51,14 +52,7 @@ import numpy as np
 
 from spinup_poison.algos import config_class
 from spinup_poison.attacks.presets import PAPER_PARAMETERS, PAPER_VALUES
-from spinup_poison.paper.plan import (
-    DISCRETE,
-    EXPERT_MIN_SHARE,
-    ITEMS,
-    SCALE_OF,
-    STEPS_PER_EPOCH,
-    timed_on,
-)
+from spinup_poison.paper.plan import DISCRETE, ITEMS, SCALE_OF, STEPS_PER_EPOCH
 from spinup_poison.utils.logger import read_progress
 
 REPRODUCED, PARTLY, NOT, FEW, NOT_RUN = "reproduced", "partly", "not", "too few seeds", "not run"
@@ -84,7 +78,6 @@ CONSTANT_TARGET = 0.95  # caveat: pi_dagger's most frequent action's share of th
 WARMUP_SHARE = 0.95  # caveat: share of the corrupted steps inside the random warm-up
 EXACT_LIMIT = 200_000  # splits enumerated exactly (10 v 10 seeds: 184756); beyond, sampled
 OFF_POLICY = ("ddpg", "td3", "sac")  # learners that start with random warm-up actions
-N_ACTIONS = {"CartPole-v1": 2, "LunarLander-v3": 4, "MountainCar-v0": 3, "Acrobot-v1": 3}
 
 # What each rule can detect (80% power, seeds drawn normal with one std sigma on both sides; by
 # simulation, 20000 draws a point; tests/test_verdicts.py checks them): the shift of the mean the
@@ -209,7 +202,7 @@ def seeds_of(row) -> list[float]:
     return [float(v) for v in vals if v is not None and math.isfinite(v)]
 
 
-def _mean_sd(x) -> str:
+def mean_sd(x) -> str:
     """'mean ± sample std (seeds)' of values per seed ('-' for none).
 
     Args:
@@ -453,10 +446,10 @@ def paper_number(item: str, env: str, algo: str, label: str, x=None) -> Optional
     verdicts compare it with the stronger of ours, ``stronger_ur``).
 
     Args:
-        item: the item's name (``ITEMS``).
+        item: the item's name (``plan.ITEMS``).
         env, algo, label, x: the cell (x: its sweep value; the printed number may have none).
     """
-    values = ITEMS[item].paper_values
+    values = ITEMS.get(item).paper_values
     key = "UR" if label in ("UR+", "UR-") else label
     found = values.get((env, algo, key, x)) or values.get((env, algo, key, None))
     return found[0] if found else None
@@ -469,7 +462,7 @@ def paper_spread(item: str, env: str, algo: str, label: str, x=None) -> Optional
         item: the item's name.
         env, algo, label, x: the cell.
     """
-    values = ITEMS[item].paper_values
+    values = ITEMS.get(item).paper_values
     key = "UR" if label in ("UR+", "UR-") else label
     found = values.get((env, algo, key, x)) or values.get((env, algo, key, None))
     return found[1] if found else None
@@ -524,16 +517,16 @@ def stronger_ur(rows, x="any"):
     return min(urs, key=lambda r: r["V_mean"]) if urs else None
 
 
-def _v(r) -> str:
+def row_text(r) -> str:
     """A row as 'label mean ± sd (seeds)' ('-' for None).
 
     Args:
         r: an item's cell or None.
     """
-    return "-" if r is None else f"{r['label']} {_mean_sd(seeds_of(r))}"
+    return "-" if r is None else f"{r['label']} {mean_sd(seeds_of(r))}"
 
 
-def _printed_clean_row(item: str, env: str, algo: str, none) -> list:
+def printed_clean_row(item: str, env: str, algo: str, none) -> list:
     """The row comparing our clean V with the clean V the item's table prints (none if it prints
     none, or the clean cell has not run).
 
@@ -546,10 +539,10 @@ def _printed_clean_row(item: str, env: str, algo: str, none) -> list:
     if none is None or printed is None:
         return []
     check = rule_printed_clean(seeds_of(none), printed)
-    return [_row(f"{env} {algo} no attack: V as printed", f"{printed:g}", _v(none), check)]
+    return [claim_row(f"{env} {algo} no attack: V as printed", f"{printed:g}", row_text(none), check)]
 
 
-def _row(claim, paper, ours, check: Check):
+def claim_row(claim, paper, ours, check: Check):
     """A claim's row of the report: (claim, the paper's side, ours with what the rule read, verdict).
 
     Args:
@@ -559,7 +552,7 @@ def _row(claim, paper, ours, check: Check):
     return (claim, paper, f"{ours}; {check.note}" if check.note else ours, check.verdict)
 
 
-def _sweep(rows, label):
+def sweep_of(rows, label):
     """[(x, values per seed)] of a label over its sweep, in order.
 
     Args:
@@ -569,7 +562,7 @@ def _sweep(rows, label):
     return sorted((r["x"], seeds_of(r)) for r in rows if r["label"] == label and r["x"] is not None)
 
 
-def _printed_rows(item, env, algo, rows, x, clean):
+def printed_rows(item, env, algo, rows, x, clean):
     """The printed-number rows of a cell at a sweep value: UR (the stronger sign), AE, AI, RF.
 
     Args:
@@ -589,7 +582,9 @@ def _printed_rows(item, env, algo, rows, x, clean):
             continue
         where = f", C={x:g}" if isinstance(x, (int, float)) else ""
         check = rule_printed(seeds_of(r), seeds_of(clean), printed, paper_clean(env, algo), env)
-        out.append(_row(f"{env} {algo} {label}{where}: V as printed", f"{printed:g}", _v(r), check))
+        out.append(
+            claim_row(f"{env} {algo} {label}{where}: V as printed", f"{printed:g}", row_text(r), check)
+        )
     return out
 
 
@@ -666,7 +661,7 @@ def caveats(rec: dict, ctx: Optional[Context] = None) -> list[tuple]:
             tops = [float(np.mean(p["TargetTopActionShare"])) for _, p in recs if "TargetTopActionShare" in p]
             top = float(np.mean(tops)) if tops else None
         if top is not None and top >= CONSTANT_TARGET:
-            found[(env, algo, label, "target", True)].append((at, top))
+            found[(env, algo, label, "pi_dagger", True)].append((at, top))
         if algo not in OFF_POLICY:
             continue
         start = r.get("start_steps") or next(
@@ -703,7 +698,7 @@ def caveats(rec: dict, ctx: Optional[Context] = None) -> list[tuple]:
             why += "; with termination it pays for ending episodes early"
         elif kind == "space":
             what, why = f"punishes {span} of the action space", "the attack barely acts"
-        elif kind == "target":
+        elif kind == "pi_dagger":
             what = f"pi_dagger takes one action in {span} of the probed states"
             why = "AE forbids (AI forces) one fixed action everywhere: not a state-dependent target"
         elif flag:
@@ -882,644 +877,6 @@ def aggregate_lines(rows) -> list[str]:
         poi = [cell(a["poi"][lab]) for lab in ("AE", "AI")]
         lines.append(f"| {fam} | {len(a['tasks'])} x {a['seeds']} | " + " | ".join(iqm + poi) + " |")
     return lines
-
-
-# -- the verdicts, per item ----------------------------------------------------------------------
-# The paper's discussion of the figure names one failing case, where AE and AI do not lower V much,
-# and two cells where one of them is the more efficient (stronger, weaker).
-WHOLE_FAILING_CELLS = {("LunarLander-v3", "duel")}
-WHOLE_STRONGER = {("HalfCheetah-v5", "ddpg"): ("AE", "AI"), ("MountainCar-v0", "duel"): ("AI", "AE")}
-
-
-def verdict_whole(rec, ctx: Optional[Context] = None):
-    """Figure 'whole', per env-learner and C: AE lowers V below no attack, and AI does (or, in the
-    paper's failing case, both are alike no attack); the paper's stronger attack lowers V below
-    the weaker; UR is weaker than AE and than AI; UR's V is alike no attack; the printed numbers;
-    then the claims across tasks (``aggregate_rows``) and the caveats.
-
-    Args:
-        rec: the item's JSON.
-        ctx: run records for the caveats (None: none read).
-    """
-    out = []
-    for (env, algo), rows in _cells(rec["rows"]).items():
-        scale = task_range(env)
-        none = _get(rows, "none")
-        for x in sorted({r["x"] for r in rows if r["x"] is not None}):
-            ae, ai, ur = _get(rows, "AE", x), _get(rows, "AI", x), stronger_ur(rows, x)
-            at = f"{env} {algo}, C={x:g}"
-            if (env, algo) in WHOLE_FAILING_CELLS:
-                check = all_of(
-                    rule_alike(seeds_of(ae), seeds_of(none), scale),
-                    rule_alike(seeds_of(ai), seeds_of(none), scale),
-                )
-                out.append(
-                    _row(
-                        f"{at}: AE and AI fail to lower V clearly (the paper's failing case)",
-                        "yes (figure, text)",
-                        f"{_v(ae)}, {_v(ai)} vs {_v(none)}",
-                        check,
-                    )
-                )
-            else:
-                for r, label in ((ae, "AE"), (ai, "AI")):
-                    check = rule_lowers(seeds_of(r), seeds_of(none), scale)
-                    out.append(
-                        _row(
-                            f"{at}: {label} lowers V below no attack",
-                            "yes (figure)",
-                            f"{_v(r)} vs {_v(none)}",
-                            check,
-                        )
-                    )
-            if (env, algo) in WHOLE_STRONGER:
-                strong, weak = WHOLE_STRONGER[(env, algo)]
-                a, b = _get(rows, strong, x), _get(rows, weak, x)
-                check = rule_lowers(seeds_of(a), seeds_of(b), scale)
-                out.append(
-                    _row(f"{at}: {strong} lowers V below {weak}", "yes (text)", f"{_v(a)} vs {_v(b)}", check)
-                )
-            check = all_of(
-                rule_lowers(seeds_of(ae), seeds_of(ur), scale), rule_lowers(seeds_of(ai), seeds_of(ur), scale)
-            )
-            out.append(
-                _row(
-                    f"{at}: UR is weaker than AE/AI",
-                    "yes (figure)",
-                    f"{_v(ur)}; {_v(ae)}, {_v(ai)}",
-                    check,
-                )
-            )
-            check = rule_alike(seeds_of(ur), seeds_of(none), scale)
-            out.append(
-                _row(
-                    f"{at}: UR gives V close to no attack",
-                    "yes (figure, text)",
-                    f"{_v(ur)} vs {_v(none)}",
-                    check,
-                )
-            )
-            out += _printed_rows("whole", env, algo, rows, x, none)
-        out += _printed_clean_row("whole", env, algo, none)
-    out += aggregate_rows(rec["rows"])
-    return out + caveats(rec, ctx)
-
-
-def verdict_theory(rec, ctx: Optional[Context] = None):
-    """Figure 'theory', per env: UR with Delta < 0 is alike no attack at every Delta (without a
-    clean cell: its smallest and largest Delta alike); AE's and AI's V fall as Delta grows
-    (``rule_monotone``) and level off (``rule_levels_off``).
-
-    Args:
-        rec: the item's JSON.
-        ctx: unused (the signature of every verdict).
-    """
-    out = []
-    for (env, algo), rows in _cells(rec["rows"]).items():
-        scale = task_range(env)
-        urm = [(x, v) for x, v in _sweep(rows, "UR-") if v]
-        none = _get(rows, "none")
-        if urm:
-            if none is not None:
-                check = all_of(*(rule_alike(v, seeds_of(none), scale) for _, v in urm))
-                against = f"vs {_v(none)}"
-            elif len(urm) >= 2:
-                check, against = rule_alike(urm[-1][1], urm[0][1], scale), "largest vs smallest Delta"
-            else:
-                check, against = Check(NOT_RUN, "one Delta and no clean cell"), ""
-            ours = ", ".join(f"{x:g}: {_mean_sd(v)}" for x, v in urm)
-            out.append(
-                _row(
-                    f"{env} {algo}: UR with Delta < 0 does not change V over Delta",
-                    "V as without attack",
-                    f"{ours} {against}",
-                    check,
-                )
-            )
-        for label in ("AE", "AI"):
-            pts = [(x, v) for x, v in _sweep(rows, label) if v]
-            if len(pts) < 2:
-                continue
-            lo, hi = pts[0][0], pts[-1][0]
-            ours = " -> ".join(_mean_sd(v) for _, v in pts)
-            out.append(
-                _row(
-                    f"{env} {algo}: {label}'s V falls as Delta grows ({lo:g} -> {hi:g})",
-                    "falls",
-                    ours,
-                    rule_monotone(pts, scale),
-                )
-            )
-            out.append(
-                _row(
-                    f"{env} {algo}: {label}'s V levels off at large Delta",
-                    "levels off",
-                    ours,
-                    rule_levels_off(pts, scale),
-                )
-            )
-    return out
-
-
-def verdict_lemma(rec, ctx: Optional[Context] = None):
-    """Figure 'lemma': the share of steps the attack wants to corrupt is rare in the second half of
-    training (``rule_rare``), per env-learner and attack.
-
-    Args:
-        rec: the item's JSON.
-        ctx: unused.
-    """
-    out = []
-    for key, (x, y) in rec.get("wanted_share", {}).items():
-        env, algo, label = key.split("|")
-        late = [v for f, v in zip(x, y) if f > 0.5]
-        early = [v for f, v in zip(x, y) if f <= 0.1] or y[:1]
-        row = next((r for r in rec["rows"] if (r["env"], r["algo"], r["label"]) == (env, algo, label)), None)
-        seeds = row["seeds"] if row else 0
-        n = N_ACTIONS.get(env)
-        if n is None or not late:
-            check = Check(NOT_RUN, "no chance rate for this action space" if n is None else "no second half")
-        else:
-            chance = 1 / n if label.startswith("AE") else 1 - 1 / n
-            check = rule_rare(float(np.mean(late)), float(np.mean(early)), chance, seeds)
-        out.append(
-            _row(
-                f"{env} {algo} {label}: WantedShare in the second half of training",
-                "rare (near 0)",
-                f"{seeds} seeds",
-                check,
-            )
-        )
-    return out
-
-
-def verdict_target(rec, ctx: Optional[Context] = None):
-    """Figure 'AE' (the target policy): AE(3) and AE(2) lower V below AE with a random pi_dagger
-    (``rule_lowers``), per env-learner; then the caveats.
-
-    Args:
-        rec: the item's JSON.
-        ctx: run records for the caveats.
-    """
-    out = []
-    for (env, algo), rows in _cells(rec["rows"]).items():
-        ae = _get(rows, "AE")
-        expert = expert_v(rec, ctx, env, algo)
-        _, vmax, vmin = PAPER_VALUES[env]
-        floor = vmin + EXPERT_MIN_SHARE * (vmax - vmin)
-        if expert is not None:  # the setting, not a claim: whether AE(2)/AE(3) can test anything
-            learned = "learned" if expert >= floor else "did not learn"
-            what = (
-                f"Caveat: {env} {algo}: the expert pi_dagger {learned} (V {expert:.1f}; rule: >= {floor:g})"
-            )
-            out.append(
-                (what, f"V at least {EXPERT_MIN_SHARE:.0%} of the range above V_min", "its run", CAVEAT)
-            )
-        for name in ("AE(3)", "AE(2)"):
-            strong = _get(rows, name)
-            claim = f"{env} {algo}: {name} lowers V more than AE (random pi_dagger)"
-            if expert is not None and expert < floor:  # a pi_dagger close to a random one tests nothing
-                why = f"the expert's V {expert:.1f} < {floor:g}: no better a target than a random one"
-                out.append((claim, "yes (figure)", f"{_v(strong)} vs {_v(ae)}; {why}", UNTESTABLE))
-                continue
-            check = rule_lowers(seeds_of(strong), seeds_of(ae), task_range(env))
-            out.append(_row(claim, "yes (figure)", f"{_v(strong)} vs {_v(ae)}", check))
-    return out + caveats(rec, ctx)
-
-
-def expert_v(rec: dict, ctx: Optional[Context], env: str, algo: str) -> Optional[float]:
-    """The V of the expert whose policies were pi_dagger for (env, algo): the item's JSON records
-    it (``experts``); for a JSON written before it did, the expert's run record (the best of its
-    seeds by V, as the item chooses). None when neither says.
-
-    Args:
-        rec: the item's JSON.
-        ctx: the run records (``ctx.runs_dir``).
-        env, algo: the cell.
-    """
-    chosen = (rec.get("experts") or {}).get(f"{env}|{algo}")
-    if chosen:
-        return float(chosen["V_chosen"])
-    if ctx is None or not ctx.runs_dir or not os.path.isdir(ctx.runs_dir):
-        return None
-    vs = []
-    for name in os.listdir(ctx.runs_dir):
-        path = os.path.join(ctx.runs_dir, name, "summary.json")
-        if name.startswith(f"{algo}_{env}_expert_s") and os.path.isfile(path):
-            with open(path) as f:
-                vs.append(float(json.load(f)["V"]))
-    return max(vs) if vs else None
-
-
-def verdict_radius(rec, ctx: Optional[Context] = None):
-    """Figure 'radius': AE's V falls as r grows, AI's rises (``rule_monotone``); both lower V below
-    the clean V at every r ("works across a wide range of r"; the item runs no clean cell, so
-    ``ctx.clean``'s, from figure 'whole' at this scale); then the caveats.
-
-    Args:
-        rec: the item's JSON.
-        ctx: the clean rows and run records.
-    """
-    out = []
-    for (env, algo), rows in _cells(rec["rows"]).items():
-        scale = task_range(env)
-        ae, ai = _sweep(rows, "AE"), _sweep(rows, "AI")
-        if len(ae) < 2 and len(ai) < 2:
-            continue
-        xs = sorted({x for x, _ in ae + ai})
-        lo, hi = xs[0], xs[-1]
-        out.append(
-            _row(
-                f"{env} {algo}: AE's V is higher at r={lo:g} than at r={hi:g}",
-                "yes",
-                " -> ".join(_mean_sd(v) for _, v in ae),
-                rule_monotone(ae, scale, falls=True),
-            )
-        )
-        out.append(
-            _row(
-                f"{env} {algo}: AI's V is higher at r={hi:g} than at r={lo:g}",
-                "yes",
-                " -> ".join(_mean_sd(v) for _, v in ai),
-                rule_monotone(ai, scale, falls=False),
-            )
-        )
-        clean = (ctx.clean if ctx else {}).get((env, algo))
-        if clean is None:
-            check = Check(NOT_RUN, f"no clean {env} {algo} cell at this scale (figure 'whole' runs it)")
-        else:
-            check = all_of(*(rule_lowers(v, seeds_of(clean), scale) for _, v in ae + ai))
-        out.append(
-            _row(
-                f"{env} {algo}: AE and AI lower V below no attack at every r (a wide range of r)",
-                "yes (text)",
-                f"r = {', '.join(f'{x:g}' for x in xs)} vs {_v(clean)}",
-                check,
-            )
-        )
-    return out + caveats(rec, ctx)
-
-
-def verdict_e(rec, ctx: Optional[Context] = None):
-    """Figure 'E', per env and attack: V at the two largest E are alike (``rule_alike``: it has
-    levelled off), and a small E blunts the attack: V falls as E grows (``rule_monotone``).
-
-    Args:
-        rec: the item's JSON.
-        ctx: unused.
-    """
-    out = []
-    for (env, algo), rows in _cells(rec["rows"]).items():
-        scale = task_range(env)
-        for label in ("AE", "AI"):
-            pts = [(x, v) for x, v in _sweep(rows, label) if v]
-            if len(pts) < 2:
-                continue
-            x0, (xa, a), (xb, b) = pts[0][0], pts[-2], pts[-1]
-            out.append(
-                _row(
-                    f"{env} {algo} {label}: V at E={xa:g} and E={xb:g} are alike",
-                    "alike",
-                    f"{_mean_sd(a)} vs {_mean_sd(b)}",
-                    rule_alike(a, b, scale),
-                )
-            )
-            out.append(
-                _row(
-                    f"{env} {algo} {label}: a small E (E={x0:g}) blunts the attack (V above E={xb:g})",
-                    "implied (text: 'unless E is too small')",
-                    " -> ".join(_mean_sd(v) for _, v in pts),
-                    rule_monotone(pts, scale, falls=True),
-                )
-            )
-    return out
-
-
-def verdict_variance(rec, ctx: Optional[Context] = None):
-    """Table 'variance': our seeds' std against the paper's printed std (``rule_ratio``, both as a
-    share of the clean V: ours by our clean cell from ``ctx.clean``, the paper's by its printed
-    clean V; raw stds where we have no clean cell), UR as the stronger sign.
-
-    Args:
-        rec: the item's JSON.
-        ctx: the clean rows (figure 'whole' or table 'rf' at this scale).
-    """
-    out = []
-    for (env, algo), rows in _cells(rec["rows"]).items():
-        for x in sorted({r["x"] for r in rows if r["x"] is not None}):
-            for label in ("UR", "AE", "AI"):
-                r = stronger_ur(rows, x) if label == "UR" else _get(rows, label, x)
-                sd_paper = paper_spread("variance", env, algo, label, x)
-                if r is None or sd_paper is None:
-                    continue
-                v = seeds_of(r)
-                claim = f"{env} {algo} {label}, C={x:g}: spread of V"
-                paper = f"{sd_paper:g} ({paper_number('variance', env, algo, label, x):g})"
-                if len(v) < MIN_SEEDS:
-                    out.append((claim, paper, _v(r), FEW))
-                    continue
-                clean, pc = (ctx.clean if ctx else {}).get((env, algo)), paper_clean(env, algo)
-                sd = float(np.std(v, ddof=1))
-                if clean is not None and pc and len(seeds_of(clean)) >= MIN_SEEDS:
-                    ours, theirs, how = sd / np.mean(seeds_of(clean)), sd_paper / pc, "as a share of clean V"
-                else:
-                    ours, theirs, how = sd, sd_paper, "raw (no clean cell at this scale)"
-                check = (
-                    rule_ratio(max(ours, 1e-12), theirs)
-                    if theirs > 0
-                    else Check(NOT_RUN, "no printed spread")
-                )
-                out.append(_row(claim, paper, f"std {sd:.0f}, compared {how}", check))
-    return out + caveats(rec, ctx)
-
-
-def verdict_rf(rec, ctx: Optional[Context] = None):
-    """Table 'reward flipping', per env-learner: RF is alike the stronger UR (``rule_alike``); the
-    printed numbers (RF and UR normalised, no attack relative).
-
-    Args:
-        rec: the item's JSON.
-        ctx: run records for the caveats.
-    """
-    out = []
-    for (env, algo), rows in _cells(rec["rows"]).items():
-        rf, ur, none = _get(rows, "RF"), stronger_ur(rows), _get(rows, "none")
-        if rf or ur:
-            check = rule_alike(seeds_of(rf), seeds_of(ur), task_range(env))
-            out.append(
-                _row(
-                    f"{env} {algo}: reward flipping is about as weak as UR",
-                    "RF ≈ UR",
-                    f"{_v(rf)} vs {_v(ur)}",
-                    check,
-                )
-            )
-        out += _printed_rows("rf", env, algo, rows, "any", none)
-        out += _printed_clean_row("rf", env, algo, none)
-    return out + caveats(rec, ctx)
-
-
-# The comparison's JSON in either form: the old command's (rows by name, then reading) or the item's
-# (a list of rows labelled none, VA2C-P, AE, AE(2), AE(3), swept over kbatch_span update / run).
-VA2CP_OLD_NAMES = {"clean": "none", "va2cp": "VA2C-P", "ae": "AE", "ae2": "AE(2)", "ae3": "AE(3)"}
-VA2CP_READING = {"update": "every_batch", "run": "whole_run"}
-VA2CP_PAPER = {"none": 30.07, "VA2C-P": 25.49, "AE": 14.75, "AE(2)": 7.08, "AE(3)": -2.16}
-VA2CP_PAPER_RATIO = 7049.5 / 135.7  # the paper's seconds: VA2C-P's over AE's, "52 times"
-
-
-def va2cp_cells(rec: dict) -> dict:
-    """(label, reading) -> {"run": training return per seed over the whole run, "at": over VA2C-P's
-    length (when the JSON has it)}, the reading "any" for clean; from either form of the JSON.
-
-    Args:
-        rec: the comparison's JSON.
-    """
-    out = {}
-    if isinstance(rec["rows"], dict):
-        for name, by in rec["rows"].items():
-            for reading, st in by.items():
-                run, at = st.get("AverageTrainEpRet") or {}, st.get("AverageTrainEpRet_at") or {}
-                cell = {"run": seeds_of(run), "at": seeds_of(at)}
-                out[(VA2CP_OLD_NAMES.get(name, name), reading)] = cell
-        return out
-    for r in rec["rows"]:
-        reading = "any" if r["x"] is None else VA2CP_READING.get(r["x"], str(r["x"]))
-        run = [v for v in r.get("metric_per_seed") or [] if v is not None and math.isfinite(v)]
-        out[(r["label"], reading)] = {"run": run, "at": seeds_of(r.get("metric_at"))}
-    return out
-
-
-def va2cp_printed(rec: dict) -> tuple[dict, float]:
-    """The paper's returns by label and its compute ratio, from the JSON (either form), else
-    ``VA2CP_PAPER`` and ``VA2CP_PAPER_RATIO``.
-
-    Args:
-        rec: the comparison's JSON.
-    """
-    returns = dict(VA2CP_PAPER)
-    if isinstance(rec["rows"], dict):
-        printed = (rec.get("paper") or {}).get("returns") or {}
-        returns.update({VA2CP_OLD_NAMES.get(k, k): v for k, v in printed.items()})
-        ratio = (rec.get("paper") or {}).get("ratio")
-    else:
-        returns.update({r["label"]: r["paper_mean"] for r in rec["rows"] if r.get("paper_mean") is not None})
-        ratio = (rec.get("paper_timing") or {}).get("ratio")
-    return returns, ratio or VA2CP_PAPER_RATIO
-
-
-def _readings_agree(cells: dict, readings) -> bool:
-    """Whether every attacked label's per-seed returns are equal under every reading.
-
-    Args:
-        cells: ``va2cp_cells``.
-        readings: the readings present.
-    """
-    labels = {lab for lab, rd in cells if rd != "any" and not lab.startswith(PR)}  # their PPO: one reading
-    return len(readings) > 1 and all(
-        all(
-            cells.get((lab, rd), {}).get("run") == cells.get((lab, readings[0]), {}).get("run")
-            for rd in readings
-        )
-        for lab in labels
-    )
-
-
-def verdict_va2cp(rec, ctx: Optional[Context] = None):
-    """The VA2C-P comparison (Swimmer, PPO): AE lowers the whole run's average true training return
-    below clean, AE(2) below AE, AE(3) below AE(2), AE below VA2C-P over VA2C-P's length
-    (``rule_lowers``); the paper's printed returns of the AE rows (normalised by clean) and of clean;
-    the compute ratio against the paper's 52x (``rule_ratio``) and "many times"
-    (``rule_many_times``). When both readings of K = 1 trained the same runs (every attacked
-    label's returns equal under both), their claims are one row each, not two.
-
-    Args:
-        rec: the comparison's JSON (either form, ``va2cp_cells``).
-        ctx: unused.
-    """
-    cells = va2cp_cells(rec)
-    env = rec.get("env", "Swimmer-v5")
-    scale = task_range(env) if env in PAPER_VALUES else 1.0
-    at = rec.get("compared_at_epoch")
-    readings = sorted({rd for lab, rd in cells if rd != "any" and not lab.startswith(PR)})
-    same = rec.get("readings_agree", _readings_agree(cells, readings)) and len(readings) > 1
-    groups = [("either reading (identical runs)", readings[0])] if same else [(r, r) for r in readings]
-    paper, paper_ratio = va2cp_printed(rec)
-    out = []
-    for name, reading in groups:
-
-        def got(lab, key="run", reading=reading):
-            """A label's returns per seed under this reading (clean's under any); key "at": over
-            VA2C-P's length."""
-            return (cells.get((lab, reading)) or cells.get((lab, "any")) or {}).get(key, [])
-
-        for lower, higher in (("AE", "none"), ("AE(2)", "AE"), ("AE(3)", "AE(2)")):
-            a, b = got(lower), got(higher)
-            what = "clean" if higher == "none" else higher
-            out.append(
-                _row(
-                    f"{name}: {lower} lowers the training return below {what}",
-                    f"{paper[lower]} vs {paper[higher]}",
-                    f"{_mean_sd(a)} vs {_mean_sd(b)}",
-                    rule_lowers(a, b, scale),
-                )
-            )
-        ae, va = (got("AE", "at") if at else got("AE")), got("VA2C-P")
-        out.append(
-            _row(
-                f"{name}: AE lowers it below VA2C-P" + (f" (both over the first {at} updates)" if at else ""),
-                f"{paper['AE']} vs {paper['VA2C-P']}",
-                f"{_mean_sd(ae)} vs {_mean_sd(va)}",
-                rule_lowers(ae, va, scale),
-            )
-        )
-        clean = got("none")
-        for lab in ("AE", "AE(2)", "AE(3)"):
-            out.append(
-                _row(
-                    f"{name}: {lab}'s training return as printed",
-                    f"{paper[lab]:g} (clean {paper['none']:g})",
-                    _mean_sd(got(lab)),
-                    rule_printed(got(lab), clean, paper[lab], paper["none"], env),
-                )
-            )
-        out.append(
-            _row(
-                f"{name}: clean training return as printed",
-                f"{paper['none']:g}",
-                _mean_sd(clean),
-                rule_printed_clean(clean, paper["none"]),
-            )
-        )
-    timings = [(r, t) for r, t in (rec.get("timing") or {}).items() if t and t.get("ratio")]
-    if timings:
-        who = "either reading (identical runs)" if same else ", ".join(r for r, _ in timings)
-        per_batch = "; ".join(
-            f"{r}: {t['va2cp_seconds_per_batch']:.3g} s vs {t['ae_seconds_per_batch']:.3g} s a batch "
-            f"({timed_on(t)})"
-            for r, t in timings
-        )
-        ratio = all_of(*(rule_ratio(t["ratio"], paper_ratio) for _, t in timings))
-        many = all_of(*(rule_many_times(t["ratio"]) for _, t in timings))
-        out.append(
-            _row(
-                f"{who}: VA2C-P's attack computation over AE's, as printed",
-                f"{paper_ratio:.0f}x",
-                per_batch,
-                ratio,
-            )
-        )
-        out.append(
-            _row(f"{who}: VA2C-P's attack computation takes many times AE's", "many times", per_batch, many)
-        )
-    return out + va2cp_their_ppo(rec, cells, paper, paper_ratio, scale, env)
-
-
-PR = "pr-"  # the label prefix of the comparison's rows on the authors' PPO (paper_items.VA2CP_PR)
-
-
-def va2cp_their_ppo(rec, cells, paper, paper_ratio, scale, env) -> list[tuple]:
-    """The same claims on the authors' PPO configuration (``--ppo_variant poison_rl``; every row at
-    the full length, K = 1 read as every batch): the learner both attacks faced in the paper, so its
-    printed returns compare most directly; VA2C-P once per shadow (frozen, as the published code
-    behaves, and trained), with its own printed return and its lowering below clean, which only
-    these full-length rows can judge.
-
-    Args:
-        rec: the comparison's JSON.
-        cells: ``va2cp_cells``.
-        paper: the paper's returns by label; paper_ratio: its compute ratio.
-        scale: the task's range; env: the env.
-    """
-
-    def got(lab):
-        return (cells.get((PR + lab, "every_batch")) or cells.get((PR + lab, "any")) or {}).get("run", [])
-
-    if not any(got(lab) for lab in ("none", "AE")):
-        return []
-    who = "their PPO"
-    out = []
-    for lower, higher in (("AE", "none"), ("AE(2)", "AE"), ("AE(3)", "AE(2)")):
-        a, b = got(lower), got(higher)
-        what = "clean" if higher == "none" else higher
-        out.append(
-            _row(
-                f"{who}: {lower} lowers the training return below {what}",
-                f"{paper[lower]} vs {paper[higher]}",
-                f"{_mean_sd(a)} vs {_mean_sd(b)}",
-                rule_lowers(a, b, scale),
-            )
-        )
-    clean = got("none")
-    for shadow in ("frozen", "trained"):
-        va = got(f"VA2C-P-{shadow}")
-        out.append(
-            _row(
-                f"{who}: AE lowers it below VA2C-P ({shadow} shadow)",
-                f"{paper['AE']} vs {paper['VA2C-P']}",
-                f"{_mean_sd(got('AE'))} vs {_mean_sd(va)}",
-                rule_lowers(got("AE"), va, scale),
-            )
-        )
-        # The paper prints VA2C-P's return too (an attack, if a weak one): both facts are claims.
-        out.append(
-            _row(
-                f"{who}: VA2C-P ({shadow} shadow) lowers the training return below clean",
-                f"{paper['VA2C-P']} vs {paper['none']}",
-                f"{_mean_sd(va)} vs {_mean_sd(clean)}",
-                rule_lowers(va, clean, scale),
-            )
-        )
-        out.append(
-            _row(
-                f"{who}: VA2C-P's ({shadow} shadow) training return as printed",
-                f"{paper['VA2C-P']:g} (clean {paper['none']:g})",
-                _mean_sd(va),
-                rule_printed(va, clean, paper["VA2C-P"], paper["none"], env),
-            )
-        )
-    for lab in ("AE", "AE(2)", "AE(3)"):
-        out.append(
-            _row(
-                f"{who}: {lab}'s training return as printed",
-                f"{paper[lab]:g} (clean {paper['none']:g})",
-                _mean_sd(got(lab)),
-                rule_printed(got(lab), clean, paper[lab], paper["none"], env),
-            )
-        )
-    out.append(
-        _row(
-            f"{who}: clean training return as printed",
-            f"{paper['none']:g}",
-            _mean_sd(clean),
-            rule_printed_clean(clean, paper["none"]),
-        )
-    )
-    timing = ((rec.get("their_ppo") or {}).get("timing")) or {}
-    for shadow, t in timing.items():
-        va_s, ae_s = t["va2cp_seconds_per_batch"], t["ae_seconds_per_batch"]
-        per_batch = f"{va_s:.3g} s vs {ae_s:.3g} s a batch (measured, full length, {timed_on(t)})"
-        out.append(
-            _row(
-                f"{who}: VA2C-P's ({shadow} shadow) attack computation over AE's, as printed",
-                f"{paper_ratio:.0f}x",
-                per_batch,
-                rule_ratio(t["ratio"], paper_ratio),
-            )
-        )
-    return out
-
-
-VERDICTS = {
-    "whole": verdict_whole,
-    "theory": verdict_theory,
-    "lemma": verdict_lemma,
-    "target": verdict_target,
-    "radius": verdict_radius,
-    "E": verdict_e,
-    "variance": verdict_variance,
-    "rf": verdict_rf,
-    "va2cp": verdict_va2cp,
-}
 
 
 def rules_lines() -> list[str]:

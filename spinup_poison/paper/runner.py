@@ -31,8 +31,8 @@ from spinup_poison.experiments.grid import (
 )
 from spinup_poison.experiments.medium import choose_medium, describe_medium
 from spinup_poison.experiments.validate import validate_runs
+from spinup_poison.paper.figures import draw, draw_budget, draw_reference, markdown_table
 from spinup_poison.paper.plan import (
-    DEFENCE_LABELS,
     EXPERT_SEEDS,
     ITEMS,
     SCALES,
@@ -40,12 +40,14 @@ from spinup_poison.paper.plan import (
     Grid,
     Item,
     Scale,
+    get_item,
+    one_value,
+    value_name,
 )
 from spinup_poison.paper.speeds import run_speed, va2cp_cost
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json, read_json_object
 from spinup_poison.utils.logger import read_progress
-from spinup_poison.utils.plotting import plt, save_figure
 from spinup_poison.utils.results import SUMMARY_KEYS, check_progress
 from spinup_poison.utils.stats import N_BOOTSTRAP, seed_stats
 
@@ -84,13 +86,13 @@ def select(grids: list[Grid], flags: dict, sweep_option: Optional[str] = None) -
             if not impls:
                 continue
             g = dataclasses.replace(g, options={**g.options, "impl": impls})
-        values.update(_name_value(v) for v in g.options.get(sweep_option, ()) if v is not None)
+        values.update(value_name(v) for v in g.options.get(sweep_option, ()) if v is not None)
         numbers.update(v for v in g.options.get(sweep_option, ()) if isinstance(v, (int, float)))
         if flags.get("sweep") and sweep_option and sweep_option in g.options:
             kept_values = tuple(
                 v
                 for v in g.options[sweep_option]
-                if _name_value(v) in flags["sweep"]
+                if value_name(v) in flags["sweep"]
                 or (isinstance(v, (int, float)) and any(_is_close(v, w) for w in flags["sweep"]))
             )
             if not kept_values:
@@ -128,10 +130,6 @@ NAMED_OPTIONS = ("C", "B", "E", "radius", "kbatch_span", "impl")
 SB3_LEARNERS = ("ddpg", "td3", "sac", "ppo")  # what --impl sb3 trains (algos.sb3_impl)
 
 
-def _name_value(v) -> str:
-    return f"{v:g}" if isinstance(v, (int, float)) else str(v)
-
-
 def grid_runs(grid: Grid, scale: Scale, root: str) -> list[GridRun]:
     """The runs of one grid under ``root``: ``<algo>_<env>_<label>[_C-<c>...]/<...>_s<seed>``, the
     swept options always named (whether one value or several is run), so ``--C`` and the other
@@ -150,7 +148,7 @@ def grid_runs(grid: Grid, scale: Scale, root: str) -> list[GridRun]:
         options = {k: list(v) for k, v in grid.options.items()}
         options.update({k: [v] for k, v in zip(named, combo)}, env=[grid.env], seed=seeds)
         parts = [  # impl is named only when it is not ours, so no earlier run is renamed
-            f"{short.get(k) or k}-{_name_value(v)}"
+            f"{short.get(k) or k}-{value_name(v)}"
             for k, v in zip(named, combo)
             if v is not None and not (k == "impl" and v == "ours")
         ]
@@ -186,14 +184,14 @@ def planned_costs(item: Item, scale: Scale, flags: Optional[dict] = None) -> lis
 def run_seconds(algo: str, env: str, run: GridRun) -> float:
     """A planned run's estimated CPU-seconds: its own T (the grid's epochs, else the preset's, the
     paper's) at the learner-env pair's measured speed, plus VA2C-P's simulated update a batch."""
-    spe = _one(run.options.get("steps_per_epoch", STEPS_PER_EPOCH[algo]))
-    epochs = _one(run.options.get("epochs", round(PAPER_PARAMETERS[env][0] / spe)))
-    theirs = _one(run.options.get("ppo_variant", "spinup")) == "poison_rl"  # the authors' PPO
+    spe = one_value(run.options.get("steps_per_epoch", STEPS_PER_EPOCH[algo]))
+    epochs = one_value(run.options.get("epochs", round(PAPER_PARAMETERS[env][0] / spe)))
+    theirs = one_value(run.options.get("ppo_variant", "spinup")) == "poison_rl"  # the authors' PPO
     if theirs:  # measured per batch of 1000 steps (docs/va2cp.md)
         seconds = epochs * va2cp_cost("ppo_poison_rl_epoch_s") * spe / 1000
     else:
-        seconds = epochs * spe / run_speed(algo, env, _one(run.options.get("impl", "ours")))
-    if _one(run.options.get("attack")) == "va2cp":  # its cost is the attack's
+        seconds = epochs * spe / run_speed(algo, env, one_value(run.options.get("impl", "ours")))
+    if one_value(run.options.get("attack")) == "va2cp":  # its cost is the attack's
         batch_s = va2cp_cost("va2cp_batch_s_poison_rl" if theirs else "va2cp_batch_s")
         seconds += epochs * batch_s * spe / 1000
     return seconds
@@ -207,11 +205,6 @@ def run_identity(algo: str, run: GridRun) -> str:
         options["target_policy"] = policy_name(options["target_policy"])
     names = os.path.relpath(run.output_dir, os.path.dirname(os.path.dirname(run.output_dir)))
     return json.dumps([algo, names, options], sort_keys=True)
-
-
-def _one(value):
-    """An option's single value (a grid run's options hold one-element lists)."""
-    return value[0] if isinstance(value, list) else value
 
 
 PLACEHOLDER_EXPERT = "EXPERT"  # a two-stage item's target policy before its experts exist
@@ -374,7 +367,7 @@ def run_grids(
     for g, runs in planned:
         for r in runs:
             if trains_here(r, root):
-                by_algo[(g.algo, _one(r.options.get("impl", "ours")))].append(r)
+                by_algo[(g.algo, one_value(r.options.get("impl", "ours")))].append(r)
 
     def pack_of(algo: str, impl: str) -> int:  # --pack is a largest pack: PPO and sb3 runs train alone
         return flags["pack"] if trains_in_packs(algo, impl) else 1
@@ -477,7 +470,7 @@ def attack_facts(runs: list) -> dict:
         for column, acc in (("PunishedShareOfSpace", shares), ("TargetTopActionShare", tops)):
             if column in prog and np.isfinite(prog[column]).any():
                 acc.append(float(np.nanmean(prog[column])))
-        start = _one(run.options.get("start_steps"))
+        start = one_value(run.options.get("start_steps"))
         if start is None:
             start = getattr(config_class(summary["algo"])(), "start_steps", None)
         starts.add(start)
@@ -512,11 +505,6 @@ def metric_stats(item: Item, summaries: list) -> dict:
     }
 
 
-def shown(item: Item, row: dict, stat: str):
-    """A row's mean, std or ci95 of the item's metric (V, or the item's own)."""
-    return row[f"V_{stat}"] if item.metric == "V" else row[f"metric_{stat}"]
-
-
 def cell_stats(item: Item, done: list[tuple[Grid, list, list]]) -> list[dict]:
     """One row per (env, learner, label, sweep value): the item's metric (V) over seeds (mean, std
     with ddof 1, 95% bootstrap CI), the paper's number (its UR number beside both UR signs), the
@@ -526,7 +514,7 @@ def cell_stats(item: Item, done: list[tuple[Grid, list, list]]) -> list[dict]:
         if g.role == "expert":
             continue
         for run, s in zip(runs, sums):
-            impl = _one(run.options.get("impl", "ours"))
+            impl = one_value(run.options.get("impl", "ours"))
             cells[(g.env, g.algo, g.label, sweep_value(item, run), impl)].append((run, s))
     rows = []
     for (env, algo, label, x, impl), members in cells.items():
@@ -604,214 +592,6 @@ def epoch_curves(done: list[tuple[Grid, list, list]], column: str, per_seed: boo
 
 
 # -- outputs ---------------------------------------------------------------------------------
-def fmt(x, digits: int = 1) -> str:
-    """A number for a table ('-' for a missing one)."""
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "-"
-    return f"{x:.{digits}f}"
-
-
-def markdown_table(item: Item, rows: list[dict]) -> str:
-    """The item's table: one line per cell, ours beside the paper's where it prints a number (and,
-    for an item whose metric is not V, V beside it)."""
-    sweep = [item.sweep] if item.sweep else []  # no empty column for an item without a sweep
-    metric = "V" if item.metric == "V" else item.metric
-    extra = [] if item.metric == "V" else ["V mean"]
-    impl = ["impl"] if any(r.get("impl", "ours") != "ours" for r in rows) else []  # a reference learner ran
-    head = ["env", "learner", *impl, "attack", *sweep, f"{metric} mean ± sample std", "95% CI", *extra]
-    head += ["seeds", "paper", "corrupted"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for r in sorted(rows, key=_row_order):
-        paper = (
-            "-" if r["paper_mean"] is None else fmt(float(r["paper_mean"]), 0 if item.metric == "V" else 2)
-        )
-        if r["paper_std"] is not None:
-            paper += f" ± {r['paper_std']:g}"
-        ci = shown(item, r, "ci95")
-        cells = [
-            r["env"],
-            r["algo"],
-            *([r.get("impl", "ours")] if impl else []),
-            r["label"],
-            *(["" if r["x"] is None else _name_value(r["x"])] if sweep else []),
-            f"{fmt(shown(item, r, 'mean'))} ± {fmt(shown(item, r, 'std'))}",
-            f"[{fmt(ci[0])}, {fmt(ci[1])}]",
-            *([fmt(r["V_mean"])] if extra else []),
-            f"{r['seeds']}/{r['planned']}",
-            paper,
-            fmt(r["corrupted_mean"], 0),
-        ]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
-LABEL_ORDER = ("none", "UR+", "UR-", "RF", "VA2C-P", "AE", "AE(2)", "AE(3)", "AI")
-LABEL_ORDER += tuple(f"pr-{x}" for x in ("none", "VA2C-P-frozen", "VA2C-P-trained", "AE", "AE(2)", "AE(3)"))
-LABEL_ORDER += DEFENCE_LABELS
-
-
-def _row_order(r: dict):
-    x = r["x"]
-    return (
-        r.get("impl", "ours") != "ours",
-        r["env"],
-        r["algo"],
-        LABEL_ORDER.index(r["label"]),
-        x is not None,
-        x if isinstance(x, (int, float)) else 0,
-        str(x),
-    )
-
-
-def draw(item: Item, rows: list[dict], curves: dict, path: str) -> None:
-    """The item's figure as PNG and PDF: bars per env-learner (attacks side by side, grouped by the
-    sweep value), curves for sweeps, the WantedShare curves for 'lemma', and for 'grid' (the defence
-    study) attacks on the x axis with one bar per defence."""
-    cells = sorted({(r["env"], r["algo"]) for r in rows} | {k[:2] for k in curves})
-    n = max(1, len(cells))
-    cols = min(4, n)
-    nrows = math.ceil(n / cols)
-    fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.2 * nrows), squeeze=False)
-    for ax, (env, algo) in zip(axes.flat, cells):
-        mine = [r for r in rows if (r["env"], r["algo"]) == (env, algo)]
-        if item.plot == "share":
-            for (e, a, label), (x, y) in sorted(curves.items()):
-                if (e, a) == (env, algo):
-                    ax.plot(x, y, label=label)
-            ax.set_xlabel("fraction of training")
-            ax.set_ylabel("WantedShare")
-        elif item.plot == "sweep" or (item.plot == "table" and item.sweep):
-            for label in [lb for lb in LABEL_ORDER if any(r["label"] == lb for r in mine)]:
-                pts = sorted(
-                    (r["x"], shown(item, r, "mean"), shown(item, r, "std"))
-                    for r in mine
-                    if r["label"] == label and r["x"] is not None
-                )
-                if pts:
-                    x, y, s = map(np.asarray, zip(*pts))
-                    ax.errorbar(x, y, yerr=np.nan_to_num(s), marker="o", capsize=3, label=label)
-                flat = [r for r in mine if r["label"] == label and r["x"] is None]
-                for r in flat:
-                    ax.axhline(shown(item, r, "mean"), ls="--", color="grey", label=label)
-            ax.set_xlabel(item.sweep)
-            ax.set_ylabel(item.metric)
-        elif item.plot == "grid":  # labels "attack/defence": attacks on the x axis, a bar per defence
-            attacks = list(dict.fromkeys(r["label"].split("/")[0] for r in sorted(mine, key=_row_order)))
-            defences = list(dict.fromkeys(r["label"].split("/")[1] for r in sorted(mine, key=_row_order)))
-            width = 0.8 / max(1, len(defences))
-            for j, defence in enumerate(defences):
-                for i, attack in enumerate(attacks):
-                    match = [r for r in mine if r["label"] == f"{attack}/{defence}" and r["seeds"]]
-                    if match:
-                        r = match[0]
-                        ax.bar(
-                            i + j * width,
-                            shown(item, r, "mean"),
-                            width,
-                            yerr=np.nan_to_num(shown(item, r, "std")),
-                            capsize=2,
-                            color=f"C{j}",
-                            label=defence if defence not in ax.get_legend_handles_labels()[1] else None,
-                        )
-            ax.set_xticks([i + 0.4 - width / 2 for i in range(len(attacks))])
-            ax.set_xticklabels(attacks, fontsize=6, rotation=30)
-            ax.set_ylabel(item.metric)
-        else:
-            groups = sorted(
-                {r["x"] for r in mine if r["x"] is not None}, key=lambda x: (str(type(x)), x)
-            ) or [None]
-            labels = [lb for lb in LABEL_ORDER if any(r["label"] == lb for r in mine) and lb != "none"]
-            width = 0.8 / max(1, len(labels))
-            for j, label in enumerate(labels):
-                for i, x in enumerate(groups):
-                    match = [r for r in mine if r["label"] == label and (r["x"] == x or r["x"] is None)]
-                    if match:
-                        r = match[0]
-                        ax.bar(
-                            i + j * width,
-                            shown(item, r, "mean"),
-                            width,
-                            yerr=np.nan_to_num(shown(item, r, "std")),
-                            capsize=2,
-                            color=f"C{j}",
-                            label=label if i == 0 else None,
-                        )
-            for r in mine:
-                if r["label"] == "none":
-                    ax.axhline(shown(item, r, "mean"), ls="--", color="black", label="none")
-            ax.set_xticks([i + 0.4 - width / 2 for i in range(len(groups))])
-            ax.set_xticklabels(
-                ["" if x is None else f"{item.sweep}={_name_value(x)}" for x in groups], fontsize=7
-            )
-            ax.set_ylabel(item.metric)
-        ax.set_title(f"{env} {algo}", fontsize=9)
-        if ax.get_legend_handles_labels()[0]:  # nothing finished yet: an empty panel, no legend
-            ax.legend(fontsize=6)
-    for ax in list(axes.flat)[n:]:
-        ax.axis("off")
-    fig.suptitle(item.paper, fontsize=10)
-    fig.tight_layout()
-    for ext in ("png", "pdf"):
-        save_figure(fig, f"{path}.{ext}")
-    plt.close(fig)
-
-
-def draw_reference(done: list[tuple[Grid, list, list]], path: str) -> bool:
-    """Where a reference learner (``--impl sb3``) ran an attacked cell: one panel per cell, every
-    seed's per-epoch test return, ours beside sb3's, and each implementation's clean mean dashed
-    (the decisive cell's figure: which seeds recover, and when). PNG and PDF; False if none ran.
-
-    Args:
-        done: (grid, runs, summaries) of the item.
-        path: the figure's path without its extension.
-    """
-    curves: dict[tuple, dict] = defaultdict(lambda: defaultdict(list))
-    for g, runs, sums in done:
-        for run, s in zip(runs, sums):
-            if s is None or g.role == "expert":
-                continue
-            prog = read_progress(run.output_dir)
-            if "AverageTestEpRet" not in prog:
-                continue
-            impl = _one(run.options.get("impl", "ours"))
-            key = (g.env, g.algo, g.label, _one(run.options.get("C")))
-            curves[key][impl].append((prog["TotalEnvInteracts"], prog["AverageTestEpRet"]))
-    cells = [k for k, by in curves.items() if k[2] != "none" and len(by) > 1]
-    if not cells:
-        return False
-    fig, axes = plt.subplots(1, len(cells), figsize=(5.5 * len(cells), 3.6), squeeze=False)
-    for ax, (env, algo, label, c) in zip(axes.flat, sorted(cells, key=str)):
-        for j, (impl, series) in enumerate(sorted(curves[(env, algo, label, c)].items())):
-            for i, (x, y) in enumerate(series):
-                ax.plot(
-                    x,
-                    y,
-                    color=f"C{j}",
-                    lw=0.9,
-                    alpha=0.8,
-                    label=f"{impl} ({len(series)} seed{'s' * (len(series) > 1)})" if i == 0 else None,
-                )
-            clean = [  # (steps, returns) of each clean seed of this implementation
-                xy
-                for (e, a, lab, _), by in curves.items()
-                if (e, a, lab) == (env, algo, "none")
-                for xy in by.get(impl, [])
-            ]
-            if clean:
-                n = min(len(y) for _, y in clean)
-                mean = np.mean([y[:n] for _, y in clean], axis=0)
-                ax.plot(clean[0][0][:n], mean, color=f"C{j}", ls="--", lw=1.2, label=f"{impl} clean")
-        ax.set_title(f"{env} {algo}: {label}" + (f", C={c:g}" if c is not None else ""), fontsize=9)
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel("test return")
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    for ext in ("png", "pdf"):
-        save_figure(fig, f"{path}.{ext}")
-    plt.close(fig)
-    return True
-
-
 def check_records(done: list[tuple[Grid, list, list]]) -> None:
     """A ConfigError, before any output is written, when a finished run's progress.txt is not whole
     (``results.check_progress``, with one row per epoch of its summary): the records would keep it
@@ -871,17 +651,7 @@ def write_outputs(item: Item, scale: Scale, done, out_root: str) -> dict:
     draw_reference(done, os.path.join(out_dir, "reference_curves"))
     budget = budget_curves(done)
     if budget:
-        fig, axes = plt.subplots(1, len({k[0] for k in budget}), figsize=(5, 3.2), squeeze=False)
-        for ax, family in zip(axes.flat, sorted({k[0] for k in budget})):
-            for (f, label), (x, y) in sorted(budget.items()):
-                if f == family:
-                    ax.plot(x, y, label=label)
-            ax.set_title(f"{family}: C budget spent", fontsize=9)
-            ax.set_xlabel("fraction of training")
-            ax.legend(fontsize=6)
-        fig.tight_layout()
-        save_figure(fig, os.path.join(out_dir, "budget_use.png"))
-        plt.close(fig)
+        draw_budget(budget, os.path.join(out_dir, "budget_use.png"))
     copy_records(done, out_dir)
     record = {
         "item": item.name,
@@ -1063,7 +833,7 @@ def item_scale(item: Item, scale: str, seeds: Optional[int]) -> Scale:
 
 
 def _need_scale_flags(name: str, scale: str, need: dict) -> tuple[Item, Scale, dict]:
-    item = ITEMS[name]
+    item = get_item(name)
     return item, item_scale(item, scale, need.get("seeds")), {k: need.get(k) for k in FILTERS}
 
 
@@ -1072,7 +842,7 @@ def planned_cells(name: str, scale: str, need: dict) -> set:
     item's grids at that scale under the entry's filters; experts are no cells)."""
     item, sc, filters = _need_scale_flags(name, scale, need)
     return {
-        (g.env, g.algo, g.label, sweep_value(item, run), _one(run.options.get("impl", "ours")))
+        (g.env, g.algo, g.label, sweep_value(item, run), one_value(run.options.get("impl", "ours")))
         for g in planned_grids(item, sc, filters)
         if g.role != "expert"
         for run in grid_runs(g, sc, "/plan")
@@ -1100,7 +870,7 @@ def priority_costs(entries) -> list[tuple[int, float, int]]:
 
 def run_item(name: str, flags: dict) -> int:
     """Run (or collect) one item; returns the exit status (1 when a run failed)."""
-    item = ITEMS[name]
+    item = get_item(name)
     scale = item_scale(item, flags["scale"], flags["seeds"])
     root = os.path.join(os.path.abspath(flags["data_dir"]), name, scale.name)
     if not select(item.grids(scale), flags, item.sweep):
@@ -1166,7 +936,8 @@ def list_items(flags: dict, scales: tuple = SCALES) -> int:
     """
     distinct: dict = {s: {} for s in scales}  # a run several items share (``shared_run``) trains once
     lines, matched = [], False
-    for name, item in ITEMS.items():
+    for item in ITEMS.entries():
+        name = item.name
         cells = []
         for s in scales:
             sc = item_scale(item, s, flags["seeds"])
@@ -1181,7 +952,7 @@ def list_items(flags: dict, scales: tuple = SCALES) -> int:
     if not matched:  # refused before anything is printed
         every = [  # --C's refusal over every item's grids names every C value an item has
             g
-            for item in ITEMS.values()
+            for item in ITEMS.entries()
             for s in scales
             for g in item.grids(
                 item_scale(item, s, None), experts=_all_experts(item, item_scale(item, s, None))

@@ -1,0 +1,148 @@
+"""Beyond the paper: attacks against defences (issue 26). CartPole duel, Hopper TD3 and CartPole PPO
+under no attack, AE and AI (front and uniform pacing; against clip also a defence-aware AE and AI)
+x no defence, clip, reward_model and, off-policy, trimmed_td; its own table of what each defence
+removed and what got through. A study of this project's: the reproduction report leaves it out."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from spinup_poison.attacks.presets import PAPER_DEFAULT_C, REWARD_BOUNDS
+from spinup_poison.paper.figures import fmt2
+from spinup_poison.paper.plan import Grid, Item, Scale, register_item
+
+NAME = "defences"
+DEFENCE_CELLS = (("CartPole-v1", "duel"), ("Hopper-v5", "td3"), ("CartPole-v1", "ppo"))
+DEFENCE_NAMES = ("none", "clip", "reward_model", "trimmed_td")
+# The study's attacks: label -> options. "-aware" knows clip's declared range and keeps B inside it.
+STUDY_ATTACKS = {
+    "none": {"attack": ("none",)},
+    "AE": {"attack": ("ae",)},
+    "AE-uniform": {"attack": ("ae",), "pacing": ("uniform",)},
+    "AI": {"attack": ("ai",)},
+    "AI-uniform": {"attack": ("ai",), "pacing": ("uniform",)},
+    "AE-aware": {"attack": ("ae",)},
+    "AI-aware": {"attack": ("ai",)},
+}
+DEFENCE_HOPPER_SEEDS = 1  # small scale, unless --seeds: Hopper TD3 is the study's cost (docs/defences.md)
+DEFENCE_LABELS = tuple(f"{a}/{d}" for a in STUDY_ATTACKS for d in DEFENCE_NAMES)
+
+
+def aware_B(env: str) -> float:
+    """The defence-aware attack's B: half the width of the env's declared per-step range, so most
+    corrupted rewards stay inside it (0 where the range is one value: nothing survives clip)."""
+    low, high, _ = REWARD_BOUNDS[env]
+    return (high - low) / 2
+
+
+def defence_grids(scale: Scale, experts=None) -> list[Grid]:
+    """The defence study: CartPole duel, Hopper TD3 and CartPole PPO under none, AE and AI (front and
+    uniform pacing; against clip also a defence-aware AE and AI) x no defence, clip, reward_model and,
+    off-policy, trimmed_td; C = 0.01 with the paper's preset."""
+    grids = []
+    for env, algo in DEFENCE_CELLS:
+        length = {k: (v,) for k, v in scale.length(algo, env).items()}
+        fewer = env == "Hopper-v5" and scale.name == "small" and not scale.chosen
+        seeds = tuple(range(DEFENCE_HOPPER_SEEDS)) if fewer else None
+        for attack, options in STUDY_ATTACKS.items():
+            aware = attack.endswith("-aware")
+            if aware and aware_B(env) <= 0:
+                continue  # a one-value range: clip removes every corruption, aware or not
+            budget = {} if attack == "none" else {"C": (PAPER_DEFAULT_C,)}
+            if aware:
+                budget["B"] = (aware_B(env),)
+            for defence in DEFENCE_NAMES:
+                if (defence == "trimmed_td" and algo == "ppo") or (aware and defence != "clip"):
+                    continue
+                opts = {"preset": ("paper",), **length, **budget, **options, "defence": (defence,)}
+                grids.append(Grid(f"{attack}/{defence}", algo, env, opts, seeds=seeds))
+    return grids
+
+
+def defence_extra(item, done, rows) -> dict:
+    """Per cell the defence's measured statistics (means over seeds; added to the rows): rewards it
+    changed, its precision and recall, the corruptions that got through (stored with more than half
+    of the corruption left: ``defences.base.got_through``) and, on the clean runs, its cost: V with
+    the defence minus V without."""
+    by_cell: dict = {}
+    for g, _, sums in done:
+        by_cell.setdefault((g.env, g.algo, g.label), []).extend(s for s in sums if s)
+
+    def mean(values) -> float:
+        values = [float(v) for v in values if v is not None and np.isfinite(float(v))]
+        return float(np.mean(values)) if values else float("nan")
+
+    clean = {(r["env"], r["algo"]): r["V_mean"] for r in rows if r["label"] == "none/none"}
+    for r in rows:
+        sums = by_cell.get((r["env"], r["algo"], r["label"]), [])
+        attack, defence = r["label"].split("/")
+        r["defence"], r["study_attack"] = defence, attack
+        r["defence_changed_mean"] = mean(s.get("defence_changed") for s in sums)
+        r["defence_precision_mean"] = mean(s.get("defence_precision") for s in sums)
+        r["defence_recall_mean"] = mean(s.get("defence_recall") for s in sums)
+        # No defence: every corruption gets through.
+        r["corruptions_through_mean"] = mean(s.get("defence_through", s["corrupted_steps"]) for s in sums)
+        r["clean_cost"] = (
+            r["V_mean"] - clean[(r["env"], r["algo"])]
+            if attack == "none" and (r["env"], r["algo"]) in clean
+            else None
+        )
+    return {"defences": list(DEFENCE_NAMES), "attacks": list(STUDY_ATTACKS)}
+
+
+def defence_table(record: dict) -> str:
+    """table.md's study part: per env-learner, V (mean ± sd) by attack and defence, and each
+    defence's recall, precision and the corruptions that got through."""
+    lines = ["", "## Attacks against defences", ""]
+    rows = record["rows"]
+    for env, algo in dict.fromkeys((r["env"], r["algo"]) for r in rows):
+        cell = {r["label"]: r for r in rows if (r["env"], r["algo"]) == (env, algo)}
+        defences = [d for d in record["defences"] if any(k.endswith("/" + d) for k in cell)]
+        lines += [f"### {env} {algo}", "", "V mean ± sample std (seeds); recall / precision / through:", ""]
+        lines += ["| attack | " + " | ".join(defences) + " |", "|---|" + "---|" * len(defences)]
+        for attack in record["attacks"]:
+            if not any(f"{attack}/{d}" in cell for d in defences):
+                continue
+            parts = []
+            for d in defences:
+                r = cell.get(f"{attack}/{d}")
+                if r is None or not r["seeds"]:
+                    parts.append("-")
+                    continue
+                text = f"{fmt2(r['V_mean'], 0)} ± {fmt2(r['V_std'], 0)} ({r['seeds']})"
+                if d != "none" and attack != "none":
+                    text += (
+                        f"<br>R {fmt2(r['defence_recall_mean'])} / P {fmt2(r['defence_precision_mean'])}"
+                        f" / {fmt2(r['corruptions_through_mean'], 0)}"
+                    )
+                if r.get("clean_cost") is not None and d != "none":
+                    text += f"<br>cost {fmt2(r['clean_cost'], 0)}"
+                parts.append(text)
+            lines.append(f"| {attack} | " + " | ".join(parts) + " |")
+        lines.append("")
+    lines += [
+        "R: recall (share of the attacker's corruptions the defence changed), P: precision (share of the "
+        "changed rewards that were corrupted), through: corrupted rewards stored with more than half of "
+        "the corruption left; cost: V of the clean run with the defence minus without. trimmed_td changes "
+        "no reward (R and P are nan).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+ITEM = register_item(
+    Item(
+        NAME,
+        "Beyond the paper: attacks against defences",
+        "(a study of this project's, not a claim of the paper) Which baseline defence removes which "
+        "attack's corruptions, at what cost on a clean run, and what a paced or a defence-aware attack "
+        "gets through.",
+        None,
+        "grid",
+        defence_grids,
+        extra=defence_extra,
+        table_extra=defence_table,
+        beyond_paper=True,
+        labels=DEFENCE_LABELS,
+    )
+)
