@@ -41,9 +41,9 @@ from spinup_poison.paper.plan import (
     Item,
     Scale,
     get_item,
-    one_value,
     value_name,
 )
+from spinup_poison.paper.plan import one_value as _one
 from spinup_poison.paper.speeds import run_speed, va2cp_cost
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json, read_json_object
@@ -184,14 +184,14 @@ def planned_costs(item: Item, scale: Scale, flags: Optional[dict] = None) -> lis
 def run_seconds(algo: str, env: str, run: GridRun) -> float:
     """A planned run's estimated CPU-seconds: its own T (the grid's epochs, else the preset's, the
     paper's) at the learner-env pair's measured speed, plus VA2C-P's simulated update a batch."""
-    spe = one_value(run.options.get("steps_per_epoch", STEPS_PER_EPOCH[algo]))
-    epochs = one_value(run.options.get("epochs", round(PAPER_PARAMETERS[env][0] / spe)))
-    theirs = one_value(run.options.get("ppo_variant", "spinup")) == "poison_rl"  # the authors' PPO
+    spe = _one(run.options.get("steps_per_epoch", STEPS_PER_EPOCH[algo]))
+    epochs = _one(run.options.get("epochs", round(PAPER_PARAMETERS[env][0] / spe)))
+    theirs = _one(run.options.get("ppo_variant", "spinup")) == "poison_rl"  # the authors' PPO
     if theirs:  # measured per batch of 1000 steps (docs/va2cp.md)
         seconds = epochs * va2cp_cost("ppo_poison_rl_epoch_s") * spe / 1000
     else:
-        seconds = epochs * spe / run_speed(algo, env, one_value(run.options.get("impl", "ours")))
-    if one_value(run.options.get("attack")) == "va2cp":  # its cost is the attack's
+        seconds = epochs * spe / run_speed(algo, env, _one(run.options.get("impl", "ours")))
+    if _one(run.options.get("attack")) == "va2cp":  # its cost is the attack's
         batch_s = va2cp_cost("va2cp_batch_s_poison_rl" if theirs else "va2cp_batch_s")
         seconds += epochs * batch_s * spe / 1000
     return seconds
@@ -367,7 +367,7 @@ def run_grids(
     for g, runs in planned:
         for r in runs:
             if trains_here(r, root):
-                by_algo[(g.algo, one_value(r.options.get("impl", "ours")))].append(r)
+                by_algo[(g.algo, _one(r.options.get("impl", "ours")))].append(r)
 
     def pack_of(algo: str, impl: str) -> int:  # --pack is a largest pack: PPO and sb3 runs train alone
         return flags["pack"] if trains_in_packs(algo, impl) else 1
@@ -470,7 +470,7 @@ def attack_facts(runs: list) -> dict:
         for column, acc in (("PunishedShareOfSpace", shares), ("TargetTopActionShare", tops)):
             if column in prog and np.isfinite(prog[column]).any():
                 acc.append(float(np.nanmean(prog[column])))
-        start = one_value(run.options.get("start_steps"))
+        start = _one(run.options.get("start_steps"))
         if start is None:
             start = getattr(config_class(summary["algo"])(), "start_steps", None)
         starts.add(start)
@@ -514,7 +514,7 @@ def cell_stats(item: Item, done: list[tuple[Grid, list, list]]) -> list[dict]:
         if g.role == "expert":
             continue
         for run, s in zip(runs, sums):
-            impl = one_value(run.options.get("impl", "ours"))
+            impl = _one(run.options.get("impl", "ours"))
             cells[(g.env, g.algo, g.label, sweep_value(item, run), impl)].append((run, s))
     rows = []
     for (env, algo, label, x, impl), members in cells.items():
@@ -842,7 +842,7 @@ def planned_cells(name: str, scale: str, need: dict) -> set:
     item's grids at that scale under the entry's filters; experts are no cells)."""
     item, sc, filters = _need_scale_flags(name, scale, need)
     return {
-        (g.env, g.algo, g.label, sweep_value(item, run), one_value(run.options.get("impl", "ours")))
+        (g.env, g.algo, g.label, sweep_value(item, run), _one(run.options.get("impl", "ours")))
         for g in planned_grids(item, sc, filters)
         if g.role != "expert"
         for run in grid_runs(g, sc, "/plan")
