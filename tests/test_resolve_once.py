@@ -1,8 +1,13 @@
 """A run is resolved once: the grid plans each run into a ``RunSpec`` (its config made and checked
-once, in the parent), and the worker trains from it: it builds no config, checks nothing again,
-builds the attacker once and loads a saved target policy once."""
+once, in the parent, which builds no attacker and loads no target network), and the worker trains
+from it: it builds no config, checks nothing again, builds the attacker once and loads a saved
+target policy once. A run's directory is read once per command in the parent and once in the worker
+that trains it (under its lock)."""
+
+import os
 
 import pytest
+from count_reads import COUNTS_ENV, counting_children, install, read_counts
 
 import spinup_poison.algos.common as common
 import spinup_poison.algos.policies as policies
@@ -71,9 +76,40 @@ def test_a_command_makes_and_checks_each_run_once(tmp_path, target, monkeypatch,
     argv += ["--target_policy", target, "--data_dir", str(tmp_path / "d")]
     assert main(argv) == 0
     assert count["make_config"].calls == 2 and count["check_config"].calls == 2
-    # each run's attacker: once to check it (parent), once to train with it (worker)
+    # each run's attacker and its saved pi_dagger: built once, to train with (the parent checks only)
     assert count["build_attacker"].calls == 2
-    assert count["target_loads"].calls == 4
+    assert count["target_loads"].calls == 2
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_grid_command_reads_each_run_once_and_builds_each_attacker_once(
+    workers, tmp_path, target, monkeypatch
+):
+    """A grid of 3 runs in packs of 2: every run's directory is read once in the parent (the
+    command) and once in the worker that trains it, and its attacker and pi_dagger are built once,
+    in that worker; with --workers 2 the workers are spawned processes, counted through a file."""
+    counts = tmp_path / "counts.txt"
+    monkeypatch.setenv(COUNTS_ENV, str(counts))
+    install(monkeypatch.setattr)
+    if workers > 1:
+        counting_children(monkeypatch, tmp_path)
+    argv = ["duel", "--env", "CartPole-v1", "--epochs", "1", "--steps_per_epoch", "200"]
+    argv += ["--num_test_episodes", "1", "--attack", "ae", "--B", "1", "--C", "20", "--seed", "0", "1", "2"]
+    argv += ["--target_policy", target, "--data_dir", str(tmp_path / "d"), "--pack", "2"]
+    assert main([*argv, "--workers", str(workers)]) == 0
+    seen = read_counts(counts)
+    names = sorted(f"duel_CartPole-v1_s{seed}" for seed in range(3))
+    reads = {
+        side: sorted(d.split(" ", 1)[1] for _, w, d in seen if w == "read" and d.startswith(side))
+        for side in ("parent", "worker")
+    }
+    assert reads == {"parent": names, "worker": names}, seen
+    assert sum(w == "attacker" for _, w, _ in seen) == 3 and sum(w == "target" for _, w, _ in seen) == 3
+    parent = os.getpid()
+    assert all(pid == parent for pid, w, d in seen if d.startswith("parent"))
+    if workers > 1:  # all of a run's building happens in the spawned process that trains it
+        trained_in = {pid for pid, w, d in seen if w != "read" or d.startswith("worker")}
+        assert parent not in trained_in and len(trained_in) == 2, seen  # two packs: s0 and s1, s2
 
 
 def test_pack_compatibility_is_one_rule(tmp_path):

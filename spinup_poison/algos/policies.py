@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 import torch
@@ -12,7 +12,7 @@ import torch
 from spinup_poison.algos.names import ALGOS, algo_module, config_class
 from spinup_poison.attacks.registry import attack_entry
 from spinup_poison.utils.config import ConfigError, from_dict
-from spinup_poison.utils.envs import check_saved_env_id, make_env
+from spinup_poison.utils.envs import check_saved_env_id, env_spaces, make_env
 from spinup_poison.utils.evaluate import run_episodes
 from spinup_poison.utils.files import read_json, read_torch
 
@@ -71,6 +71,40 @@ def load_policy(run_dir: str, checkpoint: str = "best") -> LoadedPolicy:
         run_dir: the run's output directory (config.json and the saved models).
         checkpoint: best, final, an epoch number of a checkpoint, or a .pt file.
     """
+    cfg, values, path, payload = read_saved_policy(run_dir, checkpoint)
+    name, cfg_path, policy = values["algo"], os.path.join(run_dir, "config.json"), payload["policy"]
+    env = make_env(cfg.env)
+    try:
+        agent = algo_module(name).make_agent(cfg, env.observation_space, env.action_space, [0])
+        agent.load_policy_state(policy)
+    except Exception as e:  # a tensor of another shape, a missing one, a config it cannot build
+        first = str(e).splitlines()[0] if str(e) else ""
+        raise ConfigError(
+            f"{path} does not fit the {name} policy that {cfg_path} describes ({type(e).__name__}: "
+            f"{first[:200]})"
+        ) from None
+    finally:
+        env.close()
+    return LoadedPolicy(
+        agent,
+        env.observation_space,
+        env.action_space,
+        int(payload["epoch"]),
+        float(payload["test_return"]),
+        values,
+    )
+
+
+def read_saved_policy(run_dir: str, checkpoint: str = "best") -> tuple:
+    """What ``load_policy`` reads of a saved run before it builds the network: (the run's config,
+    its config.json's values, the model file's path, the model file's contents), every file checked
+    (the env id, the model's parts, its hidden layers against the config); one ConfigError line
+    naming the file on failure.
+
+    Args:
+        run_dir: the run's output directory.
+        checkpoint: best, final, an epoch number of a checkpoint, or a .pt file.
+    """
     cfg_path = os.path.join(run_dir, "config.json")
     if not os.path.isfile(cfg_path):
         raise ConfigError(f"{run_dir} is not a run directory (no config.json)")
@@ -107,26 +141,7 @@ def load_policy(run_dir: str, checkpoint: str = "best") -> LoadedPolicy:
             f"{path} is not a model saved by spinup_poison (it needs a policy, an epoch and a test return)"
         )
     check_network_sizes(cfg, policy, cfg_path, path)
-    env = make_env(cfg.env)
-    try:
-        agent = algo_module(name).make_agent(cfg, env.observation_space, env.action_space, [0])
-        agent.load_policy_state(policy)
-    except Exception as e:  # a tensor of another shape, a missing one, a config it cannot build
-        first = str(e).splitlines()[0] if str(e) else ""
-        raise ConfigError(
-            f"{path} does not fit the {name} policy that {cfg_path} describes ({type(e).__name__}: "
-            f"{first[:200]})"
-        ) from None
-    finally:
-        env.close()
-    return LoadedPolicy(
-        agent,
-        env.observation_space,
-        env.action_space,
-        int(payload["epoch"]),
-        float(payload["test_return"]),
-        values,
-    )
+    return cfg, values, path, payload
 
 
 def check_network_sizes(cfg, policy: dict, cfg_path: str, path: str) -> None:
@@ -171,6 +186,38 @@ def load_target(cfg) -> Optional[LoadedPolicy]:
     Args:
         cfg: a run config (its attack, target_policy and target_checkpoint).
     """
+    return _saved_target(cfg, load_policy)
+
+
+def target_spaces(cfg) -> Optional[tuple]:
+    """The (observation, action) spaces of the saved pi_dagger that ``cfg.target_policy`` names,
+    its files checked as ``load_target`` checks them but its network not built (a config's check,
+    ``registry.check_config``); None for a random one or an attack that needs none.
+
+    Args:
+        cfg: a run config (its attack, target_policy and target_checkpoint).
+    """
+    return _saved_target(cfg, saved_spaces)
+
+
+def saved_spaces(run_dir: str, checkpoint: str = "best") -> tuple:
+    """The (observation, action) spaces of a saved run's env, its files checked (``read_saved_policy``).
+
+    Args:
+        run_dir: the run's output directory.
+        checkpoint: best, final, an epoch number of a checkpoint, or a .pt file.
+    """
+    return env_spaces(read_saved_policy(run_dir, checkpoint)[0].env)
+
+
+def _saved_target(cfg, read: Callable):
+    """``read(run_dir, checkpoint)`` of the saved pi_dagger that ``cfg`` names (None when it names
+    none), every failure one ConfigError line.
+
+    Args:
+        cfg: a run config.
+        read: what to read of the saved run (``load_policy``, or its spaces).
+    """
     entry = attack_entry(cfg.attack)  # None for an unknown name: the attack check reports it
     if entry is None or not entry.needs_target or cfg.target_policy == "random":
         return None
@@ -181,7 +228,7 @@ def load_target(cfg) -> Optional[LoadedPolicy]:
             f"(give 'random' or the directory of a saved run)"
         )
     try:
-        return load_policy(run_dir, checkpoint)
+        return read(run_dir, checkpoint)
     except ConfigError:
         raise
     except (KeyError, RuntimeError, TypeError, ValueError, AttributeError) as e:

@@ -3,8 +3,9 @@
 - ``make_config(name, **options)``: defaults, then the preset's values, then the options given.
 - ``check_config(cfg)``: every check a run needs, before anything is created: each option against
   the range its field declares, the env id, the learner's spaces and options (every learner module
-  has a ``check_config``), the attacker as it will be built (its saved target policy loaded) and
-  the defence's options.
+  has a ``check_config``), the attacker's options (``attacks.check_attacker``: not built, its saved
+  target policy's files read and its spaces checked, its network not built; the process that
+  trains the run builds both, once) and the defence's options.
 - ``plan_run(name, **options)``: both, once: a ``RunSpec`` (the resolved config and its pack key)
   that a worker trains from without resolving or checking it again.
 - ``train(name, **options)``: make, check and train; returns the run's summary.
@@ -24,8 +25,8 @@ from spinup_poison.algos.config import attack_context, defence_context, pack_key
 from spinup_poison.algos.device import check_device
 from spinup_poison.algos.names import algo_module, config_class, fixed_options
 from spinup_poison.algos.nets import flushing_denormals
-from spinup_poison.algos.policies import load_target
-from spinup_poison.attacks import build_attacker
+from spinup_poison.algos.policies import target_spaces
+from spinup_poison.attacks import check_attacker
 from spinup_poison.attacks.presets import preset_values
 from spinup_poison.defences import check_defence_values
 from spinup_poison.utils.config import ConfigError, check_finite_options, check_ranges, make_docstring
@@ -105,7 +106,7 @@ def check_config(cfg) -> None:
     algo_module(cfg.algo).check_config(cfg, observation_space, action_space)
     if cfg.impl == "sb3":
         sb3_impl.check_config(cfg, observation_space, action_space)
-    build_attacker(cfg, observation_space, action_space, attack_context(cfg), target=load_target(cfg))
+    check_attacker(cfg, observation_space, action_space, attack_context(cfg), target_spaces(cfg))
     check_defence_values(cfg, defence_context(cfg))
     check_finite_options(cfg)  # last: the checks above say more of the options they know
 

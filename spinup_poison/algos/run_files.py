@@ -16,19 +16,11 @@ from typing import Optional
 
 import torch
 
-from spinup_poison.user_config import DEFAULT_DATA_DIR
 from spinup_poison.utils.config import ConfigError, to_jsonable
 from spinup_poison.utils.files import atomic_torch_save, atomic_write_json, read_json_object, read_torch
 from spinup_poison.utils.results import write_status
-from spinup_poison.utils.rundir import (
-    CHECKPOINT_FILE,
-    claim,
-    clear_run_files,
-    damage,
-    describe_failure,
-    dump_identity,
-    run_state,
-)
+from spinup_poison.utils.rundir import CHECKPOINT_FILE, claim, clear_run_files, dump_identity
+from spinup_poison.utils.store import RunState, experiment_name, run_path
 
 # 2: the attacker and the step recorder as state, not pickled objects; 3: tensors and plain data
 # only, read with weights_only (an --impl sb3 run's model and buffer as state dicts and tensors)
@@ -46,6 +38,11 @@ DISPLAY_OPTIONS = (
 AGAIN = "rerun with --restart to start the run afresh"
 
 
+class FinishedRun(ConfigError):
+    """The run's directory holds its finished run (found under the run's lock): a grid whose run
+    another process finished after the grid was planned reuses its summary."""
+
+
 class DamagedCheckpoint(ConfigError):
     """A resume.pt that is unreadable or not of a checkpoint's shape: no command resumes that run
     (unlike a refusal that other options lift: options that differ, ``--trust_checkpoint``), so a
@@ -57,26 +54,26 @@ PARENT_LOCK_ENV = "SPINUP_POISON_PARENT_HOLDS_LOCK"
 
 
 def default_output_dir(cfg) -> str:
-    """The run's directory: ``--output_dir``, or ``data_dir/<exp_name>/<exp_name>_s<seed>``."""
+    """The run's directory: ``--output_dir``, or ``store.run_path`` (``data_dir/<exp>/<exp>_s<seed>``)."""
     if cfg.output_dir:
         return cfg.output_dir
-    name = cfg.exp_name or f"{cfg.algo}_{cfg.env}"
-    return os.path.join(cfg.data_dir or DEFAULT_DATA_DIR, name, f"{name}_s{cfg.seed}")
+    return run_path(cfg.data_dir, experiment_name(cfg.algo, [cfg.env], cfg.exp_name), cfg.seed)
 
 
 def prepare_run_dir(output_dir: str, restart: bool, clear: bool = True) -> str:
     """How a run starts in its directory, decided by what the directory holds (call it holding the
     run's lock): 'fresh' (new, or an attempt stopped before its first checkpoint, or ``restart``:
     the tool's own files of the earlier attempt are deleted) or 'resume' (from its checkpoint). A
-    finished, failed or damaged run is one ConfigError line: its files are kept, and only
-    ``restart`` trains it afresh.
+    finished (``FinishedRun``), failed or damaged run is one ConfigError line: its files are kept,
+    and only ``restart`` trains it afresh. The directory's state is read here once.
 
     Args:
         output_dir: the run directory.
         restart: start afresh whatever the directory holds (``--restart``).
         clear: whether this process may delete files (rank 0, or the parent of the ranks).
     """
-    state = run_state(output_dir)
+    found = RunState.read(output_dir, busy=False)  # this process holds the lock
+    state = found.state
     again = "--restart (restart=True in the Python API) trains it afresh"
     if state == "new":
         return "fresh"
@@ -85,15 +82,13 @@ def prepare_run_dir(output_dir: str, restart: bool, clear: bool = True) -> str:
             clear_run_files(output_dir)
         return "fresh"
     if state == "finished":
-        raise ConfigError(
+        raise FinishedRun(
             f"{output_dir} holds a finished run (its summary.json); give another output directory, or {again}"
         )
     if state == "failed":
-        raise ConfigError(
-            f"{output_dir} failed earlier ({describe_failure(output_dir)}); its files are kept; {again}"
-        )
+        raise ConfigError(f"{output_dir} failed earlier ({found.failure}); its files are kept; {again}")
     if state == "damaged":
-        raise ConfigError(f"{output_dir}: {damage(output_dir)}; {again} (its files are kept until then)")
+        raise ConfigError(f"{output_dir}: {found.damage}; {again} (its files are kept until then)")
     return "resume"
 
 

@@ -7,7 +7,7 @@ then ur, ae, ai, rf, ap, then va2cp): the order ``attack_names()`` and the messa
 
 from spinup_poison.attacks.attacker import Attacker, NoAttack
 from spinup_poison.attacks.budget import HardBudget, KBatchBudget, PacedBudget
-from spinup_poison.attacks.build import build_attacker, resolve_C, resolve_radius
+from spinup_poison.attacks.build import build_attacker, check_attacker, resolve_C, resolve_radius
 from spinup_poison.attacks.config import AttackConfig
 from spinup_poison.attacks.distance import ActionDistance, max_action_distance
 from spinup_poison.attacks.registry import (
@@ -49,6 +49,7 @@ __all__ = [
     "register_attack",
     "unregister_attack",
     "build_attacker",
+    "check_attacker",
     "resolve_C",
     "resolve_radius",
     "ActionDistance",

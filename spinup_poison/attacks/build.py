@@ -25,12 +25,13 @@ from spinup_poison.attacks.registry import (
     unknown_attack,
 )
 from spinup_poison.attacks.strategies import Strategy
-from spinup_poison.attacks.targets import RandomTargetPolicy, SavedTargetPolicy
+from spinup_poison.attacks.targets import RandomTargetPolicy, SavedTargetPolicy, check_target_spaces
 from spinup_poison.utils.config import ConfigError, check_ranges
 
 __all__ = [
     "AttackContext",  # defined in attacks.registry; imported from here before it moved
     "build_attacker",
+    "check_attacker",
     "check_budget_values",
     "check_kbatch_values",
     "kbatch_batches",
@@ -279,6 +280,7 @@ def make_budget(cfg, context: AttackContext, C_total: Optional[int]) -> HardBudg
         context: the run (its ranks and slots).
         C_total: the run-wide C as a count of steps (None = no limit).
     """
+    check_budget_ranks(cfg, context)
     rank, n_ranks, n_slots = context.rank, context.n_ranks, context.n_slots
     C_share = HardBudget.split(C_total, rank, n_ranks)
     if cfg.budget != "kbatch":
@@ -295,9 +297,6 @@ def make_budget(cfg, context: AttackContext, C_total: Optional[int]) -> HardBudg
             total_steps=max(1, context.total_steps // n_ranks),
             batch_steps=batch,
         )
-    problem = kbatch_rank_problem(cfg, context)
-    if problem:
-        raise ConfigError(problem)
     batch_steps, n_batches, max_batches = kbatch_batches(cfg, context)
     return KBatchBudget(
         cfg.kbatch_eps,
@@ -309,6 +308,45 @@ def make_budget(cfg, context: AttackContext, C_total: Optional[int]) -> HardBudg
         E=cfg.E,
         n_slots=n_slots,
     )
+
+
+def check_budget_ranks(cfg, context: AttackContext) -> None:
+    """A ConfigError when the K-batch budget cannot be split over the run's ranks (``kbatch_rank_problem``).
+
+    Args:
+        cfg: a validated config.
+        context: the run (its ranks).
+    """
+    problem = kbatch_rank_problem(cfg, context) if cfg.budget == "kbatch" else None
+    if problem:
+        raise ConfigError(problem)
+
+
+def check_attacker(
+    cfg,
+    observation_space: spaces.Space,
+    action_space: spaces.Space,
+    context: AttackContext,
+    target_spaces: Optional[tuple] = None,
+) -> None:
+    """Every check ``build_attacker`` makes of a config, without building the attacker (a run's
+    check in the process that plans it; the process that trains it builds it, once).
+
+    Args:
+        cfg: an ``AttackConfig`` (or any config with its fields).
+        observation_space, action_space: the attacked environment's spaces.
+        context: what the attack knows of the run (``AttackContext``).
+        target_spaces: the saved pi_dagger's (observation, action) spaces, when ``cfg.target_policy``
+            names a run directory (``algos.policies.target_spaces``); checked against the env's.
+    """
+    check_budget_values(cfg, context)
+    entry = attack_entry(cfg.attack)
+    if entry.budgeted:
+        check_budget_ranks(cfg, context)
+    if entry.needs_target:
+        resolve_radius(cfg, action_space)
+        if target_spaces is not None:
+            check_target_spaces(target_spaces, observation_space, action_space, label=cfg.target_policy)
 
 
 def build_attacker(
@@ -329,7 +367,7 @@ def build_attacker(
             from ``spinup_poison.algos.load_policy``, or any object with its attributes); the
             learners' side loads it, since the attacker imports no learner.
     """
-    check_budget_values(cfg, context)
+    check_attacker(cfg, observation_space, action_space, context)  # the target's spaces: make_target
     entry = attack_entry(cfg.attack)
     C_total = resolve_C(cfg.C, context.total_steps)
     seed = context.seed * 1000 + context.rank

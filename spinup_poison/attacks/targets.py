@@ -130,15 +130,9 @@ class SavedTargetPolicy(TargetPolicy):
     def __init__(
         self, policy, observation_space: spaces.Space, action_space: spaces.Space, label: str = "policy"
     ):
-        if policy.observation_space.shape != observation_space.shape:
-            raise ConfigError(
-                f"target policy {label} expects observations of shape {policy.observation_space.shape}, "
-                f"the env gives {observation_space.shape}"
-            )
-        if not _same_action_space(policy.action_space, action_space):
-            raise ConfigError(
-                f"target policy {label} acts in {policy.action_space}, the env's actions are {action_space}"
-            )
+        check_target_spaces(
+            (policy.observation_space, policy.action_space), observation_space, action_space, label
+        )
         self.policy = policy
         self.action_space = action_space
         self.test_return = policy.test_return
@@ -146,6 +140,26 @@ class SavedTargetPolicy(TargetPolicy):
     def batch(self, obs):
         """The saved policy's deterministic actions for the stacked observations ``obs``."""
         return np.asarray(self.policy.act_batch(np.asarray(obs, dtype=np.float32)))
+
+
+def check_target_spaces(
+    saved: tuple, observation_space: spaces.Space, action_space: spaces.Space, label: str = "policy"
+) -> None:
+    """A ConfigError unless a saved pi_dagger's spaces are the attacked environment's.
+
+    Args:
+        saved: the saved policy's (observation space, action space).
+        observation_space, action_space: the attacked environment's spaces.
+        label: how messages name the policy (its run directory).
+    """
+    saved_obs, saved_act = saved
+    if saved_obs.shape != observation_space.shape:
+        raise ConfigError(
+            f"target policy {label} expects observations of shape {saved_obs.shape}, "
+            f"the env gives {observation_space.shape}"
+        )
+    if not _same_action_space(saved_act, action_space):
+        raise ConfigError(f"target policy {label} acts in {saved_act}, the env's actions are {action_space}")
 
 
 def _same_action_space(a: spaces.Space, b: spaces.Space) -> bool:

@@ -2,8 +2,10 @@
 
 Spinning Up's semantics: several values for an option make a grid (the cartesian product, in the
 order the options were given), ``seed`` repeats each variant, and each run goes to
-``data_dir/<exp_name>/<exp_name>_<variant>_s<seed>`` where the variant names only the options that
-vary (by their short names when ``shorthand`` is on). Runs are independent processes with one torch
+``data_dir/<exp_name>/<exp_name>_<variant>_s<seed>`` (``utils.store.run_path``) where the variant
+names only the options that vary (by their short names when ``shorthand`` is on). Each run's
+directory is read once per command (``previous_attempt``), and its worker reads it once more, under
+the run's lock. Runs are independent processes with one torch
 thread each, so a grid on N workers uses N cores; on a cluster, the same ``run_grid`` spec can be
 split by ``--shard`` (see docs/cluster.md).
 
@@ -19,27 +21,28 @@ import itertools
 import math
 import multiprocessing as mp
 import os
-import shutil
 import sys
 import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
 from spinup_poison.algos import Callbacks, RunSpec, plan_run, train_pack
+from spinup_poison.algos.run_files import FinishedRun
 from spinup_poison.attacks import AttackConfig
 from spinup_poison.defences import DefenceConfig, defence_entries, ignored_options
 from spinup_poison.experiments.ray_backend import run_packs_on_ray
-from spinup_poison.user_config import DEFAULT_DATA_DIR, DEFAULT_SHORTHAND, DEFAULT_WORKERS
+from spinup_poison.user_config import DEFAULT_SHORTHAND, DEFAULT_WORKERS
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.files import DamagedFile, Interruption, atomic_write
+from spinup_poison.utils.files import Interruption
 from spinup_poison.utils.flags import Flag
-from spinup_poison.utils.results import SUMMARY_KEYS, load_summary, read_status
-from spinup_poison.utils.rundir import RunBusy, damage, describe_failure, holder, run_state
+from spinup_poison.utils.results import SUMMARY_KEYS
+from spinup_poison.utils.rundir import RunBusy
+from spinup_poison.utils.store import RunState, experiment_name, finished_summary, run_path
 
 DEFENCE_OPTIONS = tuple(f.name for f in dataclasses.fields(DefenceConfig) if f.name != "defence")
 
@@ -80,6 +83,7 @@ class GridRun:
         output_dir: the run's directory.
         spec: the run resolved and checked once (``algos.plan_run``; set by ``plan_runs``), which
             its worker trains from.
+        state: what its directory held when the command read it (``previous_attempt``), once.
     """
 
     variant: str
@@ -87,6 +91,7 @@ class GridRun:
     options: dict
     output_dir: str
     spec: Optional[RunSpec] = None
+    state: Optional[RunState] = None
 
 
 def _value_name(v) -> str:
@@ -120,8 +125,7 @@ def expand_grid(
     options = dict(options)
     seeds = options.pop("seed", [0])
     env = options.get("env", [default_env])
-    exp = exp_name or (f"{algo}_{env[0]}" if len(env) == 1 else algo)
-    root = os.path.join(data_dir or DEFAULT_DATA_DIR, exp)
+    exp = experiment_name(algo, env, exp_name)
     axes = [k for k, v in options.items() if len(v) > 1]
     check_defence_axes(options, axes)
     runs = []
@@ -133,8 +137,9 @@ def expand_grid(
             parts.append(f"{key}-{_value_name(chosen[k])}")
         variant = "_".join(parts)
         for seed in seeds:
-            name = "_".join(p for p in (exp, variant, f"s{seed}") if p)
-            runs.append(GridRun(variant, seed, {**chosen, "seed": seed}, os.path.join(root, name)))
+            runs.append(
+                GridRun(variant, seed, {**chosen, "seed": seed}, run_path(data_dir, exp, seed, variant))
+            )
     names = [r.output_dir for r in runs]
     if len(set(names)) != len(names):
         raise ConfigError("two runs of the grid would share an output directory; give distinct values")
@@ -187,8 +192,9 @@ class Skipped(str):
 def run_pack(cfgs: list, lines=None, restart: bool = False) -> list:
     """One pack of runs (a pack of one for a run alone), in this process with one torch thread; its
     progress lines go to ``lines`` (a queue) or stdout. The configs come resolved and checked
-    (``RunSpec.cfg``), so nothing is resolved again here. Returns per run its summary, its one-line
-    error, a ``Skipped`` reason, or the ``Interruption`` (a full disk) that stopped the pack.
+    (``RunSpec.cfg``), so nothing is resolved again here, and each run's directory is read once,
+    under its lock (``run_files.prepare_run_dir``). Returns per run its summary, its one-line error,
+    a ``Skipped`` reason, or the ``Interruption`` (a full disk) that stopped the pack.
 
     Args:
         cfgs: each member's resolved config.
@@ -196,29 +202,14 @@ def run_pack(cfgs: list, lines=None, restart: bool = False) -> list:
         restart: start every member afresh whatever its directory holds (``--restart``).
     """
     torch.set_num_threads(1)
-    write = getattr(lines, "put", lines)
-    # A run another process finished after the grid was planned (a second command on some of its
-    # cells) is done: its summary, not an error for a finished directory.
-    outcomes = [finished_summary(cfg.output_dir, SUMMARY_KEYS) for cfg in cfgs]
-    for cfg, summary in zip(cfgs, outcomes):
-        if summary is not None:
-            (write or print)(
-                f"{os.path.basename(cfg.output_dir)}: finished meanwhile by another process, summary reused"
-            )
-    todo = [cfg for cfg, summary in zip(cfgs, outcomes) if summary is None]
-    if not todo:
-        return outcomes
+    write = getattr(lines, "put", lines) or print
     try:
-        results = [
-            _outcome(r)
-            for r in train_pack(todo, callbacks=Callbacks(progress=write), restart=restart, checked=True)
-        ]
+        results = train_pack(cfgs, callbacks=Callbacks(progress=write), restart=restart, checked=True)
     except Interruption as e:  # returned, not raised: it crosses process and Ray boundaries as a value
-        results = [e] * len(todo)
+        return [e] * len(cfgs)
     except Exception as e:  # the pack as a whole failed (each run's status says so)
-        results = [_one_line(e)] * len(todo)
-    trained = iter(results)
-    return [summary if summary is not None else next(trained) for summary in outcomes]
+        results = [e] * len(cfgs)
+    return [_outcome(cfg, r, write) for cfg, r in zip(cfgs, results)]
 
 
 def plan_runs(algo: str, runs: list[GridRun]) -> None:
@@ -233,7 +224,17 @@ def plan_runs(algo: str, runs: list[GridRun]) -> None:
             run.spec = plan_run(algo, **{**run.options, "output_dir": run.output_dir})
 
 
-def _outcome(result):
+def _outcome(cfg, result, write: Callable[[str], None]):
+    """A member's result as the grid reports it (``run_pack``).
+
+    Args:
+        cfg: the member's config.
+        result: its summary or the exception that stopped it.
+        write: where its line goes when another process finished it.
+    """
+    if isinstance(result, FinishedRun):  # finished by another process after the grid was planned
+        write(f"{os.path.basename(cfg.output_dir)}: finished meanwhile by another process, summary reused")
+        return finished_summary(cfg.output_dir, SUMMARY_KEYS)
     if isinstance(result, RunBusy):
         return Skipped(str(result))
     return _one_line(result) if isinstance(result, BaseException) else result
@@ -255,63 +256,22 @@ def make_packs(runs: list[GridRun], indices: list[int], pack: int) -> list[list[
     return [g[j : j + pack] for g in groups.values() for j in range(0, len(g), max(pack, 1))]
 
 
-def finished_summary(run_dir: str, keys: tuple = ("V",)) -> Optional[dict]:
-    """The run's summary.json, or None while it has not finished (or when it failed); a damaged
-    one is one ``DamagedFile`` line naming it (``results.load_summary``).
-
-    Args:
-        run_dir: the run directory.
-        keys: the keys the caller reads (``results.SUMMARY_KEYS``: the grid's table, the paper).
-    """
-    return load_summary(run_dir, keys) if os.path.isfile(os.path.join(run_dir, "summary.json")) else None
-
-
-# What a results folder may hold of a run: its numbers, never checkpoints, models or buffers.
-RUN_RECORD_FILES = ("summary.json", "config.json", "progress.txt", "medium.json")
-
-
-def copy_run_records(run_dirs, out_dir: str) -> None:
-    """Copy each run's ``RUN_RECORD_FILES`` that exist to ``out_dir/runs/<run name>/``.
-
-    Args:
-        run_dirs: the finished runs' directories.
-        out_dir: the results folder.
-    """
-    for run_dir in run_dirs:
-        dst = os.path.join(out_dir, "runs", os.path.basename(run_dir))
-        os.makedirs(dst, exist_ok=True)
-        for name in RUN_RECORD_FILES:
-            src = os.path.join(run_dir, name)
-            if os.path.isfile(src):  # atomic: a reader (or a second command) never sees half a file
-                with open(src, "rb") as f:
-                    atomic_write(os.path.join(dst, name), lambda out: shutil.copyfileobj(f, out))
-
-
 def previous_attempt(run: GridRun) -> str:
-    """What the run's directory holds (``utils.rundir.run_state``: finished, damaged, failed,
-    resumable, unfinished, new), or 'running' while another process holds its lock.
+    """What the run's directory holds (``store.RunState``: finished, running, damaged, failed,
+    resumable, unfinished, new), read the first time it is asked and kept on the run
+    (``run.state``): the command decides from one reading.
 
     Args:
         run: the grid run.
     """
-    state = run_state(run.output_dir)
-    if state != "finished" and holder(run.output_dir) is not None:
-        return "running"
-    return state
+    if run.state is None:
+        run.state = RunState.read(run.output_dir)
+    return run.state.state
 
 
 def resume_epoch(run: GridRun) -> int:
     """The epoch a resumable run's checkpoint holds (0 for a run that starts afresh)."""
-    return checkpoint_epoch(run.output_dir) if previous_attempt(run) == "resumable" else 0
-
-
-def checkpoint_epoch(run_dir: str) -> int:
-    """The epoch of the last checkpoint the run's status records (0: none, or a damaged status.json
-    of a run that another process trains now)."""
-    try:
-        return int((read_status(run_dir) or {}).get("checkpoint_epoch", 0) or 0)
-    except DamagedFile:
-        return 0
+    return run.state.checkpoint_epoch if previous_attempt(run) == "resumable" else 0
 
 
 def describe_runs(runs: list[GridRun]) -> str:
@@ -325,7 +285,7 @@ def describe_runs(runs: list[GridRun]) -> str:
     states: dict[str, list[int]] = {}
     for run in runs:
         state = previous_attempt(run)
-        epoch = checkpoint_epoch(run.output_dir) if state in ("running", "resumable") else 0
+        epoch = run.state.checkpoint_epoch if state in ("running", "resumable") else 0
         states.setdefault(state, []).append(epoch)
     parts = []
     for state in ("finished", "running", "resumable", "unfinished", "failed", "damaged", "new"):
@@ -380,14 +340,10 @@ def run_grid(
             print(f"{name}: finished earlier, summary reused", flush=True)
             continue
         if state == "running":
-            pid = holder(run.output_dir)
-            who = f"process {pid}" if pid else "another process"
-            print(f"{name}: being trained now by {who}; skipped", flush=True)
+            print(f"{name}: being trained now by {run.state.holder_text}; skipped", flush=True)
             continue
         if state in ("failed", "damaged") and not restart:
-            why = damage(run.output_dir)
-            if state == "failed":
-                why = f"failed earlier ({describe_failure(run.output_dir)})"
+            why = f"failed earlier ({run.state.failure})" if state == "failed" else run.state.damage
             print(f"{name}: {why}; its files are kept; --restart trains it afresh", flush=True)
             continue
         if restart and state in ("resumable", "unfinished", "failed", "damaged"):

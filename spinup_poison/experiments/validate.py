@@ -5,22 +5,19 @@ from __future__ import annotations
 
 from spinup_poison.algos import algo_module, sb3_impl
 from spinup_poison.algos.run_files import check_resume_options
-from spinup_poison.experiments.grid import (
-    finished_summary,
-    make_packs,
-    plan_runs,
-    previous_attempt,
-)
+from spinup_poison.experiments.grid import make_packs, plan_runs, previous_attempt
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.results import SUMMARY_KEYS, read_status
-from spinup_poison.utils.rundir import check_ownable, check_writable, describe_failure, run_state
+from spinup_poison.utils.results import SUMMARY_KEYS
+from spinup_poison.utils.rundir import check_ownable, check_writable
+from spinup_poison.utils.store import RunState, finished_summary
 
 
 def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None:
     """Check each run's config (every option, the env, the learner's spaces, the attacker), the
     packs they will train in and their directories (the tool's own or new, writable, and a reused
     or resumed run's options), so every input error shows, in one line, before anything runs or is
-    written.
+    written. Each run's directory is read here once (``previous_attempt``), and the grid decides
+    from that reading.
 
     Args:
         algo: the learner's name.
@@ -36,11 +33,11 @@ def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None
         if len(members) > 1:
             algo_module(algo).check_pack([cfgs[i] for i in members])
     for run, cfg in zip(runs, cfgs):
-        check_ownable(run.output_dir)
-        check_writable(run.output_dir)
-        if not restart:  # a damaged status.json is one line here; --restart starts that run afresh
-            read_status(run.output_dir)
         state = previous_attempt(run)
+        check_ownable(run.output_dir, owner=run.state.owner)
+        check_writable(run.output_dir)
+        if not restart and run.state.damaged_status is not None:  # --restart starts that run afresh
+            raise run.state.damaged_status
         if state == "resumable" and not restart:
             check_resume_options(run.output_dir, cfg)  # a ConfigError names the options that differ
         elif state == "finished":  # its summary is reused, so it must be the run asked for, and whole
@@ -51,6 +48,7 @@ def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None
 def unfinished_reason(run_dir: str) -> str:
     """Why a single run has no summary.json, in a few words: its recorded failure, else the line
     above (held by another process, damaged, or refused)."""
-    if run_state(run_dir) == "failed":
-        return f"it failed ({describe_failure(run_dir)}); its files are kept in {run_dir}"
+    found = RunState.read(run_dir, busy=False)  # after the run: the directory is read to report it
+    if found.state == "failed":
+        return f"it failed ({found.failure}); its files are kept in {run_dir}"
     return f"see the line above; no summary.json was written in {run_dir}"

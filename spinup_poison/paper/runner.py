@@ -21,14 +21,7 @@ from spinup_poison.algos import config_class, make_config
 from spinup_poison.algos.registry import trains_in_packs
 from spinup_poison.algos.run_files import config_differences, result_options
 from spinup_poison.attacks.presets import PAPER_PARAMETERS
-from spinup_poison.experiments.grid import (
-    GridRun,
-    copy_run_records,
-    describe_runs,
-    expand_grid,
-    finished_summary,
-    run_grid,
-)
+from spinup_poison.experiments.grid import GridRun, describe_runs, expand_grid, run_grid
 from spinup_poison.experiments.medium import choose_medium, describe_medium
 from spinup_poison.experiments.validate import validate_runs
 from spinup_poison.paper.plan import (
@@ -43,11 +36,12 @@ from spinup_poison.paper.plan import (
 )
 from spinup_poison.paper.speeds import run_speed, va2cp_cost
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json, read_json_object
+from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json
 from spinup_poison.utils.logger import read_progress
 from spinup_poison.utils.plotting import plt, save_figure
 from spinup_poison.utils.results import SUMMARY_KEYS, check_progress
 from spinup_poison.utils.stats import N_BOOTSTRAP, seed_stats
+from spinup_poison.utils.store import copy_run_records, finished_config, finished_summary
 
 
 # -- from declarations to runs ---------------------------------------------------------------
@@ -237,13 +231,10 @@ def same_run(path: str, run: GridRun) -> bool:
         path: a run directory or a run's record.
         run: a planned run.
     """
-    if not (
-        os.path.isfile(os.path.join(path, "summary.json"))
-        and os.path.isfile(os.path.join(path, "config.json"))
-    ):
+    saved = finished_config(path)  # a damaged config: not this run
+    if saved is None:
         return False
     try:
-        saved = read_json_object(os.path.join(path, "config.json"))  # a damaged one: not this run
         cfg = make_config(saved["algo"], **run.options)
     except (OSError, ValueError, KeyError, TypeError, ConfigError):
         return False
@@ -834,7 +825,7 @@ def check_records(done: list[tuple[Grid, list, list]]) -> None:
 
 
 def copy_records(done: list[tuple[Grid, list, list]], out_dir: str) -> None:
-    """Copy each finished run's records (``grid.RUN_RECORD_FILES``) to ``out_dir/runs/<run>/``."""
+    """Copy each finished run's records (``store.RUN_RECORD_FILES``) to ``out_dir/runs/<run>/``."""
     copy_run_records((run.output_dir for _, runs, sums in done for run, s in zip(runs, sums) if s), out_dir)
 
 

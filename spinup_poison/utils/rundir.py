@@ -36,8 +36,8 @@ import time
 from typing import Optional
 
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.files import TEMP_PREFIX, DamagedFile, DiskWriteError, atomic_write_json, read_json
-from spinup_poison.utils.results import STATUS_FILE, read_status
+from spinup_poison.utils.files import TEMP_PREFIX, DiskWriteError, atomic_write_json, read_json
+from spinup_poison.utils.results import STATUS_FILE
 
 MARKER_FILE = ".spinup_poison_run"
 LOCK_FILE = ".lock"
@@ -142,15 +142,16 @@ def ownership(path: str) -> str:
     return "foreign"
 
 
-def check_ownable(path: str, flag: str = "--output_dir") -> None:
+def check_ownable(path: str, flag: str = "--output_dir", owner: Optional[str] = None) -> None:
     """A ConfigError unless the tool may make or use ``path`` as a run directory (missing, empty,
     ours, or an older version's run, and none of the tool's names in it a link); nothing is written.
 
     Args:
         path: the run directory.
         flag: the option that named it, for the message.
+        owner: its ``ownership``, when the caller read it already (``store.RunState``).
     """
-    owner = ownership(path)
+    owner = owner or ownership(path)
     if owner == "file":
         raise ConfigError(f"{flag} {path} is a file, not a directory; choose another {flag}")
     if owner != "missing":
@@ -344,59 +345,6 @@ def clear_run_files(path: str) -> None:
             os.unlink(f)
     if _is_real_dir(ckpt_dir) and not os.listdir(ckpt_dir):
         os.rmdir(ckpt_dir)
-
-
-def run_state(run_dir: str) -> str:
-    """What a run directory holds, from its files alone (``holder`` says whether it runs now):
-
-    - 'finished': its summary.json;
-    - 'damaged': its status.json does not read back as the tool writes it, its status says
-      finished but summary.json is gone, or a checkpoint without the progress.txt it continues;
-    - 'failed': its status says failed (the error and epoch are in status.json);
-    - 'resumable': a checkpoint (resume.pt) of an unfinished run;
-    - 'unfinished': stopped before its first checkpoint (nothing to resume from);
-    - 'new': no run yet.
-
-    A record that is a link counts as none (``claim`` refuses such a directory).
-
-    Args:
-        run_dir: the run directory.
-    """
-    has = lambda name: is_regular(os.path.join(run_dir, name))  # noqa: E731
-    if has("summary.json"):
-        return "finished"
-    try:
-        state = ((read_status(run_dir) if has(STATUS_FILE) else None) or {}).get("state")
-    except DamagedFile:  # nothing it says can be trusted; --restart clears it (``damage`` says why)
-        return "damaged"
-    if state == "finished":
-        return "damaged"
-    if state == "failed":
-        return "failed"
-    if has(CHECKPOINT_FILE):
-        return "resumable" if has("progress.txt") else "damaged"
-    if has("progress.txt") or has("config.json") or has(STATUS_FILE):
-        return "unfinished"
-    return "new"
-
-
-def damage(run_dir: str) -> str:
-    """Why a 'damaged' run cannot be reused or resumed, in a few words."""
-    try:
-        status = read_status(run_dir) or {}
-    except DamagedFile as e:  # its own line, the folder's path left to the caller
-        return "its " + str(e).replace(os.path.join(run_dir, ""), "", 1)
-    if status.get("state") == "finished":
-        return "its status says finished but its summary.json is missing"
-    return "its checkpoint has no progress.txt beside it"
-
-
-def describe_failure(run_dir: str) -> str:
-    """The one-line error and epoch a failed run's status.json records."""
-    status = read_status(run_dir) or {}
-    error = status.get("error") or "no error recorded"
-    epoch = status.get("epoch")
-    return f"{error}" + (f", in epoch {epoch}" if epoch else "")
 
 
 def dump_identity(cfg_values: dict, run_dir: str) -> dict:
