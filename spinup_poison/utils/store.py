@@ -98,8 +98,9 @@ class RunState:
                 status = read_status(run_dir) or {}
             except DamagedFile as e:  # nothing it says can be trusted; --restart clears it
                 damaged = e
-        pid = holder(run_dir) if busy else None
-        if has("summary.json"):
+        finished = has("summary.json")
+        pid = holder(run_dir) if busy and not finished else None  # a finished run is reused, held or not
+        if finished:
             state = "finished"
         elif pid is not None:
             state = "running"
