@@ -5,9 +5,9 @@ order the options were given), ``seed`` repeats each variant, and each run goes 
 ``data_dir/<exp_name>/<exp_name>_<variant>_s<seed>`` (``utils.store.run_path``) where the variant
 names only the options that vary (by their short names when ``shorthand`` is on). Each run's
 directory is read once per command (``previous_attempt``), and its worker reads it once more, under
-the run's lock. Runs are independent processes with one torch
-thread each, so a grid on N workers uses N cores; on a cluster, the same ``run_grid`` spec can be
-split by ``--shard`` (see docs/cluster.md).
+the run's lock. Runs are independent processes with one torch thread each, so a grid on N workers
+uses N cores; on a cluster, the same ``run_grid`` spec can be split by ``--shard`` (see
+docs/cluster.md).
 
 Progress: every run's per-epoch line reaches the terminal through the grid's progress bar
 (``tqdm.write``), from worker processes through a queue, so lines and bar never overwrite each other.

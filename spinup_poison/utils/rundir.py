@@ -234,8 +234,9 @@ class RunLock:
                 if time.monotonic() >= deadline:  # a probe (``holder``) holds it for microseconds only
                     pid = _read_pid(self.fd)
                     os.close(self.fd)
-                    who = f"process {pid}" if pid else "another process"
-                    raise RunBusy(f"{path} is being trained now by {who}; wait for it or stop it") from None
+                    raise RunBusy(
+                        f"{path} is being trained now by {holder_name(pid)}; wait for it or stop it"
+                    ) from None
                 time.sleep(0.05)
         # The pid, for the message of a second command; not into a lock with other names (a hard
         # link: a backup's snapshot, or a file of someone else's), whose contents are not only ours.
@@ -316,6 +317,12 @@ def holder(path: str) -> Optional[int]:
         return None
     finally:
         os.close(fd)
+
+
+def holder_name(pid: Optional[int]) -> str:
+    """How a message names the process that holds a run's lock: ``process PID``, or ``another
+    process`` when its pid cannot be read (0)."""
+    return f"process {pid}" if pid else "another process"
 
 
 def _read_pid(fd: int) -> int:

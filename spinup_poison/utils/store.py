@@ -17,7 +17,7 @@ from typing import Optional
 from spinup_poison.user_config import DEFAULT_DATA_DIR
 from spinup_poison.utils.files import DamagedFile, atomic_write, read_json_object
 from spinup_poison.utils.results import STATUS_FILE, load_summary, read_status
-from spinup_poison.utils.rundir import CHECKPOINT_FILE, holder, is_regular, ownership
+from spinup_poison.utils.rundir import CHECKPOINT_FILE, holder, holder_name, is_regular, ownership
 
 
 def experiment_name(algo: str, envs: list, exp_name: str = "") -> str:
@@ -140,7 +140,7 @@ class RunState:
     @property
     def holder_text(self) -> str:
         """Who trains a 'running' run, for a message: ``process PID`` or ``another process``."""
-        return f"process {self.pid}" if self.pid else "another process"
+        return holder_name(self.pid)
 
 
 def finished_summary(run_dir: str, keys: tuple = ("V",)) -> Optional[dict]:
