@@ -36,8 +36,8 @@ import time
 from typing import Optional
 
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.files import TEMP_PREFIX, DamagedFile, DiskWriteError, atomic_write_json, read_json
-from spinup_poison.utils.results import STATUS_FILE, read_status
+from spinup_poison.utils.files import TEMP_PREFIX, DiskWriteError, atomic_write_json, read_json
+from spinup_poison.utils.results import STATUS_FILE
 
 MARKER_FILE = ".spinup_poison_run"
 LOCK_FILE = ".lock"
@@ -142,15 +142,16 @@ def ownership(path: str) -> str:
     return "foreign"
 
 
-def check_ownable(path: str, flag: str = "--output_dir") -> None:
+def check_ownable(path: str, flag: str = "--output_dir", owner: Optional[str] = None) -> None:
     """A ConfigError unless the tool may make or use ``path`` as a run directory (missing, empty,
     ours, or an older version's run, and none of the tool's names in it a link); nothing is written.
 
     Args:
         path: the run directory.
         flag: the option that named it, for the message.
+        owner: its ``ownership``, when the caller read it already (``store.RunState``).
     """
-    owner = ownership(path)
+    owner = owner or ownership(path)
     if owner == "file":
         raise ConfigError(f"{flag} {path} is a file, not a directory; choose another {flag}")
     if owner != "missing":
@@ -233,8 +234,9 @@ class RunLock:
                 if time.monotonic() >= deadline:  # a probe (``holder``) holds it for microseconds only
                     pid = _read_pid(self.fd)
                     os.close(self.fd)
-                    who = f"process {pid}" if pid else "another process"
-                    raise RunBusy(f"{path} is being trained now by {who}; wait for it or stop it") from None
+                    raise RunBusy(
+                        f"{path} is being trained now by {holder_name(pid)}; wait for it or stop it"
+                    ) from None
                 time.sleep(0.05)
         # The pid, for the message of a second command; not into a lock with other names (a hard
         # link: a backup's snapshot, or a file of someone else's), whose contents are not only ours.
@@ -317,6 +319,12 @@ def holder(path: str) -> Optional[int]:
         os.close(fd)
 
 
+def holder_name(pid: Optional[int]) -> str:
+    """How a message names the process that holds a run's lock: ``process PID``, or ``another
+    process`` when its pid cannot be read (0)."""
+    return f"process {pid}" if pid else "another process"
+
+
 def _read_pid(fd: int) -> int:
     try:
         return int(os.pread(fd, 32, 0).decode().strip() or 0)
@@ -344,59 +352,6 @@ def clear_run_files(path: str) -> None:
             os.unlink(f)
     if _is_real_dir(ckpt_dir) and not os.listdir(ckpt_dir):
         os.rmdir(ckpt_dir)
-
-
-def run_state(run_dir: str) -> str:
-    """What a run directory holds, from its files alone (``holder`` says whether it runs now):
-
-    - 'finished': its summary.json;
-    - 'damaged': its status.json does not read back as the tool writes it, its status says
-      finished but summary.json is gone, or a checkpoint without the progress.txt it continues;
-    - 'failed': its status says failed (the error and epoch are in status.json);
-    - 'resumable': a checkpoint (resume.pt) of an unfinished run;
-    - 'unfinished': stopped before its first checkpoint (nothing to resume from);
-    - 'new': no run yet.
-
-    A record that is a link counts as none (``claim`` refuses such a directory).
-
-    Args:
-        run_dir: the run directory.
-    """
-    has = lambda name: is_regular(os.path.join(run_dir, name))  # noqa: E731
-    if has("summary.json"):
-        return "finished"
-    try:
-        state = ((read_status(run_dir) if has(STATUS_FILE) else None) or {}).get("state")
-    except DamagedFile:  # nothing it says can be trusted; --restart clears it (``damage`` says why)
-        return "damaged"
-    if state == "finished":
-        return "damaged"
-    if state == "failed":
-        return "failed"
-    if has(CHECKPOINT_FILE):
-        return "resumable" if has("progress.txt") else "damaged"
-    if has("progress.txt") or has("config.json") or has(STATUS_FILE):
-        return "unfinished"
-    return "new"
-
-
-def damage(run_dir: str) -> str:
-    """Why a 'damaged' run cannot be reused or resumed, in a few words."""
-    try:
-        status = read_status(run_dir) or {}
-    except DamagedFile as e:  # its own line, the folder's path left to the caller
-        return "its " + str(e).replace(os.path.join(run_dir, ""), "", 1)
-    if status.get("state") == "finished":
-        return "its status says finished but its summary.json is missing"
-    return "its checkpoint has no progress.txt beside it"
-
-
-def describe_failure(run_dir: str) -> str:
-    """The one-line error and epoch a failed run's status.json records."""
-    status = read_status(run_dir) or {}
-    error = status.get("error") or "no error recorded"
-    epoch = status.get("epoch")
-    return f"{error}" + (f", in epoch {epoch}" if epoch else "")
 
 
 def dump_identity(cfg_values: dict, run_dir: str) -> dict:
