@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from dataclasses import dataclass
 from typing import Tuple
 
@@ -118,15 +119,19 @@ def test_the_paper_command_takes_a_registered_learner(toy, tmp_path, capsys):
     assert f"--algo nope: must be one of {', '.join(BUILT_IN)}, {TOY}" in capsys.readouterr().err
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the items name their learners (theory: duel); they need to take the learners of a family "
-    "(LearnerEntry.family) from the registry for a registered dqn learner to have cells",
-)
-def test_an_item_of_the_learners_family_runs_a_registered_learner(toy, tmp_path, capsys):
+def test_a_paper_item_plans_and_trains_a_registered_learner(toy, tmp_path, capsys):
+    # whole takes its cells from the learners' paper_envs; at smoke scale the first cell of each
+    # action family is chosen among the learners --algo keeps
+    unregister_learner(TOY)
+    register_learner(dataclasses.replace(ENTRY, paper_envs=("CartPole-v1",)))
     dirs = ["--data_dir", str(tmp_path / "data"), "--out", str(tmp_path / "out")]
-    assert main(["paper", "theory", "--scale", "smoke", "--algo", TOY, "--dry_run", *dirs]) == 0
-    assert f"{TOY}_CartPole-v1" in capsys.readouterr().out
+    argv = ["paper", "whole", "--scale", "smoke", "--algo", TOY, "--attack", "none", "AE", *dirs]
+    assert main([*argv, "--dry_run"]) == 0
+    planned = capsys.readouterr().out.split()
+    assert planned and all(os.path.basename(p).startswith(f"{TOY}_CartPole-v1_") for p in planned)
+    assert main(argv) == 0  # trained through the paper's grid, and collected into its table
+    table = (tmp_path / "out" / "whole" / "smoke" / "table.md").read_text()
+    assert f"| CartPole-v1 | {TOY} |" in table
 
 
 def test_the_registrys_messages_are_one_line(toy):

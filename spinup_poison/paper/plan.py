@@ -73,11 +73,14 @@ class Scale:
         seeds: seeds per variant.
         chosen: the seeds were chosen by the user (``--seeds``), so they hold for every cell, even
             one that runs fewer by default (the defence study's Hopper cells).
+        learners: the learners ``--algo`` keeps (None: every one); at smoke scale the cells are
+            chosen among them, so a learner that is not the first of its action family has some.
     """
 
     name: str
     seeds: int
     chosen: bool = False
+    learners: Optional[tuple] = None
 
     def length(self, algo: str, env: str) -> dict:
         """The options that set a run's length: the preset's T at paper scale, ``SMALL_T`` at
@@ -107,8 +110,11 @@ class Scale:
         return kept[:1] if self.name == "smoke" and not curve else kept
 
     def cells(self, envs) -> list[tuple[str, str]]:
-        """(env, learner) pairs: every one, or at smoke scale the first of each action family."""
+        """(env, learner) pairs of ``learners``: every one, or at smoke scale the first of each action
+        family."""
         pairs = [(env, algo) for env in envs for algo in paper_learners(env)]
+        if self.learners is not None:
+            pairs = [(env, algo) for env, algo in pairs if algo in self.learners]
         if self.name != "smoke":
             return pairs
         kept, seen = [], set()

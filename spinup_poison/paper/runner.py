@@ -809,20 +809,26 @@ def with_every_other_run(item: Item, scale: Scale, root: str, flags: dict, done:
     return merged
 
 
-def item_scale(item: Item, scale: str, seeds: Optional[int]) -> Scale:
+def item_scale(item: Item, scale: str, seeds: Optional[int], learners=None) -> Scale:
     """An item's scale: ``--seeds`` where given (then for every cell), else the item's own seeds.
 
     Args:
         item: the item.
         scale: smoke, small or paper.
         seeds: ``--seeds`` (None: not given).
+        learners: ``--algo`` (None: not given): the smoke scale's cells are chosen among them.
     """
-    return Scale(scale, seeds or item.seeds_at(scale), chosen=seeds is not None)
+    learners = tuple(learners) if learners else None
+    return Scale(scale, seeds or item.seeds_at(scale), chosen=seeds is not None, learners=learners)
 
 
 def _need_scale_flags(name: str, scale: str, need: dict) -> tuple[Item, Scale, dict]:
     item = get_item(name)
-    return item, item_scale(item, scale, need.get("seeds")), {k: need.get(k) for k in FILTERS}
+    return (
+        item,
+        item_scale(item, scale, need.get("seeds"), need.get("algo")),
+        {k: need.get(k) for k in FILTERS},
+    )
 
 
 def planned_cells(name: str, scale: str, need: dict) -> set:
@@ -859,7 +865,7 @@ def priority_costs(entries) -> list[tuple[int, float, int]]:
 def run_item(name: str, flags: dict) -> int:
     """Run (or collect) one item; returns the exit status (1 when a run failed)."""
     item = get_item(name)
-    scale = item_scale(item, flags["scale"], flags["seeds"])
+    scale = item_scale(item, flags["scale"], flags["seeds"], flags["algo"])
     root = os.path.join(os.path.abspath(flags["data_dir"]), name, scale.name)
     if not select(item.grids(scale), flags, item.sweep):
         raise ConfigError(f"paper {name}: the filters leave no runs (see `paper list`)")
@@ -928,7 +934,7 @@ def list_items(flags: dict, scales: tuple = SCALES) -> int:
         name = item.name
         cells = []
         for s in scales:
-            sc = item_scale(item, s, flags["seeds"])
+            sc = item_scale(item, s, flags["seeds"], flags["algo"])
             grids = listed_grids(item, sc, flags)
             matched |= grids is not None
             rows = run_standing(name, sc, flags, grids or [])
