@@ -10,6 +10,7 @@ samples, float ties):
 
 import math
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -49,9 +50,12 @@ def tested_pairs(tmp_path_factory):
         return welch(a, b, level)
 
     mp = pytest.MonkeyPatch()
-    mp.setattr(rules, "permutation_p", record_p)
-    mp.setattr(report, "permutation_p", record_p)
-    mp.setattr(rules, "welch_interval", record_welch)
+    for module in [m for name, m in sys.modules.items() if name.startswith("spinup_poison.paper")]:
+        # every module that calls them (rules, and items importing them by name)
+        if getattr(module, "permutation_p", None) is p:
+            mp.setattr(module, "permutation_p", record_p)
+        if getattr(module, "welch_interval", None) is welch:
+            mp.setattr(module, "welch_interval", record_welch)
     try:
         out = tmp_path_factory.mktemp("report") / "REPORT.md"
         report.write_report(
