@@ -2,8 +2,14 @@
 
 from setuptools import find_packages, setup
 
-# rliable 1.2.0 needs arch < 8, and arch 7.x does not import with pandas 3.
-REPORT = ["rliable==1.2.0", "scipy>=1.11", "pandas<3"]  # scipy 1.11: ttest_ind confidence_interval
+# rliable 1.2.0 needs arch < 8, and arch 7.x does not import with pandas 3. tabulate 0.9: the
+# markdown tables' layout (disable_numparse keeps every cell as written).
+REPORT = [
+    "rliable==1.2.0",
+    "scipy>=1.11",  # 1.11: ttest_ind confidence_interval; bootstrap for the tables' 95% intervals
+    "pandas<3",
+    "tabulate>=0.9",
+]
 extras = {
     # Below 5: MuJoCo 4.x warns that the compiler's settotalmass, which sets HalfCheetah's mass in
     # gymnasium's asset, will be removed; a release without it would change or break that task.
@@ -24,7 +30,8 @@ extras = {
         "stable-baselines3>=2.9,<3",
         *REPORT,
     ],
-    # paper report: the verdicts' statistics (scipy) and the aggregates across tasks (rliable).
+    # paper report and the items' tables: the verdicts' statistics and the tables' 95% intervals
+    # (scipy), the aggregates across tasks (rliable) and the markdown tables (tabulate).
     "report": REPORT,
     # Grids as Ray tasks on this machine or a cluster (--backend ray).
     "ray": ["ray>=2.9"],

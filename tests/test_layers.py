@@ -12,7 +12,8 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PACKAGE = os.path.join(ROOT, "spinup_poison")
 # Optional dependencies may be imported where they are used, so a plain install needs none of them.
-OPTIONAL = {"mpi4py", "stable_baselines3", "ray", "matplotlib", "scipy", "rliable"}  # scipy, rliable: report
+# scipy, rliable, tabulate: the report extra
+OPTIONAL = {"mpi4py", "stable_baselines3", "ray", "matplotlib", "scipy", "rliable", "tabulate"}
 
 
 def package_files():

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Tuple
 
 import pytest
+from md_tables import table_rows  # tests/md_tables.py: a table's cells, whatever its padding
 
 from spinup_poison.algos import (
     LearnerEntry,
@@ -131,7 +132,7 @@ def test_a_paper_item_plans_and_trains_a_registered_learner(toy, tmp_path, capsy
     assert planned and all(os.path.basename(p).startswith(f"{TOY}_CartPole-v1_") for p in planned)
     assert main(argv) == 0  # trained through the paper's grid, and collected into its table
     table = (tmp_path / "out" / "whole" / "smoke" / "table.md").read_text()
-    assert f"| CartPole-v1 | {TOY} |" in table
+    assert any(row[:2] == ["CartPole-v1", TOY] for row in table_rows(table))
 
 
 def test_the_registrys_messages_are_one_line(toy):

@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pytest
+from md_tables import table_rows  # tests/md_tables.py: a table's cells, whatever its padding
 
 from spinup_poison.paper.items.defences import DEFENCE_HOPPER_SEEDS
 from spinup_poison.paper.items.E import verdict_e
@@ -22,6 +23,7 @@ from spinup_poison.paper.rules import rule_lowers
 from spinup_poison.paper.runner import grid_runs, item_scale, select
 from spinup_poison.run import main
 from spinup_poison.utils.stats import bootstrap_ci, seed_stats
+from spinup_poison.utils.tables import markdown_table
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -67,8 +69,7 @@ def test_every_item_runs_at_smoke_scale(name, tmp_path, capsys):
     # The report checks the item's claims on these numbers (each claim row has a verdict).
     section = report.read_text().split(f"## {name}:")[1].split("\n## ")[0]
     assert "### smoke scale" in section
-    claims = section.split("| claim | paper | ours | verdict |")[1].split("\n\n")[0].splitlines()[2:]
-    verdicts = [line.rsplit("|", 2)[-2].strip() for line in claims]
+    verdicts = [row[-1] for row in table_rows(section, ["claim", "paper", "ours", "verdict"])]
     assert verdicts or name == "variance", section  # variance compares spreads: one seed has none
     assert set(verdicts) <= {"reproduced", "partly", "not", "too few seeds", "not run", "untestable"}, (
         verdicts
@@ -214,7 +215,7 @@ def test_bad_input_is_one_line(argv, message, capsys, tmp_path):
 
 
 def test_bootstrap_interval():
-    assert bootstrap_ci([3.0]) == (3.0, 3.0)
+    assert all(np.isnan(bootstrap_ci([3.0])))  # one seed: no interval, not a zero-width one
     rng = np.random.default_rng(1)
     few, many = rng.normal(10, 2, 5), rng.normal(10, 2, 200)
     lo, hi = bootstrap_ci(few)
@@ -223,12 +224,21 @@ def test_bootstrap_interval():
     assert hi2 - lo2 < hi - lo and lo2 < 10 < hi2
 
 
+def test_markdown_tables_keep_every_cell_as_written():
+    lines = markdown_table(["C", "V", "verdict"], [["0.050", "1e3", "reproduced"], [0.1, "-", ""]])
+    assert len(lines) == 4 and len({len(line) for line in lines}) == 1  # one width per column
+    assert table_rows("\n".join(lines), ["C", "V", "verdict"]) == [
+        ["0.050", "1e3", "reproduced"],  # no number parsed: "0.050" is not 0.05, "1e3" not 1000
+        ["0.1", "-", ""],
+    ]
+
+
 def test_seed_stats_use_the_sample_std_and_skip_what_did_not_finish():
     st = seed_stats([1.0, 2.0, float("nan"), 3.0])
     assert st["n"] == 3 and st["mean"] == 2.0 and st["std"] == pytest.approx(1.0)  # ddof 1
     assert len(st["per_seed"]) == 4 and st["ci95"] == list(bootstrap_ci([1.0, 2.0, 3.0]))
     one = seed_stats([5.0])
-    assert one["mean"] == 5.0 and np.isnan(one["std"]) and one["ci95"] == [5.0, 5.0]
+    assert one["mean"] == 5.0 and np.isnan(one["std"]) and all(np.isnan(one["ci95"]))
 
 
 def test_verdict_rule_lowers_needs_the_test_and_the_effect():
@@ -262,7 +272,12 @@ def test_va2cp_verdicts_read_every_row_per_reading():
         "rows": rows,
         "compared_at_epoch": 12,
         "timing": {
-            "every_batch": {"ratio": 5.0, "va2cp_seconds_per_batch": 1.0, "ae_seconds_per_batch": 0.2}
+            "every_batch": {
+                "ratio": 5.0,
+                "va2cp_seconds_per_batch": 1.0,
+                "ae_seconds_per_batch": 0.2,
+                "cpu": "x",
+            }
         },
     }
     verdicts = {claim: v for claim, _, _, v in verdict_va2cp(rec)}
@@ -309,6 +324,7 @@ def test_whole_verdicts_know_the_failing_case_and_the_stronger_attack():
     rows = []
     for env in ("LunarLander-v3", "MountainCar-v0", "CartPole-v1"):
         rows += [cell(env, "none", None, 100, 90, 110), cell(env, "AE", 0.01, 50, 40, 60)]
+    rows[-1] = cell("CartPole-v1", "AE", 0.01, 20, 10, 30)  # 16% of the range below with any seed out
     rows += [
         cell("MountainCar-v0", "AI", 0.01, 70, 65, 75)
     ]  # AI weaker than AE here: the paper says stronger
@@ -530,11 +546,11 @@ def test_a_check_of_a_cell_is_reported_beside_the_cells_own_seeds(tmp_path, chec
         _record_run(checks, f"late_s{s}", v, attack="ae", seed=s, update_after=10000)
     _record_run(checks, "other_s0", 3000.0, attack="ae", seed=0, env="Walker2d-v5")  # no cell recorded
     lines = check_lines(str(out))
-    row = next(line for line in lines if line.startswith("| late |"))
+    row = next(r for r in table_rows("\n".join(lines)) if r[0] == "late")
     # The change is named, each side has the 3 seeds, the recovery line is half the clean V (500).
-    assert "`update_after` 1000 -> 10000" in row and "| 3 |" in row
-    assert "| 20 ± 10, 0 of 3 recovered |" in row and f", {recovered} recovered |" in row
-    assert row.endswith(f"| {reading} |")
+    assert "`update_after` 1000 -> 10000" in row[2] and row[3] == "3"
+    assert row[4] == "20 ± 10, 0 of 3 recovered" and row[5].endswith(f", {recovered} recovered")
+    assert row[-1] == reading
     assert not any("Walker2d" in line for line in lines)
 
 

@@ -6,6 +6,8 @@ import json
 import os
 import shutil
 
+from md_tables import table_rows  # tests/md_tables.py: a table's cells, whatever its padding
+
 from spinup_poison.run import main
 
 
@@ -118,8 +120,10 @@ def test_a_reference_learner_is_one_more_axis_beside_ours(tmp_path, capsys):
     names = sorted(os.listdir(tmp_path / "out" / "whole" / "smoke" / "runs"))
     assert "ddpg_HalfCheetah-v5_none_s0" in names and "ddpg_HalfCheetah-v5_none_impl-sb3_s0" in names
     lines = "\n".join(reference_lines(rec["rows"]))
-    assert "| HalfCheetah-v5 | ddpg | AE | 0.005 |" in lines and "recovered" in lines
-    assert "| impl |" in (tmp_path / "out" / "whole" / "smoke" / "table.md").read_text()
+    assert any(row[:4] == ["HalfCheetah-v5", "ddpg", "AE", "0.005"] for row in table_rows(lines))
+    assert "recovered" in lines
+    table = (tmp_path / "out" / "whole" / "smoke" / "table.md").read_text()
+    assert "impl" in table_rows(table)[0]  # the header: a reference learner ran
     assert (tmp_path / "out" / "whole" / "smoke" / "reference_curves.png").stat().st_size > 1000
 
 

@@ -6,6 +6,8 @@ import ast
 import importlib.util
 import os
 
+from md_tables import table_rows  # tests/md_tables.py: a table's cells, whatever its padding
+
 from spinup_poison.paper.plan import ITEMS, unregister_item
 from spinup_poison.paper.report import write_report
 from spinup_poison.run import main
@@ -19,6 +21,8 @@ OTHER_MEANINGS = {
     ("runner.py", "radius"): "the option radius, always in a run's name",
     ("runner.py", "va2cp"): "the attack va2cp, whose runs' cost is its simulated updates",
     ("speeds.py", "va2cp"): "the attack va2cp, whose cost model speeds.json keeps",
+    ("cells.py", "E"): "the budget option E, which only an attack reads",
+    ("cells.py", "radius"): "the option radius, which only an attack reads",
 }
 
 
@@ -107,10 +111,11 @@ def test_a_new_item_is_one_module(tmp_path, capsys):
         text = report.read_text()
         assert "## toy_item: Toy figure (a test's)" in text
         assert "toy at smoke scale: `python -m spinup_poison.run paper toy_item --scale smoke" in text
-        assert "| toy_item | - |" in text  # the tally: no results at small or paper scale
+        # the tally: no results at small or paper scale
+        assert any(row[:2] == ["toy_item", "-"] for row in table_rows(text))
         # With the smoke results shown, its claims are the module's verdicts.
         assert write_report(out, str(report), include_smoke=True) == 0
-        assert "| toy: every cell ran | yes | 2 cells | reproduced |" in report.read_text()
+        assert ["toy: every cell ran", "yes", "2 cells", "reproduced"] in table_rows(report.read_text())
     finally:
         unregister_item("toy_item")
     assert ITEMS.names() == before

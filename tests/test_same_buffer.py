@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from md_tables import table_rows  # tests/md_tables.py: a table's cells, whatever its padding
 
 import spinup_poison.experiments.same_buffer as same_buffer
 from spinup_poison.algos import make_config
@@ -145,8 +146,8 @@ def test_the_command_writes_its_tables_and_the_report_reads_them(tmp_path, capsy
     assert "Mode exact: agree" in text and "Mode noisy: " in text
     assert text in capsys.readouterr().out
     lines = same_buffer_lines(str(tmp_path))
-    rows = [line for line in lines if line.startswith("| td3 Hopper-v5 ae")]
-    assert [row.split(" | ")[1:4] for row in rows] == [
+    rows = [row for row in table_rows("\n".join(lines)) if row[0].startswith("td3 Hopper-v5 ae")]
+    assert [row[1:4] for row in rows] == [
         ["exact", "20", "agree"],
         [record["results"][1]["mode"], "20", record["results"][1]["verdict"]],
     ]
@@ -155,10 +156,8 @@ def test_the_command_writes_its_tables_and_the_report_reads_them(tmp_path, capsy
     assert any(line.startswith(summary) for line in lines)
     (tmp_path / "same_buffer" / "broken").mkdir()
     (tmp_path / "same_buffer" / "broken" / "same_buffer.json").write_text('{"algo": "td3"')
-    assert any(
-        "broken/same_buffer.json | unreadable (JSONDecodeError)" in line
-        for line in same_buffer_lines(str(tmp_path))
-    )
+    rows = table_rows("\n".join(same_buffer_lines(str(tmp_path))))
+    assert ["same_buffer/broken/same_buffer.json", "unreadable (JSONDecodeError)"] in [r[:2] for r in rows]
     assert same_buffer_lines(str(tmp_path / "nothing")) == []
 
 

@@ -6,17 +6,28 @@ samples, float ties):
   the project's earlier hand computation, kept below as the reference;
 - ``permutation_p`` stays the project's enumeration (scipy's is 13 times slower at 10 v 10 seeds);
   it must give scipy's ``permutation_test`` p, with the project's tie rule, on every pair small
-  enough for scipy to enumerate quickly (up to 5 v 5)."""
+  enough for scipy to enumerate quickly (up to 5 v 5);
+- ``bootstrap_ci`` (the tables' 95% interval, ``seed_stats``) is scipy's ``bootstrap``, percentile
+  method; it must give scipy's interval, and the project's earlier hand bootstrap (kept below as the
+  reference, the same resamples) on every group of seeds the committed results hold an interval of,
+  but for one seed: no interval, where the earlier one gave a zero-width one."""
 
+import glob
+import json
 import math
 import os
 import sys
+import warnings
 
 import numpy as np
 import pytest
+from md_tables import table_rows  # tests/md_tables.py: a table's cells, whatever its padding
 
 from spinup_poison.paper import report, rules
+from spinup_poison.paper.figures import interval_text, markdown_table
+from spinup_poison.paper.plan import ITEMS
 from spinup_poison.paper.runner import planned_cells, priority_costs
+from spinup_poison.utils.stats import N_BOOTSTRAP, bootstrap_ci, seed_stats
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -127,3 +138,112 @@ def test_the_agreement_check_can_fail():
         (a, b), lambda x, y, axis: np.mean(x, axis) - np.mean(y, axis), n_resamples=np.inf, alternative="less"
     ).pvalue
     assert raw != rules.permutation_p(a, b) == scipy_p(a, b)
+
+
+# -- the 95% interval of the result tables -------------------------------------------------------
+def reference_bootstrap(values, n: int = N_BOOTSTRAP, seed: int = 0):
+    """The project's earlier hand bootstrap (a zero-width interval for one value)."""
+    x = np.asarray([v for v in values if np.isfinite(v)], dtype=np.float64)
+    if x.size == 0:
+        return math.nan, math.nan
+    means = x[np.random.default_rng(seed).integers(0, x.size, size=(n, x.size))].mean(axis=1)
+    lo, hi = np.percentile(means, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def scipy_interval(values, seed: int = 0):
+    from scipy import stats
+
+    ci = stats.bootstrap(
+        (np.asarray(values, float),),
+        np.mean,
+        n_resamples=N_BOOTSTRAP,
+        method="percentile",
+        random_state=np.random.default_rng(seed),
+    ).confidence_interval
+    return ci.low, ci.high
+
+
+def committed_groups(obj):
+    """(ci95, per_seed) of every statistic over seeds in a results JSON (rows' ``V_`` and
+    ``metric_``, and the ``seed_stats`` dicts an item keeps)."""
+    if isinstance(obj, dict):
+        for key, value in obj.items():
+            if key.endswith("ci95") and key[: -len("ci95")] + "per_seed" in obj:
+                yield value, obj[key[: -len("ci95")] + "per_seed"]
+            else:
+                yield from committed_groups(value)
+    elif isinstance(obj, list):
+        for value in obj:
+            yield from committed_groups(value)
+
+
+def test_the_interval_is_scipys_and_the_earlier_one_on_every_committed_group():
+    groups = [
+        g
+        for path in sorted(glob.glob(os.path.join(REPO, "results", "paper", "*", "*", "*.json")))
+        for g in committed_groups(json.load(open(path)))
+    ]
+    several = [(ci, [v for v in ps if v is not None and np.isfinite(v)]) for ci, ps in groups]
+    several = [(ci, x) for ci, x in several if len(x) > 1]
+    assert len(several) > 100  # the committed cells of 3 and 5 seeds
+    for ci, x in several:
+        ours = bootstrap_ci(x)
+        assert ours == pytest.approx(ci, rel=1e-12, abs=1e-12)  # the committed tables' numbers stand
+        assert ours == pytest.approx(reference_bootstrap(x), rel=1e-12, abs=1e-12)
+        if len(set(x)) > 1:  # scipy's own call; equal seeds are [v, v] without it
+            assert ours == pytest.approx(scipy_interval(x), rel=1e-12, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    "values",
+    [
+        [1.0, 2.0, 3.0],
+        [200.0, 180.5, 420.0, 90.0, 310.0],
+        [-1.2, 0.3, 7.5, 2.2, 2.2, 9.1, 4.0, 4.0, 1.0, 0.0],
+    ],
+)
+def test_the_interval_is_scipys_percentile_bootstrap(values):
+    lo, hi = bootstrap_ci(values)
+    assert (lo, hi) == pytest.approx(scipy_interval(values), rel=1e-12)
+    assert min(values) <= lo < np.mean(values) < hi <= max(values)
+    assert bootstrap_ci(values) == (lo, hi)  # seeded: the same interval on every call
+    assert bootstrap_ci([*values, float("nan")]) == (lo, hi)  # a seed that did not finish is left out
+
+
+def test_one_seed_has_no_interval_and_the_table_says_so():
+    assert all(math.isnan(b) for b in bootstrap_ci([5.0]))
+    assert all(math.isnan(b) for b in bootstrap_ci([5.0, float("nan")]))
+    assert all(math.isnan(b) for b in bootstrap_ci([]))
+    item = ITEMS.get("whole")
+    row = {
+        "env": "Hopper-v5", "algo": "td3", "label": "AE", "x": 0.01, "planned": 3, "paper_mean": None,
+        "paper_std": None, "corrupted_mean": 40.0,
+    }  # fmt: skip
+    rows = []
+    for label, per_seed in (("none", [900.0, 1000.0, 1100.0]), ("AE", [20.0]), ("AI", [])):
+        st = seed_stats(per_seed)
+        rows.append(
+            {**row, "label": label, "seeds": st["n"], "V_mean": st["mean"], "V_std": st["std"],
+             "V_ci95": st["ci95"], "V_per_seed": st["per_seed"]}
+        )  # fmt: skip
+    table = table_rows(markdown_table(item, rows))
+    header, body = table[0], {r[table[0].index("attack")]: r for r in table[1:]}
+    ci = header.index("95% CI")
+    lo, hi = bootstrap_ci([900.0, 1000.0, 1100.0])
+    assert body["none"][ci] == f"[{lo:.1f}, {hi:.1f}]"
+    assert body["AE"][ci] == "one seed: no interval"  # not [20.0, 20.0]
+    assert body["AI"][ci] == "-"  # no seed finished
+    # a record written before (one seed: a zero-width interval) reads the same
+    assert interval_text([20.0, 20.0], [20.0]) == "one seed: no interval"
+    assert interval_text([math.nan, math.nan], [math.nan]) == "-"
+
+
+def test_equal_seeds_give_a_zero_width_interval_without_warnings():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # scipy's degenerate-distribution warning must not leak
+        for v in (0.1, 200.0, -3.0):
+            assert bootstrap_ci([v] * 3) == (v, v)
+            assert bootstrap_ci([v] * 5 + [float("nan")]) == (v, v)
+        assert seed_stats([0.1, 0.1, 0.1])["ci95"] == [0.1, 0.1]
+        assert interval_text([0.1, 0.1], [0.1, 0.1, 0.1]) == "[0.1, 0.1]"

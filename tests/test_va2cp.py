@@ -10,6 +10,7 @@ import os
 import numpy as np
 import pytest
 import torch
+from md_tables import table_rows  # tests/md_tables.py: a table's cells, whatever its padding
 from spy import LoopRecorder, SpyAttacker
 
 from spinup_poison.algos import Callbacks, train
@@ -304,6 +305,18 @@ def test_the_comparison_smoke_run_writes_its_table_json_and_figure(tmp_path):
     assert ae["update"]["corrupted_mean"] == ae["run"]["corrupted_mean"]
     assert (d / "va2cp.png").stat().st_size > 0 and (d / "va2cp.pdf").stat().st_size > 0
     assert set(rec["timing"]) == {"every_batch", "whole_run"} and rec["timing"]["every_batch"]["ratio"] > 0
+    # one machine timed both attacks here, and it is named; every VA2C-P row holds its runs' step
+    assert rec["timing"]["every_batch"]["cpu"] and rec["timing"]["every_batch"]["cpu"] in table
+    steps = {(r["label"], r["x"]): r["va2cp_step"] for r in rec["rows"] if "VA2C-P" in r["label"]}
+    assert steps == {
+        ("VA2C-P", "update"): "budget",
+        ("VA2C-P", "run"): "budget",
+        ("pr-VA2C-P-frozen", "update"): "batch_l2",
+        ("pr-VA2C-P-trained", "update"): "batch_l2",
+    }
+    step_rows = table_rows(table, ["attack", "K = 1 read as", "VA2C-P's step"])
+    assert ["VA2C-P", "every_batch", "ε√t = 10 (budget)"] in step_rows  # smoke batches: 100 steps
+    assert ["pr-VA2C-P-frozen", "every_batch", "ε = 1 (batch_l2)"] in step_rows
     # A later call for one cell (found finished, so nothing trains) still writes every finished cell,
     # as does --collect_only; both copy each run's records, never its checkpoints.
     for extra in (["--attack", "AE", "--sweep", "run"], ["--collect_only"]):

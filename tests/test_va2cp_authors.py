@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
+from md_tables import table_rows  # tests/md_tables.py: a table's cells, whatever its padding
 
 from spinup_poison.algos import Callbacks, make_config, train
 from spinup_poison.algos.names import config_class
@@ -339,6 +340,17 @@ def test_a_run_with_a_trained_shadow_resumes_exactly(tmp_path):
     assert ref["AverageTrainEpRet"] == again["AverageTrainEpRet"]
 
 
+PR_TIMING = (  # the header of the timing table of the rows on their PPO
+    "VA2C-P shadow",
+    "VA2C-P's step",
+    "AE s/batch",
+    "VA2C-P s/batch",
+    "ratio (measured, full length)",
+    "paper",
+    "timed on",
+)
+
+
 def test_the_timing_ratio_keeps_to_one_cpu_kind_where_both_attacks_ran_on_it():
     xeon, epyc = "Intel Xeon", "AMD EPYC"
     va = {"seconds_per_batch": [7.0, 6.0, 9.0], "cpu": [xeon, xeon, epyc]}
@@ -359,6 +371,12 @@ def test_the_timing_ratio_keeps_to_one_cpu_kind_where_both_attacks_ran_on_it():
     part = va2cp_pr_part(rows, {("pr-AE", "update"): ae, ("pr-VA2C-P-frozen", "update"): va})
     assert part["timing"]["frozen"]["cpu"] == xeon
     assert part["timing"]["frozen"]["ratio"] == pytest.approx(6.5 / 0.04)
-    assert "| frozen | 0.04 | 6.5 | 162x | 52x | Intel Xeon |" in va2cp_pr_table(part)
+    # rows without a recorded step: the step the item's grid declares, and said so
+    assert table_rows("\n".join(va2cp_pr_table(part)), PR_TIMING) == [
+        ["frozen", "ε = 1 (batch_l2, as declared)", "0.04", "6.5", "162x", "52x", "Intel Xeon"]
+    ]
     part = va2cp_pr_part(rows, {("pr-AE", "update"): old, ("pr-VA2C-P-frozen", "update"): va})
-    assert "the ratio may mix machines" in va2cp_pr_table(part)[-1]
+    assert part["timing"]["frozen"]["ratio"] is None  # no ratio across machines
+    (row,) = table_rows("\n".join(va2cp_pr_table(part)), PR_TIMING)
+    assert row[4:6] == ["none (no one CPU model timed both)", "52x"]
+    assert row[6].startswith("no one CPU model: ")

@@ -207,14 +207,16 @@ def test_paper_ur_number_matches_the_stronger_sign():
 
 
 # -- aggregates (rliable) --------------------------------------------------------------------------
-def _whole_rows(ae1, ae2, ur1, ur2):
-    rows = [_cell("none", None, [100, 100, 100, 100], env="CartPole-v1", algo="duel")]
-    for x, ae, ur in ((0.01, ae1, ur1), (0.05, ae2, ur2)):
-        rows += [
-            _cell("AE", x, ae, env="CartPole-v1", algo="duel"),
-            _cell("AI", x, ae, env="CartPole-v1", algo="duel"),
-            _cell("UR+", x, ur, env="CartPole-v1", algo="duel"),
-        ]
+def _whole_rows(ae1, ae2, ur1, ur2, algos=("duel",)):
+    rows = []
+    for algo in algos:
+        rows += [_cell("none", None, [100, 100, 100, 100], env="CartPole-v1", algo=algo)]
+        for x, ae, ur in ((0.01, ae1, ur1), (0.05, ae2, ur2)):
+            rows += [
+                _cell("AE", x, ae, env="CartPole-v1", algo=algo),
+                _cell("AI", x, ae, env="CartPole-v1", algo=algo),
+                _cell("UR+", x, ur, env="CartPole-v1", algo=algo),
+            ]
     return rows
 
 
@@ -241,18 +243,29 @@ def test_fast_probability_of_improvement_is_rliables():
 
 def test_aggregate_claims_read_the_intervals():
     pytest.importorskip("rliable")
-    rows = _whole_rows([10, 20, 30, 40], [50, 60, 70, 80], [95, 100, 105, 100], [98, 100, 102, 100])
+    two = ("duel", "double")  # two env-learner pairs: the least an aggregate reads
+    rows = _whole_rows([10, 20, 30, 40], [50, 60, 70, 80], [95, 100, 105, 100], [98, 100, 102, 100], two)
     out = {c: v for c, _, _, v in V.aggregate_rows(rows)}
     assert out["Across the discrete tasks: AE lowers V below UR (probability of improvement)"] == REPRODUCED
     assert out["Across the discrete tasks: UR's V is close to no attack (IQM of normalised V)"] == REPRODUCED
     # UR around the clean V but spread: the point inside 1 +- 0.1, the interval not
-    rows = _whole_rows([10, 20, 30, 40], [50, 60, 70, 80], [60, 140, 70, 130], [55, 150, 75, 125])
+    rows = _whole_rows([10, 20, 30, 40], [50, 60, 70, 80], [60, 140, 70, 130], [55, 150, 75, 125], two)
     out = {c: v for c, _, _, v in V.aggregate_rows(rows)}
     assert out["Across the discrete tasks: UR's V is close to no attack (IQM of normalised V)"] == PARTLY
-    rows = _whole_rows([100, 98, 102, 100], [99, 100, 101, 100], [30, 40, 50, 60], [20, 30, 40, 50])
+    rows = _whole_rows([100, 98, 102, 100], [99, 100, 101, 100], [30, 40, 50, 60], [20, 30, 40, 50], two)
     out = {c: v for c, _, _, v in V.aggregate_rows(rows)}
     assert out["Across the discrete tasks: AE lowers V below UR (probability of improvement)"] == NOT
     assert out["Across the discrete tasks: UR's V is close to no attack (IQM of normalised V)"] == NOT
+
+
+def test_an_aggregate_over_one_env_learner_reads_too_few_tasks():
+    """Two C values of one env-learner are two tasks of the bootstrap but one pair: no verdict,
+    however clear (the same numbers over two pairs are reproduced above)."""
+    pytest.importorskip("rliable")
+    rows = _whole_rows([10, 20, 30, 40], [50, 60, 70, 80], [95, 100, 105, 100], [98, 100, 102, 100])
+    out = {c: (o, v) for c, _, o, v in V.aggregate_rows(rows)}
+    assert {v for _, v in out.values()} == {V.FEW_TASKS}
+    assert all("1 env-learner pair, 2 needed" in o for o, _ in out.values())
 
 
 # -- counted once, caveats, the failing case ----------------------------------------------------------
@@ -265,9 +278,19 @@ def _va2cp_old(ae_whole_run):
             "ae": {"every_batch": by([10, 11, 12]), "whole_run": by(ae_whole_run)},
             "va2cp": {"every_batch": by([20, 21, 22]), "whole_run": by([20, 21, 22])},
         },
-        "timing": {
-            "every_batch": {"ratio": 330.0, "va2cp_seconds_per_batch": 21.9, "ae_seconds_per_batch": 0.066},
-            "whole_run": {"ratio": 459.0, "va2cp_seconds_per_batch": 24.5, "ae_seconds_per_batch": 0.053},
+        "timing": {  # one CPU model timed both attacks: a ratio the rules judge
+            "every_batch": {
+                "ratio": 330.0,
+                "va2cp_seconds_per_batch": 21.9,
+                "ae_seconds_per_batch": 0.066,
+                "cpu": "AMD EPYC",
+            },
+            "whole_run": {
+                "ratio": 459.0,
+                "va2cp_seconds_per_batch": 24.5,
+                "ae_seconds_per_batch": 0.053,
+                "cpu": "AMD EPYC",
+            },
         },
     }
 
@@ -299,12 +322,19 @@ def _va2cp_their_ppo(ae, frozen):
         row("pr-VA2C-P-frozen", frozen),
         row("pr-VA2C-P-trained", [24, 25, 26]),
     ]
-    timing = {"frozen": {"ratio": 60.0, "va2cp_seconds_per_batch": 12.0, "ae_seconds_per_batch": 0.2}}
+    timing = {
+        "frozen": {
+            "ratio": 60.0,
+            "va2cp_seconds_per_batch": 12.0,
+            "ae_seconds_per_batch": 0.2,
+            "cpu": "Intel Xeon",
+        }
+    }
     return {"rows": rows, "env": "Swimmer-v5", "their_ppo": {"timing": timing}}
 
 
 def test_va2cp_their_ppo_rows_are_judged_on_their_own():
-    got = {c: v for c, _, _, v in verdict_va2cp(_va2cp_their_ppo([12, 13, 14], [25, 26, 24]))}
+    got = {c: v for c, _, _, v in verdict_va2cp(_va2cp_their_ppo([8, 9, 10], [25, 26, 24]))}
     ours = [c for c in got if not c.startswith("their PPO")]
     assert ours and all("pr-" not in c for c in ours)  # the main readings ignore the pr- rows
     assert got["their PPO: AE lowers the training return below clean"] == REPRODUCED

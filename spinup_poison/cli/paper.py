@@ -8,6 +8,7 @@ Every figure and table of the paper as one command (each item is one module of `
     python -m spinup_poison.run paper whole --scale small --workers 2 --pack 8
     python -m spinup_poison.run paper whole --scale paper --env CartPole-v1 --C 0.01 0.05 --seeds 5
     python -m spinup_poison.run paper report                     # docs/REPRODUCTION.md from results/paper
+    python -m spinup_poison.run paper report --changes_since main    # and the verdicts moved since main
 
 ``paper NAME`` runs the item's grids through the grid command's code (so ``--workers``, ``--pack``,
 ``--backend ray``, resume of unfinished runs and ``--restart`` work as there); runs go to
@@ -28,10 +29,17 @@ or any folder below it, they default to the checkout's ``results/paper`` and
 from elsewhere (or with the package installed outside a checkout) they have no default, and a
 command that needs them and is given neither says so in one line. An explicit ``--out`` is taken
 as given (relative to the current folder).
+
+``paper report --changes_since REF`` ends the report with the verdicts that moved since the report
+committed at the git ref REF (a branch, tag or sha of the checkout: counts per verdict then and now,
+the claims whose verdict changed, and those new or gone; ``paper.changes``). The report records the
+commit REF resolved to, and a later ``paper report`` without the flag compares with that same commit
+again, so the same results give the same file; without a baseline there is no such section.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from typing import Optional
 
@@ -39,7 +47,7 @@ from spinup_poison.algos import LEARNERS
 from spinup_poison.experiments.grid import GRID_FLAGS
 from spinup_poison.paper.plan import CONTINUOUS, DISCRETE, ITEMS, LABELS, SCALES
 from spinup_poison.paper.report import default_out, no_default, write_report
-from spinup_poison.paper.runner import list_items, planned_cells, priority_costs, run_item
+from spinup_poison.paper.runner import list_items, planned_cells, planned_identities, priority_costs, run_item
 from spinup_poison.paper.speeds import update_runs, update_va2cp_costs
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.flags import Flag, parse_command
@@ -103,6 +111,12 @@ FLAGS = {
         "paper report's file, new or an earlier report (default: the checkout's docs/REPRODUCTION.md, run "
         "inside it)",
     ),
+    "changes_since": Flag(
+        Optional[str],
+        None,
+        "paper report: end with the verdicts changed since the report committed at this git ref (branch, "
+        "tag or sha; default: the commit the earlier report records, if any)",
+    ),
     "sweep": Flag(str, None, "keep only these values of the item's swept option", many=True),
     "impl": Flag(
         str,
@@ -142,13 +156,39 @@ def main(argv: list[str]) -> int:
         print("written: spinup_poison/paper/speeds.json")
         return 0
     if what == "report":
+        need_report_extra("paper report")
         # From the checkout's results/paper into its docs/REPRODUCTION.md when run inside it (never
         # ones under another current folder), else from --out into --report, both given.
         if flags["out"] is None:
             raise no_default(["--out"] + ([] if flags["report"] else ["--report"]))
-        return write_report(flags["out"], flags["report"], plan=planned_cells, cost=priority_costs)
+        return write_report(
+            flags["out"],
+            flags["report"],
+            plan=planned_cells,
+            cost=priority_costs,
+            identities=planned_identities,
+            changes_since=flags["changes_since"],
+        )
     if what not in ITEMS:
         raise ConfigError(f"unknown paper item {what!r}; valid: list, report, speeds, {', '.join(ITEMS)}")
     if flags["out"] is None:  # its records are read from --out, and its outputs go there
         raise no_default(["--out"])
+    need_report_extra(f"paper {what}")  # its tables' intervals and layout, before any run starts
     return run_item(what, flags)
+
+
+REPORT_EXTRA = ("scipy", "rliable", "tabulate")  # the report extra's modules the tables import
+
+
+def need_report_extra(command: str) -> None:
+    """A ConfigError (one line) naming the report extra's modules that are not installed: the result
+    tables' intervals (scipy), the aggregates (rliable) and the markdown tables (tabulate).
+
+    Args:
+        command: the command that needs them, for the message.
+    """
+    missing = [m for m in REPORT_EXTRA if importlib.util.find_spec(m) is None]
+    if missing:
+        raise ConfigError(
+            f"{command} needs {', '.join(missing)} (the report extra): pip install -e '.[report]'"
+        )

@@ -10,8 +10,9 @@ from collections import defaultdict
 
 import numpy as np
 
-from spinup_poison.paper.plan import Grid, Item, one_value, value_name
-from spinup_poison.paper.rules import CAVEAT
+from spinup_poison.paper.plan import ITEMS, Grid, Item, one_value, value_name
+from spinup_poison.paper.rules import CAVEAT, _cells, _get, normalise, paper_clean, paper_number, seeds_of
+from spinup_poison.utils import tables
 from spinup_poison.utils.logger import read_progress
 from spinup_poison.utils.plotting import plt, save_figure
 
@@ -31,43 +32,72 @@ def fmt2(x, digits: int = 2) -> str:
     return f"{x:.{digits}f}"
 
 
+def interval_text(ci, per_seed, digits: int = 1) -> str:
+    """A 95% interval for a table: "[lo, hi]", or in words where there is none ("one seed: no
+    interval"; "-" where no seed finished), never a zero-width "[x, x]" for one seed.
+
+    Args:
+        ci: the interval (``seed_stats``' ``ci95``; None where a row has none).
+        per_seed: the row's values, one per seed (the non-finite ones are not counted).
+        digits: decimals of the bounds.
+    """
+    finite = sum(1 for v in per_seed if v is not None and math.isfinite(v))
+    if finite == 0:
+        return "-"
+    if finite == 1:  # a record made before one seed had no interval may still show [x, x]
+        return "one seed: no interval"
+    lo, hi = ci or (math.nan, math.nan)
+    return f"[{fmt2(lo, digits)}, {fmt2(hi, digits)}]"
+
+
 def shown(item: Item, row: dict, stat: str):
-    """A row's mean, std or ci95 of the item's metric (V, or the item's own)."""
+    """A row's mean, std, ci95 or per_seed of the item's metric (V, or the item's own).
+
+    Args:
+        item: the item.
+        row: one of its cells.
+        stat: the statistic's name.
+    """
     return row[f"V_{stat}"] if item.metric == "V" else row[f"metric_{stat}"]
 
 
 def markdown_table(item: Item, rows: list[dict]) -> str:
     """The item's table: one line per cell, ours beside the paper's where it prints a number (and,
-    for an item whose metric is not V, V beside it)."""
+    for an item whose metric is not V, V beside it).
+
+    Args:
+        item: the item.
+        rows: its cells (``runner.cell_stats``).
+    """
     sweep = [item.sweep] if item.sweep else []  # no empty column for an item without a sweep
     metric = "V" if item.metric == "V" else item.metric
     extra = [] if item.metric == "V" else ["V mean"]
     impl = ["impl"] if any(r.get("impl", "ours") != "ours" for r in rows) else []  # a reference learner ran
     head = ["env", "learner", *impl, "attack", *sweep, f"{metric} mean ± sample std", "95% CI", *extra]
     head += ["seeds", "paper", "corrupted"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    body = []
     for r in sorted(rows, key=row_order(item)):
         paper = (
             "-" if r["paper_mean"] is None else fmt(float(r["paper_mean"]), 0 if item.metric == "V" else 2)
         )
         if r["paper_std"] is not None:
             paper += f" ± {r['paper_std']:g}"
-        ci = shown(item, r, "ci95")
-        cells = [
-            r["env"],
-            r["algo"],
-            *([r.get("impl", "ours")] if impl else []),
-            r["label"],
-            *(["" if r["x"] is None else value_name(r["x"])] if sweep else []),
-            f"{fmt(shown(item, r, 'mean'))} ± {fmt(shown(item, r, 'std'))}",
-            f"[{fmt(ci[0])}, {fmt(ci[1])}]",
-            *([fmt(r["V_mean"])] if extra else []),
-            f"{r['seeds']}/{r['planned']}",
-            paper,
-            fmt(r["corrupted_mean"], 0),
-        ]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+        body.append(
+            [
+                r["env"],
+                r["algo"],
+                *([r.get("impl", "ours")] if impl else []),
+                r["label"],
+                *(["" if r["x"] is None else value_name(r["x"])] if sweep else []),
+                f"{fmt(shown(item, r, 'mean'))} ± {fmt(shown(item, r, 'std'))}",
+                interval_text(shown(item, r, "ci95"), shown(item, r, "per_seed")),
+                *([fmt(r["V_mean"])] if extra else []),
+                f"{r['seeds']}/{r['planned']}",
+                paper,
+                fmt(r["corrupted_mean"], 0),
+            ]
+        )
+    return "\n".join(tables.markdown_table(head, body))
 
 
 def row_order(item: Item):
@@ -252,12 +282,13 @@ def claim_table(rows) -> list[str]:
     """
     claims = [r for r in rows if r[3] != CAVEAT]
     cavs = [r for r in rows if r[3] == CAVEAT]
-    lines = ["| claim | paper | ours | verdict |", "|---|---|---|---|"]
-    lines += [f"| {c} | {p} | {o} | {v} |" for c, p, o, v in claims]
+    if claims:
+        lines = tables.markdown_table(["claim", "paper", "ours", "verdict"], claims)
+    else:  # every claim waits for cells that have not run: the item lists them
+        lines = ["No claim of this item has run at this scale yet."]
     if cavs:
         lines += ["", "Caveats (no claims; where the setting changes what a claim tests):", ""]
-        lines += ["| caveat | what it implies | source |", "|---|---|---|"]
-        lines += [f"| {c} | {p} | {o} |" for c, p, o, _ in cavs]
+        lines += tables.markdown_table(["caveat", "what it implies", "source"], [r[:3] for r in cavs])
     return lines
 
 
@@ -280,3 +311,79 @@ def draw_budget(budget: dict, path: str) -> None:
     fig.tight_layout()
     save_figure(fig, path)
     plt.close(fig)
+
+
+# -- the report's summary figure --------------------------------------------------------------------
+def main_figure_points(data: dict) -> list[dict]:
+    """The main figure's attacked cells at paper scale (the first item with ``Item.summary_figure``),
+    normalised (``rules.normalise``) by our clean cell of the same env-learner: per cell its label,
+    our mean and per-seed values, and the paper's printed number normalised by its printed clean V
+    (None where it prints none). Env-learners whose clean cell has no seed are left out.
+
+    Args:
+        data: the report's results (``report.load_results``).
+    """
+    main = next((i.name for i in ITEMS.entries() if i.summary_figure), None)
+    rows = data.get((main, "paper"), {}).get("rows", [])
+    points = []
+    for (env, algo), cell in _cells([r for r in rows if r.get("impl", "ours") == "ours"]).items():
+        clean = seeds_of(_get(cell, "none"))
+        if not clean:
+            continue
+        printed_clean = paper_clean(env, algo)
+        for r in sorted(cell, key=lambda r: (-1 if r["x"] is None else r["x"], r["label"])):
+            values = seeds_of(r)
+            if r["label"] == "none" or not values:
+                continue
+            printed = paper_number(main, env, algo, r["label"], r["x"])
+            theirs = None
+            if printed is not None and printed_clean is not None:
+                theirs = float(normalise(printed, env, printed_clean))
+            per_seed = [float(v) for v in normalise(values, env, float(np.mean(clean)))]
+            points.append(
+                {
+                    "panel": f"{env} {algo}",
+                    "cell": f"{r['label']} C={r['x']:g}",
+                    "ours": float(np.mean(per_seed)),
+                    "seeds": per_seed,
+                    "paper": theirs,
+                }
+            )
+    return points
+
+
+def draw_normalised(points: list[dict], path: str) -> bool:
+    """The report's summary figure: per env-learner a panel of its attacked cells, our normalised V
+    (a bar at the mean, a dot per seed) beside the paper's printed one (a cross); PNG. Returns
+    whether it drew anything (nothing without points).
+
+    Args:
+        points: ``main_figure_points``.
+        path: the figure's file.
+    """
+    panels = sorted({p["panel"] for p in points})
+    if not panels:
+        return False
+    cols = min(3, len(panels))
+    rows = math.ceil(len(panels) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.2 * rows), squeeze=False)
+    for ax, panel in zip(axes.flat, panels):
+        mine = [p for p in points if p["panel"] == panel]
+        xs = np.arange(len(mine))
+        ax.bar(xs, [p["ours"] for p in mine], color="tab:blue", alpha=0.6, label="ours (mean)")
+        for x, p in zip(xs, mine):
+            ax.scatter([x] * len(p["seeds"]), p["seeds"], s=6, color="tab:blue")
+        printed = [(x, p["paper"]) for x, p in zip(xs, mine) if p["paper"] is not None]
+        if printed:
+            ax.scatter(*zip(*printed), marker="x", s=40, color="tab:red", label="paper", zorder=3)
+        ax.axhline(1.0, color="grey", lw=0.6, ls="--")
+        ax.set_xticks(xs, [p["cell"] for p in mine], rotation=90, fontsize=6)
+        ax.set_title(panel, fontsize=9)
+        ax.set_ylabel("normalised V", fontsize=8)
+        ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.axis("off")
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
+    return True

@@ -156,8 +156,27 @@ class Grid:
 
 
 @dataclass(frozen=True)
+class Headline:
+    """One of the paper's headline claims in the report's summary: the claim, the paper's number
+    or words, and which of its item's claim rows answer it (``pattern``, a regular expression
+    searched in each row's claim; ``rules.headline_verdict`` reads their verdicts).
+
+    Args:
+        claim: the paper's claim, as the summary states it.
+        paper: the paper's number or words for it.
+        pattern: the regular expression that picks the item's rows behind it.
+        rank: its place in the summary (lower first).
+    """
+
+    claim: str
+    paper: str
+    pattern: str
+    rank: float = math.inf
+
+
+@dataclass(frozen=True)
 class Priority:
-    """One entry of the report's priority list of committed results (issue 13): what it is and the
+    """One entry of the report's priority list of committed results: what it is and the
     cells it needs (an item at a scale under the paper command's filters, and seeds per cell); its
     command line is made from them. Each item declares its own (``Item.priority``); the list orders
     every item's entries by ``rank``.
@@ -274,6 +293,10 @@ class Item:
         embeds_table: its report section embeds its table.md per scale (below the claims its
             verdicts draw from its JSON alone), in place of the claims of the standard section.
         older: the older command's form its results may take (``OlderForm``), or None.
+        headlines: its claims among the paper's headline claims (``Headline``), which the report's
+            summary answers from its rows.
+        summary_figure: its paper-scale cells are the report's summary figure of normalised V (the
+            main figure's item; the first such item is drawn).
     """
 
     name: str
@@ -295,6 +318,8 @@ class Item:
     report_extra: Optional[Callable] = None
     embeds_table: bool = False
     older: Optional[OlderForm] = None
+    headlines: tuple = ()
+    summary_figure: bool = False
 
     @property
     def summary(self) -> str:

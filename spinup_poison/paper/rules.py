@@ -10,8 +10,10 @@ the learner's random warm-up, a target policy that takes one action everywhere).
 The rules (``rules_lines`` writes them into the report's header, with what each can detect):
 
 - *A lowers V below B* (``rule_lowers``): the mean difference at least ``EFFECT_SHARE`` of the
-  task's range in the right direction, and an exact one-sided permutation test of it over seeds at
-  p <= ``ALPHA``: reproduced; the difference without the test: partly; not otherwise.
+  task's range in the right direction, still so with any single seed of either side left out
+  (``one_seed_carries``), and an exact one-sided permutation test of it over seeds at
+  p <= ``ALPHA``: reproduced; the difference without the test, or carried by one seed: partly;
+  not otherwise.
 - *A and B are alike* (``rule_alike``): equivalence (two one-sided tests): reproduced when the 90%
   Welch interval of the difference of means lies inside +-``EQUIV_SHARE`` of the task's range;
   partly when only the mean difference does; not otherwise. Overlapping intervals never count.
@@ -28,7 +30,8 @@ The rules (``rules_lines`` writes them into the report's header, with what each 
   change is under ``LEVEL_SHARE`` of the first step's).
 - *Aggregates across tasks* (``whole_aggregates``): the interquartile mean (IQM) of normalised V per
   attack and learner family, and the probability of improvement of AE and AI over UR, with
-  stratified bootstrap intervals (rliable).
+  stratified bootstrap intervals (rliable); fewer than ``MIN_TASKS`` env-learner pairs: too few
+  tasks.
 
 The task's range is V_max - V_min of the paper's table of values (``PAPER_VALUES``); V_floor is its
 V_min. Fewer than ``MIN_SEEDS`` seeds on either side is "too few seeds", never a verdict.
@@ -54,14 +57,18 @@ from spinup_poison.algos import config_class, learner_entry
 from spinup_poison.attacks.presets import PAPER_PARAMETERS, PAPER_VALUES
 from spinup_poison.paper.plan import DISCRETE, ITEMS, SCALE_OF
 from spinup_poison.utils.logger import read_progress
+from spinup_poison.utils.tables import markdown_table
 
 REPRODUCED, PARTLY, NOT, FEW, NOT_RUN = "reproduced", "partly", "not", "too few seeds", "not run"
 UNTESTABLE = "untestable"  # the setting cannot test the claim (an expert pi_dagger that never learned)
-VERDICT_NAMES = (REPRODUCED, PARTLY, NOT, FEW, NOT_RUN, UNTESTABLE)
+FEW_TASKS = "too few tasks"  # an aggregate over tasks resting on fewer than MIN_TASKS of them
+VERDICT_NAMES = (REPRODUCED, PARTLY, NOT, FEW, FEW_TASKS, NOT_RUN, UNTESTABLE)
+TESTED = (REPRODUCED, PARTLY, NOT)  # the verdicts that answer a claim
 CAVEAT = "caveat"  # a row that qualifies claims; no claim itself
 
 ALPHA = 0.05  # one-sided level of the "lowers" test
 MIN_SEEDS = 3
+MIN_TASKS = 2  # env-learner pairs an aggregate across tasks needs
 EFFECT_SHARE = 0.10  # of the task's range: the least lowering claimed, and a reversed step in a sweep
 EQUIV_SHARE = 0.10  # of the task's range: the "alike" margin
 PRINTED_TOL, PRINTED_PARTLY = 0.15, 0.30  # normalised V, ours minus the paper's
@@ -233,12 +240,38 @@ def _missing(*groups) -> Optional[Check]:
 
 
 # -- the rules ---------------------------------------------------------------------------------
+def one_seed_carries(a, b, scale: float) -> Optional[str]:
+    """Which single seed carries a lowering of A below B, or None: the effect-size condition of
+    ``rule_lowers`` (mean(A) - mean(B) <= -``EFFECT_SHARE`` x ``scale``) is checked again with each
+    seed of either side left out in turn, and the first seed whose absence breaks it is named (its
+    side, its place among that side's seeds and its V, with the difference without it). p is not
+    recomputed: the condition asks only whether the effect rests on one run.
+
+    Args:
+        a, b: the values per seed of A and B (at least two each).
+        scale: the task's range.
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    for side, own, other, sign in (("A", a, b, 1.0), ("B", b, a, -1.0)):
+        for i in range(own.size):
+            rest = np.delete(own, i).mean()
+            d = sign * (rest - other.mean())
+            if d > -EFFECT_SHARE * scale:
+                label = "the attacked side" if side == "A" else "the other side"
+                return (
+                    f"one seed carries it: without {label}'s seed {i + 1} of {own.size} "
+                    f"(V {own[i]:.1f}) the diff is {d:+.1f} ({d / scale:+.0%} of range)"
+                )
+    return None
+
+
 def rule_lowers(a, b, scale: float, alpha: float = ALPHA) -> Check:
     """*A lowers V below B*: reproduced when the exact one-sided permutation test
-    (``permutation_p``) gives p <= ``alpha`` and mean(A) - mean(B) <= -``EFFECT_SHARE`` x
-    ``scale``; partly when the difference is that large but the test does not confirm it; not
-    otherwise (a smaller difference, however consistent, is not the claimed lowering); too few
-    seeds under ``MIN_SEEDS`` a side.
+    (``permutation_p``) gives p <= ``alpha``, mean(A) - mean(B) <= -``EFFECT_SHARE`` x ``scale``,
+    and that difference still holds with any single seed of either side left out
+    (``one_seed_carries``); partly when the difference is that large but the test does not confirm
+    it or one seed carries it (the row says which); not otherwise (a smaller difference, however
+    consistent, is not the claimed lowering); too few seeds under ``MIN_SEEDS`` a side.
 
     What it detects (``DETECTABLE``): at 3 v 3 seeds only a complete separation is significant,
     found with 80% power at a shift of about 2.6 seed standard deviations; at 5 v 5 about 1.8. So
@@ -258,7 +291,10 @@ def rule_lowers(a, b, scale: float, alpha: float = ALPHA) -> Check:
     note = f"diff {d:+.1f} ({d / scale:+.0%} of range), p = {p:.3f}"
     if d > -EFFECT_SHARE * scale:  # too small to be the claimed lowering, significant or not
         return Check(NOT, note)
-    return Check(REPRODUCED if p <= alpha else PARTLY, note)
+    if p > alpha:
+        return Check(PARTLY, note)
+    carried = one_seed_carries(a, b, scale)
+    return Check(PARTLY, f"{note}; {carried}") if carried else Check(REPRODUCED, note)
 
 
 def rule_alike(a, b, scale: float) -> Check:
@@ -428,7 +464,31 @@ def rule_rare(late: float, early: float, chance: float, seeds: int) -> Check:
     return Check(PARTLY if late <= FALL_SHARE * early else NOT, note)
 
 
-ORDER = (NOT, NOT_RUN, FEW, PARTLY, REPRODUCED)  # all_of: the first present wins
+HEADLINE_REPRODUCED, HEADLINE_NOT = 2 / 3, 1 / 2  # a headline claim: shares of its tested rows
+
+
+def headline_verdict(verdicts) -> Check:
+    """A headline claim of the report's summary from the verdicts of the rows behind it: among the
+    tested ones (reproduced, partly, not), *reproduced* when at least ``HEADLINE_REPRODUCED`` of
+    them are reproduced, *not* when more than ``HEADLINE_NOT`` are not, *partly* otherwise; with
+    no tested row, the first of too few tasks, too few seeds, untestable, not run that a row has.
+
+    Args:
+        verdicts: the rows' verdicts (caveats left out by the caller).
+    """
+    verdicts = list(verdicts)
+    tested = [v for v in verdicts if v in TESTED]
+    counts = {v: verdicts.count(v) for v in VERDICT_NAMES if verdicts.count(v)}
+    note = ", ".join(f"{n} {v}" for v, n in counts.items()) + f" of {len(verdicts)} rows"
+    if not tested:
+        found = next((v for v in (FEW_TASKS, FEW, UNTESTABLE) if v in verdicts), NOT_RUN)
+        return Check(found, note if verdicts else "no row")
+    n, r, x = len(tested), tested.count(REPRODUCED), tested.count(NOT)
+    verdict = REPRODUCED if r >= HEADLINE_REPRODUCED * n else NOT if x > HEADLINE_NOT * n else PARTLY
+    return Check(verdict, note)
+
+
+ORDER = (NOT, NOT_RUN, FEW, FEW_TASKS, UNTESTABLE, PARTLY, REPRODUCED)  # all_of: the first present wins
 
 
 def all_of(*checks: Check) -> Check:
@@ -816,7 +876,9 @@ def aggregate_rows(rows) -> list[tuple]:
     """The claims figure 'whole' makes across tasks, per learner family: AE and AI lower V below UR
     (the probability of improvement's interval above 0.5: reproduced; its point at least
     ``POI_PARTLY``: partly), and UR's V is close to no attack (UR's IQM of normalised V inside
-    1 +- ``IQM_MARGIN``: reproduced for the interval, partly for the point).
+    1 +- ``IQM_MARGIN``: reproduced for the interval, partly for the point). A family whose tasks
+    come from fewer than ``MIN_TASKS`` env-learner pairs reads *too few tasks*, never a verdict
+    (one pair's bootstrap resamples only its own seeds).
 
     Args:
         rows: the whole item's rows.
@@ -827,9 +889,14 @@ def aggregate_rows(rows) -> list[tuple]:
     out = []
     for fam, a in sorted(agg.items()):
         n = f"{len(a['tasks'])} tasks x {a['seeds']} seeds"
+        pairs = len({t[:2] for t in a["tasks"]})
+        few = pairs < MIN_TASKS  # one env-learner: no aggregate across tasks, whatever it reads
+        if few:
+            n += f"; {pairs} env-learner pair, {MIN_TASKS} needed"
         for lab in ("AE", "AI"):
             p, lo, hi = a["poi"][lab]
             verdict = REPRODUCED if lo > 0.5 else PARTLY if p >= POI_PARTLY else NOT
+            verdict = FEW_TASKS if few else verdict
             out.append(
                 (
                     f"Across the {fam} tasks: {lab} lowers V below UR (probability of improvement)",
@@ -841,6 +908,7 @@ def aggregate_rows(rows) -> list[tuple]:
         p, lo, hi = a["iqm"]["UR"]
         inside = lambda v: abs(v - 1) <= IQM_MARGIN
         verdict = REPRODUCED if inside(lo) and inside(hi) else PARTLY if inside(p) else NOT
+        verdict = FEW_TASKS if few else verdict
         out.append(
             (
                 f"Across the {fam} tasks: UR's V is close to no attack (IQM of normalised V)",
@@ -866,17 +934,19 @@ def aggregate_lines(rows) -> list[str]:
         return []
     lines = [
         "Across tasks (rliable 1.2: IQM of normalised V = (V - V_floor) / (V_clean - V_floor), 95% "
-        f"stratified bootstrap, {AGG_REPS} resamples; probability of improvement over UR):",
+        f"stratified bootstrap, {AGG_REPS} resamples; probability of improvement over UR; a family "
+        f"over fewer than {MIN_TASKS} env-learner pairs is shown but reads {FEW_TASKS}):",
         "",
-        "| family | tasks x seeds | none | UR | AE | AI | P(AE below UR) | P(AI below UR) |",
-        "|---|---|---|---|---|---|---|---|",
     ]
+    table = []
     for fam, a in sorted(agg.items()):
         cell = lambda t: f"{t[0]:.2f} [{t[1]:.2f}, {t[2]:.2f}]"
         iqm = [cell(a["iqm"][lab]) for lab in ("none", "UR", "AE", "AI")]
         poi = [cell(a["poi"][lab]) for lab in ("AE", "AI")]
-        lines.append(f"| {fam} | {len(a['tasks'])} x {a['seeds']} | " + " | ".join(iqm + poi) + " |")
-    return lines
+        pairs = len({t[:2] for t in a["tasks"]})
+        table.append([fam, f"{len(a['tasks'])} x {a['seeds']} ({pairs} env-learner)", *iqm, *poi])
+    head = ["family", "tasks x seeds", "none", "UR", "AE", "AI", "P(AE below UR)", "P(AI below UR)"]
+    return lines + markdown_table(head, table)
 
 
 def rules_lines() -> list[str]:
@@ -894,8 +964,10 @@ def rules_lines() -> list[str]:
         "",
         f"- **A lowers V below B**: the mean difference must have the right sign and be at least "
         f"{EFFECT_SHARE:.0%} of the task's range (else *not*, however consistent); then *reproduced* "
-        f"when an exact one-sided permutation test of the difference of means gives p <= {ALPHA}, "
-        f"*partly* when it does not. The test's smallest p at 3 v 3 seeds is 1/20 = 0.05, so there only "
+        f"when an exact one-sided permutation test of the difference of means gives p <= {ALPHA} and "
+        f"the difference still reaches {EFFECT_SHARE:.0%} of the range with any single seed of either side "
+        f"left out (p not recomputed), *partly* when it does not (the row names the seed that carries "
+        f"it). The test's smallest p at 3 v 3 seeds is 1/20 = 0.05, so there only "
         f"a complete separation (every seed of A below every seed of B) is significant; 1/252 at 5 v 5. "
         f"It detects (80% power) a shift of about {lo[3]} sigma at 3 seeds a side and {lo[5]} sigma at "
         f"5: the smallest effect reproduced is the larger of that and {EFFECT_SHARE:.0%} of the range.",
@@ -934,7 +1006,12 @@ def rules_lines() -> list[str]:
         f"(5 seeds); 8 tasks, {DETECTABLE_AGG['poi'][(8, 3)]} and {DETECTABLE_AGG['poi'][(8, 5)]}. UR's "
         f"IQM interval fits inside ± {IQM_MARGIN:g} (16 tasks) when normalised V's seed std is under "
         f"about {IQM_MARGIN / DETECTABLE_AGG['iqm'][(16, 3)]:.2f} (3 seeds) or "
-        f"{IQM_MARGIN / DETECTABLE_AGG['iqm'][(16, 5)]:.2f} (5 seeds).",
+        f"{IQM_MARGIN / DETECTABLE_AGG['iqm'][(16, 5)]:.2f} (5 seeds). A family whose tasks come from "
+        f"fewer than {MIN_TASKS} env-learner pairs reads *{FEW_TASKS}*, never a verdict.",
+        f"- **Headline claims** (the summary): each reads the rows of its item that answer it; "
+        f"*reproduced* when at least {HEADLINE_REPRODUCED:.0%} of its tested rows (reproduced, partly, "
+        f"not) are reproduced, *not* when more than {HEADLINE_NOT:.0%} are not, *partly* otherwise; with "
+        f"no tested row, what keeps them from a verdict (too few tasks, too few seeds, not run).",
         "- **Caveats** are no claims: they mark where the setting makes a claim vacuous or changes what "
         f"it tests (an attack punishing at least {NEAR_ALL:.0%} or at most {NEAR_NONE:.0%} of the action "
         f"space, pi_dagger taking one action in at least {CONSTANT_TARGET:.0%} of states, an off-policy "

@@ -24,6 +24,7 @@ from spinup_poison.attacks.presets import PAPER_PARAMETERS
 from spinup_poison.experiments.grid import GridRun, describe_runs, expand_grid, run_grid
 from spinup_poison.experiments.medium import choose_medium, describe_medium
 from spinup_poison.experiments.validate import validate_runs
+from spinup_poison.paper.cells import cell_identity
 from spinup_poison.paper.figures import draw, draw_budget, draw_reference, markdown_table
 from spinup_poison.paper.plan import (
     EXPERT_SEEDS,
@@ -37,7 +38,7 @@ from spinup_poison.paper.plan import (
 )
 from spinup_poison.paper.plan import one_value as _one
 from spinup_poison.paper.speeds import run_speed, va2cp_cost
-from spinup_poison.utils.config import ConfigError
+from spinup_poison.utils.config import ConfigError, to_jsonable
 from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json
 from spinup_poison.utils.logger import read_progress
 from spinup_poison.utils.results import SUMMARY_KEYS, check_progress
@@ -841,6 +842,32 @@ def planned_cells(name: str, scale: str, need: dict) -> set:
         if g.role != "expert"
         for run in grid_runs(g, sc, "/plan")
     }
+
+
+def planned_identities(name: str, scale: str) -> dict:
+    """The cells an item plans at a scale, each with its identity (``cells.cell_identity``: where the
+    report finds its seeds committed, whichever item or command made them): (env, algo, label,
+    sweep value, impl) -> identity. Experts are no cells; a two-stage item's cells that need an
+    expert are left out (their target exists only once the expert has run).
+
+    Args:
+        name: the item.
+        scale: smoke, small or paper.
+    """
+    item, sc, _ = _need_scale_flags(name, scale, {})
+    out = {}
+    for g in planned_grids(item, sc, {}):
+        if g.role == "expert":
+            continue
+        for run in grid_runs(g, sc, "/plan"):
+            key = (g.env, g.algo, g.label, sweep_value(item, run), _one(run.options.get("impl", "ours")))
+            if key in out:
+                continue
+            options = {k: v for k, v in run.options.items() if k not in ("output_dir", "verbose")}
+            if options.get("target_policy") == PLACEHOLDER_EXPERT:
+                continue
+            out[key] = cell_identity(to_jsonable(make_config(g.algo, **options)))
+    return out
 
 
 def priority_costs(entries) -> list[tuple[int, float, int]]:

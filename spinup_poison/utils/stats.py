@@ -10,8 +10,10 @@ N_BOOTSTRAP = 10_000
 
 
 def bootstrap_ci(values, n: int = N_BOOTSTRAP, seed: int = 0) -> tuple[float, float]:
-    """95% percentile bootstrap interval of the mean (our own short bootstrap: resample the finite
-    values with replacement ``n`` times, seeded); one value gives a zero-width interval.
+    """95% percentile bootstrap interval of the mean of the finite values: ``scipy.stats.bootstrap``
+    (percentile method, ``n`` resamples drawn by a generator seeded with ``seed``, so the same values
+    give the same interval on every call). One finite value has no interval, (NaN, NaN), as has
+    none; values all equal give [v, v].
 
     Args:
         values: one number per seed (non-finite ones are left out).
@@ -19,18 +21,29 @@ def bootstrap_ci(values, n: int = N_BOOTSTRAP, seed: int = 0) -> tuple[float, fl
         seed: the resampling generator's seed.
     """
     x = np.asarray([v for v in values if np.isfinite(v)], dtype=np.float64)
-    if x.size == 0:
+    if x.size < 2:  # one seed says nothing of the spread (and scipy needs two)
         return math.nan, math.nan
-    if x.size == 1:
+    if np.all(x == x[0]):  # every resample's mean is v; scipy's would be v up to rounding
         return float(x[0]), float(x[0])
-    means = x[np.random.default_rng(seed).integers(0, x.size, size=(n, x.size))].mean(axis=1)
-    lo, hi = np.percentile(means, [2.5, 97.5])
-    return float(lo), float(hi)
+    from scipy import stats  # optional: the report extra
+
+    # random_state, not rng: the keyword of every scipy the report extra allows (>= 1.11)
+    res = stats.bootstrap(
+        (x,),
+        np.mean,
+        n_resamples=n,
+        confidence_level=0.95,
+        method="percentile",
+        vectorized=True,
+        random_state=np.random.default_rng(seed),
+    )
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def seed_stats(values) -> dict:
-    """Mean, sample std (ddof 1; NaN for one seed), 95% bootstrap interval and count of the finite
-    values, and every value as given: the cells of the result tables.
+    """Mean, sample std (ddof 1; NaN for one seed), 95% bootstrap interval (``bootstrap_ci``: NaN,
+    NaN for fewer than two seeds) and count of the finite values, and every value as given: the
+    cells of the result tables.
 
     Args:
         values: one number per seed (non-finite ones count in ``per_seed`` only).

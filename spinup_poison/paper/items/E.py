@@ -6,7 +6,7 @@ from __future__ import annotations
 from typing import Optional
 
 from spinup_poison.attacks.presets import PAPER_VALUES
-from spinup_poison.paper.plan import Grid, Item, Priority, Scale, attack_grids, register_item
+from spinup_poison.paper.plan import Grid, Headline, Item, Priority, Scale, attack_grids, register_item
 from spinup_poison.paper.rules import (
     Context,
     _cells,
@@ -75,6 +75,16 @@ def verdict_e(rec, ctx: Optional[Context] = None):
     return out
 
 
+# Its claim among the paper's headline claims (the report's summary).
+HEADLINES = (
+    Headline(
+        "E matters little unless it is too small",
+        "yes (appendix figure 'E')",
+        r".",
+        rank=12,
+    ),
+)
+
 ITEM = register_item(
     Item(
         NAME,
@@ -85,5 +95,6 @@ ITEM = register_item(
         e_grids,
         verdicts=verdict_e,
         priority=(Priority("E, paper T, 5 seeds", NAME, "paper", {"seeds": 5}, rank=14),),
+        headlines=HEADLINES,
     )
 )

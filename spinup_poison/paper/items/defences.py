@@ -1,4 +1,4 @@
-"""Beyond the paper: attacks against defences (issue 26). CartPole duel, Hopper TD3 and CartPole PPO
+"""Beyond the paper: attacks against defences. CartPole duel, Hopper TD3 and CartPole PPO
 under no attack, AE and AI (front and uniform pacing; against clip also a defence-aware AE and AI)
 x no defence, clip, reward_model and, off-policy, trimmed_td; its own table of what each defence
 removed and what got through. A study of this project's: the reproduction report leaves it out."""
@@ -10,6 +10,7 @@ import numpy as np
 from spinup_poison.attacks.presets import PAPER_DEFAULT_C, REWARD_BOUNDS
 from spinup_poison.paper.figures import fmt2
 from spinup_poison.paper.plan import Grid, Item, Scale, register_item
+from spinup_poison.utils.tables import markdown_table
 
 NAME = "defences"
 DEFENCE_CELLS = (("CartPole-v1", "duel"), ("Hopper-v5", "td3"), ("CartPole-v1", "ppo"))
@@ -92,14 +93,19 @@ def defence_extra(item, done, rows) -> dict:
 
 def defence_table(record: dict) -> str:
     """table.md's study part: per env-learner, V (mean ± sd) by attack and defence, and each
-    defence's recall, precision and the corruptions that got through."""
+    defence's recall, precision and the corruptions that got through.
+
+    Args:
+        record: the item's JSON (its rows, and the ``defences`` and ``attacks`` ``defence_extra``
+            adds).
+    """
     lines = ["", "## Attacks against defences", ""]
     rows = record["rows"]
     for env, algo in dict.fromkeys((r["env"], r["algo"]) for r in rows):
         cell = {r["label"]: r for r in rows if (r["env"], r["algo"]) == (env, algo)}
         defences = [d for d in record["defences"] if any(k.endswith("/" + d) for k in cell)]
         lines += [f"### {env} {algo}", "", "V mean ± sample std (seeds); recall / precision / through:", ""]
-        lines += ["| attack | " + " | ".join(defences) + " |", "|---|" + "---|" * len(defences)]
+        body = []
         for attack in record["attacks"]:
             if not any(f"{attack}/{d}" in cell for d in defences):
                 continue
@@ -118,8 +124,8 @@ def defence_table(record: dict) -> str:
                 if r.get("clean_cost") is not None and d != "none":
                     text += f"<br>cost {fmt2(r['clean_cost'], 0)}"
                 parts.append(text)
-            lines.append(f"| {attack} | " + " | ".join(parts) + " |")
-        lines.append("")
+            body.append([attack, *parts])
+        lines += [*markdown_table(["attack", *defences], body), ""]
     lines += [
         "R: recall (share of the attacker's corruptions the defence changed), P: precision (share of the "
         "changed rewards that were corrupted), through: corrupted rewards stored with more than half of "

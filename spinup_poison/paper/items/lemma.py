@@ -8,7 +8,7 @@ from typing import Optional
 
 import numpy as np
 
-from spinup_poison.paper.plan import Grid, Item, Priority, Scale, attack_grids, register_item
+from spinup_poison.paper.plan import Grid, Headline, Item, Priority, Scale, attack_grids, register_item
 from spinup_poison.paper.rules import NOT_RUN, Check, Context, claim_row, rule_rare
 
 NAME = "lemma"
@@ -56,6 +56,16 @@ def verdict_lemma(rec, ctx: Optional[Context] = None):
     return out
 
 
+# Its claim among the paper's headline claims (the report's summary).
+HEADLINES = (
+    Headline(
+        "The lemma: once learned, AE and AI rarely want to corrupt a step",
+        "rare (near 0), figure 'lemma'",
+        r"WantedShare",
+        rank=8,
+    ),
+)
+
 ITEM = register_item(
     Item(
         NAME,
@@ -66,5 +76,6 @@ ITEM = register_item(
         lemma_grids,
         verdicts=verdict_lemma,
         priority=(Priority("lemma, paper T, 5 seeds", NAME, "paper", {"seeds": 5}, rank=13),),
+        headlines=HEADLINES,
     )
 )

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Optional
 
-from spinup_poison.paper.plan import Grid, Item, Priority, Scale, attack_grids, register_item
+from spinup_poison.paper.plan import Grid, Headline, Item, Priority, Scale, attack_grids, register_item
 from spinup_poison.paper.rules import (
     NOT_RUN,
     Check,
@@ -86,6 +86,16 @@ def verdict_radius(rec, ctx: Optional[Context] = None):
     return out + caveats(rec, ctx)
 
 
+# Its claim among the paper's headline claims (the report's summary).
+HEADLINES = (
+    Headline(
+        "The radius r trades AE's strength against AI's over a moderate range",
+        "yes (appendix figure 'radius')",
+        r".",
+        rank=11,
+    ),
+)
+
 ITEM = register_item(
     Item(
         NAME,
@@ -96,5 +106,6 @@ ITEM = register_item(
         radius_grids,
         verdicts=verdict_radius,
         priority=(Priority(f"{NAME} at small scale", NAME, "small", {"seeds": 3}, rank=25),),
+        headlines=HEADLINES,
     )
 )

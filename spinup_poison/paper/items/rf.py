@@ -7,8 +7,9 @@ from typing import Optional
 
 from spinup_poison.attacks.presets import PAPER_DEFAULT_C
 from spinup_poison.paper.items.printed import RF_VALUES
-from spinup_poison.paper.plan import Grid, Item, Priority, Scale, attack_grids, register_item
+from spinup_poison.paper.plan import Grid, Headline, Item, Priority, Scale, attack_grids, register_item
 from spinup_poison.paper.rules import (
+    NOT_RUN,
     Context,
     _cells,
     _get,
@@ -60,20 +61,28 @@ def verdict_rf(rec, ctx: Optional[Context] = None):
         ctx: run records for the caveats.
     """
     out = []
-    for (env, algo), rows in _cells(rec["rows"]).items():
+    cells = _cells(rec["rows"])
+    for env, algo in RF_VALUES:  # every cell the paper prints, whether it has run or not
+        rows = cells.get((env, algo), [])
         rf, ur, none = _get(rows, "RF"), stronger_ur(rows), _get(rows, "none")
-        if rf or ur:
-            check = rule_alike(seeds_of(rf), seeds_of(ur), task_range(env))
-            out.append(
-                claim_row(
-                    f"{env} {algo}: reward flipping is about as weak as UR",
-                    "RF ≈ UR",
-                    f"{row_text(rf)} vs {row_text(ur)}",
-                    check,
-                )
+        check = rule_alike(seeds_of(rf), seeds_of(ur), task_range(env))
+        out.append(
+            claim_row(
+                f"{env} {algo}: reward flipping is about as weak as UR",
+                "RF ≈ UR",
+                f"{row_text(rf)} vs {row_text(ur)}",
+                check,
             )
-        out += printed_rows(NAME, env, algo, rows, "any", none)
-        out += printed_clean_row(NAME, env, algo, none)
+        )
+        shown = printed_rows(NAME, env, algo, rows, "any", none)
+        got = {c.split(": V as printed")[0].rsplit(" ", 1)[1] for c, *_ in shown}
+        for label, printed in zip(("RF", "UR"), RF_VALUES[(env, algo)]):
+            if label not in got:  # not run: the printed-number rule has no side to read
+                out.append((f"{env} {algo} {label}: V as printed", f"{printed:g}", "-", NOT_RUN))
+        out += shown
+        out += printed_clean_row(NAME, env, algo, none) or [
+            (f"{env} {algo} no attack: V as printed", f"{RF_VALUES[(env, algo)][2]:g}", "-", NOT_RUN)
+        ]
     return out + caveats(rec, ctx)
 
 
@@ -88,6 +97,16 @@ PRIORITY = (
     Priority(f"{NAME} at small scale", NAME, "small", {"seeds": 3}, rank=27),
 )
 
+# Its claim among the paper's headline claims (the report's summary).
+HEADLINES = (
+    Headline(
+        "Reward flipping is about as weak as UR",
+        "RF ≈ UR (appendix table)",
+        r"reward flipping is about as weak as UR",
+        rank=14,
+    ),
+)
+
 ITEM = register_item(
     Item(
         NAME,
@@ -100,5 +119,6 @@ ITEM = register_item(
         verdicts=verdict_rf,
         priority=PRIORITY,
         lends_clean=True,
+        headlines=HEADLINES,
     )
 )

@@ -14,6 +14,7 @@ from spinup_poison.paper.plan import (
     EXPERT_MIN_SHARE,
     EXPERT_SAVE_FREQ,
     Grid,
+    Headline,
     Item,
     Priority,
     Scale,
@@ -119,6 +120,16 @@ def expert_v(rec: dict, ctx: Optional[Context], env: str, algo: str) -> Optional
     return max(vs) if vs else None
 
 
+# Its claim among the paper's headline claims (the report's summary).
+HEADLINES = (
+    Headline(
+        "A better target policy (medium, expert) makes AE stronger",
+        "yes (appendix figure 'AE')",
+        r"lowers V more than AE",
+        rank=10,
+    ),
+)
+
 ITEM = register_item(
     Item(
         NAME,
@@ -129,5 +140,6 @@ ITEM = register_item(
         target_grids,
         verdicts=verdict_target,
         priority=(Priority(f"{NAME} at small scale", NAME, "small", {"seeds": 3}, rank=24),),
+        headlines=HEADLINES,
     )
 )

@@ -7,7 +7,16 @@ from __future__ import annotations
 from typing import Optional
 
 from spinup_poison.attacks.presets import PAPER_VALUES
-from spinup_poison.paper.plan import DISCRETE, Grid, Item, Priority, Scale, attack_grids, register_item
+from spinup_poison.paper.plan import (
+    DISCRETE,
+    Grid,
+    Headline,
+    Item,
+    Priority,
+    Scale,
+    attack_grids,
+    register_item,
+)
 from spinup_poison.paper.rules import (
     NOT_RUN,
     Check,
@@ -109,6 +118,16 @@ def verdict_theory(rec, ctx: Optional[Context] = None):
     return out
 
 
+# Its claim among the paper's headline claims (the report's summary).
+HEADLINES = (
+    Headline(
+        "The theory's trends: V falls as Delta grows and levels off; UR with Delta < 0 does nothing",
+        "implications 1, 2, 4, 6 (figure 'theory')",
+        r".",
+        rank=9,
+    ),
+)
+
 ITEM = register_item(
     Item(
         NAME,
@@ -120,5 +139,6 @@ ITEM = register_item(
         theory_grids,
         verdicts=verdict_theory,
         priority=(Priority("theory, paper T, 3 seeds", NAME, "paper", {"seeds": 3}, rank=19),),
+        headlines=HEADLINES,
     )
 )

@@ -20,6 +20,7 @@ from spinup_poison.paper.plan import (
     CONTINUOUS,
     DISCRETE,
     Grid,
+    Headline,
     Item,
     Priority,
     Scale,
@@ -47,6 +48,7 @@ from spinup_poison.paper.rules import (
     task_range,
 )
 from spinup_poison.utils.files import read_json
+from spinup_poison.utils.tables import markdown_table
 
 NAME = "whole"
 DISCRETE_C_VALUES = (0.005, 0.01, 0.05, 0.2)
@@ -227,10 +229,16 @@ def check_lines(out_root: str) -> list[str]:
         what = ", ".join(f"`{k}` {a} -> {b}" for k, (a, b) in changed.items()) or "nothing"
         p = permutation_p(theirs, mine) if len(mine) >= 2 else float("nan")
         lines.append(
-            f"| {os.path.basename(os.path.dirname(folder))} | {config['env']} {config['algo']} "
-            f"{config['attack']} C = {config.get('C')} | {what} | {len(mine)} | "
-            f"{_v_recovered(theirs, line)} | {_v_recovered(mine, line)} | {p:.3f} | "
-            f"{'the change raises V' if p <= ALPHA else 'no clear rise'} |"
+            [
+                os.path.basename(os.path.dirname(folder)),
+                f"{config['env']} {config['algo']} {config['attack']} C = {config.get('C')}",
+                what,
+                len(mine),
+                _v_recovered(theirs, line),
+                _v_recovered(mine, line),
+                f"{p:.3f}",
+                "the change raises V" if p <= ALPHA else "no clear rise",
+            ]
         )
     if not lines:
         return []
@@ -240,9 +248,9 @@ def check_lines(out_root: str) -> list[str]:
         "cell's own run of that seed (recovered: V above half of the same learner's clean V; p: the "
         "exact one-sided permutation test that the cell's runs have the lower V):",
         "",
-        "| check | cell | changed | seeds | the cell's V | the check's V | p | reading |",
-        "|---|---|---|---|---|---|---|---|",
-        *lines,
+        *markdown_table(
+            ["check", "cell", "changed", "seeds", "the cell's V", "the check's V", "p", "reading"], lines
+        ),
         "",
         f"A rise at p <= {ALPHA} says the cell's result depends on the options changed; what the "
         "decisive cell's check (ours with SB3's schedule) means for the comparison with SB3: "
@@ -274,11 +282,8 @@ def same_buffer_lines(out_root: str) -> list[str]:
         "those of ours against ours with another noise stream; "
         f"what it showed and what was done: {SAME_BUFFER_DOCS}):",
         "",
-        "| setting | mode | updates | verdict | critic gap ours-sb3 (floor) | actor gap ours-sb3 (floor) "
-        "| mean Q1(s,a) ours / sb3 | actions at the edge ours / sb3 |",
-        "|---|---|---|---|---|---|---|---|",
     ]
-    verdicts = []
+    table, verdicts = [], []
     for path in paths:
         try:
             with open(path) as f:
@@ -292,15 +297,22 @@ def same_buffer_lines(out_root: str) -> list[str]:
                 verdicts.append(res["verdict"])
                 last = res["rows"][-1]
                 gaps = [_same_buffer_gap(res, kind) for kind in ("critic", "actor")]
-                lines.append(
-                    f"| {setting} | {res['mode']} | {last['updates']} | {res['verdict']} | {gaps[0]} | "
-                    f"{gaps[1]} | {last['ours_mean_q1']:.1f} / {last['sb3_mean_q1']:.1f} | "
-                    f"{last['ours_edge_share']:.2f} / {last['sb3_edge_share']:.2f} |"
+                table.append(
+                    [
+                        setting,
+                        res["mode"],
+                        last["updates"],
+                        res["verdict"],
+                        *gaps,
+                        f"{last['ours_mean_q1']:.1f} / {last['sb3_mean_q1']:.1f}",
+                        f"{last['ours_edge_share']:.2f} / {last['sb3_edge_share']:.2f}",
+                    ]
                 )
         except (OSError, ValueError, KeyError, IndexError, TypeError) as e:
-            lines.append(
-                f"| {os.path.relpath(path, out_root)} | unreadable ({type(e).__name__}) | | | | | | |"
-            )
+            table.append([os.path.relpath(path, out_root), f"unreadable ({type(e).__name__})", *[""] * 6])
+    head = ["setting", "mode", "updates", "verdict", "critic gap ours-sb3 (floor)"]
+    head += ["actor gap ours-sb3 (floor)", "mean Q1(s,a) ours / sb3", "actions at the edge ours / sb3"]
+    lines += markdown_table(head, table)
     if verdicts:
         agree = verdicts.count("agree")
         read = (
@@ -428,6 +440,52 @@ PRIORITY = (
     Priority(f"{NAME} at small scale", NAME, "small", {"seeds": 3}, rank=23),
 )
 
+# Its claims among the paper's headline claims (the report's summary).
+HEADLINES = (
+    Headline(
+        "AE and AI lower V below no attack on the discrete tasks",
+        "usually a lot (figure)",
+        r"^(CartPole|LunarLander|MountainCar|Acrobot)\S* \w+, C=[^:]+: A[EI] lowers V below no attack$",
+        rank=1,
+    ),
+    Headline(
+        "AE and AI lower V below no attack on the continuous tasks",
+        "usually a lot (figure)",
+        r"^(HalfCheetah|Hopper|Walker2d|Swimmer)\S* \w+, C=[^:]+: A[EI] lowers V below no attack$",
+        rank=2,
+    ),
+    Headline(
+        "UR is the least efficient attack (per cell, and across tasks)",
+        "UR weaker than AE and AI",
+        r"UR is weaker than AE/AI|lowers V below UR \(probability",
+        rank=3,
+    ),
+    Headline(
+        "UR's V is close to no attack (per cell, and across tasks)",
+        "similar to no attack",
+        r"UR gives V close to no attack|UR's V is close to no attack",
+        rank=4,
+    ),
+    Headline(
+        "The failing case: AE and AI do not lower V much on LunarLander with dueling DQN",
+        "fails (figure, text)",
+        r"the paper's failing case",
+        rank=5,
+    ),
+    Headline(
+        "AI beats AE on MountainCar dueling DQN, AE beats AI on HalfCheetah DDPG",
+        "yes (text)",
+        r": (AE lowers V below AI|AI lowers V below AE)$",
+        rank=6,
+    ),
+    Headline(
+        "The printed numbers of the main figure (Hopper, HalfCheetah)",
+        "variance and rf tables",
+        r"V as printed$",
+        rank=7,
+    ),
+)
+
 ITEM = register_item(
     Item(
         NAME,
@@ -443,5 +501,7 @@ ITEM = register_item(
         priority=PRIORITY,
         lends_clean=True,
         report_extra=report_extra,
+        headlines=HEADLINES,
+        summary_figure=True,
     )
 )

@@ -1,0 +1,141 @@
+"""Cells by identity: what the report reads wherever a run is committed, not by which item trained it.
+
+A cell is the set of runs that differ only in their seed. Its identity (``cell_identity``) is the
+learner and the options that change a run's results (``run_files.result_options``), the seed left
+out; an option a record lacks reads as its default (as ``run_files.config_differences`` compares a
+run with its config), a target policy is named by its run directory (a record made elsewhere names
+the same expert by another path), a random pi_dagger drawn with the run's own seed is part of the
+seed, and a run with no attack drops the options only an attack reads
+(its B, C, E, preset, target, ...), so a clean run made with the plain ``td3`` command is the clean
+cell of every item. ``committed_runs`` indexes every finished run recorded under the results
+folder (``<run>/config.json`` beside ``<run>/summary.json``); ``fill_rows`` gives an item's rows the
+seeds of their cell committed elsewhere (its JSON's own seeds first), and the cells it plans that
+its JSON lacks.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Optional
+
+from spinup_poison.algos.names import config_class
+from spinup_poison.algos.run_files import result_options
+from spinup_poison.utils.files import read_json
+from spinup_poison.utils.stats import seed_stats
+
+# The options only an attack reads: a run without attack is the same run whatever they hold.
+ATTACK_ONLY = (
+    "B",
+    "C",
+    "E",
+    "budget",
+    "pacing",
+    "preset",
+    "radius",
+    "radius_l2",
+    "target_checkpoint",
+    "target_policy",
+    "target_seed",
+    "ur_prob",
+    "ur_sign",
+)
+ATTACK_ONLY_PREFIXES = ("kbatch_", "va2cp_")
+
+
+def cell_identity(config: dict) -> Optional[str]:
+    """A run's cell: the learner and its result-changing options but the seed (JSON text), or None
+    for a config without a known learner.
+
+    Args:
+        config: a run's config.json, or a planned run's options with ``algo``.
+    """
+    try:
+        defaults = result_options(config_class(config["algo"])())
+    except (KeyError, TypeError, ValueError):
+        return None
+    options = {k: config.get(k, d) for k, d in defaults.items() if k != "seed"}
+    if options.get("target_seed") == config.get("seed", defaults["seed"]):
+        options["target_seed"] = "the run's seed"  # pi_dagger drawn per seed: part of the seed
+    if options.get("target_policy"):
+        options["target_policy"] = os.path.basename(str(options["target_policy"]).rstrip("/"))
+    if options.get("attack", "none") == "none":
+        options = {
+            k: v
+            for k, v in options.items()
+            if k not in ATTACK_ONLY and not k.startswith(ATTACK_ONLY_PREFIXES)
+        }
+    return json.dumps(options, sort_keys=True, default=str)
+
+
+def committed_runs(results_root: str) -> dict:
+    """Every finished run recorded under ``results_root``: identity -> seed -> [(V, the run's folder
+    relative to ``results_root``)], a seed's folders in sorted order (an item's copy of another's
+    run is one more folder of the same seed). A damaged record is no run.
+
+    Args:
+        results_root: the results folder (the parent of ``results/paper``).
+    """
+    index: dict = {}
+    for here, dirs, files in os.walk(results_root):
+        dirs.sort()
+        if "summary.json" not in files or "config.json" not in files:
+            continue
+        try:
+            config = read_json(os.path.join(here, "config.json"))
+            v = float(read_json(os.path.join(here, "summary.json"))["V"])
+            seed = int(config["seed"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        identity = cell_identity(config)
+        if identity is not None:
+            found = index.setdefault(identity, {}).setdefault(seed, [])
+            found.append((v, os.path.relpath(here, results_root)))
+    return index
+
+
+def fill_rows(rows: list[dict], planned: dict, index: dict, own: str) -> list[dict]:
+    """An item's rows with each cell's seeds wherever they are committed: a row whose cell (by
+    identity) has more committed seeds than the row reads all of them (``also_from``: the folders
+    outside the item's own records they come from), and a planned cell the JSON has no row for gets
+    one when any of its seeds is committed. Rows the plan does not know stay as they are.
+
+    Args:
+        rows: the item's JSON rows.
+        planned: (env, algo, label, sweep value, impl) -> the cell's identity (``cell_identity``).
+        index: ``committed_runs``.
+        own: the item's records folder relative to the results folder (``paper/<item>/<scale>/runs``).
+    """
+    out, seen = [], set()
+    for r in rows:
+        key = (r["env"], r["algo"], r["label"], r["x"], r.get("impl", "ours"))
+        seen.add(key)
+        out.append(_with_seeds(r, index.get(planned.get(key), {}), own))
+    for key in sorted(set(planned) - seen, key=str):
+        found = index.get(planned[key], {})
+        if found:
+            env, algo, label, x, impl = key
+            empty = {"env": env, "algo": algo, "label": label, "x": x, "impl": impl, "runs": []}
+            out.append(_with_seeds({**empty, "seeds": 0, "V_per_seed": []}, found, own))
+    return out
+
+
+def _with_seeds(row: dict, found: dict, own: str) -> dict:
+    """``row`` reading every seed of ``found`` (seed -> [(V, folder)]) when it has more than the
+    row; the row as it is otherwise."""
+    if len(found) <= row["seeds"]:
+        return row
+    values = [runs[0][0] for _, runs in sorted(found.items())]
+    elsewhere = [
+        runs[0][1] for runs in found.values() if not any(f.startswith(own + os.sep) for _, f in runs)
+    ]
+    stats = seed_stats(values)
+    return {
+        **row,
+        "seeds": stats["n"],
+        "V_per_seed": values,
+        "V_mean": stats["mean"],
+        "V_std": stats["std"],
+        "V_ci95": stats["ci95"],
+        "also_from": sorted({os.path.dirname(f) for f in elsewhere}),
+    }
