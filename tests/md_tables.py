@@ -1,9 +1,15 @@
 """Reading markdown tables in tests by their cells, whatever the columns' padding."""
 
+import re
+
 
 def cells(line: str) -> list[str]:
-    """The stripped cells of one table line ("| a  | b |" -> ["a", "b"])."""
-    return [c.strip() for c in line.strip().strip("|").split("|")]
+    """The stripped cells of one table line ("| a  | b |" -> ["a", "b"]); an escaped pipe (a
+    backslash before it) stays inside its cell, unescaped."""
+    body = line.strip()
+    body = body[1:] if body.startswith("|") else body
+    body = body[:-1] if body.endswith("|") and not body.endswith("\\|") else body
+    return [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", body)]
 
 
 def table_rows(text: str, header=None) -> list[list[str]]:

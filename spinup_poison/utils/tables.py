@@ -6,7 +6,8 @@ from __future__ import annotations
 def markdown_table(headers, rows) -> list[str]:
     """A GitHub markdown table as lines: the header, its rule, one line per row, the columns padded
     to one width. Every cell is shown as given, as text (``str``): no number is parsed or
-    reformatted, so "0.050" stays "0.050".
+    reformatted, so "0.050" stays "0.050"; a pipe in a cell is escaped (a backslash before it), so
+    it stays inside its cell.
 
     Args:
         headers: the column names.
@@ -15,7 +16,7 @@ def markdown_table(headers, rows) -> list[str]:
     from tabulate import tabulate  # optional: the report extra
 
     text = tabulate(
-        [[str(c) for c in row] for row in rows],
+        [[str(c).replace("|", r"\|") for c in row] for row in rows],  # a pipe in a cell stays in it
         headers=[str(h) for h in headers],
         tablefmt="github",
         disable_numparse=True,
