@@ -5,6 +5,7 @@ the variance table's switch rows. Each rule is shown saying "not" (or withholdin
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -184,3 +185,35 @@ def test_paper_commands_name_the_missing_report_extra(monkeypatch):
         cli_paper.need_report_extra("paper whole")
     monkeypatch.setattr(importlib.util, "find_spec", found)
     cli_paper.need_report_extra("paper whole")  # all installed: no error
+
+
+def test_a_linked_or_special_record_is_no_run(tmp_path):
+    outside = tmp_path / "outside"
+    _record(outside, "run_s0", _config(seed=0), 1.0)
+    _record(tmp_path, "results/plain/plain_s1", _config(seed=1), 2.0)
+    linked = tmp_path / "results" / "plain" / "linked_s0"
+    linked.mkdir()
+    (linked / "config.json").symlink_to(outside / "run_s0" / "config.json")
+    (linked / "summary.json").symlink_to(outside / "run_s0" / "summary.json")
+    fifo = tmp_path / "results" / "plain" / "fifo_s2"
+    fifo.mkdir()
+    (fifo / "config.json").write_text(json.dumps(_config(seed=2)))
+    os.mkfifo(fifo / "summary.json")  # would block a reader: never opened
+    index = committed_runs(str(tmp_path / "results"))
+    assert index == {cell_identity(_config()): {1: [(2.0, "plain/plain_s1")]}}
+
+
+def test_the_summary_figure_never_replaces_anothers_file(tmp_path):
+    from spinup_poison.paper.report import SUMMARY_FIGURE, check_figure_path
+    from spinup_poison.utils.config import ConfigError
+
+    figure = tmp_path / SUMMARY_FIGURE
+    check_figure_path(str(figure), earlier=False)  # a new path: written
+    figure.write_bytes(b"a user's picture")
+    with pytest.raises(ConfigError, match="exists and was not written beside an earlier report; nothing"):
+        check_figure_path(str(figure), earlier=False)
+    check_figure_path(str(figure), earlier=True)  # beside an earlier report: the report's own, replaced
+    figure.unlink()
+    figure.symlink_to(tmp_path / "elsewhere.png")
+    with pytest.raises(ConfigError, match="nothing written"):
+        check_figure_path(str(figure), earlier=True)

@@ -71,16 +71,18 @@ def cell_identity(config: dict) -> Optional[str]:
 def committed_runs(results_root: str) -> dict:
     """Every finished run recorded under ``results_root``: identity -> seed -> [(V, the run's folder
     relative to ``results_root``)], a seed's folders in sorted order (an item's copy of another's
-    run is one more folder of the same seed). A damaged record is no run.
+    run is one more folder of the same seed). A damaged record is no run, nor is one whose config
+    or summary is a link or not a regular file (only JSON is read, never a pickle).
 
     Args:
         results_root: the results folder (the parent of ``results/paper``).
     """
     index: dict = {}
-    for here, dirs, files in os.walk(results_root):
+    for here, dirs, _ in os.walk(results_root):
         dirs.sort()
-        if "summary.json" not in files or "config.json" not in files:
-            continue
+        paths = [os.path.join(here, n) for n in ("config.json", "summary.json")]
+        if not all(os.path.isfile(f) and not os.path.islink(f) for f in paths):
+            continue  # a link (which may lead out of results/) or a FIFO is no record
         try:
             config = read_json(os.path.join(here, "config.json"))
             v = float(read_json(os.path.join(here, "summary.json"))["V"])

@@ -765,7 +765,9 @@ def table_section(
     lines = [f"Paper: {item.claim}", ""]
     for t in shown_tables:
         scale = os.path.basename(os.path.dirname(t))
-        rec = read_results(os.path.join(os.path.dirname(t), f"{item.name}.json"))
+        rec = data.get((item.name, scale)) or read_results(
+            os.path.join(os.path.dirname(t), f"{item.name}.json")
+        )
         rows = item.verdicts(rec, context(out_root, item.name, scale, data))  # its run records too
         shown = findings.add(item.name, scale, rows)
         body = open(t).read().split("\n", 1)[1].replace("\n## ", "\n#### ")  # under this section
@@ -811,6 +813,23 @@ def priority_lines(out_root: str, plan, cost) -> list[str]:
 SUMMARY_FIGURE = "reproduction_normalised.png"  # beside the report
 
 
+def check_figure_path(figure: str, earlier: bool) -> None:
+    """A ConfigError (one line; nothing written) unless the summary figure may be written at
+    ``figure``: a new path, or a regular file beside an earlier report (``earlier``: the report's
+    path holds one, which ``check_report_path`` has checked), which a report wrote. A link, or a
+    file of that name beside a new report, is another's and is left as it is.
+
+    Args:
+        figure: the figure's path (``SUMMARY_FIGURE`` beside the report).
+        earlier: whether the report's path holds an earlier report.
+    """
+    if os.path.islink(figure) or (os.path.lexists(figure) and not (earlier and os.path.isfile(figure))):
+        raise ConfigError(
+            f"{figure} exists and was not written beside an earlier report; nothing written: move it, "
+            f"or give --report a folder without a {SUMMARY_FIGURE}"
+        )
+
+
 def write_report(
     out_root: str,
     path: Optional[str] = None,
@@ -851,6 +870,8 @@ def write_report(
         )
     path = path or default_report_path()
     check_report_path(path)  # before the work: a foreign file is refused, not replaced
+    figure = os.path.join(os.path.dirname(os.path.abspath(path)), SUMMARY_FIGURE)
+    check_figure_path(figure, earlier=os.path.isfile(path))
     baseline = report_baseline(changes_since, path, project_root())  # and a bad ref refused
     data = load_results(out_root, identities)
     findings = Findings()
@@ -863,7 +884,6 @@ def write_report(
             sections += table_section(item, out_root, include_smoke, findings, data)
         else:
             sections += item_section(item, out_root, include_smoke, findings, data)
-    figure = os.path.join(os.path.dirname(os.path.abspath(path)), SUMMARY_FIGURE)
     drawn = draw_normalised(main_figure_points(data), figure)
     lines = [
         REPORT_TITLE,
