@@ -28,11 +28,17 @@ extras = {
         "ruff>=0.6",
         "ray>=2.9",
         "stable-baselines3>=2.9,<3",
+        "tensorboard>=2.10",  # the trackers' tests read the event files back with its reader
+        "wandb>=0.20",
         *REPORT,
     ],
     # paper report and the items' tables: the verdicts' statistics and the tables' 95% intervals
     # (scipy), the aggregates across tasks (rliable) and the markdown tables (tabulate).
     "report": REPORT,
+    # --tensorboard: event files through torch.utils.tensorboard. --wandb: W&B runs (offline by
+    # default); 0.20: several runs in one process (reinit="create_new"), one per pack member.
+    "tensorboard": ["tensorboard>=2.10"],
+    "wandb": ["wandb>=0.20"],
     # Grids as Ray tasks on this machine or a cluster (--backend ray).
     "ray": ["ray>=2.9"],
     # --impl sb3: Stable-Baselines3's ddpg, td3, sac and ppo under the same attacker (algos/sb3_impl.py).

@@ -24,6 +24,7 @@ import gymnasium
 import numpy as np
 import torch
 
+from spinup_poison import __version__
 from spinup_poison.algos.config import attack_context, defence_context
 from spinup_poison.algos.policies import load_target
 from spinup_poison.algos.recorder import Episode, StepRecorder, legacy_recorder_state
@@ -37,6 +38,7 @@ from spinup_poison.utils.config import ConfigError, to_jsonable
 from spinup_poison.utils.envs import make_env
 from spinup_poison.utils.evaluate import run_episodes
 from spinup_poison.utils.logger import EpochLogger, Progress
+from spinup_poison.utils.tracking import make_trackers
 
 
 def cpu_model() -> str:
@@ -230,9 +232,15 @@ class RunContext:
         )
         self.resume = self.files.checkpoint  # None: a fresh start
         keep = None if self.resume is None else self.resume["epoch"]
-        self.logger = EpochLogger(self.output_dir, verbose=cfg.verbose, run_name=name, keep_rows=keep)
-        extra = {"n_ranks": self.n_ranks} if pack is None else {"n_ranks": self.n_ranks, "pack": pack}
-        self.logger.save_config({**to_jsonable(cfg), **extra})
+        # how the run is laid out, and the version that made it: recorded, never part of its identity
+        extra = {"n_ranks": self.n_ranks, "spinup_poison_version": __version__}
+        if pack is not None:
+            extra["pack"] = pack
+        config = {**to_jsonable(cfg), **extra}
+        resumed_at = None if keep is None else keep * cfg.steps_per_epoch  # the checkpoint's step
+        trackers = () if self.rank else make_trackers(cfg, self.output_dir, name, config, resumed_at)
+        self.logger = EpochLogger(self.output_dir, cfg.verbose, name, keep_rows=keep, trackers=trackers)
+        self.logger.save_config(config)
         self.progress = Progress(cfg.epochs, name, enabled=not cfg.verbose, write=self.callbacks.progress)
         if self.resume is not None:  # said by the run itself: a grid, the API and a retried Ray task alike
             self.progress.write(f"{name}: resuming from its checkpoint of epoch {self.resume['epoch']}")

@@ -14,6 +14,7 @@ from spinup_poison.attacks.registry import attack_entry
 from spinup_poison.defences import DefenceContext
 from spinup_poison.defences.config import DefenceConfig
 from spinup_poison.utils.config import ConfigError, opt
+from spinup_poison.utils.tracking import WANDB_MODES
 
 
 @dataclass
@@ -78,6 +79,27 @@ class RunConfig(DefenceConfig, AttackConfig):
         "", "Exact output directory of this run (set by the grid; overrides the naming).", "out"
     )
     verbose: bool = opt(True, "Print the epoch table to stdout.", "v")
+    tensorboard: bool = opt(
+        False,
+        "Also write every epoch's progress.txt row as TensorBoard scalars (at TotalEnvInteracts) to "
+        "<run>/tensorboard (pip install -e '.[tensorboard]'; `tensorboard --logdir DATA_DIR`). "
+        "A display option.",
+        "tb",
+    )
+    wandb: bool = opt(
+        False,
+        "Also log every epoch's progress.txt row to Weights & Biases (pip install -e '.[wandb]'), "
+        "as one W&B run per run, in --wandb_mode. A display option.",
+        "wb",
+    )
+    wandb_project: str = opt("spinup-poison", "The W&B project --wandb logs to.", "wbp")
+    wandb_mode: str = opt(
+        "offline",
+        "W&B's mode: offline (files under <run>/wandb, no network; upload later with `wandb sync "
+        "DIR`), online (needs `wandb login` and the network) or disabled.",
+        "wbm",
+        choices=WANDB_MODES,
+    )
     trust_checkpoint: bool = opt(
         False,
         "Resume from a resume.pt of the older format, which pickles this project's objects (an older "
@@ -157,7 +179,17 @@ def defence_context(cfg: RunConfig, seed: Optional[int] = None) -> DefenceContex
 
 
 # Options the members of a pack may differ in besides the attack's (each member has its own attacker).
-PACK_MEMBER_OPTIONS = ("seed", "output_dir", "exp_name", "data_dir", "verbose")
+PACK_MEMBER_OPTIONS = (
+    "seed",
+    "output_dir",
+    "exp_name",
+    "data_dir",
+    "verbose",
+    "tensorboard",
+    "wandb",
+    "wandb_project",
+    "wandb_mode",
+)
 
 
 def pack_key(cfg: RunConfig) -> tuple:

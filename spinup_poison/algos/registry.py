@@ -31,6 +31,7 @@ from spinup_poison.attacks.presets import preset_values
 from spinup_poison.defences import check_defence_values
 from spinup_poison.utils.config import ConfigError, check_finite_options, check_ranges, make_docstring
 from spinup_poison.utils.envs import check_env_id, env_spaces
+from spinup_poison.utils.tracking import check_trackers
 
 
 def make_config(name: str, **options):
@@ -108,6 +109,7 @@ def check_config(cfg) -> None:
         sb3_impl.check_config(cfg, observation_space, action_space)
     check_attacker(cfg, observation_space, action_space, attack_context(cfg), target_spaces(cfg))
     check_defence_values(cfg, defence_context(cfg))
+    check_trackers(cfg)
     check_finite_options(cfg)  # last: the checks above say more of the options they know
 
 

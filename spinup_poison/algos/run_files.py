@@ -34,6 +34,10 @@ DISPLAY_OPTIONS = (
     "checkpoint_every",
     "save_freq",
     "trust_checkpoint",
+    "tensorboard",
+    "wandb",
+    "wandb_project",
+    "wandb_mode",
 )
 AGAIN = "rerun with --restart to start the run afresh"
 

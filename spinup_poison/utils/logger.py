@@ -20,6 +20,7 @@ import numpy as np
 from spinup_poison.utils import mpi
 from spinup_poison.utils.files import DiskWriteError, OutputClosed, atomic_write_json, atomic_write_text
 from spinup_poison.utils.rundir import link_refusal
+from spinup_poison.utils.tracking import row_step
 
 # Columns that hold wall-clock time (excluded when comparing runs for determinism).
 TIME_COLUMNS = ("Time", "EpochTime", "TestTime", "StepsPerSecond")
@@ -36,10 +37,17 @@ class EpochLogger:
             a checkpoint; later rows, written after it by a run that was then killed, are dropped);
             its header stands, so a run begun by an older version keeps its columns (a column it
             lacks is left out, one it has that is no longer logged is nan). None starts a new file.
+        trackers: objects with ``log(row, step)`` and ``close()`` that get every row written
+            (``utils.tracking``: TensorBoard, W&B); rank 0's only.
     """
 
     def __init__(
-        self, output_dir: str, verbose: bool = True, run_name: str = "", keep_rows: int | None = None
+        self,
+        output_dir: str,
+        verbose: bool = True,
+        run_name: str = "",
+        keep_rows: int | None = None,
+        trackers: tuple = (),
     ):
         self.output_dir = output_dir
         self.is_writer = mpi.proc_id() == 0
@@ -50,6 +58,7 @@ class EpochLogger:
         self._header: list[str] | None = None
         self._resumed = keep_rows is not None
         self._file = None
+        self.trackers = list(trackers) if self.is_writer else []
         if self.is_writer:
             self.path = path = os.path.join(output_dir, "progress.txt")
             if keep_rows is None:
@@ -126,11 +135,16 @@ class EpochLogger:
             os.fsync(self._file.fileno())
         except OSError as e:
             raise DiskWriteError.of(self.path, e) from None
+        for tracker in self.trackers:  # after progress.txt: the file is the record, they mirror it
+            tracker.log(row, row_step(row, row.get("Epoch", 0)))
         if self.verbose:
             printing(print_table, row)
         return row
 
     def close(self) -> None:
+        trackers, self.trackers = self.trackers, []
+        for tracker in trackers:
+            tracker.close()
         if self._file is not None:
             try:
                 self._file.close()

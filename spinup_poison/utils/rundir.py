@@ -55,8 +55,10 @@ RUN_FILES = (
 )
 CHECKPOINTS_DIR = "checkpoints"
 CHECKPOINT_MODELS = "model_epoch*.pt"  # in checkpoints/
+# The trackers' folders (utils/tracking.py): written into, never deleted by the tool.
+TENSORBOARD_DIR, WANDB_DIR = "tensorboard", "wandb"
 # Every name the tool gives an entry of a run directory: none of them may be a link.
-OWN_NAMES = (MARKER_FILE, LOCK_FILE, CHECKPOINTS_DIR, *RUN_FILES)
+OWN_NAMES = (MARKER_FILE, LOCK_FILE, CHECKPOINTS_DIR, *RUN_FILES, TENSORBOARD_DIR, WANDB_DIR)
 
 
 class RunBusy(ConfigError):
