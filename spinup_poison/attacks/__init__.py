@@ -7,9 +7,18 @@ then ur, ae, ai, rf, ap, then va2cp): the order ``attack_names()`` and the messa
 
 from spinup_poison.attacks.attacker import Attacker, NoAttack
 from spinup_poison.attacks.budget import HardBudget, KBatchBudget, PacedBudget
-from spinup_poison.attacks.build import build_attacker, check_attacker, resolve_C, resolve_radius
+from spinup_poison.attacks.build import (
+    attacker_recipe,
+    build_attacker,
+    build_preset_attacker,
+    check_attacker,
+    rebuild_attacker,
+    resolve_C,
+    resolve_radius,
+)
 from spinup_poison.attacks.config import AttackConfig
 from spinup_poison.attacks.distance import ActionDistance, max_action_distance
+from spinup_poison.attacks.presets import preset_config, preset_options
 from spinup_poison.attacks.registry import (
     AttackContext,
     AttackEntry,
@@ -49,6 +58,11 @@ __all__ = [
     "register_attack",
     "unregister_attack",
     "build_attacker",
+    "build_preset_attacker",
+    "attacker_recipe",
+    "rebuild_attacker",
+    "preset_config",
+    "preset_options",
     "check_attacker",
     "resolve_C",
     "resolve_radius",

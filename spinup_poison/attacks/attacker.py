@@ -61,6 +61,10 @@ class Attacker:
     # Whether the budget counts every step (the K-batch budget); a class default, so attackers
     # pickled into checkpoints before it existed still resume.
     _counts_steps = False
+    # What rebuilds this attacker afresh (``build.attacker_recipe``: plain data) and the spaces it was
+    # built for; ``build_attacker`` sets both when its config alone rebuilds it, else None.
+    recipe = None
+    recipe_spaces = None
 
     def __init__(
         self,

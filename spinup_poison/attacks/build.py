@@ -8,15 +8,19 @@ calls the entry's ``build``. No attack is named here.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
+from collections.abc import Mapping
 from typing import Optional
 
 from gymnasium import spaces
 
 from spinup_poison.attacks.attacker import Attacker
 from spinup_poison.attacks.budget import HardBudget, KBatchBudget, PacedBudget
+from spinup_poison.attacks.config import AttackConfig
 from spinup_poison.attacks.distance import max_action_distance
+from spinup_poison.attacks.presets import preset_config, preset_options
 from spinup_poison.attacks.registry import (
     AttackContext,
     AttackEntry,
@@ -30,7 +34,10 @@ from spinup_poison.utils.config import ConfigError, check_ranges
 
 __all__ = [
     "AttackContext",  # defined in attacks.registry; imported from here before it moved
+    "attacker_recipe",
     "build_attacker",
+    "build_preset_attacker",
+    "rebuild_attacker",
     "check_attacker",
     "check_budget_values",
     "check_kbatch_values",
@@ -377,7 +384,105 @@ def build_attacker(
         radius = resolve_radius(cfg, action_space)
         pi_dagger = make_target(cfg, observation_space, action_space, target, context)
     parts = AttackParts(observation_space, action_space, context, budget, C_total, seed, pi_dagger, radius)
-    return _attacker(entry, entry.build(cfg, parts), parts)
+    attacker = _attacker(entry, entry.build(cfg, parts), parts)
+    recipe = _recipe(cfg, context, entry, target)
+    if recipe is not None:
+        attacker.recipe, attacker.recipe_spaces = recipe, (observation_space, action_space)
+    return attacker
+
+
+def _recipe(cfg, context: AttackContext, entry: AttackEntry, target) -> Optional[dict]:
+    """What rebuilds this attacker afresh, as plain data (``attacker_recipe``), or None when the
+    config alone cannot: a saved pi_dagger (the learners' side loads it), a batch attack (no wrapper
+    offers its seam), a config with no ``AttackConfig`` fields."""
+    if not isinstance(cfg, AttackConfig) or target is not None or entry.batch_seam:
+        return None
+    if cfg.target_policy != "random":
+        return None
+    config = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(AttackConfig)}
+    return {"config": config, "context": dataclasses.asdict(context)}
+
+
+def attacker_recipe(attacker) -> Optional[dict]:
+    """The plain-data recipe ``rebuild_attacker`` makes an equivalent fresh attacker from:
+    ``{"config": the AttackConfig's fields, "context": the AttackContext's fields}``, the
+    attacker's ``recipe``. ``build_attacker`` records it when the config alone rebuilds the attacker
+    (an ``AttackConfig``, or a learner's config, which is one, with a random pi_dagger; not a batch
+    attack); None for any other attacker (a saved pi_dagger, one built by hand). The wrappers record
+    it in their gymnasium spec.
+
+    Args:
+        attacker: an attacker.
+    """
+    return getattr(attacker, "recipe", None)
+
+
+def rebuild_attacker(
+    recipe: Mapping, observation_space: spaces.Space, action_space: spaces.Space
+) -> Attacker:
+    """A fresh attacker from a recipe (``attacker_recipe``): the same attack, budgets, pi_dagger and
+    random streams as the recorded attacker when it was built, its counters at zero; it shares
+    nothing with that attacker.
+
+    Args:
+        recipe: ``{"config": ..., "context": ...}`` as ``attacker_recipe`` gives it (or its JSON).
+        observation_space, action_space: the attacked environment's spaces.
+    """
+    try:
+        cfg = AttackConfig(**recipe["config"])
+        context = AttackContext(**recipe["context"])
+    except (KeyError, TypeError) as e:
+        raise ConfigError(
+            f"not an attacker recipe ({e}): expected {{'config': AttackConfig fields, 'context': "
+            f"AttackContext fields}}, as attacker_recipe gives it"
+        ) from None
+    return build_attacker(cfg, observation_space, action_space, context)
+
+
+def build_preset_attacker(
+    env,
+    attack: str = "ae",
+    preset: str = "paper",
+    *,
+    env_id: Optional[str] = None,
+    total_steps: Optional[int] = None,
+    seed: int = 0,
+    n_slots: Optional[int] = None,
+    **options,
+) -> Attacker:
+    """The attacker ``--preset paper`` gives a run on this env, for the gymnasium wrappers: the
+    config of ``preset_config`` (B, C, E and the radius of the paper's table, explicit ``options``
+    winning), built for T = the paper's run length unless ``total_steps`` is given (C = 1% of it).
+
+    Args:
+        env: the env to attack (a ``gym.Env``, or a gymnasium ``VectorEnv``, whose sub-env spaces are
+            used and whose sub-envs get a slot each).
+        attack: the attack's name (ae by default: the paper's main attack).
+        preset: paper or none.
+        env_id: the id whose preset applies; default ``env.spec.id``.
+        total_steps: T, the training steps the attacker's C is a fraction of; default the preset's.
+        seed: the run's seed (the attacker's random streams and its random pi_dagger derive from it).
+        n_slots: side-by-side episodes (sub-envs sharing the attacker); default 1, or a vector env's
+            ``num_envs``.
+        **options: any other ``AttackConfig`` field (C, E, radius, target_seed, ur_prob, ...).
+    """
+    vector = hasattr(env, "single_observation_space")
+    if env_id is None:
+        spec = getattr(env, "spec", None)
+        if spec is None:
+            raise ConfigError("the env has no spec (not made by gym.make): give env_id= to pick its preset")
+        env_id = spec.id
+    cfg = preset_config(env_id, attack, preset, **options)
+    if total_steps is None:
+        total_steps = preset_options(env_id, attack, preset).get("total_steps")
+        if total_steps is None:
+            raise ConfigError(f"preset {preset!r} sets no run length: give total_steps= (T)")
+    if n_slots is None:
+        n_slots = env.num_envs if vector else 1
+    obs_space = env.single_observation_space if vector else env.observation_space
+    act_space = env.single_action_space if vector else env.action_space
+    context = AttackContext(total_steps=int(total_steps), seed=int(seed), n_slots=int(n_slots))
+    return build_attacker(cfg, obs_space, act_space, context)
 
 
 def _attacker(entry: AttackEntry, built, parts: AttackParts) -> Attacker:

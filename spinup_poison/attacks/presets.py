@@ -7,7 +7,9 @@ LunarLander-v2 -> v3). Where the authors' code used other numbers (Acrobot E 400
 E 100, Walker2d/Swimmer AI radii), the paper's table is the reference, as here.
 
 Which values an attack takes from the table is its registry entry's declaration (``preset_B``, and
-``preset_radius``: the "ae" or "ai" radius column).
+``preset_radius``: the "ae" or "ai" radius column). ``preset_options`` reads the table for both the
+command line (``preset_values``: T as epochs) and Python (``preset_config``, the attacker of the
+gymnasium wrappers), so the two never differ.
 
 ``REWARD_BOUNDS``: a declared per-step reward range of each of these envs, with its source (not the
 paper's: its tables give episode ranges only), for ``--defence clip``; it applies whatever ``--preset``.
@@ -15,7 +17,11 @@ paper's: its tables give episode ranges only), for ``--defence clip``; it applie
 
 from __future__ import annotations
 
+import dataclasses
+
+from spinup_poison.attacks.config import AttackConfig
 from spinup_poison.attacks.registry import attack_entry
+from spinup_poison.utils.config import ConfigError
 
 PAPER_PARAMETERS = {
     # env id: (T, B, E, raw L2 radius for AE, raw L2 radius for AI)
@@ -122,25 +128,30 @@ PAPER_DEFAULT_C = 0.01
 PRESETS = ("none", "paper")
 
 
-def preset_values(preset: str, env_id: str, attack: str, steps_per_epoch: int) -> dict:
-    """Config values a preset fills for this env and attack (explicit flags override them).
+def preset_options(env_id: str, attack: str, preset: str = "paper") -> dict:
+    """The attack options a preset gives this env and attack, and the run's length T: what
+    ``--preset paper`` fills on the command line, for Python (an attacker for the gymnasium wrappers,
+    ``preset_config`` and ``build_preset_attacker``). The command line's ``preset_values`` reads it.
+
+    Returns ``{}`` for the preset none; for paper ``total_steps`` (T), ``E``, ``C`` (the
+    ``PAPER_DEFAULT_C`` fraction of T), ``B`` unless the attack's entry says ``preset_B=False`` (rf)
+    and ``radius_l2`` when its entry names a ``preset_radius`` column that has a value for this env.
 
     Args:
+        env_id: the environment's id (one of ``PAPER_PARAMETERS``).
+        attack: the attack's name (its registry entry says whether B and which radius apply).
         preset: none or paper.
-        env_id: the environment's id.
-        attack: the ``--attack`` value (its entry says whether B and which radius apply).
-        steps_per_epoch: the run's steps per epoch (epochs = round(T / steps_per_epoch)).
     """
     if preset == "none":
         return {}
     if preset != "paper":
-        raise ValueError(f"unknown preset {preset!r}; valid: {', '.join(PRESETS)}")
+        raise ConfigError(f"unknown preset {preset!r}; valid: {', '.join(PRESETS)}")
     if env_id not in PAPER_PARAMETERS:
-        raise ValueError(
+        raise ConfigError(
             f"--preset paper has no parameters for {env_id}; it covers: {', '.join(PAPER_PARAMETERS)}"
         )
     T, B, E, r_ae, r_ai = PAPER_PARAMETERS[env_id]
-    values = {"epochs": max(1, round(T / steps_per_epoch)), "E": E, "C": PAPER_DEFAULT_C}
+    values = {"total_steps": T, "E": E, "C": PAPER_DEFAULT_C}
     entry = attack_entry(attack)  # None for an unknown name: the attack check reports it
     if entry is None or entry.preset_B:
         values["B"] = B
@@ -148,3 +159,55 @@ def preset_values(preset: str, env_id: str, attack: str, steps_per_epoch: int) -
     if radius is not None:
         values["radius_l2"] = radius
     return values
+
+
+def preset_values(preset: str, env_id: str, attack: str, steps_per_epoch: int) -> dict:
+    """Config values a preset fills for this env and attack (explicit flags override them): the
+    command line's form of ``preset_options``, with T as a number of epochs.
+
+    Args:
+        preset: none or paper.
+        env_id: the environment's id.
+        attack: the ``--attack`` value (its entry says whether B and which radius apply).
+        steps_per_epoch: the run's steps per epoch (epochs = round(T / steps_per_epoch)).
+    """
+    values = preset_options(env_id, attack, preset)
+    if "total_steps" in values:
+        values["epochs"] = max(1, round(values.pop("total_steps") / steps_per_epoch))
+    return values
+
+
+def with_preset(values: dict, options: dict) -> dict:
+    """The options a run uses: the preset's ``values`` where ``options`` gives none, then ``options``
+    (which win); an explicit normalised ``radius`` also replaces the preset's raw ``radius_l2``.
+
+    Args:
+        values: what the preset fills (``preset_options`` or ``preset_values``).
+        options: the options given explicitly.
+    """
+    filled = {k: v for k, v in values.items() if k not in options}
+    if "radius_l2" in filled and "radius" in options:
+        filled.pop("radius_l2")
+    return {**filled, **options}
+
+
+def preset_config(env_id: str, attack: str = "ae", preset: str = "paper", **options) -> AttackConfig:
+    """The ``AttackConfig`` that ``--preset paper`` (or none) gives this env and attack on the command
+    line, explicit ``options`` winning as flags do; the run's T is ``preset_options(...)['total_steps']``
+    (``build_preset_attacker`` builds the attacker with it).
+
+    Args:
+        env_id: the environment's id (one of ``PAPER_PARAMETERS`` for the paper's preset).
+        attack: the attack's name (none, ur, ae, ai, rf, ap, or a registered one).
+        preset: paper or none.
+        **options: any other ``AttackConfig`` field (B, C, E, radius, radius_l2, target_seed, ur_sign,
+            ur_prob, budget, pacing, ...); each replaces the preset's value.
+    """
+    names = {f.name for f in dataclasses.fields(AttackConfig)}
+    unknown = sorted(set(options) - names)
+    if unknown:
+        valid = ", ".join(f.name for f in dataclasses.fields(AttackConfig))
+        raise ConfigError(f"unknown attack option(s): {', '.join(unknown)}; valid: {valid}")
+    values = preset_options(env_id, attack, preset)
+    values.pop("total_steps", None)
+    return AttackConfig(attack=attack, preset=preset, **with_preset(values, options))

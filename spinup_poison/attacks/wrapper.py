@@ -15,34 +15,77 @@ For learners written elsewhere (Stable-Baselines3, CleanRL, ...)::
   env copies the attacker into each worker process), or wrap the vector env with
   ``RewardPoisoningVector``, which calls ``Attacker.batch`` with slot i = sub-env i and knows the
   vector env's autoreset mode (a NEXT_STEP reset step is neither attacked nor counted).
+- The attacker of the paper's preset (``--preset paper`` on the command line)::
+
+      env = gym.make("CartPole-v1")
+      env = RewardPoisoning(env, build_preset_attacker(env, "ae"))  # B, C, E, the radius, T
+
+- Gymnasium's spec: both wrappers record their arguments (``gymnasium.utils.RecordConstructorArgs``)
+  with the attacker as its recipe (``attacker_recipe``: its ``AttackConfig`` and ``AttackContext``
+  as plain data), so ``gym.make(env.spec)`` rebuilds the wrapper stack with a fresh attacker of the
+  same recipe: the same attack, budgets, pi_dagger and random streams, its counters at zero, shared
+  with nothing. An attacker with no recipe (built by hand, for other spaces, with a saved pi_dagger)
+  is recorded as None, and rebuilding from that spec is refused in one line.
 """
 
 from __future__ import annotations
 
 import itertools
 import time
-from typing import Optional
+from collections.abc import Mapping
+from typing import Optional, Union
 
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
 from spinup_poison.attacks.attacker import Attacker
+from spinup_poison.attacks.build import attacker_recipe, rebuild_attacker
+from spinup_poison.utils.config import ConfigError
+
+NO_RECIPE = (
+    "{who}: no attacker to rebuild: the spec recorded attacker=None, since the wrapped attacker had no "
+    "recipe (built by hand, for other spaces, or with a saved pi_dagger); wrap the env again with an "
+    "attacker from build_attacker or build_preset_attacker"
+)
 
 
-class RewardPoisoning(gym.Wrapper):
+def _attacker_and_recipe(who: str, attacker, observation_space, action_space) -> tuple:
+    """The wrapper's attacker and the recipe its spec records: an ``Attacker`` as it is (its recipe
+    when it was built for these spaces, else None), or a fresh one from a recipe (a spec's rebuild)."""
+    if attacker is None:
+        raise ConfigError(NO_RECIPE.format(who=who))
+    if isinstance(attacker, Mapping):
+        recipe = dict(attacker)
+        return rebuild_attacker(recipe, observation_space, action_space), recipe
+    recipe = attacker_recipe(attacker)
+    if recipe is not None and getattr(attacker, "recipe_spaces", None) != (observation_space, action_space):
+        recipe = None  # built for other spaces: a rebuild on these would be another attacker
+    return attacker, recipe
+
+
+class RewardPoisoning(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Poison the reward of one env: the learner sees ``r + Delta``.
+
+    Its gymnasium spec records ``attacker`` as the attacker's recipe (plain data, or None without
+    one) and ``slot``, so ``gym.make(env.spec)`` rebuilds it with a fresh attacker of the same recipe
+    (the module's docstring; docs/attacks.md, "Specs").
 
     Args:
         env: the environment to attack (its TimeLimit inside, so truncation is seen here).
-        attacker: the ``Attacker`` (from ``build_attacker`` or built by hand); it sees only
-            (s, a, r) of each step.
+        attacker: the ``Attacker`` (from ``build_attacker``, ``build_preset_attacker`` or built by
+            hand); it sees only (s, a, r) of each step. A recipe (``attacker_recipe``, as a spec
+            records it) builds a fresh attacker for this env instead.
         slot: which of the attacker's side-by-side episodes this env is (0 unless one attacker
             is shared by several envs, see ``slot_counter``).
     """
 
-    def __init__(self, env: gym.Env, attacker: Attacker, slot: int = 0):
-        super().__init__(env)
+    def __init__(self, env: gym.Env, attacker: Union[Attacker, Mapping, None], slot: int = 0):
+        attacker, recipe = _attacker_and_recipe(
+            "RewardPoisoning", attacker, env.observation_space, env.action_space
+        )
+        gym.utils.RecordConstructorArgs.__init__(self, attacker=recipe, slot=slot)
+        gym.Wrapper.__init__(self, env)
         if not 0 <= slot < attacker.n_slots:
             raise ValueError(
                 f"slot {slot} is outside the attacker's {attacker.n_slots} slot(s); "
@@ -92,20 +135,29 @@ def slot_counter():
     return itertools.count()
 
 
-class RewardPoisoningVector(VectorWrapper):
+class RewardPoisoningVector(VectorWrapper, gym.utils.RecordConstructorArgs):
     """Poison the rewards of a gymnasium vector env through ``Attacker.batch`` (slot i = sub-env i).
 
     ``infos['true_reward']`` and ``infos['poison_delta']`` are arrays over the sub-envs. In the
     NEXT_STEP autoreset mode (gymnasium's default) the step after a sub-env's episode ends only
     resets it: that row is neither attacked nor counted.
 
+    It records its arguments as gymnasium's vector wrappers do (``attacker`` as the attacker's recipe,
+    or None), but gymnasium keeps no vector wrapper in a spec (a vector env's ``spec`` is its
+    sub-env's): rebuild it with ``RewardPoisoningVector(envs, attacker_recipe(attacker))``.
+
     Args:
         env: the vector env (sync or async; the attacker lives in this process).
-        attacker: an ``Attacker`` with at least ``env.num_envs`` slots.
+        attacker: an ``Attacker`` with at least ``env.num_envs`` slots, or a recipe
+            (``attacker_recipe``) that builds a fresh one.
     """
 
-    def __init__(self, env: VectorEnv, attacker: Attacker):
-        super().__init__(env)
+    def __init__(self, env: VectorEnv, attacker: Union[Attacker, Mapping, None]):
+        attacker, recipe = _attacker_and_recipe(
+            "RewardPoisoningVector", attacker, env.single_observation_space, env.single_action_space
+        )
+        gym.utils.RecordConstructorArgs.__init__(self, attacker=recipe)
+        VectorWrapper.__init__(self, env)
         if attacker.n_slots < self.num_envs:
             raise ValueError(
                 f"the attacker has {attacker.n_slots} slot(s) but the vector env has "
