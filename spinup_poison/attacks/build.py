@@ -394,7 +394,14 @@ def build_attacker(
 def _recipe(cfg, context: AttackContext, entry: AttackEntry, target) -> Optional[dict]:
     """What rebuilds this attacker afresh, as plain data (``attacker_recipe``), or None when the
     config alone cannot: a saved pi_dagger (the learners' side loads it), a batch attack (no wrapper
-    offers its seam), a config with no ``AttackConfig`` fields."""
+    offers its seam), a config with no ``AttackConfig`` fields.
+
+    Args:
+        cfg: the config the attacker was built from.
+        context: the run it was built for.
+        entry: the attack's registry entry.
+        target: the loaded pi_dagger passed to ``build_attacker`` (None for a random one).
+    """
     if not isinstance(cfg, AttackConfig) or target is not None or entry.batch_seam:
         return None
     if cfg.target_policy != "random":

@@ -52,7 +52,13 @@ NO_RECIPE = (
 
 def _attacker_and_recipe(who: str, attacker, observation_space, action_space) -> tuple:
     """The wrapper's attacker and the recipe its spec records: an ``Attacker`` as it is (its recipe
-    when it was built for these spaces, else None), or a fresh one from a recipe (a spec's rebuild)."""
+    when it was built for these spaces, else None), or a fresh one from a recipe (a spec's rebuild).
+
+    Args:
+        who: the wrapper's name, for the message.
+        attacker: an ``Attacker``, a recipe, or None (a spec recorded without a recipe: refused).
+        observation_space, action_space: the spaces of the (sub-)env the wrapper attacks.
+    """
     if attacker is None:
         raise ConfigError(NO_RECIPE.format(who=who))
     if isinstance(attacker, Mapping):
