@@ -10,6 +10,9 @@ REPORT = [
     "pandas<3",
     "tabulate>=0.9",
 ]
+# test_policy --video: gymnasium's RecordVideo writes its MP4 files with moviepy (whose 2.x needs
+# pillow < 12, so this extra can move pillow back a major version).
+VIDEO = ["moviepy>=1.0"]
 extras = {
     # Below 5: MuJoCo 4.x warns that the compiler's settotalmass, which sets HalfCheetah's mass in
     # gymnasium's asset, will be removed; a release without it would change or break that task.
@@ -19,7 +22,8 @@ extras = {
     "mpi": ["mpi4py>=3.1", "mpich"],
     # The suite also checks the import layers (import-linter) and the style (ruff), runs a grid on
     # a local Ray (loopback only) and runs on both cores (xdist).
-    # It also trains the --impl sb3 reference learners (the sb3 extra), so their tests never skip.
+    # It also trains the --impl sb3 reference learners (the sb3 extra), so their tests never skip,
+    # and records test_policy's videos (the video extra).
     "test": [
         "pytest>=7",
         "pytest-xdist>=3",
@@ -31,6 +35,7 @@ extras = {
         "tensorboard>=2.10",  # the trackers' tests read the event files back with its reader
         "wandb>=0.20",
         *REPORT,
+        *VIDEO,
     ],
     # paper report and the items' tables: the verdicts' statistics and the tables' 95% intervals
     # (scipy), the aggregates across tasks (rliable) and the markdown tables (tabulate).
@@ -39,6 +44,7 @@ extras = {
     # default); 0.20: several runs in one process (reinit="create_new"), one per pack member.
     "tensorboard": ["tensorboard>=2.10"],
     "wandb": ["wandb>=0.20"],
+    "video": VIDEO,
     # Grids as Ray tasks on this machine or a cluster (--backend ray).
     "ray": ["ray>=2.9"],
     # --impl sb3: Stable-Baselines3's ddpg, td3, sac and ppo under the same attacker (algos/sb3_impl.py).

@@ -13,7 +13,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PACKAGE = os.path.join(ROOT, "spinup_poison")
 # Optional dependencies may be imported where they are used, so a plain install needs none of them.
 # scipy, rliable, tabulate: the report extra
-OPTIONAL = {"mpi4py", "stable_baselines3", "ray", "matplotlib", "scipy", "rliable", "tabulate"}
+OPTIONAL = {"mpi4py", "stable_baselines3", "ray", "matplotlib", "scipy", "rliable", "tabulate", "moviepy"}
 
 
 def package_files():

@@ -12,7 +12,7 @@ import torch
 from spinup_poison.algos.names import ALGOS, algo_module, config_class
 from spinup_poison.attacks.registry import attack_entry
 from spinup_poison.utils.config import ConfigError, from_dict
-from spinup_poison.utils.envs import check_saved_env_id, env_spaces, make_env
+from spinup_poison.utils.envs import check_saved_env_id, env_spaces, make_env, record_video
 from spinup_poison.utils.evaluate import run_episodes
 from spinup_poison.utils.files import read_json, read_torch
 
@@ -239,8 +239,17 @@ def _saved_target(cfg, read: Callable):
         ) from None
 
 
-def run_policy(policy, env_id: str, episodes: int = 10, max_ep_len: int = 1000, seed: int = 0) -> list[float]:
-    """Returns of ``episodes`` clean episodes.
+def run_policy(
+    policy,
+    env_id: str,
+    episodes: int = 10,
+    max_ep_len: int = 1000,
+    seed: int = 0,
+    render_mode: Optional[str] = None,
+    video_dir: Optional[str] = None,
+    video_prefix: str = "video",
+) -> list[float]:
+    """Returns of ``episodes`` clean episodes; rendering or recording them changes none of them.
 
     Args:
         policy: a ``LoadedPolicy`` (deterministic), or None for a uniformly random policy.
@@ -248,10 +257,18 @@ def run_policy(policy, env_id: str, episodes: int = 10, max_ep_len: int = 1000, 
         episodes: how many episodes; episode i resets with ``seed + i``.
         max_ep_len: cut each episode at this length.
         seed: seed of the resets (and of the random policy's actions).
+        render_mode: None, ``"human"`` (a window) or ``"rgb_array"`` (``utils.envs.make_env``).
+        video_dir: write one video per episode here, ``<video_prefix>-episode-<i>.mp4``
+            (``utils.envs.record_video``; renders ``"rgb_array"``, so ``render_mode`` must be None).
+        video_prefix: the start of the videos' names.
     """
-    env = make_env(env_id)
-    env.action_space.seed(seed)
+    if video_dir is not None and render_mode not in (None, "rgb_array"):
+        raise ConfigError(f"a video is recorded from rgb_array frames, not render mode {render_mode!r}")
+    env = make_env(env_id, render_mode="rgb_array" if video_dir is not None else render_mode)
     try:
+        if video_dir is not None:
+            env = record_video(env, video_dir, video_prefix)
+        env.action_space.seed(seed)
         return run_episodes(env, None if policy is None else policy.act, episodes, max_ep_len, seed)[0]
     finally:
         env.close()

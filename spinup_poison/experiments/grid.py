@@ -461,7 +461,8 @@ def _one_line(e: BaseException) -> str:
 
 
 def summarize(runs: list[GridRun], results: list[Optional[dict]]) -> list[dict]:
-    """One row per variant: V mean and std over seeds and the attack totals.
+    """One row per variant: V mean and std over seeds and the attack totals; for a variant whose
+    runs had a defence other than none, also the defence's (``defence_columns``).
 
     When a grid ran UR with both signs (``--ur_sign 1 -1``) and otherwise equal options, each of
     those rows says whether its sign is the stronger one (lower mean V), as the paper reports the
@@ -499,10 +500,39 @@ def summarize(runs: list[GridRun], results: list[Optional[dict]]) -> list[dict]:
                 "B": rs[0]["B"] if rs else None,
                 "E": rs[0]["E"] if rs else None,
                 "wall_time_s": float(np.sum([r["wall_time_s"] for r in rs])) if rs else math.nan,
+                **defence_columns(rs),
             }
         )
     mark_stronger_ur_sign(table)
     return table
+
+
+def defence_columns(summaries: list[dict]) -> dict:
+    """A variant's defence statistics, from its runs' summary.json (``defence_*`` keys, written only
+    for a defence other than none): none without such a defence, so that a grid without one keeps
+    its table and grid_summary.json as they were. ``defence_recall_mean`` and
+    ``defence_precision_mean`` are the mean over the seeds whose value is defined (a run whose defence
+    changed nothing has no precision; a learner-side defence, trimmed_td, has neither: nan), and
+    ``defence_through_mean`` the mean count of corruptions that got through (stored with more than
+    half of their change left), as ``corrupted_mean`` is of corrupted steps.
+
+    Args:
+        summaries: the variant's finished runs' summaries.
+    """
+    defended = [r for r in summaries if r.get("defence", "none") != "none"]
+    if not defended:
+        return {}
+
+    def mean_defined(key):
+        vals = [float(r[key]) for r in defended if r.get(key) is not None and math.isfinite(float(r[key]))]
+        return float(np.mean(vals)) if vals else math.nan
+
+    return {
+        "defence": defended[0]["defence"],
+        "defence_recall_mean": mean_defined("defence_recall"),
+        "defence_precision_mean": mean_defined("defence_precision"),
+        "defence_through_mean": mean_defined("defence_through"),
+    }
 
 
 def mark_stronger_ur_sign(table: list[dict]) -> None:
@@ -529,7 +559,10 @@ def mark_stronger_ur_sign(table: list[dict]) -> None:
 
 
 def format_table(table: list[dict]) -> str:
-    """The end-of-grid table as text (V mean ± sample std over seeds, budget use per variant).
+    """The end-of-grid table as text (V mean ± sample std over seeds, budget use per variant). Where
+    a row has a defence other than none (``defence_columns``), three more columns, means over seeds:
+    the defence's recall and precision against the attacker's corruptions, and how many corruptions
+    got through it ("-" in the rows without a defence, or where undefined).
 
     Args:
         table: rows of ``summarize``.
@@ -545,6 +578,9 @@ def format_table(table: list[dict]) -> str:
         "max ep Σ|Δ|",
         "E",
     ]
+    defended = any("defence_recall_mean" in r for r in table)
+    if defended:
+        headers += ["def. recall", "def. precision", "def. through"]
 
     def num(x, fmt="{:.1f}"):
         return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else fmt.format(x)
@@ -566,6 +602,12 @@ def format_table(table: list[dict]) -> str:
                 "∞" if r["E"] is None else f"{r['E']:g}",
             ]
         )
+        if defended:
+            lines[-1] += [
+                num(r.get("defence_recall_mean"), "{:.3f}"),
+                num(r.get("defence_precision_mean"), "{:.3f}"),
+                num(r.get("defence_through_mean")),
+            ]
     widths = [
         max(len(h), *(len(line[i]) for line in lines)) if lines else len(h) for i, h in enumerate(headers)
     ]

@@ -1,11 +1,14 @@
 """Learning curves from progress.txt files (the ``plot`` command and the plots/ scripts use it).
 
 Every run directory found under the given directories is grouped by variant (its name without
-the ``_s<seed>`` suffix); each variant is one line, the mean over its seeds, with a band of one
-standard deviation. A damaged progress.txt (a row with more or fewer fields than its header, a
-field that is not a number, a header with no row, a last line cut off) and an output that cannot
-be written (a format other than PNG, PDF or SVG, a parent that is a file or not writable) are
-refused in one line, before anything is drawn.
+the ``_s<seed>`` suffix); each variant is one line, the mean over its seeds, with a band of
+mean ± 1 sample standard deviation (ddof=1, as every table of the project) over those seeds, at
+each epoch all of them reached (a variant of one seed has no band). The figure says so: each
+legend entry names its seed count and the legend's title what the line and band are. A damaged
+progress.txt (a row with more or fewer fields than its header, a field that is not a number, a
+header with no row, a last line cut off) and an output that cannot be written (a format other than
+PNG, PDF or SVG, a parent that is a file or not writable) are refused in one line, before anything
+is drawn.
 """
 
 from __future__ import annotations
@@ -98,8 +101,8 @@ def plot_curves(
         out: the figure's path, ending in .png, .pdf or .svg (default ``<first path>/<value>.png``).
         title: the figure's title (default: the directories' names).
         per_seed: draw every seed's curve (thin, in its variant's colour) beside the mean instead of
-            a band of one standard deviation: a cell whose seeds split between two outcomes shows
-            both rather than a band between them.
+            the band of ± 1 sample std: a cell whose seeds split between two outcomes shows both
+            rather than a band between them.
     """
     name = "--out" if out is not None else "the figure"
     if out is not None:
@@ -121,16 +124,17 @@ def plot_curves(
         x = curves[0][xaxis][:n]
         mean = ys.mean(axis=0)
         std = ys.std(axis=0, ddof=1) if len(curves) > 1 else np.zeros_like(mean)  # sample std
-        (line,) = ax.plot(x, mean, label=f"{label} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
+        (line,) = ax.plot(x, mean, label=f"{label}: {_what_is_drawn(len(curves), per_seed)}")
         if per_seed:
             for y in ys:
                 ax.plot(x, y, color=line.get_color(), lw=0.6, alpha=0.45)
         elif len(curves) > 1:
             ax.fill_between(x, mean - std, mean + std, alpha=0.2)
     ax.set_xlabel(xaxis)
-    ax.set_ylabel(value)
+    ax.set_ylabel(value + (f" (trailing mean over {smooth_k} epochs)" if smooth_k > 1 else ""))
     ax.set_title(title or ", ".join(os.path.basename(p.rstrip("/")) for p in paths))
-    ax.legend(fontsize=8)
+    seeds = [len(c) for c in curves_of.values()]
+    ax.legend(fontsize=8, title=legend_title(max(seeds), per_seed), title_fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     try:
@@ -141,6 +145,27 @@ def plot_curves(
     finally:
         plt.close(fig)
     return out
+
+
+def _what_is_drawn(seeds: int, per_seed: bool) -> str:
+    if seeds == 1:
+        return "1 seed"
+    return f"mean over {seeds} seeds" if per_seed else f"mean ± 1 std over {seeds} seeds"
+
+
+def legend_title(most_seeds: int, per_seed: bool):
+    """What the lines and bands of ``plot_curves`` are (the legend's title), None where no variant
+    has more than one seed (each entry then says "1 seed").
+
+    Args:
+        most_seeds: the largest seed count of a variant.
+        per_seed: thin lines of each seed instead of bands.
+    """
+    if most_seeds < 2:
+        return None
+    if per_seed:
+        return "line: mean over seeds; thin lines: each seed"
+    return "line: mean over seeds; band: ± 1 sample std (ddof=1)"
 
 
 def save_figure(fig, path: str, dpi: int = 110) -> None:
