@@ -36,7 +36,9 @@ FLAGS = {
     "seed": Flag(int, 0, "episode i resets with seed + i"),
     "render": Flag(bool, False, "show the episodes in a window (needs a display; else see --video)"),
     "video": Flag(
-        Optional[str], None, "write one MP4 per episode into this directory (made if missing; needs moviepy)"
+        Optional[str],
+        None,
+        "write one MP4 per episode into this directory (made if missing; no file in it is replaced; needs moviepy)",
     ),
 }
 

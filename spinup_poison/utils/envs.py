@@ -142,8 +142,9 @@ def video_prefix(video_dir: str, base: str) -> str:
 
 
 def check_video_dir(video_dir: str, flag: str = "video_dir") -> None:
-    """Refuse, in one line, a video directory that cannot be written: a file, or a parent (the nearest
-    existing one) that is a file or not writable. A directory that exists is fine.
+    """Refuse, in one line, a video directory that cannot be written: a file, a parent (the nearest
+    existing one) that is a file or not writable, or a directory that cannot be listed (the names in
+    it are read so that none is replaced). A directory that exists is fine.
 
     Args:
         video_dir: the directory.
@@ -158,6 +159,8 @@ def check_video_dir(video_dir: str, flag: str = "video_dir") -> None:
         raise ConfigError(f"{flag} {video_dir}: {existing} is a file, not a directory")
     if not os.access(existing, os.W_OK | os.X_OK):
         raise ConfigError(f"{flag} {video_dir}: {existing} is not writable")
+    if os.path.isdir(video_dir) and not os.access(video_dir, os.R_OK):  # its names must be read
+        raise ConfigError(f"{flag} {video_dir}: it cannot be listed (no read permission)")
 
 
 def record_video(env: gym.Env, video_dir: str, name_prefix: str) -> gym.Env:
