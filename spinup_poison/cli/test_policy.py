@@ -38,7 +38,8 @@ FLAGS = {
     "video": Flag(
         Optional[str],
         None,
-        "write one MP4 per episode into this directory (made if missing; no file in it is replaced; needs moviepy)",
+        "write one MP4 per episode into this directory (made if missing; none of its files is "
+        "replaced; needs moviepy)",
     ),
 }
 
