@@ -10,6 +10,8 @@ REPORT = [
     "pandas<3",
     "tabulate>=0.9",
 ]
+# The docs site (mkdocs.yml; the suite builds it in strict mode): pages and the API reference.
+DOCS = ["mkdocs>=1.6", "mkdocstrings[python]>=0.26"]
 # test_policy --video: gymnasium's RecordVideo writes its MP4 files with moviepy (whose 2.x needs
 # pillow < 12, so this extra can move pillow back a major version).
 VIDEO = ["moviepy>=1.0"]
@@ -34,6 +36,7 @@ extras = {
         "stable-baselines3>=2.9,<3",
         "tensorboard>=2.10",  # the trackers' tests read the event files back with its reader
         "wandb>=0.20",
+        *DOCS,
         *REPORT,
         *VIDEO,
     ],
@@ -45,6 +48,7 @@ extras = {
     "tensorboard": ["tensorboard>=2.10"],
     "wandb": ["wandb>=0.20"],
     "video": VIDEO,
+    "docs": DOCS,
     # Grids as Ray tasks on this machine or a cluster (--backend ray).
     "ray": ["ray>=2.9"],
     # --impl sb3: Stable-Baselines3's ddpg, td3, sac and ppo under the same attacker (algos/sb3_impl.py).
