@@ -177,4 +177,4 @@ def test_the_version_is_recorded_and_never_part_of_a_runs_identity(tmp_path):
         == cell_identity(config)
         == cell_identity({**config, "spinup_poison_version": "9"})
     )
-    assert cell_identity({**config, "batch_size": 32}) != cell_identity(config)  # the comparison can say "not"
+    assert cell_identity({**config, "batch_size": 32}) != cell_identity(config)  # can say "not"
