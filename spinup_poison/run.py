@@ -13,7 +13,9 @@ Examples::
 Several values for an option make a grid; ``--seed 0 1 2`` repeats every variant. Grid-only
 options (not part of a run's config): ``--workers N`` (parallel runs, one torch thread each),
 ``--shard I/N`` (run only every N-th run starting at I, for cluster array jobs), ``--dry_run``
-(list the runs and exit). Every mistake in the input is reported in one line, before anything runs.
+(list the runs and exit). ``--import MODULE [MODULE ...]``, with any command, imports a user's
+modules (attacks, defences, learners) before anything else is read, here and in every process that
+trains a run. Every mistake in the input is reported in one line, before anything runs.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from spinup_poison.cli.algo import main_algo
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import DiskWriteError, OutputClosed
 from spinup_poison.utils.flags import exit_status
+from spinup_poison.utils.plugins import load_plugins, split_imports
 
 COMMANDS = {
     "plot": plot.main,
@@ -45,7 +48,12 @@ COMMANDS = {
 
 
 def dispatch(argv: list[str]) -> int:
-    """Run the command ``argv`` names (raises ConfigError or HelpRequested for the caller to report)."""
+    """Run the command ``argv`` names (raises ConfigError or HelpRequested for the caller to report).
+    The modules of ``--import`` and the plugin entry points are loaded first: the learner names, the
+    options and their values may be theirs."""
+    imports, argv = split_imports(argv)
+    load_plugins(imports)
+    load_learners()
     if not argv or argv[0] in ("-h", "--help"):
         print(__doc__)
         print(f"Learners: {', '.join(available_algos())}. Commands: {', '.join(COMMANDS)}.")
@@ -58,7 +66,7 @@ def dispatch(argv: list[str]) -> int:
         close = difflib.get_close_matches(cmd, valid, n=2)
         hint = f" (did you mean {', '.join(close)}?)" if close else ""
         raise ConfigError(f"unknown algorithm {cmd!r}{hint}; valid: {', '.join(valid)}")
-    return main_algo(cmd, rest)
+    return main_algo(cmd, rest, imports)
 
 
 @contextlib.contextmanager
@@ -90,7 +98,6 @@ def main(argv=None) -> int:
     # AE/AI run, and two threads' elementwise ops beside other busy processes took 30 ms a call
     # instead of 1 (a paper-scale dry run of 'whole' beside two busy processes: 60 s against 8).
     torch.set_num_threads(1)
-    load_learners()
     trains = not (argv and argv[0] in NO_RUNS)  # only a command that trains leaves runs to resume
     try:
         with sigterm_as_interrupt():

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import ClassVar, Optional
+from typing import ClassVar, Optional, Tuple
 
 from spinup_poison.attacks.build import AttackContext
 from spinup_poison.attacks.config import AttackConfig
@@ -100,6 +100,13 @@ class RunConfig(DefenceConfig, AttackConfig):
         "wbm",
         choices=WANDB_MODES,
     )
+    imports: Tuple[str, ...] = opt(
+        (),
+        "Modules imported first by every process that runs the run (the command line's --import, "
+        "and the modules that registered its learner, attack and defence): a user's attack, defence "
+        "or learner (docs/extending.md, 'Plugins'). A display option: it is not part of a run's options.",
+        "imp",
+    )
     trust_checkpoint: bool = opt(
         False,
         "Resume from a resume.pt of the older format, which pickles this project's objects (an older "
@@ -189,6 +196,7 @@ PACK_MEMBER_OPTIONS = (
     "wandb",
     "wandb_project",
     "wandb_mode",
+    "imports",
 )
 
 

@@ -1,10 +1,11 @@
 """One run on several MPI ranks (PPO's ``--cpu N``): the launcher and the ranks' entry point.
 
 ``launch_on_ranks(cfg)`` writes the run's config to a payload file and runs
-``mpiexec -n N python -m spinup_poison.algos.ranks PAYLOAD.json``; each rank rebuilds the config
-from the payload and trains it, now seeing that it runs under MPI. The launching process holds the
-run's lock meanwhile, and rank 0 writes under it. The entry point lives in this layer (the
-learners'), so nothing below the command line names a module above it, not even by string;
+``mpiexec -n N python -m spinup_poison.algos.ranks PAYLOAD.json``; each rank imports the modules
+of the config's ``imports``, rebuilds the config from the payload and trains it, now seeing that it
+runs under MPI. The launching process holds the run's lock meanwhile, and rank 0 writes under it.
+The entry point lives in this layer (the learners'), so nothing below the command line names a
+module above it, not even by string;
 ``python -m spinup_poison.cli.mpi_entry`` is the command users start ranks with themselves.
 """
 
@@ -15,6 +16,7 @@ import sys
 import traceback
 
 from spinup_poison.algos.names import config_class
+from spinup_poison.algos.portable import check_resolvable
 from spinup_poison.algos.registry import train_config
 from spinup_poison.algos.run_files import (
     PARENT_LOCK_ENV,
@@ -25,6 +27,7 @@ from spinup_poison.algos.run_files import (
 from spinup_poison.utils import mpi
 from spinup_poison.utils.config import ConfigError, from_dict, to_jsonable
 from spinup_poison.utils.files import read_json
+from spinup_poison.utils.plugins import load_plugins
 from spinup_poison.utils.rundir import claim, dump_identity
 
 ENTRY = "spinup_poison.algos.ranks"  # this module, started by mpiexec on every rank
@@ -37,6 +40,7 @@ def launch_on_ranks(cfg, restart: bool = False) -> dict:
         cfg: a learner config with ``algo``, ``cpu`` (> 1) and the run's other options.
         restart: start the run afresh whatever its directory holds (its own files are deleted).
     """
+    check_resolvable(cfg, "mpi")  # before the lock: a rank that cannot know a name writes nothing
     values = to_jsonable(cfg)
     # Fix the directory here so the parent and every rank agree on where the summary lands.
     values["output_dir"] = out = os.path.abspath(default_output_dir(cfg))
@@ -79,8 +83,10 @@ def train_on_this_rank(cfg) -> int:
 
 
 def config_from_payload(path: str):
-    """The config a launcher wrote to the payload file ``path`` (``{"algo": ..., "config": {...}}``)."""
+    """The config a launcher wrote to the payload file ``path`` (``{"algo": ..., "config": {...}}``),
+    once the modules its ``imports`` names (a user's learner, attack, defence) are imported here."""
     payload = read_json(path)
+    load_plugins(payload["config"].get("imports", ()))
     return from_dict(config_class(payload["algo"]), payload["config"])
 
 

@@ -26,11 +26,13 @@ from spinup_poison.algos.device import check_device
 from spinup_poison.algos.names import algo_module, config_class, fixed_options, learner_entry
 from spinup_poison.algos.nets import flushing_denormals
 from spinup_poison.algos.policies import target_spaces
+from spinup_poison.algos.portable import run_imports
 from spinup_poison.attacks import check_attacker
 from spinup_poison.attacks.presets import preset_values
 from spinup_poison.defences import check_defence_values
 from spinup_poison.utils.config import ConfigError, check_finite_options, check_ranges, make_docstring
 from spinup_poison.utils.envs import check_env_id, env_spaces
+from spinup_poison.utils.plugins import load_plugins
 from spinup_poison.utils.tracking import check_trackers
 
 
@@ -38,12 +40,16 @@ def make_config(name: str, **options):
     """The learner's config: defaults, then the preset's values, then ``options`` (which win).
 
     A ``target_seed`` left at none becomes the learner's seed, so config.json records the pi_dagger
-    each run attacked with.
+    each run attacked with. The modules of ``imports`` are imported first (the names may be
+    theirs), and ``imports`` records them and the modules that registered the run's learner, attack
+    and defence, which every process that trains the run imports (``portable.run_imports``).
 
     Args:
         name: a registered learner (duel, double, ddpg, td3, sac, ppo, or a user's).
-        **options: any field of the learner's config class.
+        **options: any field of the learner's config class; ``imports``: a module name or a list of
+            them (``--import``).
     """
+    imports = load_plugins(options.pop("imports", ()))
     cls = config_class(name)
     fixed = fixed_options(name)
     names = {f.name for f in dataclasses.fields(cls)}
@@ -60,7 +66,7 @@ def make_config(name: str, **options):
         filled.pop("radius_l2")  # an explicit normalised radius overrides the preset's raw one
     if base.target_seed is None and isinstance(base.seed, int) and 0 <= base.seed < 2**32:
         filled["target_seed"] = base.seed  # (an invalid seed is reported as --seed by check_config)
-    return dataclasses.replace(base, **filled)
+    return dataclasses.replace(base, **filled, imports=run_imports(base, imports))
 
 
 @dataclass(frozen=True)
@@ -140,7 +146,8 @@ def train(
             every step, every epoch's row, the progress lines).
         restart: start afresh whatever the output directory holds (the tool's own files of an
             earlier attempt are deleted; the command line's ``--restart``).
-        **options: any field of the learner's config class.
+        **options: any field of the learner's config class; ``imports=[...]`` names modules to
+            import first (a user's attack, defence or learner), here and in MPI ranks.
     """
     return train_config(make_config(name, **options), attacker=attacker, callbacks=callbacks, restart=restart)
 

@@ -38,6 +38,7 @@ DISPLAY_OPTIONS = (
     "wandb",
     "wandb_project",
     "wandb_mode",
+    "imports",  # which modules registered the names: where the code is found, not what it computes
 )
 AGAIN = "rerun with --restart to start the run afresh"
 

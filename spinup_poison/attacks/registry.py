@@ -186,9 +186,9 @@ def unknown_attack(name: str) -> str:
     hint = ""
     if multiprocessing.parent_process() is not None:  # a grid's worker: a fresh interpreter
         hint = (
-            " (in a worker process, which knows only the attacks its imports register, not one registered "
-            "in a notebook or `python -c`: use --workers 1, or register it in a module of "
-            "spinup_poison/attacks/, docs/attacks.md)"
+            " (in a worker process, which knows only the attacks of the modules it imports, not one "
+            "registered in a notebook or `python -c`: pass --import MODULE (imports=[...] in Python), "
+            "docs/extending.md)"
         )
     return f"unknown attack {name!r}; valid: {', '.join(attack_names())}{hint}"
 

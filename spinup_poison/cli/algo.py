@@ -41,8 +41,8 @@ def algo_help(algo: str) -> str:
     group_of.update(dict.fromkeys(defence_names, "defence"))
     groups = {"learner": [], "run": [], "attack": [], "defence": []}
     for name, typ, default, help_text in field_docs(cls):
-        if name in fixed:
-            continue  # set by the learner's name (e.g. double = duel with the double target)
+        if name in fixed or name == "imports":
+            continue  # set by the learner's name (e.g. double = duel with the double target); --import
         line = f"  --{name} ({typ}, default {default!r})\n      {help_text}"
         groups[group_of.get(name, "learner")].append(line)
     lines = [
@@ -56,7 +56,14 @@ def algo_help(algo: str) -> str:
     lines += ["", "Grid options:"]
     for k, f in GRID_FLAGS.items():
         lines.append(f"  --{k} ({type_text(f.type)}, default {f.default!r})\n      {f.help}.")
+    lines.append(f"  {IMPORT_HELP}")
     return "\n".join(lines)
+
+
+IMPORT_HELP = (
+    "--import MODULE [MODULE ...]\n      import these modules first, here and in every process that "
+    "trains a run (workers, Ray tasks, MPI ranks): a user's attack, defence or learner (docs/extending.md)."
+)
 
 
 def parse_algo_args(algo: str, argv: list[str]):
@@ -76,8 +83,9 @@ def parse_algo_args(algo: str, argv: list[str]):
         if key in GRID_FLAGS:
             grid_raw[key] = values
             continue
-        if key not in fields or key in fixed:
-            raise unknown_flag(key, [n for n in fields if n not in fixed] + list(GRID_FLAGS), f"for {algo}")
+        if key not in fields or key in fixed or key == "imports":  # modules come by --import, first
+            valid = [n for n in fields if n not in fixed and n != "imports"] + list(GRID_FLAGS) + ["import"]
+            raise unknown_flag(key, valid, f"for {algo}")
         options[key] = [parse_value(v, hints[key], key) for v in values]
     short = {n: f.metadata.get("short") for n, f in fields.items()}
     grid = parse_flags(grid_raw, GRID_FLAGS, f"for {algo}")
@@ -110,12 +118,15 @@ def select_shard(runs: list, shard: str) -> list:
     return runs[i::n]
 
 
-def main_algo(algo: str, argv: list[str]) -> int:
+def main_algo(algo: str, argv: list[str], imports: tuple = ()) -> int:
     """The ALGO command; returns the exit status (1 when a run failed or was skipped).
 
     Args:
         algo: the learner's name.
-        argv: the flags after it.
+        argv: the flags after it (without ``--import``: ``run.main`` takes it out and imports its
+            modules before the learner's name and options are read).
+        imports: the modules of ``--import``, recorded in every run's config and imported by every
+            process that trains one.
     """
     if "--help" in argv or "-h" in argv:
         print(algo_help(algo))
@@ -135,7 +146,13 @@ def main_algo(algo: str, argv: list[str]) -> int:
         check_ray_address(ray_address)  # its form, before anything is planned (start_ray probes it)
     default_env = config_class(algo)().env  # the learner's default env names the experiment
     runs = expand_grid(
-        algo, options, exp_name=exp_name[0], data_dir=data_dir[0], short_names=short, default_env=default_env
+        algo,
+        options,
+        exp_name=exp_name[0],
+        data_dir=data_dir[0],
+        short_names=short,
+        default_env=default_env,
+        imports=imports,
     )
     same = identical_runs(runs)
     for run, kept in same:  # stderr: a dry run's stdout lists run directories only
@@ -163,7 +180,7 @@ def main_algo(algo: str, argv: list[str]) -> int:
     for run in runs:
         run.options["output_dir"] = run.output_dir
     restart, pack, workers = flags["restart"], flags["pack"], flags["workers"]
-    validate_runs(algo, runs, pack, restart)
+    validate_runs(algo, runs, pack, restart, workers, backend)
     if flags["dry_run"]:
         for run in runs:
             print(run.output_dir)

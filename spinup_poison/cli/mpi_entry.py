@@ -7,7 +7,8 @@ payload file or by flags::
     srun -n 8 python -m spinup_poison.cli.mpi_entry payload.json
     srun -n 8 python -m spinup_poison.cli.mpi_entry ppo --env Hopper-v5 --seed 0
 
-(with flags, ``--cpu`` defaults to the number of ranks started).
+(with flags, ``--cpu`` defaults to the number of ranks started; ``--import MODULE`` imports a user's
+modules on every rank first).
 """
 
 from __future__ import annotations
@@ -19,16 +20,25 @@ from spinup_poison.algos.ranks import config_from_payload, train_on_this_rank
 from spinup_poison.cli.algo import parse_algo_args
 from spinup_poison.utils import mpi
 from spinup_poison.utils.config import ConfigError
+from spinup_poison.utils.plugins import load_plugins, split_imports
 
-USAGE = "usage: python -m spinup_poison.cli.mpi_entry PAYLOAD.json | ALGO [--option value ...]"
+USAGE = (
+    "usage: python -m spinup_poison.cli.mpi_entry PAYLOAD.json "
+    "| ALGO [--import MODULE ...] [--option value ...]"
+)
 
 
 def config_from_flags(argv: list[str]):
-    """The config of one MPI run given as ``ALGO --option value ...`` (one value per option).
+    """The config of one MPI run given as ``ALGO --option value ...`` (one value per option), once
+    the modules of its ``--import`` are imported (the learner and the options may be theirs).
 
     Args:
         argv: the learner's name, then its flags.
     """
+    imports, argv = split_imports(argv)
+    load_plugins(imports)
+    if not argv:
+        raise ConfigError(USAGE)
     algo, rest = argv[0], argv[1:]
     options, grid, _ = parse_algo_args(algo, rest)
     if grid:
@@ -41,7 +51,7 @@ def config_from_flags(argv: list[str]):
         )
     values = {k: v[0] for k, v in options.items()}
     values.setdefault("cpu", mpi.num_procs())
-    return make_config(algo, **values)
+    return make_config(algo, **values, imports=imports)
 
 
 def main(argv=None) -> int:

@@ -32,6 +32,7 @@ import torch
 from tqdm import tqdm
 
 from spinup_poison.algos import Callbacks, RunSpec, plan_run, train_pack
+from spinup_poison.algos.portable import check_resolvable, leaving_process
 from spinup_poison.algos.run_files import FinishedRun
 from spinup_poison.attacks import AttackConfig
 from spinup_poison.defences import DefenceConfig, defence_entries, ignored_options
@@ -40,6 +41,7 @@ from spinup_poison.user_config import DEFAULT_SHORTHAND, DEFAULT_WORKERS
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.files import Interruption
 from spinup_poison.utils.flags import Flag
+from spinup_poison.utils.plugins import load_plugins
 from spinup_poison.utils.results import SUMMARY_KEYS
 from spinup_poison.utils.rundir import RunBusy
 from spinup_poison.utils.store import RunState, experiment_name, finished_summary, run_path
@@ -110,6 +112,7 @@ def expand_grid(
     shorthand: bool = DEFAULT_SHORTHAND,
     short_names: Optional[dict] = None,
     default_env: str = "env",
+    imports=(),
 ) -> list[GridRun]:
     """All runs of a grid.
 
@@ -121,8 +124,13 @@ def expand_grid(
         shorthand: name variants by the options' short names.
         short_names: option name -> short name.
         default_env: the env of a run that names none (the learner's default), for the default name.
+        imports: modules to import first, here and in every process that trains a run (``--import``;
+            a user's attack, defence or learner); every run's config records them (never a grid axis).
     """
     options = dict(options)
+    imports = load_plugins(imports)
+    if imports:
+        options["imports"] = [imports]
     seeds = options.pop("seed", [0])
     env = options.get("env", [default_env])
     exp = experiment_name(algo, env, exp_name)
@@ -177,7 +185,7 @@ def identical_runs(runs: list[GridRun]) -> list[tuple[GridRun, GridRun]]:
     same = []
     for run in runs:
         ignored = ignored_options(run.options.get("defence", DefenceConfig().defence))
-        key = tuple(sorted((k, repr(v)) for k, v in run.options.items() if k not in ignored))
+        key = tuple(sorted((k, repr(v)) for k, v in run.options.items() if k not in (*ignored, "imports")))
         if key in seen:
             same.append((run, seen[key]))
         else:
@@ -204,6 +212,8 @@ def run_pack(cfgs: list, lines=None, restart: bool = False) -> list:
     torch.set_num_threads(1)
     write = getattr(lines, "put", lines) or print
     try:
+        # A fresh worker or Ray task knows a user's attack, defence or learner only once it imports them.
+        load_plugins([m for cfg in cfgs for m in getattr(cfg, "imports", ())])
         results = train_pack(cfgs, callbacks=Callbacks(progress=write), restart=restart, checked=True)
     except Interruption as e:  # returned, not raised: it crosses process and Ray boundaries as a value
         return [e] * len(cfgs)
@@ -330,6 +340,7 @@ def run_grid(
         restart: discard unfinished runs' checkpoints and start them afresh (``--restart``).
     """
     plan_runs(algo, runs)  # planned once (validation did it already for a command's grid)
+    check_workers_resolve(runs, workers, backend)
     results: list[Optional[dict]] = [None] * len(runs)
     todo = []
     for i, run in enumerate(runs):
@@ -428,6 +439,22 @@ def run_grid(
     return results
 
 
+def check_workers_resolve(runs: list[GridRun], workers: int = 1, backend: str = "local") -> None:
+    """A ConfigError (one line) for a run to be trained in another process (a worker, a Ray task,
+    MPI ranks) whose learner, attack or defence that process could not resolve (registered by
+    ``python -c`` or a notebook; ``portable.check_resolvable``); a finished run is only read.
+
+    Args:
+        runs: the grid's runs, planned (``plan_runs``).
+        workers: the worker processes (``--workers``).
+        backend: ``local`` or ``ray``.
+    """
+    for run in runs:
+        process = leaving_process(run.spec.cfg, workers, backend)
+        if process and previous_attempt(run) != "finished":
+            check_resolvable(run.spec.cfg, process)
+
+
 def stop_workers(pool: ProcessPoolExecutor) -> None:
     """Cancel the packs not yet started and end the running ones' processes. A killed pack resumes
     from its last checkpoint when the grid runs again, as after a crash."""
@@ -474,7 +501,7 @@ def summarize(runs: list[GridRun], results: list[Optional[dict]]) -> list[dict]:
     """
     rows: dict[str, dict] = {}
     for run, res in zip(runs, results):
-        opts = {k: v for k, v in run.options.items() if k not in ("seed", "output_dir", "verbose")}
+        opts = {k: v for k, v in run.options.items() if k not in ("seed", "output_dir", "verbose", "imports")}
         row = rows.setdefault(
             run.variant, {"variant": run.variant or "(default)", "runs": [], "failed": 0, "options": opts}
         )

@@ -5,16 +5,19 @@ from __future__ import annotations
 
 from spinup_poison.algos import algo_module, sb3_impl
 from spinup_poison.algos.run_files import check_resume_options
-from spinup_poison.experiments.grid import make_packs, plan_runs, previous_attempt
+from spinup_poison.experiments.grid import check_workers_resolve, make_packs, plan_runs, previous_attempt
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.results import SUMMARY_KEYS
 from spinup_poison.utils.rundir import check_ownable, check_writable
 from spinup_poison.utils.store import RunState, finished_summary
 
 
-def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None:
+def validate_runs(
+    algo: str, runs, pack: int = 1, restart: bool = False, workers: int = 1, backend: str = "local"
+) -> None:
     """Check each run's config (every option, the env, the learner's spaces, the attacker), the
-    packs they will train in and their directories (the tool's own or new, writable, and a reused
+    packs they will train in, whether the processes that train them can resolve their names, and
+    their directories (the tool's own or new, writable, and a reused
     or resumed run's options), so every input error shows, in one line, before anything runs or is
     written. Each run's directory is read here once (``previous_attempt``), and the grid decides
     from that reading.
@@ -24,6 +27,8 @@ def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None
         runs: the grid's runs.
         pack: the largest pack (``--pack``).
         restart: unfinished runs will start afresh (``--restart``), so their checkpoints are not read.
+        workers: the grid's worker processes (``--workers``).
+        backend: ``local`` or ``ray`` (``--backend``).
     """
     plan_runs(algo, runs)  # every run resolved and checked once; its worker trains from the spec
     cfgs = [run.spec.cfg for run in runs]
@@ -43,6 +48,7 @@ def validate_runs(algo: str, runs, pack: int = 1, restart: bool = False) -> None
         elif state == "finished":  # its summary is reused, so it must be the run asked for, and whole
             check_resume_options(run.output_dir, cfg, finished=True)
             finished_summary(run.output_dir, SUMMARY_KEYS)
+    check_workers_resolve(runs, workers, backend)
 
 
 def unfinished_reason(run_dir: str) -> str:

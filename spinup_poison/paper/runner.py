@@ -366,7 +366,9 @@ def run_grids(
         for r in runs:  # a display option: the runs stay the same runs
             r.options["trust_checkpoint"] = flags["trust_checkpoint"]
         if not flags["collect_only"]:  # collecting reads finished runs only, even beside live ones
-            validate_runs(algo, runs, pack_of(algo, impl), flags["restart"])
+            validate_runs(
+                algo, runs, pack_of(algo, impl), flags["restart"], flags["workers"], flags["backend"]
+            )
     if flags["dry_run"]:
         for _, runs in planned:
             for run in runs:

@@ -1,14 +1,18 @@
 """One registry class for every kind of named entry the project is extended by: attacks
 (``attacks.registry``), defences (``defences.registry``), learners (``algos.names``) and the
-paper's items (``paper.plan``). A registry is per process and keeps its entries in the order they
-were registered, built-in ones first; its messages name the kind and the module-level functions
-that wrap it (``register_attack``, ``unregister_attack``, ...), so each kind keeps its own words.
+paper's items (``paper.plan``). A registry is per process (``utils.plugins`` loads a user's modules
+in every process that runs the runs), records where each entry was registered and keeps its entries
+in the order they were registered, built-in ones first; its messages name the kind and the
+module-level functions that wrap it (``register_attack``, ``unregister_attack``, ...), so each kind
+keeps its own words.
 """
 
 from __future__ import annotations
 
 import re
 from typing import Callable, Generic, Iterator, Optional, TypeVar
+
+from spinup_poison.utils.plugins import Origin, registering_origin
 
 Entry = TypeVar("Entry")
 NAME = re.compile(r"[A-Za-z0-9_]+")  # a command-line value and a part of run directory names
@@ -42,6 +46,7 @@ class Registry(Generic[Entry]):
         self._check = check
         self._functions = functions or kind
         self._entries: dict[str, Entry] = {}
+        self._origins: dict[str, Origin] = {}
 
     def register(self, entry: Entry) -> Entry:
         """Add ``entry`` (its ``name`` must not be registered yet); returns it.
@@ -67,6 +72,8 @@ class Registry(Generic[Entry]):
         if self._check is not None:
             self._check(entry, self)
         self._entries[name] = entry
+        # Where it was registered: the parent refuses a name its workers could not resolve.
+        self._origins[name] = registering_origin()
         return entry
 
     def unregister(self, name: str) -> Entry:
@@ -79,6 +86,7 @@ class Registry(Generic[Entry]):
             raise ValueError(
                 f"{self.kind} {name!r} is not registered; registered: {', '.join(self._entries)}"
             )
+        self._origins.pop(name, None)
         return self._entries.pop(name)
 
     def get(self, name: str) -> Optional[Entry]:
@@ -88,6 +96,14 @@ class Registry(Generic[Entry]):
             name: the name asked for.
         """
         return self._entries.get(name)
+
+    def origin(self, name: str) -> Optional[Origin]:
+        """Where the entry ``name`` was registered (``plugins.Origin``), or None when none has that name.
+
+        Args:
+            name: the name asked for.
+        """
+        return self._origins.get(name)
 
     def names(self) -> tuple[str, ...]:
         """The registered names, in the order they were registered."""

@@ -174,7 +174,16 @@ def check_progress(run_dir: str, rows: Optional[int] = None) -> None:
 
 
 # Options that name a run rather than its experiment: excluded when runs are grouped into variants.
-IDENTITY_OPTIONS = ("seed", "output_dir", "exp_name", "data_dir", "verbose", "n_ranks", "trust_checkpoint")
+IDENTITY_OPTIONS = (
+    "seed",
+    "output_dir",
+    "exp_name",
+    "data_dir",
+    "verbose",
+    "n_ranks",
+    "trust_checkpoint",
+    "imports",
+)
 
 
 def variant_options(config: dict) -> dict:
