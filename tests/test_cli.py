@@ -110,9 +110,10 @@ def test_help_lists_every_option(capsys):
     assert main(["duel", "--help"]) == 0
     out = capsys.readouterr().out
     for f in dataclasses.fields(config_class("duel")):
-        if f.name not in ("algo", "double"):
+        if f.name not in ("algo", "double", "imports"):
             assert f"--{f.name} (" in out, f.name
     assert "--workers" in out
+    assert "--import MODULE [MODULE ...]" in out and "--imports" not in out  # imports comes by --import
 
 
 def test_grid_runs_prints_table_and_resumes(tmp_path, capsys):

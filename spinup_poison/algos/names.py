@@ -8,7 +8,8 @@ looked up by its name, never imported here (the learner modules import ``algos.r
 imports this), and only once a run needs it. The built-in entries are registered below, in the
 order ``learner_names()``, the help and the messages list them in; one registered later (a user's
 module) comes after them. The registry is per process: a grid's worker processes, MPI ranks and
-Ray tasks know a learner only if they import the module that registers it.
+Ray tasks know a learner only if they import the module that registers it (``utils.plugins``:
+``--import``, ``imports=[...]``, entry points).
 """
 
 from __future__ import annotations

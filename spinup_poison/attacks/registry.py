@@ -12,7 +12,8 @@ The built-in entries are registered by the modules that define them: ``none`` in
 ``ae``, ``ai``, ``rf`` and ``ap`` in strategies.py, ``va2cp`` in va2cp.py. The package imports them in
 that order, the order ``attack_names()`` and the messages list them in; an entry registered later
 (a user's module) comes after them. The registry is per process: a grid's worker processes, MPI ranks
-and Ray tasks know an attack only if they import the module that registers it.
+and Ray tasks know an attack only if they import the module that registers it (``utils.plugins``:
+``--import``, ``imports=[...]``, entry points).
 """
 
 from __future__ import annotations

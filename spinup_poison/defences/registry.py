@@ -9,7 +9,8 @@ code outside this package names a defence.
 The built-in entries are registered by the modules that define them, in this order: ``none``,
 ``clip``, ``reward_model``, ``trimmed_td`` (the order ``defence_names()`` and the messages list them
 in); an entry registered later (a user's module) comes after them. The registry is per process: a
-grid's worker processes know a defence only if they import the module that registers it.
+grid's worker processes know a defence only if they import the module that registers it
+(``utils.plugins``: ``--import``, ``imports=[...]``, entry points).
 """
 
 from __future__ import annotations
