@@ -112,7 +112,7 @@ def expand_grid(
     shorthand: bool = DEFAULT_SHORTHAND,
     short_names: Optional[dict] = None,
     default_env: str = "env",
-    imports=(),
+    imports: "tuple[str, ...] | list[str]" = (),
 ) -> list[GridRun]:
     """All runs of a grid.
 
