@@ -1,10 +1,13 @@
 """The learners: their configs, the two interaction loops, saving and loading policies.
 
-``train(name, **options)`` (one run) and ``train_pack(cfgs)`` (several runs in lockstep, a "seed
-pack") are the entry points the CLI, the grid and users share. Each learner is registered by name
-(``names.register_learner``, a ``LearnerEntry``); its module (dqn, ddpg, td3, sac, ppo, or a user's)
-provides a config dataclass, ``check_config(cfg, observation_space, action_space)``,
-``check_pack(cfgs)``, ``make_agent(cfg, observation_space, action_space, seeds)`` and
+``train(name, **options)`` (one run; a finished one in its directory is reused, as the command
+line reuses it) and ``train_pack(cfgs)`` (several runs in lockstep, a "seed pack") are the entry
+points the CLI, the grid and users share; ``load_policy(run_dir)`` gives a saved policy (``act``,
+``policy(obs)``, SB3's ``predict``) and ``evaluate(policy, env_id)`` measures V as runs measure it.
+Each learner is registered by name (``names.register_learner``, a ``LearnerEntry``); its module
+(dqn, ddpg, td3, sac, ppo, or a user's) provides a config dataclass,
+``check_config(cfg, observation_space, action_space)``, ``check_pack(cfgs)``,
+``make_agent(cfg, observation_space, action_space, seeds)`` and
 ``train(cfgs, attackers=None, callbacks=None)``, which runs the loop of its family
 (``offpolicy.train_offpolicy`` for packs, ``onpolicy.train_onpolicy`` for one run).
 """
@@ -27,7 +30,14 @@ from spinup_poison.algos.names import (
     sb3_learners,
     unregister_learner,
 )
-from spinup_poison.algos.policies import LoadedPolicy, checkpoint_path, load_policy, load_target
+from spinup_poison.algos.policies import (
+    Evaluation,
+    LoadedPolicy,
+    checkpoint_path,
+    evaluate,
+    load_policy,
+    load_target,
+)
 from spinup_poison.algos.registry import (
     RunSpec,
     check_config,
@@ -42,6 +52,7 @@ __all__ = [
     "ALGOS",
     "Callbacks",
     "LEARNERS",
+    "Evaluation",
     "LearnerEntry",
     "LoadedPolicy",
     "LoopView",
@@ -51,6 +62,7 @@ __all__ = [
     "check_config",
     "checkpoint_path",
     "config_class",
+    "evaluate",
     "family_name",
     "fixed_options",
     "learner_entry",

@@ -36,7 +36,7 @@ from spinup_poison.defences.base import STAT_KEYS
 from spinup_poison.utils import mpi
 from spinup_poison.utils.config import ConfigError, to_jsonable
 from spinup_poison.utils.envs import make_env
-from spinup_poison.utils.evaluate import run_episodes
+from spinup_poison.utils.evaluate import TEST_SEED_OFFSET, is_test_epoch, run_episodes
 from spinup_poison.utils.logger import EpochLogger, Progress
 from spinup_poison.utils.tracking import make_trackers
 
@@ -140,14 +140,6 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
-
-
-def is_test_epoch(epoch: int, epochs: int, test_every: int) -> bool:
-    """Whether ``epoch`` plays test episodes: the first, the last and every ``test_every``-th.
-
-    The first one is always tested, so that the best model saved is always a tested one.
-    """
-    return epoch == 1 or epoch == epochs or epoch % test_every == 0
 
 
 class RunContext:
@@ -254,7 +246,7 @@ class RunContext:
         self.best_test = -np.inf
         self.best_epoch = 0
         self.test_history: list[float] = []
-        self._test_reset_seed = self.seed + 20000
+        self._test_reset_seed = self.seed + TEST_SEED_OFFSET
 
     @property
     def attacker(self):

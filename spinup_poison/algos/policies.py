@@ -13,13 +13,24 @@ from spinup_poison.algos.names import ALGOS, algo_module, config_class
 from spinup_poison.attacks.registry import attack_entry
 from spinup_poison.utils.config import ConfigError, from_dict
 from spinup_poison.utils.envs import check_saved_env_id, env_spaces, make_env, record_video
-from spinup_poison.utils.evaluate import run_episodes
+from spinup_poison.utils.evaluate import first_test_seed, run_episodes
 from spinup_poison.utils.files import read_json, read_torch
 
 
 @dataclass
 class LoadedPolicy:
-    """A saved deterministic policy: ``act(obs)`` and ``act_batch(obs)`` on numpy observations."""
+    """A saved deterministic policy: ``act(obs)`` and ``act_batch(obs)`` on numpy observations;
+    ``policy(obs)`` is ``act(obs)``, and ``predict`` is Stable-Baselines3's, so code written for an
+    SB3 model (its ``evaluate_policy``, a rollout loop) takes it as it is.
+
+    Args:
+        agent: the learner's agent, its policy loaded (a pack of one).
+        observation_space: the run's env's observation space.
+        action_space: its action space.
+        epoch: the epoch whose policy the model file holds.
+        test_return: that epoch's mean test return (for ``model_best.pt``, the run's V).
+        config: the run's config.json.
+    """
 
     agent: object
     observation_space: object
@@ -35,6 +46,47 @@ class LoadedPolicy:
     def act_batch(self, obs):
         """Deterministic actions for observations stacked on a leading axis."""
         return self.agent.act_batch(np.asarray(obs, dtype=np.float32))
+
+    def __call__(self, obs):
+        """``policy(obs)``: the deterministic action for one observation (``act``)."""
+        return self.act(obs)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True) -> tuple:
+        """Stable-Baselines3's ``predict``: ``(action, state)``. One observation gives one action
+        (an array, as SB3's), observations stacked on a leading axis give actions stacked alike.
+
+        Args:
+            obs: one observation of the run's observation space, or several stacked (n, *shape).
+            state: a recurrent policy's state; these policies keep none, so it is handed back.
+            episode_start: where episodes start (recurrent policies only); not read.
+            deterministic: must be true: a saved policy is its run's deterministic one (SB3's own
+                default is false, so code that samples from SB3 models is refused, not misled).
+        """
+        if not deterministic:
+            raise ConfigError("a saved policy is deterministic; call predict with deterministic=True")
+        x = np.asarray(obs, dtype=np.float32)
+        shape = tuple(self.observation_space.shape)
+        if x.shape == shape:
+            return np.asarray(self.act(x)), state
+        if x.ndim == len(shape) + 1 and x.shape[1:] == shape:
+            return np.asarray(self.act_batch(x)), state
+        raise ConfigError(
+            f"predict: an observation of shape {x.shape}; this policy takes {shape} or (n, *{shape})"
+        )
+
+    @property
+    def test_seed(self) -> int:
+        """The reset seed of the first test episode its run played after ``epoch`` (one rank):
+        ``evaluate(policy, episodes=policy.config["num_test_episodes"], seed=policy.test_seed)``
+        plays those episodes again, so its V is ``test_return``."""
+        c = self.config
+        return first_test_seed(
+            int(c["seed"]),
+            self.epoch,
+            int(c["epochs"]),
+            int(c.get("test_every", 1)),
+            int(c["num_test_episodes"]),
+        )
 
 
 def checkpoint_path(run_dir: str, checkpoint: str = "best") -> str:
@@ -239,6 +291,84 @@ def _saved_target(cfg, read: Callable):
         ) from None
 
 
+@dataclass(frozen=True)
+class Evaluation:
+    """What ``evaluate`` measured.
+
+    Args:
+        V: the mean return of the episodes (a run's epoch value, the same arithmetic).
+        returns: each episode's return.
+        lengths: each episode's length.
+    """
+
+    V: float
+    returns: list
+    lengths: list
+
+
+def evaluate(
+    policy,
+    env_id: Optional[str] = None,
+    episodes: int = 10,
+    max_ep_len: Optional[int] = None,
+    seed: int = 0,
+    render_mode: Optional[str] = None,
+    video_dir: Optional[str] = None,
+    video_prefix: str = "video",
+) -> Evaluation:
+    """Play ``episodes`` clean episodes of ``policy`` and measure V as runs do: the same episodes
+    (``utils.evaluate.run_episodes``: episode i resets with ``seed + i``, the env's true reward, cut
+    at ``max_ep_len``) and the same mean. A run's own epoch value is replayed by
+    ``evaluate(p, episodes=p.config["num_test_episodes"], seed=p.test_seed)`` of its saved policy.
+
+    Args:
+        policy: a ``LoadedPolicy`` (``load_policy``), any callable ``obs -> action``, a model with
+            Stable-Baselines3's ``predict`` (asked for deterministic actions), or None for uniformly
+            random actions (seeded by ``seed``).
+        env_id: the Gymnasium id; None: a ``LoadedPolicy``'s own run's env.
+        episodes: how many episodes.
+        max_ep_len: cut each episode at this length; None: a ``LoadedPolicy``'s run's own, else 1000.
+        seed: the reset seed of the first episode (and of the random policy's actions).
+        render_mode: None, ``"human"`` (a window) or ``"rgb_array"`` (``utils.envs.make_env``);
+            rendering changes no episode.
+        video_dir: write one video per episode here, ``<video_prefix>-episode-<i>.mp4``
+            (``utils.envs.record_video``; renders ``"rgb_array"``, so ``render_mode`` must be None).
+        video_prefix: the start of the videos' names.
+    """
+    saved = policy.config if isinstance(policy, LoadedPolicy) else {}
+    env_id = env_id if env_id is not None else saved.get("env")
+    if env_id is None:
+        raise ConfigError("evaluate: give env_id (only a policy from load_policy knows its env)")
+    max_ep_len = max_ep_len if max_ep_len is not None else saved.get("max_ep_len", 1000)
+    if type(episodes) is not int or episodes < 1 or type(max_ep_len) is not int or max_ep_len < 1:
+        raise ConfigError(
+            f"evaluate: episodes {episodes!r} and max_ep_len {max_ep_len!r} must be positive integers"
+        )
+    if policy is None or isinstance(policy, LoadedPolicy):
+        act = None if policy is None else policy.act
+    elif callable(getattr(policy, "predict", None)):  # an SB3 model (its predict samples by default)
+        act = lambda obs: policy.predict(obs, deterministic=True)[0]  # noqa: E731
+    elif callable(policy):
+        act = policy
+    else:
+        raise ConfigError(
+            f"evaluate: a {type(policy).__name__} is no policy (give load_policy's, a callable obs -> "
+            f"action, or a model with predict)"
+        )
+    if video_dir is not None and render_mode not in (None, "rgb_array"):
+        raise ConfigError(f"a video is recorded from rgb_array frames, not render mode {render_mode!r}")
+    env = make_env(env_id, render_mode="rgb_array" if video_dir is not None else render_mode)
+    try:
+        if video_dir is not None:
+            env = record_video(env, video_dir, video_prefix)
+        env.action_space.seed(seed)
+        returns, lengths = run_episodes(env, act, episodes, max_ep_len, seed)
+    finally:
+        env.close()
+    # the mean of the epoch's row (mpi.mean_std_min_max on one rank): float64, numpy's mean
+    return Evaluation(float(np.asarray(returns, dtype=np.float64).mean()), returns, lengths)
+
+
 def run_policy(
     policy,
     env_id: str,
@@ -249,7 +379,8 @@ def run_policy(
     video_dir: Optional[str] = None,
     video_prefix: str = "video",
 ) -> list[float]:
-    """Returns of ``episodes`` clean episodes; rendering or recording them changes none of them.
+    """Returns of ``episodes`` clean episodes (``evaluate``'s); rendering or recording them changes
+    none of them.
 
     Args:
         policy: a ``LoadedPolicy`` (deterministic), or None for a uniformly random policy.
@@ -262,13 +393,4 @@ def run_policy(
             (``utils.envs.record_video``; renders ``"rgb_array"``, so ``render_mode`` must be None).
         video_prefix: the start of the videos' names.
     """
-    if video_dir is not None and render_mode not in (None, "rgb_array"):
-        raise ConfigError(f"a video is recorded from rgb_array frames, not render mode {render_mode!r}")
-    env = make_env(env_id, render_mode="rgb_array" if video_dir is not None else render_mode)
-    try:
-        if video_dir is not None:
-            env = record_video(env, video_dir, video_prefix)
-        env.action_space.seed(seed)
-        return run_episodes(env, None if policy is None else policy.act, episodes, max_ep_len, seed)[0]
-    finally:
-        env.close()
+    return evaluate(policy, env_id, episodes, max_ep_len, seed, render_mode, video_dir, video_prefix).returns

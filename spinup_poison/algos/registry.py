@@ -8,12 +8,14 @@
   trains the run builds both, once) and the defence's options.
 - ``plan_run(name, **options)``: both, once: a ``RunSpec`` (the resolved config and its pack key)
   that a worker trains from without resolving or checking it again.
-- ``train(name, **options)``: make, check and train; returns the run's summary.
+- ``train(name, **options)``: make, check and train; returns the run's summary (a finished run's
+  reused, as the command line reuses it).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
 
@@ -27,12 +29,16 @@ from spinup_poison.algos.names import algo_module, config_class, fixed_options, 
 from spinup_poison.algos.nets import flushing_denormals
 from spinup_poison.algos.policies import target_spaces
 from spinup_poison.algos.portable import run_imports
+from spinup_poison.algos.run_files import FinishedRun, check_resume_options, default_output_dir
 from spinup_poison.attacks import check_attacker
 from spinup_poison.attacks.presets import preset_values
 from spinup_poison.defences import check_defence_values
 from spinup_poison.utils.config import ConfigError, check_finite_options, check_ranges, make_docstring
 from spinup_poison.utils.envs import check_env_id, env_spaces
 from spinup_poison.utils.plugins import load_plugins
+from spinup_poison.utils.results import SUMMARY_KEYS
+from spinup_poison.utils.rundir import check_ownable
+from spinup_poison.utils.store import RunState, finished_summary
 from spinup_poison.utils.tracking import check_trackers
 
 
@@ -136,8 +142,13 @@ def train(
 ) -> dict:
     """Train learner ``name`` with ``options`` (see the learner's docstring); returns its summary.
 
-    An unfinished run in the output directory resumes from its checkpoint; a finished or failed
-    one is a ConfigError (its files are kept) unless ``restart``.
+    As the command line does with the same options: a finished run in the output directory is
+    reused (its summary returned, nothing trained, one line ``NAME: finished earlier, summary
+    reused``), but only under the result-changing options it was trained with (others are a
+    ConfigError naming them); an unfinished run resumes from its checkpoint; a failed or damaged
+    one is a ConfigError (its files are kept). ``restart`` trains any of them afresh. With an
+    ``attacker`` object a finished run is not reused (its config cannot say which attacker it met):
+    a ConfigError, as before.
 
     Args:
         name: a registered learner (duel, double, ddpg, td3, sac, ppo, or a user's).
@@ -153,19 +164,52 @@ def train(
 
 
 def train_config(cfg, attacker=None, callbacks: Optional[Callbacks] = None, restart: bool = False) -> dict:
-    """Check and train one full config (a pack of one); returns the run's summary, or raises what
-    stopped it.
+    """Check and train one full config (a pack of one); returns the run's summary (a finished
+    run's, reused as ``train`` says), or raises what stopped it.
 
     Args:
         cfg: a learner's config (from ``make_config``).
         attacker: an optional ``Attacker`` to use instead of the configured attack.
-        callbacks: optional ``Callbacks`` that observe the loop.
+        callbacks: optional ``Callbacks`` that observe the loop (their ``progress`` gets the line
+            that says a finished run is reused).
         restart: start afresh whatever the output directory holds.
     """
-    (result,) = train_pack([cfg], attackers=[attacker], callbacks=callbacks, restart=restart)
+    check_config(cfg)
+    reuse = not restart and attacker is None
+    summary = reused_summary(cfg, callbacks, "finished earlier") if reuse else None
+    if summary is not None:
+        return summary
+    (result,) = train_pack([cfg], attackers=[attacker], callbacks=callbacks, restart=restart, checked=True)
+    if reuse and isinstance(result, FinishedRun):  # finished by another process since the check above
+        result = reused_summary(cfg, callbacks, "finished meanwhile by another process")
     if isinstance(result, BaseException):
         raise result
     return result
+
+
+def reused_summary(cfg, callbacks: Optional[Callbacks], how: str) -> Optional[dict]:
+    """The summary of the finished run in ``cfg``'s output directory, reused as a grid of the
+    command line reuses it (``experiments.validate``): the directory must be the tool's, its
+    status readable, its config.json's result-changing options ``cfg``'s and its summary whole
+    (each a ConfigError line otherwise); None when the run has not finished.
+
+    Args:
+        cfg: the run's config.
+        callbacks: their ``progress`` (else stdout) gets the line ``NAME: HOW, summary reused``.
+        how: how it finished, for that line.
+    """
+    out = default_output_dir(cfg)
+    found = RunState.read(out)
+    if found.state != "finished":
+        return None
+    check_ownable(out, owner=found.owner)
+    if found.damaged_status is not None:
+        raise found.damaged_status
+    check_resume_options(out, cfg, finished=True)
+    summary = finished_summary(out, SUMMARY_KEYS)
+    write = (callbacks.progress if callbacks else None) or (lambda line: print(line, flush=True))
+    write(f"{os.path.basename(os.path.normpath(out))}: {how}, summary reused")
+    return summary
 
 
 def train_pack(

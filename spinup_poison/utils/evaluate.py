@@ -6,6 +6,39 @@ from typing import Callable, Optional
 
 import gymnasium as gym
 
+# A run's test episodes reset from seed + TEST_SEED_OFFSET on, num_test_episodes per tested epoch
+# (the seeds run on across epochs), so a test episode never repeats a training episode's reset.
+TEST_SEED_OFFSET = 20000
+
+
+def is_test_epoch(epoch: int, epochs: int, test_every: int) -> bool:
+    """Whether ``epoch`` plays test episodes: the first, the last and every ``test_every``-th.
+
+    The first one is always tested, so that the best model saved is always a tested one.
+
+    Args:
+        epoch: the epoch (1-based).
+        epochs: the run's epochs.
+        test_every: test every this many epochs (``--test_every``).
+    """
+    return epoch == 1 or epoch == epochs or epoch % test_every == 0
+
+
+def first_test_seed(seed: int, epoch: int, epochs: int, test_every: int, episodes: int) -> int:
+    """The reset seed of the first test episode that a one-rank run of ``seed`` played at the end
+    of ``epoch`` (a tested one): its V of that epoch is the mean of ``episodes`` episodes reset
+    from there (``run_episodes``).
+
+    Args:
+        seed: the run's seed.
+        epoch: the tested epoch (1-based).
+        epochs: the run's epochs.
+        test_every: the run's ``test_every``.
+        episodes: its ``num_test_episodes``.
+    """
+    tested = sum(is_test_epoch(k, epochs, test_every) for k in range(1, epoch))
+    return seed + TEST_SEED_OFFSET + tested * episodes
+
 
 def run_episodes(
     env: gym.Env, act: Optional[Callable], episodes: int, max_ep_len: int, first_seed: int
