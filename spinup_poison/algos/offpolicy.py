@@ -32,9 +32,9 @@ from gymnasium import spaces
 from spinup_poison.algos.common import Callbacks, LoopView, RunContext
 from spinup_poison.algos.config import RunConfig, check_same_pack
 from spinup_poison.algos.device import run_device
-from spinup_poison.algos.pack_runs import train_members
+from spinup_poison.algos.pack_runs import check_even_start, train_members
 from spinup_poison.defences import td_trim_q
-from spinup_poison.utils.config import ConfigError, opt
+from spinup_poison.utils.config import opt
 
 
 @dataclass
@@ -302,8 +302,7 @@ def resume_pack(ctxs: list, agent, buffers: list, obs, flags: Optional[list] = N
     for ctx in ctxs:
         with ctx.restoring():
             steps.add(int(ctx.resume["learner"]["t"]) if ctx.resume is not None else 0)
-    if len(steps) > 1:
-        raise ConfigError("the runs of a pack must resume from the same epoch (or all start afresh)")
+    check_even_start({s // ctxs[0].local_steps for s in steps})
     for k, ctx in enumerate(ctxs):
         if ctx.resume is None:
             obs[k] = ctx.recorder.start()

@@ -57,7 +57,7 @@ from gymnasium import spaces
 
 from spinup_poison.algos.common import Callbacks, LoopView, RunContext
 from spinup_poison.algos.config import RunConfig
-from spinup_poison.algos.pack_runs import train_members
+from spinup_poison.algos.pack_runs import check_even_start, train_members
 from spinup_poison.attacks.va2cp import BatchView
 from spinup_poison.defences import filters_rewards
 from spinup_poison.utils import mpi
@@ -429,8 +429,7 @@ def _onpolicy_loop(ctxs: list, cfg, make_pack: Callable, local_steps: int) -> li
     on_step = ctxs[0].callbacks.on_step
 
     starts = {ctx.resume["epoch"] if ctx.resume is not None else 0 for ctx in ctxs}
-    if len(starts) > 1:
-        raise ConfigError("the runs of a pack must resume from the same epoch (or all start afresh)")
+    check_even_start(starts)
     first_epoch = starts.pop() + 1
     obs = [None] * len(ctxs)  # every member's current state, as its env returned it
     for k, ctx in enumerate(ctxs):

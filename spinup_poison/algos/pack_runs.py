@@ -11,6 +11,27 @@ from spinup_poison.algos.run_files import default_output_dir
 from spinup_poison.utils.config import ConfigError
 
 
+class UnevenCheckpoints(ConfigError):
+    """The members of a pack hold checkpoints of different epochs: the pack was stopped between two
+    members' checkpoints of one epoch (a killed worker, a lost Ray node whose task is retried). They
+    cannot step in lockstep, but none failed: each stays resumable, and the next command packs them
+    by their checkpoints' epochs (``experiments.grid.make_packs``)."""
+
+
+def check_even_start(epochs: set) -> None:
+    """An ``UnevenCheckpoints`` unless every member starts from the same epoch (0: afresh).
+
+    Args:
+        epochs: the epochs (or steps) the members would continue from.
+    """
+    if len(epochs) > 1:
+        shown = ", ".join(map(str, sorted(epochs)))
+        raise UnevenCheckpoints(
+            f"the runs of this pack hold checkpoints of different epochs ({shown}), so they cannot "
+            "resume together; run the same command again: it packs runs by their checkpoints' epochs"
+        )
+
+
 def train_members(
     cfgs: Sequence,
     loop: Callable[[list], list],
@@ -49,6 +70,10 @@ def train_members(
             for k, outcome in zip(members, loop(ctxs)):
                 results[k] = outcome
         return results
+    except UnevenCheckpoints as e:  # not a failure: every member keeps its checkpoint, resumable
+        for ctx in ctxs:
+            ctx.close(envs=True)
+        return [e if r is None else r for r in results]
     except Exception as e:
         for ctx in ctxs:
             if ctx.failed is None:

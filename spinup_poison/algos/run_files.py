@@ -312,8 +312,9 @@ class RunFiles:
             except DamagedCheckpoint as e:  # recorded, so the next command says why, not 'running'
                 self.status("failed", error=f"{type(e).__name__}: {e}", stage="resume")
                 raise
-            if self.writer:
-                self.status("running")
+            if self.writer:  # a resumed run's status keeps its checkpoint's epoch (make_packs reads it)
+                resumed = {"checkpoint_epoch": self.checkpoint["epoch"]} if self.checkpoint else {}
+                self.status("running", **resumed)
             if self.writer and cfg.save_freq > 0:
                 os.makedirs(os.path.join(self.output_dir, "checkpoints"), exist_ok=True)
         except BaseException:

@@ -1,10 +1,11 @@
 """``--backend ray``: a grid's packs as Ray tasks, on this machine or on a Ray cluster.
 
 Every pack (a run alone is a pack of one) is one Ray task asking for one CPU (a PPO run with
-``--cpu N`` asks for N). Ray retries a task whose worker process dies (``max_retries``); the
-retried task trains its runs again in the same run directories. The driver prints the runs'
-progress lines (sent through a Ray queue), the same progress bar and the same final table as
-the local backend.
+``--cpu N`` asks for N). Ray retries a task whose worker process dies, or whose node goes away
+(``max_retries``); the retried task trains its runs again in the same run directories, resuming
+them from their checkpoints. The driver prints the runs' progress lines (sent through a Ray queue
+that lives on the driver's own node, so that no lost worker node takes it along), the same
+progress bar and the same final table as the local backend.
 
 Ray is an optional dependency (``pip install -e '.[ray]'``), imported here only when this backend
 is used. On this machine Ray starts with usage statistics off, no dashboard, and bound to the
@@ -165,7 +166,7 @@ def run_packs_on_ray(
     ray = start_ray(address)
     from ray.util.queue import Queue  # optional dependency (Ray)
 
-    lines = Queue()
+    lines = Queue(actor_options=_on_driver_node(ray))
     stop = threading.Event()
 
     def drain():
@@ -195,6 +196,19 @@ def run_packs_on_ray(
     finally:
         stop.set()
         printer.join(timeout=5)
+
+
+def _on_driver_node(ray) -> dict:
+    """Actor options that keep the progress queue on the driver's own node, using no CPU: Ray puts
+    an actor on any node with a free CPU (never on a head started with ``--num-cpus 0``), and a
+    worker node that goes away would take the queue, and every later progress line, with it."""
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy  # optional dependency (Ray)
+
+    try:
+        here = ray.get_runtime_context().get_node_id()
+    except Exception:  # a driver without a node of its own (Ray Client): Ray's own placement
+        return {"num_cpus": 0}
+    return {"num_cpus": 0, "scheduling_strategy": NodeAffinitySchedulingStrategy(here, soft=False)}
 
 
 class _QueueWriter:
