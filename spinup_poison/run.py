@@ -1,22 +1,5 @@
-"""Command line: ``python -m spinup_poison.run ALGO [--option v1 v2 ...] | plot | test_policy | medium |
-paper | same_buffer``.
-
-Examples::
-
-    python -m spinup_poison.run duel --env CartPole-v1 --attack none ae --preset paper --seed 0 1 --workers 2
-    python -m spinup_poison.run td3 --env Hopper-v5 --attack ae ai --preset paper --C 0.01 0.005
-    python -m spinup_poison.run plot data/duel_CartPole-v1
-    python -m spinup_poison.run test_policy data/duel_CartPole-v1/duel_CartPole-v1_atk-none_s0
-    python -m spinup_poison.run medium data/td3_Hopper-v5/td3_Hopper-v5_s0
-    python -m spinup_poison.run same_buffer --algo td3 --env Hopper-v5 --attack ae --C 0.01 --seed 0
-
-Several values for an option make a grid; ``--seed 0 1 2`` repeats every variant. Grid-only
-options (not part of a run's config): ``--workers N`` (parallel runs, one torch thread each),
-``--shard I/N`` (run only every N-th run starting at I, for cluster array jobs), ``--dry_run``
-(list the runs and exit). ``--import MODULE [MODULE ...]``, with any command, imports a user's
-modules (attacks, defences, learners) before anything else is read, here and in every process that
-trains a run. Every mistake in the input is reported in one line, before anything runs.
-"""
+"""The command line, ``python -m spinup_poison.run``: a learner's grid, plot, test_policy, medium,
+paper, same_buffer. ``USAGE`` is its top-level help, in plain text."""
 
 from __future__ import annotations
 
@@ -37,6 +20,27 @@ from spinup_poison.utils.files import DiskWriteError, OutputClosed
 from spinup_poison.utils.flags import exit_status
 from spinup_poison.utils.plugins import load_plugins, split_imports
 
+USAGE = """usage: python -m spinup_poison.run ALGO [--option value [value ...]] ...
+       python -m spinup_poison.run COMMAND [arguments]
+
+Examples:
+  python -m spinup_poison.run duel --env CartPole-v1 --attack none ae --preset paper --seed 0 1 --workers 2
+  python -m spinup_poison.run td3 --env Hopper-v5 --attack ae ai --preset paper --C 0.01 0.005
+  python -m spinup_poison.run plot data/duel_CartPole-v1
+  python -m spinup_poison.run test_policy data/duel_CartPole-v1/duel_CartPole-v1_atk-none_s0
+  python -m spinup_poison.run medium data/td3_Hopper-v5/td3_Hopper-v5_s0
+  python -m spinup_poison.run paper list
+  python -m spinup_poison.run same_buffer --algo td3 --env Hopper-v5 --attack ae --C 0.01 --seed 0
+
+Several values for an option make a grid; --seed 0 1 2 repeats every variant. Grid-only options
+(not part of a run's config): --workers N (parallel runs, one torch thread each), --pack N (runs
+trained together in one process), --backend ray, --shard I/N (every N-th run from I, for cluster
+array jobs), --dry_run (list the runs and exit), --restart. --import MODULE [MODULE ...], with any
+command, imports a user's modules (attacks, defences, learners) before anything else is read, here
+and in every process that trains a run. Every mistake in the input is reported in one line, before
+anything runs. ALGO --help lists a learner's options, COMMAND --help a command's.
+"""
+
 COMMANDS = {
     "plot": plot.main,
     "test_policy": test_policy.main,
@@ -55,8 +59,8 @@ def dispatch(argv: list[str]) -> int:
     load_plugins(imports)
     load_learners()
     if not argv or argv[0] in ("-h", "--help"):
-        print(__doc__)
-        print(f"Learners: {', '.join(available_algos())}. Commands: {', '.join(COMMANDS)}.")
+        print(USAGE)
+        print(f"Learners: {', '.join(available_algos())}.\nCommands: {', '.join(COMMANDS)}.")
         return 0
     cmd, rest = argv[0], argv[1:]
     if cmd in COMMANDS:

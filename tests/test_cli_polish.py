@@ -294,3 +294,14 @@ def test_a_defence_grid_prints_the_runs_own_defence_statistics(tmp_path, capsys)
     # The same grid without a defence: no defence columns.
     assert main([*argv[:-3], "--exp_name", "n", "--data_dir", str(tmp_path)]) == 0
     assert "def." not in capsys.readouterr().out
+
+
+def test_the_top_level_help_is_plain_text(capsys):
+    from spinup_poison.algos import available_algos
+    from spinup_poison.run import main
+
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert "``" not in out and "::" not in out  # no reST markup
+    assert out.startswith("usage: python -m spinup_poison.run ALGO")
+    assert f"Learners: {', '.join(available_algos())}." in out and "Commands: plot, test_policy" in out
