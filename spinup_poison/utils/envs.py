@@ -17,6 +17,7 @@ from gymnasium import spaces
 from gymnasium.wrappers import RecordVideo
 
 from spinup_poison.utils.config import ConfigError
+from spinup_poison.utils.files import nearest_existing
 
 
 def make_env(env_id: str, render_mode: Optional[str] = None) -> gym.Env:
@@ -152,9 +153,7 @@ def check_video_dir(video_dir: str, flag: str = "video_dir") -> None:
     """
     if os.path.exists(video_dir) and not os.path.isdir(video_dir):
         raise ConfigError(f"{flag} {video_dir}: it is a file, not a directory")
-    existing = os.path.abspath(video_dir)
-    while not os.path.exists(existing):
-        existing = os.path.dirname(existing)
+    existing = nearest_existing(video_dir)
     if not os.path.isdir(existing):
         raise ConfigError(f"{flag} {video_dir}: {existing} is a file, not a directory")
     if not os.access(existing, os.W_OK | os.X_OK):

@@ -80,6 +80,19 @@ class OutputClosed(Interruption):
 TEMP_PREFIX = ".tmp_"
 
 
+def nearest_existing(path: str) -> str:
+    """The nearest of ``path`` and its ancestors that exists (a link counts as existing): where a
+    directory that is not made yet would be made, for the checks that it can be.
+
+    Args:
+        path: a path that may not exist yet.
+    """
+    probe = os.path.abspath(path)
+    while not os.path.lexists(probe):
+        probe = os.path.dirname(probe)
+    return probe
+
+
 def atomic_write(path: str, write) -> None:
     """Call ``write(f)`` on a binary temporary file beside ``path``, then rename it to ``path``.
 

@@ -36,7 +36,13 @@ import time
 from typing import Optional
 
 from spinup_poison.utils.config import ConfigError
-from spinup_poison.utils.files import TEMP_PREFIX, DiskWriteError, atomic_write_json, read_json
+from spinup_poison.utils.files import (
+    TEMP_PREFIX,
+    DiskWriteError,
+    atomic_write_json,
+    nearest_existing,
+    read_json,
+)
 from spinup_poison.utils.results import STATUS_FILE
 
 MARKER_FILE = ".spinup_poison_run"
@@ -172,9 +178,7 @@ def check_writable(path: str) -> None:
     Args:
         path: a run directory, which may not exist yet.
     """
-    probe = os.path.abspath(path)
-    while not os.path.lexists(probe):
-        probe = os.path.dirname(probe)
+    probe = nearest_existing(path)
     if not os.path.isdir(probe):
         raise ConfigError(f"cannot make the run directory {path}: {probe} is a file")
     if not os.access(probe, os.W_OK | os.X_OK):
