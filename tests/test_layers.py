@@ -12,8 +12,20 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PACKAGE = os.path.join(ROOT, "spinup_poison")
 # Optional dependencies may be imported where they are used, so a plain install needs none of them.
-# scipy, rliable, tabulate: the report extra
-OPTIONAL = {"mpi4py", "stable_baselines3", "ray", "matplotlib", "scipy", "rliable", "tabulate", "moviepy"}
+# scipy, rliable, tabulate: the report extra; torch.utils.tensorboard (it needs the tensorboard
+# package) and wandb: the trackers' extras
+OPTIONAL = {
+    "mpi4py",
+    "stable_baselines3",
+    "ray",
+    "matplotlib",
+    "scipy",
+    "rliable",
+    "tabulate",
+    "moviepy",
+    "wandb",
+    "torch.utils.tensorboard",
+}
 
 
 def package_files():
@@ -54,7 +66,7 @@ def test_no_function_local_imports_but_optional_dependencies():
         lines = open(path).read().splitlines()
         for lineno, module in function_local_imports(path):
             top = module.lstrip(".").split(".")[0]
-            if top not in OPTIONAL or module.startswith("."):
+            if not {top, module} & OPTIONAL or module.startswith("."):
                 bad.append(f"{os.path.relpath(path, ROOT)}:{lineno} imports {module}")
                 continue
             context = " ".join(lines[max(lineno - 3, 0) : lineno])

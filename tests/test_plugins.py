@@ -200,6 +200,8 @@ def assert_same_runs(got_root, want_root, names=RUNS) -> None:
         a, b = (json.load(open(os.path.join(d, "summary.json"))) for d in (got, want))
         for k in CLOCKS:
             a.pop(k), b.pop(k)
+        for v in (a["versions"], b["versions"]):  # listed where a process had loaded them for any env
+            v.pop("mujoco", None), v.pop("box2d", None)
         assert a == b
         assert progress_mismatches(read_progress(got), read_progress(want), rtol=0) == []
 

@@ -90,24 +90,25 @@ PARENT_ONLY = AttackEntry(
 )
 
 
-def test_a_grid_whose_workers_do_not_know_the_attack_leaves_every_run_failed(tmp_path, capsys):
-    """Spawned workers import spinup_poison, not this test module: the attack the parent registered
-    is unknown there, and every run fails while it is set up."""
+def test_a_grid_whose_workers_could_not_know_the_attack_is_refused_before_anything_is_written(
+    tmp_path, capsys
+):
+    """Spawned workers import spinup_poison and the modules a run's config names, not the code that
+    registered this attack (a test function's, run by the test runner's main program): the parent
+    refuses the grid in one line and writes nothing; in this process (--workers 1) it trains."""
     register_attack(PARENT_ONLY)
     try:
         argv = ["duel", *TINY, "--attack", "parent_only", "--seed", "0", "1", "--data_dir", tmp_path]
-        assert run_main([*argv, "--workers", "2"], capsys).returncode == 1
+        refused = run_main([*argv, "--workers", "2"], capsys)
+        assert refused.returncode == 2 and refused.stdout == ""
+        (line,) = refused.stderr.splitlines()
+        assert line.startswith("error: attack 'parent_only' is registered by ")
+        assert "cannot know it" in line and "--import MODULE" in line and "--workers 1" in line
+        assert not (tmp_path / "duel_CartPole-v1").exists()  # nothing written
+        here = run_main([*argv, "--workers", "1"], capsys)  # here the attack is known
+        assert here.returncode == 0, here.stderr
         runs = sorted((tmp_path / "duel_CartPole-v1").glob("duel_CartPole-v1_s*"))
-        assert len(runs) == 2
-        for run in runs:
-            st = status(run)
-            assert st["state"] == "failed", st  # not 'running' with the dead worker's pid
-            assert st["error"].startswith("ConfigError: unknown attack 'parent_only'")
-            assert "worker process" in st["error"] and "--workers 1" in st["error"]
-        again = run_main([*argv, "--workers", "1"], capsys)  # here the attack is known: still kept
-        assert again.returncode == 1
-        assert again.stdout.count("failed earlier (ConfigError: unknown attack 'parent_only'") == 2
-        assert all(status(run)["state"] == "failed" for run in runs)
+        assert [status(run)["state"] for run in runs] == ["finished", "finished"]
     finally:
         unregister_attack(PARENT_ONLY.name)
 

@@ -126,7 +126,11 @@ def start_ray(address: Optional[str], num_cpus: Optional[int] = None):
         if address:
             ray.init(address=address, **kwargs)
         else:
-            ray.init(num_cpus=num_cpus or os.cpu_count(), _node_ip_address="127.0.0.1", **kwargs)
+            # "local": a new instance of its own, never a cluster that `ray start` (or another
+            # command's Cluster) recorded on this machine, which ray.init() would join otherwise
+            ray.init(
+                address="local", num_cpus=num_cpus or os.cpu_count(), _node_ip_address="127.0.0.1", **kwargs
+            )
     except ConfigError:
         raise
     except Exception as e:  # ConnectionError, RuntimeError (no GCS), ValueError: one line, no traceback
