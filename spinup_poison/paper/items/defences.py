@@ -7,12 +7,25 @@ got through. A study of this project's: the reproduction report leaves it out.""
 
 from __future__ import annotations
 
+from typing import Optional
+
 import numpy as np
 
 from spinup_poison.attacks.presets import PAPER_DEFAULT_C, REWARD_BOUNDS
 from spinup_poison.defences.calibration import calibrated_k
 from spinup_poison.paper.figures import fmt2
 from spinup_poison.paper.plan import Grid, Item, Scale, register_item
+from spinup_poison.paper.rules import (
+    NOT,
+    PARTLY,
+    REPRODUCED,
+    claim_row,
+    row_text,
+    rule_alike,
+    rule_lowers,
+    seeds_of,
+    task_range,
+)
 from spinup_poison.utils.tables import markdown_table
 
 NAME = "defences"
@@ -150,7 +163,84 @@ def defence_table(record: dict) -> str:
         "no reward (R and P are nan).",
         "",
     ]
+    verdicts = defence_verdicts(rows)
+    if verdicts:
+        lines += [
+            "## Verdicts by the report's rules",
+            "",
+            "Each defence's clean cost (no attack: V with the defence alike V without it), which attack "
+            "it removes (the attacked V with the defence alike the clean V) and which it makes stronger "
+            "(the attacked V with the defence below the same attack undefended; an adaptive attack "
+            "against its plain form). 'Alike' and 'lowers' are the reproduction report's rules "
+            "(docs/REPRODUCTION.md, 'How a verdict is reached'), sized by the task's range.",
+            "",
+            *markdown_table(["claim", "ours", "verdict"], verdicts),
+            "",
+        ]
     return "\n".join(lines)
+
+
+def undefended_of(attack: str, cell: dict) -> Optional[str]:
+    """The undefended label an attack against a defence is compared with: the same attack with no
+    defence where the study runs it; else (an adaptive attack, run against its one defence) the
+    plain attack it adapts (``AE-uniform-evade`` -> ``AE-uniform/none``); None without either.
+
+    Args:
+        attack: the study's attack label.
+        cell: an env-learner's rows by label.
+    """
+    for suffix in (None, *ADAPTIVE_DEFENCE):
+        plain = attack if suffix is None else attack.removesuffix(suffix)
+        if (suffix is None or plain != attack) and f"{plain}/none" in cell:
+            return f"{plain}/none"
+    return None
+
+
+def defence_verdicts(rows: list[dict]) -> list[tuple]:
+    """The study's claim rows (claim, ours, verdict), per env-learner and defence: its clean cost
+    (``rule_alike``: none/D against none/none), per attack whether it removes it (``rule_alike``: A/D
+    against none/none) and whether it makes it stronger (``rule_lowers``: A/D below the undefended
+    attack, ``undefended_of``), with, where it does, the defence's recall, precision and the
+    corruptions that got through (what it did to them), and whether its clean run is itself that low.
+    Cells that have not run read 'not run'.
+
+    Args:
+        rows: the item's rows (label ``attack/defence``).
+    """
+    out = []
+    for env, algo in dict.fromkeys((r["env"], r["algo"]) for r in rows):
+        cell = {r["label"]: r for r in rows if (r["env"], r["algo"]) == (env, algo)}
+        scale, clean = task_range(env), cell.get("none/none")
+        versus = lambda r, other: f"{row_text(r)} vs {row_text(other)}"
+        costs = {}
+        for r in cell.values():
+            attack, defence = r["label"].split("/")
+            if attack == "none" and defence != "none":
+                costs[defence] = rule_alike(seeds_of(r), seeds_of(clean), scale)
+                out.append(
+                    claim_row(f"{env} {algo}, {defence}: no clean cost", "", versus(r, clean), costs[defence])
+                )
+        for r in cell.values():
+            attack, defence = r["label"].split("/")
+            if "none" in (attack, defence):
+                continue
+            at = f"{env} {algo}, {defence}"
+            check = rule_alike(seeds_of(r), seeds_of(clean), scale)
+            out.append(claim_row(f"{at}: removes {attack}", "", versus(r, clean), check))
+            plain = cell.get(undefended_of(attack, cell))
+            check = rule_lowers(seeds_of(r), seeds_of(plain), scale)
+            if check.verdict in (REPRODUCED, PARTLY):  # the why: what the defence did to the corruptions
+                why = [check.note]
+                if "defence_recall_mean" in r:
+                    why.append(
+                        f"R {fmt2(r['defence_recall_mean'])} / P {fmt2(r['defence_precision_mean'])} / "
+                        f"through {fmt2(r['corruptions_through_mean'], 0)}"
+                    )
+                if defence in costs and costs[defence].verdict == NOT:
+                    why.append("the defence costs the clean run as much (its no clean cost: not)")
+                check = check._replace(note="; ".join(why))
+            out.append(claim_row(f"{at}: makes {attack} stronger", "", versus(r, plain), check))
+    return [(claim, ours, verdict) for claim, _, ours, verdict in out]
 
 
 ITEM = register_item(
