@@ -1,5 +1,5 @@
 """The command line, ``python -m spinup_poison.run``: a learner's grid, plot, test_policy, medium,
-paper, same_buffer. ``USAGE`` is its top-level help, in plain text.
+bounds, paper, same_buffer. ``USAGE`` is its top-level help, in plain text.
 
 The help texts and the refusal of a wrong learner option load no torch, gymnasium or mujoco (the
 learners' configs need none): a command's module, the learners and torch are imported only once the
@@ -31,6 +31,7 @@ Examples:
   python -m spinup_poison.run plot data/duel_CartPole-v1
   python -m spinup_poison.run test_policy data/duel_CartPole-v1/duel_CartPole-v1_atk-none_s0
   python -m spinup_poison.run medium data/td3_Hopper-v5/td3_Hopper-v5_s0
+  python -m spinup_poison.run bounds --env Hopper-v5 --policy random data/td3_Hopper-v5/td3_Hopper-v5_s0
   python -m spinup_poison.run paper list
   python -m spinup_poison.run same_buffer --algo td3 --env Hopper-v5 --attack ae --C 0.01 --seed 0
 
@@ -49,6 +50,7 @@ COMMANDS = {
     "plot": ("spinup_poison.cli.plot", ()),
     "test_policy": ("spinup_poison.cli.test_policy", ()),
     "medium": ("spinup_poison.cli.medium", ()),
+    "bounds": ("spinup_poison.cli.bounds", ()),
     "paper": ("spinup_poison.cli.paper", ()),
     "same_buffer": ("spinup_poison.cli.same_buffer", ()),
     "va2cp": ("spinup_poison.cli.paper", ("va2cp",)),  # the same code path as ``paper va2cp``
@@ -112,7 +114,8 @@ def sigterm_as_interrupt():
 
 
 def main(argv=None) -> int:
-    """Dispatch to a learner's grid command or to plot, test_policy, medium; returns the exit status.
+    """Dispatch to a learner's grid command or to a command (plot, test_policy, medium, bounds, ...);
+    returns the exit status.
 
     Args:
         argv: the arguments (default: ``sys.argv[1:]``).
@@ -143,7 +146,7 @@ def load_learners() -> None:
 
 
 RESUME = "run the same command again to resume the unfinished runs from their checkpoints"
-NO_RUNS = ("plot", "test_policy", "medium")  # commands that train no run: nothing to resume
+NO_RUNS = ("plot", "test_policy", "medium", "bounds")  # commands that train no run: nothing to resume
 EXIT_DISK = 75  # EX_TEMPFAIL: try again later (after freeing space); docs/resume.md
 
 

@@ -13,7 +13,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PACKAGE = os.path.join(ROOT, "spinup_poison")
 # Optional dependencies may be imported where they are used, so a plain install needs none of them.
 # scipy, rliable, tabulate: the report extra; torch.utils.tensorboard (it needs the tensorboard
-# package) and wandb: the trackers' extras
+# package) and wandb: the trackers' extras; gymnasium.envs.box2d.lunar_lander (it needs Box2D, the
+# box2d extra): bounds' heuristic LunarLander policy
 OPTIONAL = {
     "mpi4py",
     "stable_baselines3",
@@ -25,6 +26,7 @@ OPTIONAL = {
     "moviepy",
     "wandb",
     "torch.utils.tensorboard",
+    "gymnasium.envs.box2d.lunar_lander",
 }
 
 

@@ -50,7 +50,7 @@ def test_the_top_level_help_loads_none():
     assert (code, err) == (0, "")
     assert out.startswith("usage: python -m spinup_poison.run ALGO [--option value [value ...]] ...\n")
     assert f"Learners: {', '.join(available_algos())}.\n" in out
-    assert "Commands: plot, test_policy, medium, paper, same_buffer, va2cp.\n" in out
+    assert "Commands: plot, test_policy, medium, bounds, paper, same_buffer, va2cp.\n" in out
 
 
 @pytest.mark.parametrize("algo", available_algos())
