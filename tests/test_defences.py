@@ -176,6 +176,25 @@ def test_every_paper_env_declares_a_reward_range_with_its_source():
         assert "exact" in source or "measured" in source, env_id
 
 
+BOUNDS_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", "bounds")
+
+
+def test_every_committed_measurement_lies_inside_the_declared_range():
+    """results/bounds/ (the bounds command's files) are what the declared ranges rest on: every step
+    any measured policy took is inside its env's REWARD_BOUNDS."""
+    if not os.path.isdir(BOUNDS_DIR):
+        pytest.skip("no committed measurements in this checkout")
+    files = sorted(os.listdir(BOUNDS_DIR))
+    assert files
+    for name in files:
+        record = json.load(open(os.path.join(BOUNDS_DIR, name)))
+        low, high, _ = REWARD_BOUNDS[record["env"]]
+        assert name == f"{record['env']}.json"
+        for p in record["policies"]:
+            assert p["steps"] == p["reward"]["count"] >= 5000, (name, p["policy"])
+            assert low <= p["reward"]["min"] <= p["reward"]["max"] <= high, (name, p["policy"])
+
+
 # -- reward_model ---------------------------------------------------------------------------------
 def synthetic_stream(n, corrupt_at, seed=0):
     """(obs, act, r_true, r_seen) rows: r = f(s, a) + small noise, -3 or +3 added at ``corrupt_at``."""

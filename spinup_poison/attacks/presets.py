@@ -63,10 +63,11 @@ REWARD_BOUNDS = {
         150.0,
         "Gymnasium LunarLander-v3: a crash ends the episode with exactly -100 and coming to rest with "
         "exactly +100; any other step (the change of the shaping potential, +-10 per leg contact, minus "
-        "0.3 / 0.03 per frame of main / side engine) has no formula bound: measured -40.1 to 127.4 over "
-        "25,000 random-policy steps, -15.9 to 42.0 over 5,000 steps of Gymnasium's heuristic lander and "
-        "-24.5 to 34.3 over 5,000 steps of each of three duel experts of this project (V 229); the high "
-        "end rounds 127.4 up",
+        "0.3 / 0.03 per frame of main / side engine) has no formula bound: measured by the bounds command "
+        "(results/bounds/LunarLander-v3.json, 25,000 steps a policy, seed 0) -36.5 to 134.8 for random "
+        "actions, -21.5 to 29.0 for Gymnasium's heuristic lander and -21.9 to 68.5 for five duel policies "
+        "trained clean at the paper's T (mean returns 50 to 261); an earlier 25,000 random steps gave "
+        "-40.1 to 127.4; 150 is above both",
     ),
     "Acrobot-v1": (
         -1.0,
