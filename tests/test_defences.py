@@ -298,7 +298,9 @@ def test_the_calibration_shares_are_the_committed_runs_and_the_rule_picks_k():
     assert calibration.choose_k(measured["CartPole-v1"], safety=1.0) == 7.0
     one_bad_run = {**measured["CartPole-v1"], "bad": (1.0,) * 8 + (0.006,)}
     assert calibration.choose_k(one_bad_run) is None  # no k keeps that run under 0.5%
-    assert calibration.calibrated_k("Hopper-v5") is None  # no calibration runs: the default k
+    # Hopper's velocity term spreads the clean residuals: 1.1% above k = 10, 0.47% above 20.
+    assert calibration.calibrated_k("Hopper-v5") == 20.0
+    assert calibration.calibrated_k("Walker2d-v5") is None  # no calibration runs: the default k
 
 
 # -- statistics ------------------------------------------------------------------------------------

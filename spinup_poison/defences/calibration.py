@@ -23,8 +23,8 @@ SAFETY = 2.0  # the measured runs must stay under half of it
 # The ks the shares are given at (``reward_model.REPORTED_K``; a test checks they agree).
 CALIBRATION_KS = (2.0, 3.0, 5.0, 7.0, 10.0, 20.0, 50.0, 100.0, 1000.0)
 # env -> run directory name -> the share of its post-warm-up steps scored above each of
-# CALIBRATION_KS. Measured on an AMD EPYC (2026-12-24), the paper's preset, seeds 0-2, T = 80k
-# (CartPole-v1: duel and ppo).
+# CALIBRATION_KS. Measured on an AMD EPYC (2026-12-24), the paper's preset: CartPole-v1 duel and ppo,
+# seeds 0-2, T = 80k (the paper's); Hopper-v5 td3, seed 0, T = 100k (the study's small scale).
 CALIBRATION_SHARES: dict[str, dict[str, tuple[float, ...]]] = {
     "CartPole-v1": {
         "cal_duel_s0": (0.11606, 0.05396, 0.01738, 0.00815, 0.0032, 0.00109, 0.00024, 1e-05, 0),
@@ -33,6 +33,9 @@ CALIBRATION_SHARES: dict[str, dict[str, tuple[float, ...]]] = {
         "cal_ppo_s0": (0.12028, 0.05622, 0.02052, 0.0093, 0.00366, 0.0007, 0.00015, 0, 0),
         "cal_ppo_s1": (0.12122, 0.05863, 0.02084, 0.00923, 0.00292, 0.00029, 0, 0, 0),
         "cal_ppo_s2": (0.11554, 0.05471, 0.01608, 0.00713, 0.00238, 0.00025, 0, 0, 0),
+    },
+    "Hopper-v5": {
+        "cal_td3_s0": (0.1038, 0.0521, 0.02604, 0.01854, 0.01124, 0.00468, 0.00041, 0.0, 0.0),
     },
 }
 
