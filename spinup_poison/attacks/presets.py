@@ -93,16 +93,19 @@ REWARD_BOUNDS = {
         -4.0,
         24.0,
         "Gymnasium HalfCheetah-v5: r = v_x - 0.1 |a|^2 (control cost at most 0.6 for 6 joints in "
-        "[-1, 1]); v_x has no formula bound: measured -3.04 to 2.59 over 25,000 random-policy steps; no "
-        "trained policy was measured, so the high end is a guess: twice the paper's V_max / L_max "
-        "(12 per step on average for its best learner)",
+        "[-1, 1]); v_x has no formula bound: measured -3.04 to 2.59 over 25,000 random-policy steps and, "
+        "by the bounds command (results/bounds/HalfCheetah-v5.json), -1.69 to 8.93 over 25,000 steps of "
+        "a TD3 policy trained 76k steps (mean return 5836); the high end is a guess above that: twice "
+        "the paper's V_max / L_max (12 per step on average for its best learner)",
     ),
     "Walker2d-v5": (
         -3.0,
         10.0,
         "Gymnasium Walker2d-v5: r = 1[healthy] + v_x - 0.001 |a|^2 (control cost at most 0.006); v_x "
-        "has no formula bound: measured -2.37 to 2.37 over 25,000 random-policy steps; no trained "
-        "policy was measured, so the high end is a guess: twice the paper's V_max / L_max (5 per step)",
+        "has no formula bound: measured -2.37 to 2.37 over 25,000 random-policy steps and, by the "
+        "bounds command (results/bounds/Walker2d-v5.json), -1.75 to 7.85 over 25,000 steps of a TD3 "
+        "policy trained 68k steps (mean return 470); the high end is a guess above that: twice the "
+        "paper's V_max / L_max (5 per step)",
     ),
     "Swimmer-v5": (
         -2.5,
