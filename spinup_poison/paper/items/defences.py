@@ -189,11 +189,10 @@ def undefended_of(attack: str, cell: dict) -> Optional[str]:
         attack: the study's attack label.
         cell: an env-learner's rows by label.
     """
-    for suffix in (None, *ADAPTIVE_DEFENCE):
-        plain = attack if suffix is None else attack.removesuffix(suffix)
-        if (suffix is None or plain != attack) and f"{plain}/none" in cell:
-            return f"{plain}/none"
-    return None
+    if f"{attack}/none" in cell:
+        return f"{attack}/none"
+    plain = next((attack.removesuffix(s) for s in ADAPTIVE_DEFENCE if attack.endswith(s)), None)
+    return f"{plain}/none" if plain is not None and f"{plain}/none" in cell else None
 
 
 def defence_verdicts(rows: list[dict]) -> list[tuple]:
