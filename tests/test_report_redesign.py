@@ -136,6 +136,32 @@ def test_rows_read_their_cell_wherever_it_is_committed(tmp_path):
     assert fill_rows([full], planned, index, own) == [full]
 
 
+def test_a_seed_run_twice_reads_the_items_own_run(tmp_path):
+    # Two runs of one cell and seed differ (another pack size rounds otherwise); a later run in a
+    # folder that sorts first must not change the number the item already reports.
+    clean = _config(preset="paper", B=25.0, C=0.01, E=2500.0)
+    for s, v in ((0, 3400.0), (1, 3500.0)):
+        _record(tmp_path, f"paper/whole/paper/runs/td3_none_s{s}", {**clean, "seed": s}, v)
+    _record(tmp_path, "paper/defences/paper/runs/td3_none_none_s1", {**clean, "seed": 1}, 900.0)
+    _record(tmp_path, "paper/defences/paper/runs/td3_none_none_s2", {**clean, "seed": 2}, 3300.0)
+    index = committed_runs(str(tmp_path))
+    key = ("Hopper-v5", "td3", "none", None, "ours")
+    planned = {key: cell_identity(clean)}
+    row = {"env": "Hopper-v5", "algo": "td3", "label": "none", "x": None, "seeds": 2}
+    row.update(V_per_seed=[3400.0, 3500.0], runs=["td3_none_s0", "td3_none_s1"])
+    (filled,) = fill_rows([row], planned, index, "paper/whole/paper/runs")
+    assert filled["V_per_seed"] == [3400.0, 3500.0, 3300.0]
+    assert filled["also_from"] == ["paper/defences/paper/runs"]
+    # The defence item reads its own run of seed 1, and whole's seed 0 (sorted first, none of its own).
+    (theirs,) = fill_rows([], planned, index, "paper/defences/paper/runs")
+    assert theirs["V_per_seed"] == [3400.0, 900.0, 3300.0]
+    # A third item reads by the precedence given (the report's item order), else by path order.
+    third = "paper/theory/paper/runs"
+    order = ["paper/whole/paper/", "paper/defences/paper/"]
+    assert fill_rows([], planned, index, third, order)[0]["V_per_seed"] == [3400.0, 3500.0, 3300.0]
+    assert fill_rows([], planned, index, third)[0]["V_per_seed"] == [3400.0, 900.0, 3300.0]
+
+
 # -- variance's switch rows and rf's unrun cells --------------------------------------------------------
 def _cell(label, x, values, algo="td3"):
     row = {"env": "Hopper-v5", "algo": algo, "label": label, "x": x, "seeds": len(values)}

@@ -98,7 +98,9 @@ def scipy_p(a, b) -> float:
 def test_the_permutation_p_is_scipys_on_every_committed_pair_it_can_enumerate(tested_pairs):
     pairs = {(tuple(a), tuple(b)) for a, b in tested_pairs["p"]}
     small = [(a, b) for a, b in pairs if math.comb(len(a) + len(b), len(a)) <= 252]
-    assert len(small) > 50  # the report tests many cells of 3 and 5 seeds
+    # Cells of 3 and 5 seeds (up to C(10, 5) = 252 splits); the count falls as cells reach 10
+    # seeds, whose 184756 splits are left to the edge cases below.
+    assert len(small) >= 20, len(small)
     differ = [(a, b) for a, b in small if rules.permutation_p(a, b) != scipy_p(a, b)]
     assert not differ, differ[:5]
 

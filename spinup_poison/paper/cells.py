@@ -10,14 +10,15 @@ seed, and a run with no attack drops the options only an attack reads
 cell of every item. ``committed_runs`` indexes every finished run recorded under the results
 folder (``<run>/config.json`` beside ``<run>/summary.json``); ``fill_rows`` gives an item's rows the
 seeds of their cell committed elsewhere (its JSON's own seeds first), and the cells it plans that
-its JSON lacks.
+its JSON lacks. A seed committed in several folders reads the item's own run, else the one of the
+earliest folder the caller gives (the report: its items in order), else the first in path order.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from typing import Optional
+from typing import Optional, Sequence
 
 from spinup_poison.algos.names import config_class
 from spinup_poison.algos.run_files import result_options
@@ -96,7 +97,9 @@ def committed_runs(results_root: str) -> dict:
     return index
 
 
-def fill_rows(rows: list[dict], planned: dict, index: dict, own: str) -> list[dict]:
+def fill_rows(
+    rows: list[dict], planned: dict, index: dict, own: str, precedence: Sequence[str] = ()
+) -> list[dict]:
     """An item's rows with each cell's seeds wherever they are committed: a row whose cell (by
     identity) has more committed seeds than the row reads all of them (``also_from``: the folders
     outside the item's own records they come from), and a planned cell the JSON has no row for gets
@@ -107,30 +110,35 @@ def fill_rows(rows: list[dict], planned: dict, index: dict, own: str) -> list[di
         planned: (env, algo, label, sweep value, impl) -> the cell's identity (``cell_identity``).
         index: ``committed_runs``.
         own: the item's records folder relative to the results folder (``paper/<item>/<scale>/runs``).
+        precedence: folder prefixes in the order a seed committed in several of them is read from
+            after ``own`` (the report passes the items' folders in the report's item order); a seed
+            in none of them reads its first folder in sorted order.
     """
     out, seen = [], set()
     for r in rows:
         key = (r["env"], r["algo"], r["label"], r["x"], r.get("impl", "ours"))
         seen.add(key)
-        out.append(_with_seeds(r, index.get(planned.get(key), {}), own))
+        out.append(_with_seeds(r, index.get(planned.get(key), {}), own, precedence))
     for key in sorted(set(planned) - seen, key=str):
         found = index.get(planned[key], {})
         if found:
             env, algo, label, x, impl = key
             empty = {"env": env, "algo": algo, "label": label, "x": x, "impl": impl, "runs": []}
-            out.append(_with_seeds({**empty, "seeds": 0, "V_per_seed": []}, found, own))
+            out.append(_with_seeds({**empty, "seeds": 0, "V_per_seed": []}, found, own, precedence))
     return out
 
 
-def _with_seeds(row: dict, found: dict, own: str) -> dict:
+def _with_seeds(row: dict, found: dict, own: str, precedence: Sequence[str] = ()) -> dict:
     """``row`` reading every seed of ``found`` (seed -> [(V, folder)]) when it has more than the
-    row; the row as it is otherwise."""
+    row; the row as it is otherwise. A seed found in several folders reads the one in ``own``,
+    else the one under the earliest of ``precedence``, else the first in sorted order."""
     if len(found) <= row["seeds"]:
         return row
-    values = [runs[0][0] for _, runs in sorted(found.items())]
-    elsewhere = [
-        runs[0][1] for runs in found.values() if not any(f.startswith(own + os.sep) for _, f in runs)
-    ]
+    # A seed run twice (by two items; packs of other sizes round otherwise) reads by a precedence
+    # fixed by the report, not by whichever folder name sorts first.
+    chosen = [_read_first(runs, (own + os.sep, *precedence)) for _, runs in sorted(found.items())]
+    values = [v for v, _ in chosen]
+    elsewhere = [f for _, f in chosen if not f.startswith(own + os.sep)]
     stats = seed_stats(values)
     return {
         **row,
@@ -141,3 +149,18 @@ def _with_seeds(row: dict, found: dict, own: str) -> dict:
         "V_ci95": stats["ci95"],
         "also_from": sorted({os.path.dirname(f) for f in elsewhere}),
     }
+
+
+def _read_first(runs: list, precedence: Sequence[str]) -> tuple:
+    """The (V, folder) of one seed that is read: the run under the earliest prefix of
+    ``precedence`` that has one, else the first folder in sorted order.
+
+    Args:
+        runs: the seed's [(V, folder)], folders in sorted order (``committed_runs``).
+        precedence: folder prefixes, each ending in the path separator.
+    """
+    for prefix in precedence:
+        for r in runs:
+            if r[1].startswith(prefix):
+                return r
+    return runs[0]

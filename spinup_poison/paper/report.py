@@ -303,6 +303,9 @@ def load_results(out_root: str, identities=None) -> dict:
             identity (``runner.planned_identities``); None: each item's JSON alone.
     """
     index = committed_runs(os.path.dirname(os.path.abspath(out_root))) if identities else {}
+    base = os.path.basename(os.path.abspath(out_root))
+    # A seed committed by several items reads the earliest item's run in the report's order.
+    precedence = [os.path.join(base, i.name, s) + os.sep for i in ITEMS.entries() for s in SCALES[::-1]]
     found = {}
     for item in ITEMS.entries():
         for scale in SCALES:
@@ -310,8 +313,9 @@ def load_results(out_root: str, identities=None) -> dict:
             rec = read_results(path) if os.path.isfile(path) else None
             fills = identities and item.metric == "V" and (rec is None or isinstance(rec["rows"], list))
             if fills:
-                own = os.path.join(os.path.basename(os.path.abspath(out_root)), item.name, scale, "runs")
-                rows = fill_rows(rec["rows"] if rec else [], identities(item.name, scale), index, own)
+                own = os.path.join(base, item.name, scale, "runs")
+                planned = identities(item.name, scale)
+                rows = fill_rows(rec["rows"] if rec else [], planned, index, own, precedence)
                 if rec is not None:
                     rec = {**rec, "rows": rows}
                 elif any(r["seeds"] for r in rows):

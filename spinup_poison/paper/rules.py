@@ -1016,5 +1016,10 @@ def rules_lines() -> list[str]:
         f"it tests (an attack punishing at least {NEAR_ALL:.0%} or at most {NEAR_NONE:.0%} of the action "
         f"space, pi_dagger taking one action in at least {CONSTANT_TARGET:.0%} of states, an off-policy "
         f"learner's budget spent in its random warm-up).",
+        "- **Cells across items**: a cell (the runs that differ only in their seed) reads its seeds "
+        "wherever they are committed, found by identity (learner and every option that changes "
+        "results). A seed committed by two items (two runs of one seed differ in float rounding when "
+        "trained in packs of other sizes) reads the item's own run, else that of the earliest item in "
+        "this report's order that has one (runs outside the items' folders last, in path order).",
         "",
     ]
