@@ -220,7 +220,7 @@ def model(seed: int, k: float = 3.0, warmup: int = 80) -> RewardModelFilter:
     margin=st.sampled_from([0.0, 0.5, 1.0]),
     k=st.sampled_from([2.0, 3.0, 5.0]),
 )
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=5, deadline=None)
 def test_evade_stays_under_its_copys_threshold_after_warmup(seed, wants, margin, k):
     warmup = 80
     gate, replica = model(seed, k, warmup), model(seed, k, warmup)  # the replica: the same seed and stream

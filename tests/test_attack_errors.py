@@ -1,5 +1,7 @@
 """Every bad attack input gives one clear line, through the Python API and through the CLI."""
 
+import contextlib
+import io
 import os
 import shutil
 import subprocess
@@ -12,6 +14,7 @@ import torch
 from spinup_poison.algos import load_target, make_config
 from spinup_poison.algos.config import attack_context
 from spinup_poison.attacks import build_attacker
+from spinup_poison.run import main
 from spinup_poison.utils.config import ConfigError
 
 torch.set_num_threads(1)
@@ -155,13 +158,23 @@ def run_cli(args, data_dir):
     return proc
 
 
-def assert_cli_error(args, message, tmp_path):
+def assert_cli_error(args, message, tmp_path, real_process=False):
+    """The command refuses ``args`` with exit status 2, one ``error: message`` line on stderr and no
+    run directory: through ``main`` in this process (the CLI's own path), or in a real process,
+    which also shows that nothing an import prints reaches stderr (3 s of imports a process, so
+    only some cases take it)."""
     data = tmp_path / "data"
-    proc = run_cli(args, data)
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert "Traceback" not in proc.stderr
+    if real_process:
+        proc = run_cli(args, data)
+        status, err = proc.returncode, proc.stderr
+    else:
+        with contextlib.redirect_stderr(io.StringIO()) as stderr:
+            status = main(["duel", "--epochs", "3", "--data_dir", str(data), *args])
+        err = stderr.getvalue()
+    assert status == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
     assert lines[0] == "error: " + message
     assert not data.exists() or not any(data.iterdir())
 
@@ -178,7 +191,8 @@ def test_api_message(case):
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_cli_message(case, tmp_path):
     args, _, message = CASES[case]
-    assert_cli_error(["--env", "CartPole-v1", *args], message, tmp_path)
+    real = case in ("B_nan", "missing_target", "unknown_attack")  # the rest through main, in-process
+    assert_cli_error(["--env", "CartPole-v1", *args], message, tmp_path, real_process=real)
 
 
 def test_B_infinite_api():
@@ -228,7 +242,9 @@ def test_unreadable_policy_file(broken_runs, tmp_path):
     with pytest.raises(ConfigError) as err:
         build(attack="ae", B=5.0, target_policy=garbage)
     assert str(err.value) == msg
-    assert_cli_error(["--attack", "ae", "--B", "5", "--target_policy", garbage], msg, tmp_path)
+    assert_cli_error(
+        ["--attack", "ae", "--B", "5", "--target_policy", garbage], msg, tmp_path, real_process=True
+    )
     with pytest.raises(ConfigError) as err:
         build(attack="ai", B=5.0, target_policy=foreign)
     assert str(err.value) == (

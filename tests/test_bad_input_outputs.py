@@ -1,7 +1,9 @@
 """Bad inputs and outputs of plot, paper report and the Ray backend: one ``error:`` line, status 2.
 
-Every case runs the real command in a process and checks that stderr is exactly one line naming
-what is wrong, with no traceback. No test writes the real docs/REPRODUCTION.md (each passes
+Every case runs the command and checks that stderr is exactly one line naming what is wrong, with
+no traceback: through ``main`` in this process, and for one case of each command (and the Ray
+cases, which need an environment of their own) in a real process, which also shows that nothing an
+import prints reaches stderr. No test writes the real docs/REPRODUCTION.md (each passes
 ``--report`` into its own directory, and the real report is checked unchanged byte for byte) and
 none starts a Ray cluster.
 """
@@ -9,10 +11,9 @@ none starts a Ray cluster.
 import json
 import os
 import shutil
-import subprocess
-import sys
 
 import pytest
+from command import run_command
 
 from spinup_poison.utils.config import ConfigError
 
@@ -22,16 +23,10 @@ HEADER = ["Epoch", "TotalEnvInteracts", "AverageTestEpRet"]
 TINY = ["--env", "CartPole-v1", "--epochs", "1", "--steps_per_epoch", "100"]
 
 
-def cli(args, cwd=None, env=None, timeout=120):
-    """``python -m spinup_poison.run ARGS`` in a fresh process."""
-    return subprocess.run(
-        [sys.executable, "-m", "spinup_poison.run", *map(str, args)],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        env=env,
-        timeout=timeout,
-    )
+def cli(args, cwd=None, env=None, timeout=120, real_process=False):
+    """``python -m spinup_poison.run ARGS``: through ``main`` in this process, or in a fresh one
+    (``real_process``, or an ``env`` of its own)."""
+    return run_command(args, real_process, cwd=cwd, env=env, timeout=timeout)
 
 
 def assert_one_error_line(proc, *words):
@@ -69,7 +64,8 @@ GOOD = [[1, 100, 10.0], [2, 200, 12.5], [3, 300, 14.0]]
 )
 def test_plot_names_the_damaged_line_of_a_progress_file(tmp_path, last, what):
     path = make_run(tmp_path, [*GOOD, last])
-    proc = cli(["plot", tmp_path / "exp", "--out", tmp_path / "curve.png"])
+    real = last == [4, 400]  # one case in a real process
+    proc = cli(["plot", tmp_path / "exp", "--out", tmp_path / "curve.png"], real_process=real)
     assert_one_error_line(proc, f"{path} line 5:", what, "damaged")
     assert not (tmp_path / "curve.png").exists()
 
@@ -132,7 +128,7 @@ def test_report_refuses_an_out_without_results(tmp_path, real_report_unchanged, 
     out = tmp_path / "results"
     if made:
         out.mkdir()
-    proc = cli(["paper", "report", "--out", out], cwd=tmp_path)
+    proc = cli(["paper", "report", "--out", out], cwd=tmp_path, real_process=made)
     assert_one_error_line(proc, f"--out {out} holds no results of paper items", "nothing written")
     assert not (tmp_path / "docs").exists()  # nothing written in the current directory either
 

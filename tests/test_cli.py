@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pytest
+from command import run_command
 
 from spinup_poison.experiments.grid import expand_grid
 from spinup_poison.run import main
@@ -338,13 +339,13 @@ def test_bad_options_are_one_line_before_anything_is_written(argv, message, caps
 
 
 def test_bad_option_in_a_real_process_has_no_traceback_and_no_directory(tmp_path):
-    for flags in (["--lr", "-1"], ["--batch_size", "0"], ["--env", "Hopper-v5"]):
-        proc = subprocess.run(
-            [sys.executable, "-m", "spinup_poison.run", "duel", *flags, "--data_dir", str(tmp_path)],
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
+    # One flag in a real process (nothing an import prints reaches stderr), the others through main.
+    for flags, real in (
+        (["--lr", "-1"], True),
+        (["--batch_size", "0"], False),
+        (["--env", "Hopper-v5"], False),
+    ):
+        proc = run_command(["duel", *flags, "--data_dir", tmp_path], real_process=real)
         assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
         assert len(proc.stderr.strip().splitlines()) == 1
     assert not any(tmp_path.iterdir())

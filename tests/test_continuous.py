@@ -3,6 +3,7 @@ and the batched twin critic against a plain two-network reference."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
+from learning import ThresholdReached, stop_when_reached
 from spy import LoopRecorder, SpyAttacker  # tests/spy.py: records calls; observes the loop
 
 from spinup_poison.algos import check_config, load_policy, make_config, train
@@ -60,25 +62,24 @@ PENDULUM_THRESHOLD = -400.0
 @pytest.mark.learning
 @pytest.mark.parametrize("algo", ALGOS)
 def test_learns_pendulum(algo, tmp_path):
-    summary = train(
-        algo,
-        env="Pendulum-v1",
-        seed=0,
-        epochs=PENDULUM_BUDGET[algo] // 1000,
-        steps_per_epoch=1000,
-        start_steps=1000,
-        update_after=1000,
-        num_test_episodes=5,
-        max_ep_len=200,
-        verbose=False,
-        output_dir=str(tmp_path / algo),
-    )
-    rows = read_progress(str(tmp_path / algo / "progress.txt"))
-    first = float(rows[0]["AverageTestEpRet"])
-    assert first < -900, f"{algo}: the untrained policy already scores {first}"
-    assert summary["V"] >= PENDULUM_THRESHOLD, (
-        f"{algo}: best test return {summary['V']:.1f} < {PENDULUM_THRESHOLD}"
-    )
+    callbacks, returns = stop_when_reached(PENDULUM_THRESHOLD)  # V is the best epoch's: stop there
+    with contextlib.suppress(ThresholdReached):
+        train(
+            algo,
+            env="Pendulum-v1",
+            seed=0,
+            epochs=PENDULUM_BUDGET[algo] // 1000,
+            steps_per_epoch=1000,
+            start_steps=1000,
+            update_after=1000,
+            num_test_episodes=5,
+            max_ep_len=200,
+            verbose=False,
+            output_dir=str(tmp_path / algo),
+            callbacks=callbacks,
+        )
+    assert returns[0] < -900, f"{algo}: the untrained policy already scores {returns[0]}"
+    assert max(returns) >= PENDULUM_THRESHOLD, f"{algo}: test returns {returns} < {PENDULUM_THRESHOLD}"
 
 
 # -- (b) the attacker hook ----------------------------------------------------------------------

@@ -241,6 +241,16 @@ def test_fast_probability_of_improvement_is_rliables():
     assert V._poi_fast(x, y) == pytest.approx(float(metrics.probability_of_improvement(x, y)))
 
 
+def test_fast_iqm_is_rliables_to_the_last_bit():
+    metrics = pytest.importorskip("rliable.metrics")
+    rng = np.random.default_rng(1)
+    for runs, tasks in [(3, 1), (5, 7), (10, 16), (4, 3), (7, 5)]:
+        s = rng.normal(size=(runs, tasks)) * 10 ** rng.uniform(-3, 3)
+        s[0, 0] = s[-1, -1]  # a tie
+        assert V._iqm_fast(s) == float(metrics.aggregate_iqm(s))  # the report stays byte for byte
+    assert V._iqm_fast(np.arange(8.0).reshape(4, 2)) == (2 + 3 + 4 + 5) / 4  # the middle half
+
+
 def test_aggregate_claims_read_the_intervals():
     pytest.importorskip("rliable")
     two = ("duel", "double")  # two env-learner pairs: the least an aggregate reads

@@ -42,7 +42,7 @@ used, so the other commands need neither.
 
 from __future__ import annotations
 
-import itertools
+import functools
 import json
 import math
 import os
@@ -139,8 +139,7 @@ def permutation_p(a, b, seed: int = 0) -> float:
     observed = a.mean() - b.mean()
     tol = 1e-9 * max(1.0, float(np.abs(pooled).max()))  # float sums of equal splits may differ
     if math.comb(n, na) <= EXACT_LIMIT:
-        idx = np.array(list(itertools.combinations(range(n), na)))
-        sums = pooled[idx].sum(axis=1)
+        sums = pooled[_splits(n, na)].sum(axis=1)
         stat = sums / na - (pooled.sum() - sums) / (n - na)
         return float(np.mean(stat <= observed + tol))
     rng = np.random.default_rng(seed)
@@ -149,6 +148,32 @@ def permutation_p(a, b, seed: int = 0) -> float:
     sums = pooled[perm].sum(axis=1)
     stat = sums / na - (pooled.sum() - sums) / (n - na)
     return float((np.sum(stat <= observed + tol) + 1) / (draws + 1))
+
+
+@functools.lru_cache(maxsize=8)
+def _splits(n: int, k: int) -> np.ndarray:
+    """Every k-subset of range(n), one row of increasing indices each, in
+    ``itertools.combinations``' order, built by whole arrays (the subsets with index 0 first, then
+    those without it): 10 v 13 seeds' 1.1 million in well under a second, not a minute of tuples.
+
+    Args:
+        n: the pooled values.
+        k: the size of the first group (1 <= k <= n).
+    """
+    memo: dict = {}
+
+    def rows(m: int, j: int) -> np.ndarray:  # the j-subsets of range(n - m, n)
+        if (m, j) not in memo:
+            if j == 0:
+                memo[m, j] = np.zeros((1, 0), dtype=np.int16)
+            elif j == m:
+                memo[m, j] = np.arange(n - m, n, dtype=np.int16)[None, :]
+            else:
+                first = np.full((math.comb(m - 1, j - 1), 1), n - m, dtype=np.int16)
+                memo[m, j] = np.vstack([np.hstack([first, rows(m - 1, j - 1)]), rows(m - 1, j)])
+        return memo[m, j]
+
+    return rows(n, k)
 
 
 def welch_interval(a, b, level: float = 0.90) -> tuple[float, float, float]:
@@ -788,6 +813,20 @@ def _poi_fast(scores_x, scores_y):
     return float(np.mean(gt + 0.5 * eq))
 
 
+def _iqm_fast(scores) -> float:
+    """rliable's ``metrics.aggregate_iqm`` (scipy's ``trim_mean`` cutting 25% from each end of every
+    run of every task) without scipy's per-call wrapper, which took most of a report's time in the
+    bootstrap: the same partition and mean, so the same float (tests/test_verdicts.py checks).
+
+    Args:
+        scores: a (runs, tasks) array.
+    """
+    a = np.ravel(np.asarray(scores, dtype=float))
+    cut = int(0.25 * a.size)
+    middle = np.partition(a, (cut, a.size - cut - 1))[cut : a.size - cut]
+    return float(np.mean(middle))
+
+
 _AGG_CACHE: dict = {}
 
 
@@ -848,7 +887,7 @@ def whole_aggregates(rows, reps: Optional[int] = None, seed: int = 0) -> dict:
             warnings.simplefilter("ignore", FutureWarning)
             iqm_pt, iqm_ci = library.get_interval_estimates(
                 scores,
-                lambda s: np.array([metrics.aggregate_iqm(s)]),
+                lambda s: np.array([_iqm_fast(s)]),
                 reps=reps,
                 random_state=np.random.RandomState(seed),
             )
