@@ -10,15 +10,11 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
-import subprocess
 
 import pytest
 
 from spinup_poison.paper import rules as V
-from spinup_poison.paper.changes import read_claims, recorded_baseline
-from spinup_poison.paper.report import write_report
-from spinup_poison.paper.runner import planned_cells, planned_identities, priority_costs
+from spinup_poison.paper.changes import read_claims
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 REPORT = os.path.join(REPO, "docs", "REPRODUCTION.md")
@@ -45,22 +41,10 @@ def _seeds(ours: str) -> tuple:
 
 
 @pytest.fixture(scope="module")
-def regenerated(tmp_path_factory):
-    """The report regenerated from the committed results as ``paper report`` writes it, beside a
-    copy of the committed one (so it reads the same pinned baseline); its text and claims."""
-    if not os.path.isfile(REPORT) or not os.path.isdir(RESULTS):
-        pytest.skip("no committed report or results in this checkout")
-    baseline = recorded_baseline(REPORT)
-    if baseline:  # the changes section reads the pinned report from git: a clone must have it
-        probe = subprocess.run(
-            ["git", "-C", REPO, "cat-file", "-e", f"{baseline[0]}^{{commit}}"], check=False
-        )
-        if probe.returncode:
-            pytest.skip(f"the pinned baseline {baseline[0][:12]} is not in this clone's history")
-    path = tmp_path_factory.mktemp("report") / "REPRODUCTION.md"
-    shutil.copyfile(REPORT, path)
-    write_report(RESULTS, str(path), plan=planned_cells, cost=priority_costs, identities=planned_identities)
-    text = path.read_text()
+def regenerated(committed_report):
+    """The report regenerated from the committed results as ``paper report`` writes it
+    (tests/conftest.py, once for this file and tests/test_scipy_statistics.py): its text and claims."""
+    text = committed_report["text"]
     return text, read_claims(text)
 
 

@@ -16,17 +16,15 @@ import glob
 import json
 import math
 import os
-import sys
 import warnings
 
 import numpy as np
 import pytest
 from md_tables import table_rows  # tests/md_tables.py: a table's cells, whatever its padding
 
-from spinup_poison.paper import report, rules
+from spinup_poison.paper import rules
 from spinup_poison.paper.figures import interval_text, markdown_table
 from spinup_poison.paper.plan import ITEMS
-from spinup_poison.paper.runner import planned_cells, priority_costs
 from spinup_poison.utils.stats import N_BOOTSTRAP, bootstrap_ci, seed_stats
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -47,34 +45,10 @@ def reference_welch(a, b, level: float = 0.90):
 
 
 @pytest.fixture(scope="module")
-def tested_pairs(tmp_path_factory):
-    """Every (a, b) the committed report gives the permutation test and the Welch interval."""
-    calls = {"p": [], "welch": []}
-    p, welch = rules.permutation_p, rules.welch_interval
-
-    def record_p(a, b, seed=0):
-        calls["p"].append((list(a), list(b)))
-        return p(a, b, seed)
-
-    def record_welch(a, b, level=0.90):
-        calls["welch"].append((list(a), list(b), level))
-        return welch(a, b, level)
-
-    mp = pytest.MonkeyPatch()
-    for module in [m for name, m in sys.modules.items() if name.startswith("spinup_poison.paper")]:
-        # every module that calls them (rules, and items importing them by name)
-        if getattr(module, "permutation_p", None) is p:
-            mp.setattr(module, "permutation_p", record_p)
-        if getattr(module, "welch_interval", None) is welch:
-            mp.setattr(module, "welch_interval", record_welch)
-    try:
-        out = tmp_path_factory.mktemp("report") / "REPORT.md"
-        report.write_report(
-            os.path.join(REPO, "results", "paper"), str(out), plan=planned_cells, cost=priority_costs
-        )
-    finally:
-        mp.undo()
-    return calls
+def tested_pairs(committed_report):
+    """Every (a, b) the committed report gives the permutation test and the Welch interval
+    (tests/conftest.py regenerates it once for this file and tests/test_report_committed.py)."""
+    return committed_report["calls"]
 
 
 def scipy_p(a, b) -> float:
