@@ -1,20 +1,16 @@
 """Every bad attack input gives one clear line, through the Python API and through the CLI."""
 
-import contextlib
-import io
 import os
 import shutil
-import subprocess
-import sys
 
 import gymnasium as gym
 import pytest
 import torch
+from command import run_command
 
 from spinup_poison.algos import load_target, make_config
 from spinup_poison.algos.config import attack_context
 from spinup_poison.attacks import build_attacker
-from spinup_poison.run import main
 from spinup_poison.utils.config import ConfigError
 
 torch.set_num_threads(1)
@@ -136,45 +132,18 @@ def build(env_id="CartPole-v1", **options):
         env.close()
 
 
-def run_cli(args, data_dir):
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "spinup_poison.run",
-            "duel",
-            "--epochs",
-            "3",
-            "--data_dir",
-            str(data_dir),
-            *args,
-        ],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env={**os.environ, "OMP_NUM_THREADS": "1"},
-    )
-    return proc
-
-
 def assert_cli_error(args, message, tmp_path, real_process=False):
     """The command refuses ``args`` with exit status 2, one ``error: message`` line on stderr and no
     run directory: through ``main`` in this process (the CLI's own path), or in a real process,
     which also shows that nothing an import prints reaches stderr (3 s of imports a process, so
     only some cases take it)."""
     data = tmp_path / "data"
-    if real_process:
-        proc = run_cli(args, data)
-        status, err = proc.returncode, proc.stderr
-    else:
-        with contextlib.redirect_stderr(io.StringIO()) as stderr:
-            status = main(["duel", "--epochs", "3", "--data_dir", str(data), *args])
-        err = stderr.getvalue()
-    assert status == 2, err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert "Traceback" not in err
+    env = {**os.environ, "OMP_NUM_THREADS": "1"} if real_process else None
+    proc = run_command(["duel", "--epochs", "3", "--data_dir", data, *args], real_process, cwd=REPO, env=env)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
     assert lines[0] == "error: " + message
     assert not data.exists() or not any(data.iterdir())
 
