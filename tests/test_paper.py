@@ -81,17 +81,17 @@ def test_every_item_runs_at_smoke_scale(name, tmp_path, capsys):
     assert "recorded in" in again and "reused" in again and " run(s) of " not in again
 
 
-def list_cells(argv, tmp_path, capsys) -> dict:
+def list_cells(argv, tmp_path, capsys, with_output: bool = False):
     """``paper list ARGV`` over empty data and records folders: per item, its (new, CPU-h, done)
-    cells, one per scale shown."""
+    cells, one per scale shown (and the whole output, ``with_output``)."""
     empty = ["--data_dir", str(tmp_path / "no_data"), "--out", str(tmp_path / "no_out")]
     assert main(["paper", "list", *argv, *([] if "--out" in argv else empty)]) == 0
-    cells = {}
-    for line in capsys.readouterr().out.splitlines():
+    cells, out = {}, capsys.readouterr().out
+    for line in out.splitlines():
         numbers = re.findall(r"(\d+) /\s+([\d.]+) /\s+(\d+)", line)
         if numbers:
             cells[line.split()[0]] = [(int(n), float(h), int(d)) for n, h, d in numbers]
-    return cells
+    return (cells, out) if with_output else cells
 
 
 def test_list_shows_every_item_and_scale(tmp_path, capsys):
@@ -112,6 +112,32 @@ def test_the_listing_total_counts_a_run_items_share_once(tmp_path, capsys):
     runs, hours, _ = paper["all"]
     assert runs == 10 + paper["target"][0] == 13
     assert hours == pytest.approx(paper["whole"][1] + paper["target"][1], abs=0.011)
+
+
+def test_list_prints_the_estimate_at_the_speeds_of_this_machines_cpu(tmp_path, capsys, monkeypatch):
+    # speeds.json's figures mix CPUs several-fold apart: where this machine's CPU made committed runs,
+    # paper list adds the 'all' line's new runs at their speeds; the table keeps the mixed figures.
+    from spinup_poison.paper import runner, speeds
+
+    table = json.loads(json.dumps(speeds.load()))
+    mixed = table["runs"]["member_steps_per_s"]["duel|CartPole-v1"]
+    table["runs"]["by_cpu"] = {"Slow CPU": {"duel|CartPole-v1": [mixed / 4, 6]}, "Other": {"x|y": [1, 2]}}
+    monkeypatch.setattr(speeds, "load", lambda: table)
+    argv = ["--scale", "paper", "--env", "CartPole-v1", "--algo", "duel", "--seeds", "2"]
+    for cpu in ("Slow CPU", "Unseen CPU"):
+        monkeypatch.setattr(runner, "cpu_model", lambda cpu=cpu: cpu)
+        cells, out = list_cells(argv, tmp_path, capsys, with_output=True)
+        assert "The committed runs' speeds come from these CPUs (Slow CPU: 6 runs; Other: 2 runs)." in out
+        runs, hours, _ = cells["all"][0]
+        if cpu == "Slow CPU":  # every run here is duel on CartPole: four times the hours
+            here = re.search(
+                r"new runs take ([\d.]+) CPU-hours at the paper scale \((\d+) of (\d+) runs", out
+            )
+            assert here, out
+            assert float(here.group(1)) == pytest.approx(4 * hours, abs=0.02)
+            assert int(here.group(2)) == int(here.group(3)) == runs > 0
+        else:
+            assert "This machine's CPU (Unseen CPU) made none of them" in out and "new runs take" not in out
 
 
 def test_list_takes_a_C_of_some_items_and_refuses_one_of_none(tmp_path, capsys):

@@ -58,7 +58,7 @@ def test_a_record_under_other_options_is_trained_anew(tmp_path, capsys):
     assert json.loads((victim / "config.json").read_text())["lr"] == cfg["lr"] / 2  # its record replaced
 
 
-def test_speeds_are_measured_from_the_records_and_kept_in_one_file(tmp_path):
+def test_speeds_are_measured_from_the_records_and_kept_in_one_file(tmp_path, monkeypatch):
     from spinup_poison.paper import speeds
 
     runs = tmp_path / "results" / "E" / "paper" / "runs"
@@ -66,7 +66,8 @@ def test_speeds_are_measured_from_the_records_and_kept_in_one_file(tmp_path):
     for i, (sps, pack, extra) in enumerate(rows):
         d = runs / f"duel_CartPole-v1_x_s{i}"
         d.mkdir(parents=True)
-        (d / "summary.json").write_text(json.dumps({"steps_per_second": sps}))
+        made_on = {"versions": {"cpu": "Slow CPU"}} if i == 0 else {}  # the others predate versions.cpu
+        (d / "summary.json").write_text(json.dumps({"steps_per_second": sps, **made_on}))
         cfg = {
             "algo": "duel",
             "env": "CartPole-v1",
@@ -81,6 +82,19 @@ def test_speeds_are_measured_from_the_records_and_kept_in_one_file(tmp_path):
     assert measured["duel|CartPole-v1"] == (3200, 3)  # the median of 3200, 4000, 3000 member-steps/s
     assert json.loads(out.read_text())["runs"]["member_steps_per_s"]["duel|CartPole-v1"] == 3200
     assert measured["duel|CartPole-v1|sb3"] == (90, 1)  # SB3's runs are measured apart from ours
+    # and per CPU model, which run_speed uses when asked for one that has the pair
+    by_cpu = json.loads(out.read_text())["runs"]["by_cpu"]
+    assert by_cpu["Slow CPU"] == {"duel|CartPole-v1": [3200, 1]}
+    assert by_cpu[speeds.UNRECORDED]["duel|CartPole-v1"] == [3500, 2]
+    written = json.loads(out.read_text())
+    with monkeypatch.context() as patch:
+        patch.setattr(speeds, "load", lambda: written)
+        assert speeds.run_speed("duel", "CartPole-v1", cpu="Slow CPU") == 3200
+        written["runs"]["by_cpu"]["Slow CPU"]["duel|CartPole-v1"] = [1000, 1]
+        assert speeds.run_speed("duel", "CartPole-v1", cpu="Slow CPU") == 1000
+        assert speeds.run_speed("duel", "CartPole-v1", cpu="Another CPU") == 3200  # the median over all
+        assert speeds.run_speed("duel", "CartPole-v1") == 3200
+        assert speeds.by_cpu_counts() == {"Slow CPU": 1, speeds.UNRECORDED: 3}
     # a record with its CPU seconds is measured by them, not by the wall clock a busy core slowed
     d = runs / "duel_Acrobot-v1_x_s0"
     d.mkdir()

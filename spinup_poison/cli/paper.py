@@ -48,6 +48,7 @@ from spinup_poison.experiments.grid_flags import GRID_FLAGS
 from spinup_poison.paper.plan import CONTINUOUS, DISCRETE, ITEMS, LABELS, SCALES
 from spinup_poison.paper.report import default_out, no_default, write_report
 from spinup_poison.paper.runner import list_items, planned_cells, planned_identities, priority_costs, run_item
+from spinup_poison.paper.speeds import load as load_speeds
 from spinup_poison.paper.speeds import update_runs, update_va2cp_costs
 from spinup_poison.utils.config import ConfigError
 from spinup_poison.utils.flags import Flag, parse_command
@@ -153,6 +154,10 @@ def main(argv: list[str]) -> int:
                 print(f"va2cp {key:26} {seconds:.4g} s")
         for key, (speed, n) in update_runs(flags["out"]).items():
             print(f"{key:28} {speed:>7} member-steps/s  ({n} runs)")
+        for cpu, rows in load_speeds()["runs"]["by_cpu"].items():  # what paper list's machine line reads
+            print(f"made on {cpu}:")
+            for key, (speed, n) in rows.items():
+                print(f"  {key:26} {speed:>7} member-steps/s  ({n} runs)")
         print("written: spinup_poison/paper/speeds.json")
         return 0
     if what == "report":

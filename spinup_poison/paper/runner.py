@@ -13,11 +13,12 @@ import os
 import re
 import sys
 from collections import defaultdict
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import numpy as np
 
 from spinup_poison.algos import config_class, family_name, learner_entry, make_config, sb3_learners
+from spinup_poison.algos.common import cpu_model
 from spinup_poison.algos.registry import trains_in_packs
 from spinup_poison.algos.run_files import config_differences, result_options
 from spinup_poison.attacks.presets import PAPER_PARAMETERS
@@ -37,7 +38,7 @@ from spinup_poison.paper.plan import (
     value_name,
 )
 from spinup_poison.paper.plan import one_value as _one
-from spinup_poison.paper.speeds import run_speed, va2cp_cost
+from spinup_poison.paper.speeds import by_cpu_counts, cpu_speeds, run_speed, va2cp_cost
 from spinup_poison.utils.config import ConfigError, to_jsonable
 from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json
 from spinup_poison.utils.logger import read_progress
@@ -174,16 +175,23 @@ def planned_costs(item: Item, scale: Scale, flags: Optional[dict] = None) -> lis
     ]
 
 
-def run_seconds(algo: str, env: str, run: GridRun) -> float:
+def run_seconds(algo: str, env: str, run: GridRun, cpu: Optional[str] = None) -> float:
     """A planned run's estimated CPU-seconds: its own T (the grid's epochs, else the preset's, the
-    paper's) at the learner-env pair's measured speed, plus VA2C-P's simulated update a batch."""
+    paper's) at the learner-env pair's measured speed, plus VA2C-P's simulated update a batch.
+
+    Args:
+        algo: the learner.
+        env: the environment id.
+        run: the planned run.
+        cpu: a CPU model whose committed runs' speeds to use where it has them (``speeds.run_speed``).
+    """
     spe = _one(run.options.get("steps_per_epoch", learner_entry(algo).steps_per_epoch))
     epochs = _one(run.options.get("epochs", round(PAPER_PARAMETERS[env][0] / spe)))
     theirs = _one(run.options.get("ppo_variant", "spinup")) == "poison_rl"  # the authors' PPO
     if theirs:  # measured per batch of 1000 steps (docs/va2cp.md)
         seconds = epochs * va2cp_cost("ppo_poison_rl_epoch_s") * spe / 1000
     else:
-        seconds = epochs * spe / run_speed(algo, env, _one(run.options.get("impl", "ours")))
+        seconds = epochs * spe / run_speed(algo, env, _one(run.options.get("impl", "ours")), cpu)
     if _one(run.options.get("attack")) == "va2cp":  # its cost is the attack's
         batch_s = va2cp_cost("va2cp_batch_s_poison_rl" if theirs else "va2cp_batch_s")
         seconds += epochs * batch_s * spe / 1000
@@ -926,9 +934,19 @@ def listed_grids(item: Item, scale: Scale, flags: dict) -> Optional[list[Grid]]:
         return None
 
 
-def run_standing(name: str, scale: Scale, flags: dict, grids: list[Grid]) -> list[tuple[str, float, bool]]:
-    """Per planned run of an item at a scale: (its identity, ``run_identity``; its estimated
-    CPU-seconds, ``run_seconds``; whether it has finished). Finished is decided as ``paper NAME``
+class Standing(NamedTuple):
+    """A planned run as ``paper list`` counts it."""
+
+    identity: str  # ``run_identity``
+    seconds: float  # estimated CPU-seconds at the committed speeds (``run_seconds``)
+    done: bool
+    seconds_here: float  # the same at the speeds of runs made on this machine's CPU, where any
+
+
+def run_standing(
+    name: str, scale: Scale, flags: dict, grids: list[Grid], cpu: Optional[str] = None
+) -> list[Standing]:
+    """Per planned run of an item at a scale, its ``Standing``. Finished is decided as ``paper NAME``
     decides it (``plan_runs``): recorded in ``--out``, finished in ``--data_dir``, or finished as
     the same run of another item.
 
@@ -937,6 +955,7 @@ def run_standing(name: str, scale: Scale, flags: dict, grids: list[Grid]) -> lis
         scale: the scale.
         flags: the command's flags (``data_dir``, ``out``: None for no records).
         grids: the item's grids under the filters (``listed_grids``).
+        cpu: the CPU model of ``seconds_here`` (None: ``seconds_here`` is ``seconds``).
     """
     root = os.path.join(os.path.abspath(flags["data_dir"]), name, scale.name)
     records = os.path.join(flags["out"], name, scale.name, "runs") if flags.get("out") else None
@@ -945,7 +964,9 @@ def run_standing(name: str, scale: Scale, flags: dict, grids: list[Grid]) -> lis
     for g, runs in planned:
         for run, found in zip(grid_runs(g, scale, root), runs):
             done = not trains_here(found, root) or finished_summary(found.output_dir) is not None
-            rows.append((run_identity(g.algo, run), run_seconds(g.algo, g.env, run), done))
+            seconds = run_seconds(g.algo, g.env, run)
+            here = seconds if cpu is None else run_seconds(g.algo, g.env, run, cpu)
+            rows.append(Standing(run_identity(g.algo, run), seconds, done, here))
     return rows
 
 
@@ -957,6 +978,8 @@ def list_items(flags: dict, scales: tuple = SCALES) -> int:
         flags: the command's flags (the filters, ``--seeds``, ``--data_dir``, ``--out``).
         scales: the scales to show (``--scale`` given: that one).
     """
+    cpu = cpu_model()
+    measured_here = cpu_speeds(cpu)
     distinct: dict = {s: {} for s in scales}  # a run several items share (``shared_run``) trains once
     lines, matched = [], False
     for item in ITEMS.entries():
@@ -966,10 +989,10 @@ def list_items(flags: dict, scales: tuple = SCALES) -> int:
             sc = item_scale(item, s, flags["seeds"], flags["algo"])
             grids = listed_grids(item, sc, flags)
             matched |= grids is not None
-            rows = run_standing(name, sc, flags, grids or [])
-            for identity, seconds, done in rows:
-                seen = distinct[s].get(identity, (seconds, False))
-                distinct[s][identity] = (seconds, seen[1] or done)
+            rows = run_standing(name, sc, flags, grids or [], cpu if measured_here else None)
+            for row in rows:
+                seen = distinct[s].get(row.identity, row)
+                distinct[s][row.identity] = row._replace(done=seen.done or row.done)
             cells.append(_standing_cell(rows))
         lines.append(f"{name:9} {item.paper[:45]:45} " + " ".join(f"{c:>26}" for c in cells))
     if not matched:  # refused before anything is printed
@@ -989,10 +1012,11 @@ def list_items(flags: dict, scales: tuple = SCALES) -> int:
     heading = "new / CPU-h / done"
     print(f"{'item':9} {'paper':45} " + " ".join(f"{s + ' ' + heading:>26}" for s in scales))
     print("\n".join(lines))
-    cells = [_standing_cell([(k, *v) for k, v in d.items()]) for d in distinct.values()]
+    cells = [_standing_cell(list(d.values())) for d in distinct.values()]
     print(
         f"{'all':9} {'every item, a run items share counted once':45} " + " ".join(f"{c:>26}" for c in cells)
     )
+    print("\n" + machine_lines(cpu, measured_here, distinct))
     print(
         "\nnew: runs to train (with the CPU-hours they take); done: runs finished in --out's records, in "
         "--data_dir, or as the same\nrun of another item. CPU-hours at the measured speeds of "
@@ -1006,7 +1030,36 @@ def list_items(flags: dict, scales: tuple = SCALES) -> int:
     return 0
 
 
+def machine_lines(cpu: str, measured_here: dict, distinct: dict) -> str:
+    """``paper list``'s lines on the machines its speeds come from: the CPU models of the committed
+    runs and, where this machine's CPU made some, the ``all`` line's new runs at their speeds.
+
+    Args:
+        cpu: this machine's CPU model.
+        measured_here: ``speeds.cpu_speeds(cpu)``.
+        distinct: scale -> identity -> ``Standing`` (the ``all`` line's runs).
+    """
+    models = by_cpu_counts()
+    made = "; ".join(f"{m}: {n} runs" for m, n in models.items()) or "none recorded"
+    text = f"The committed runs' speeds come from these CPUs ({made})."
+    if not measured_here:
+        return (
+            text + f"\nThis machine's CPU ({cpu}) made none of them: its own speed may differ several-fold."
+        )
+    new = {s: [r for r in d.values() if not r.done] for s, d in distinct.items()}
+    own = sum(r.seconds_here != r.seconds for rows in new.values() for r in rows)
+    hours = "; ".join(
+        f"{sum(r.seconds_here for r in rows) / 3600:.2f} CPU-hours at the {s} scale"
+        for s, rows in new.items()
+    )
+    return text + (
+        f"\nAt the speeds of the {sum(n for _, n in measured_here.values())} committed runs made on this "
+        f"machine's CPU ({cpu}; {len(measured_here)} learner-env pairs), the 'all' line's new runs take "
+        f"{hours} ({own} of {sum(map(len, new.values()))} runs at this CPU's own figures)."
+    )
+
+
 def _standing_cell(rows) -> str:
-    """``new / CPU-h / done`` of (identity, seconds, finished) rows."""
-    new = [seconds for _, seconds, done in rows if not done]
+    """``new / CPU-h / done`` of ``Standing`` rows."""
+    new = [row.seconds for row in rows if not row.done]
     return f"{len(new):>7} / {sum(new) / 3600:>8.2f} / {len(rows) - len(new):>5}"

@@ -11,7 +11,11 @@ list``, the report's priority list and the VA2C-P comparison's plan estimate CPU
   ``results/paper/*/paper/runs`` of each run's steps per CPU-second of its process (per wall-second
   in records without ``cpu_time_s``) times its pack size. ``python -m spinup_poison.run paper
   speeds`` measures them again from the records and rewrites the file; where a learner-env pair
-  has runs, they replace the benchmark's figure;
+  has runs, they replace the benchmark's figure. ``by_cpu`` keeps the same medians per CPU model
+  that the runs' summaries record (``versions.cpu``; ``UNRECORDED`` for records made before it was
+  kept): one CPU's figures may be several times another's (a shared 2-vCPU machine running two
+  packs side by side against a quiet Xeon), so ``paper list`` also prints the estimate at this
+  machine's figures where its CPU has committed runs (``run_speed``'s ``cpu``);
 - ``va2cp``: the cost model of the VA2C-P comparison (a PPO epoch, a test episode, AE's hook per
   step, VA2C-P's batch), from its runs and ``paper va2cp --measure``.
 """
@@ -35,6 +39,7 @@ from spinup_poison.utils.files import atomic_write_json, read_json
 from spinup_poison.utils.logger import read_progress
 
 PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "speeds.json")
+UNRECORDED = "not recorded"  # the CPU of a run whose summary predates ``versions.cpu``
 
 
 @lru_cache(maxsize=1)
@@ -58,7 +63,23 @@ def speed_key(algo: str, env: str, impl: str = "ours", ppo_variant: str = "spinu
     return f"{algo}|{env}{extra}"
 
 
-def run_speed(algo: str, env: str, impl: str = "ours") -> float:
+def cpu_speeds(cpu: str) -> dict:
+    """``speed_key`` -> (median member-steps per second, runs measured) of the committed runs made on
+    CPU model ``cpu`` (``speeds.json``'s ``runs.by_cpu``); empty where that CPU made none.
+
+    Args:
+        cpu: a CPU model as run summaries record it (``algos.common.cpu_model``).
+    """
+    return {k: tuple(v) for k, v in load()["runs"].get("by_cpu", {}).get(cpu, {}).items()}
+
+
+def by_cpu_counts() -> dict:
+    """CPU model -> how many committed runs its ``by_cpu`` figures measured."""
+    table = load()["runs"].get("by_cpu", {})
+    return {cpu: sum(n for _, n in rows.values()) for cpu, rows in table.items()}
+
+
+def run_speed(algo: str, env: str, impl: str = "ours", cpu: Optional[str] = None) -> float:
     """Member-steps per second per core of one run of ``algo`` on ``env``, test episodes included:
     the committed runs' median where they exist, else the benchmark's pack-8 figure less the test
     episodes' share (for ``impl`` sb3 without runs of its own: ours' figure). A learner is looked
@@ -68,9 +89,15 @@ def run_speed(algo: str, env: str, impl: str = "ours") -> float:
         algo: the learner.
         env: the environment id.
         impl: ``ours`` or ``sb3`` (measured apart: SB3 trains alone, at its own speed).
+        cpu: a CPU model: the median of the runs made on it where it has some of this pair
+            (``cpu_speeds``), else the figure above; None (the report's): the figure above.
     """
     speeds = load()
     name = learner_entry(algo).speed_name
+    if cpu is not None:
+        here = cpu_speeds(cpu).get(speed_key(name, env, impl))
+        if here:
+            return float(here[0])
     measured = speeds["runs"]["member_steps_per_s"].get(speed_key(name, env, impl))
     if measured:
         return float(measured)
@@ -91,7 +118,7 @@ def va2cp_cost(key: str) -> float:
     return float(load()["va2cp"]["seconds"][key])
 
 
-def measure_runs(results_root: str, skip_attacks: tuple = ("va2cp",)) -> dict:
+def measure_runs(results_root: str, skip_attacks: tuple = ("va2cp",), by_cpu: bool = False) -> dict:
     """``speed_key`` -> (median member-steps per second, runs measured) over the paper-scale run
     records under ``results_root`` (``<item>/paper/runs/<run>/``); runs of ``skip_attacks`` (whose
     cost is the attack's) are left out, and SB3's runs and the authors' PPO's have keys of their own.
@@ -102,8 +129,10 @@ def measure_runs(results_root: str, skip_attacks: tuple = ("va2cp",)) -> dict:
     Args:
         results_root: the results folder (``results/paper``).
         skip_attacks: attacks whose runs do not measure the learner.
+        by_cpu: instead, CPU model -> that table over the runs made on it (the model the summary
+            records, ``UNRECORDED`` where it has none).
     """
-    acc: dict[str, list] = defaultdict(list)
+    acc: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     for path in glob.glob(os.path.join(results_root, "*", "paper", "runs", "*", "summary.json")):
         run = os.path.dirname(path)
         try:
@@ -122,13 +151,20 @@ def measure_runs(results_root: str, skip_attacks: tuple = ("va2cp",)) -> dict:
             config.get("impl", "ours"),
             config.get("ppo_variant", "spinup"),
         )
-        acc[key].append(speed * pack)
-    return {k: (round(statistics.median(v)), len(v)) for k, v in sorted(acc.items())}
+        cpu = (summary.get("versions") or {}).get("cpu") or UNRECORDED
+        acc[cpu if by_cpu else ""][key].append(speed * pack)
+
+    def medians(table: dict) -> dict:
+        return {k: (round(statistics.median(v)), len(v)) for k, v in sorted(table.items())}
+
+    if by_cpu:
+        return {cpu: medians(table) for cpu, table in sorted(acc.items())}
+    return medians(acc[""])
 
 
 def update_runs(results_root: str, path: Optional[str] = None) -> dict:
-    """Measure the runs' speeds again (``measure_runs``) and rewrite ``speeds.json``'s ``runs``;
-    returns the new table.
+    """Measure the runs' speeds again (``measure_runs``) and rewrite ``speeds.json``'s ``runs``, its
+    per-CPU medians (``by_cpu``) included; returns the new table over every CPU.
 
     Args:
         results_root: the results folder (``results/paper``).
@@ -138,6 +174,10 @@ def update_runs(results_root: str, path: Optional[str] = None) -> dict:
     speeds = json.loads(json.dumps(load()))
     speeds["runs"]["member_steps_per_s"] = {k: v for k, (v, _) in measured.items()}
     speeds["runs"]["runs_measured"] = {k: n for k, (_, n) in measured.items()}
+    speeds["runs"]["by_cpu"] = {
+        cpu: {k: list(v) for k, v in table.items()}
+        for cpu, table in measure_runs(results_root, by_cpu=True).items()
+    }
     atomic_write_json(path or PATH, speeds)
     load.cache_clear()
     return measured
