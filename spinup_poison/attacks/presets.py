@@ -87,7 +87,9 @@ REWARD_BOUNDS = {
         "0.003 (3 joints in [-1, 1]), but the forward velocity v_x has no formula bound: measured -1.93 "
         "to 3.11 over 25,000 random-policy steps and 0.60 to 5.75 over 5,000 steps of each of four "
         "trained policies (results/realscale's TD3 and SAC, V 3300 and 3460; two TD3 experts of the "
-        "target study, V 970 and 2720); rounded outwards by at least 1",
+        "target study, V 970 and 2720), and by the bounds command (results/bounds/Hopper-v5.json) "
+        "0.63 to 4.16 and 0.96 to 4.83 over 25,000 steps of each of the first two; rounded outwards "
+        "by at least 1",
     ),
     "HalfCheetah-v5": (
         -4.0,
@@ -112,7 +114,9 @@ REWARD_BOUNDS = {
         2.5,
         "Gymnasium Swimmer-v5: r = v_x - 0.0001 |a|^2; v_x has no formula bound: measured -1.99 to "
         "2.08 over 25,000 random-policy steps (random flailing moves faster than swimming: the paper's "
-        "V_max / L_max is 0.12 per step); rounded outwards",
+        "V_max / L_max is 0.12 per step) and, by the bounds command (results/bounds/Swimmer-v5.json), "
+        "-0.21 to 1.14 over 25,000 steps of a PPO policy trained 600k steps (mean return 58); rounded "
+        "outwards",
     ),
 }
 
