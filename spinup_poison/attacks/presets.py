@@ -106,7 +106,8 @@ REWARD_BOUNDS = {
         "Gymnasium Walker2d-v5: r = 1[healthy] + v_x - 0.001 |a|^2 (control cost at most 0.006); v_x "
         "has no formula bound: measured -2.37 to 2.37 over 25,000 random-policy steps and, by the "
         "bounds command (results/bounds/Walker2d-v5.json), -1.75 to 7.85 over 25,000 steps of a TD3 "
-        "policy trained 68k steps (mean return 470); the high end is a guess above that: twice the "
+        "policy trained 68k steps (mean return 470) and 0.89 to 4.22 over 25,000 steps of a PPO policy "
+        "trained 600k steps (mean return 2610); the high end is a guess above that: twice the "
         "paper's V_max / L_max (5 per step)",
     ),
     "Swimmer-v5": (
