@@ -132,7 +132,12 @@ def measure_runs(results_root: str, skip_attacks: tuple = ("va2cp",), by_cpu: bo
         by_cpu: instead, CPU model -> that table over the runs made on it (the model the summary
             records, ``UNRECORDED`` where it has none).
     """
-    acc: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    return _medians(_record_speeds(results_root, skip_attacks), by_cpu)
+
+
+def _record_speeds(results_root: str, skip_attacks: tuple) -> list[tuple[str, str, float]]:
+    """(CPU model, ``speed_key``, member-steps per second) of each run record ``measure_runs`` reads."""
+    rows = []
     for path in glob.glob(os.path.join(results_root, "*", "paper", "runs", "*", "summary.json")):
         run = os.path.dirname(path)
         try:
@@ -152,14 +157,20 @@ def measure_runs(results_root: str, skip_attacks: tuple = ("va2cp",), by_cpu: bo
             config.get("ppo_variant", "spinup"),
         )
         cpu = (summary.get("versions") or {}).get("cpu") or UNRECORDED
-        acc[cpu if by_cpu else ""][key].append(speed * pack)
+        rows.append((cpu, key, speed * pack))
+    return rows
 
-    def medians(table: dict) -> dict:
-        return {k: (round(statistics.median(v)), len(v)) for k, v in sorted(table.items())}
 
-    if by_cpu:
-        return {cpu: medians(table) for cpu, table in sorted(acc.items())}
-    return medians(acc[""])
+def _medians(rows: list[tuple[str, str, float]], by_cpu: bool) -> dict:
+    """``measure_runs``'s table (or tables per CPU model) of ``_record_speeds``'s rows."""
+    acc: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    for cpu, key, speed in rows:
+        acc[cpu if by_cpu else ""][key].append(speed)
+    tables = {
+        cpu: {k: (round(statistics.median(v)), len(v)) for k, v in sorted(table.items())}
+        for cpu, table in sorted(acc.items())
+    }
+    return tables if by_cpu else tables.get("", {})
 
 
 def update_runs(results_root: str, path: Optional[str] = None) -> dict:
@@ -170,13 +181,13 @@ def update_runs(results_root: str, path: Optional[str] = None) -> dict:
         results_root: the results folder (``results/paper``).
         path: the file to write (default: the package's ``speeds.json``).
     """
-    measured = measure_runs(results_root)
+    rows = _record_speeds(results_root, ("va2cp",))  # the records read once for both tables
+    measured = _medians(rows, by_cpu=False)
     speeds = json.loads(json.dumps(load()))
     speeds["runs"]["member_steps_per_s"] = {k: v for k, (v, _) in measured.items()}
     speeds["runs"]["runs_measured"] = {k: n for k, (_, n) in measured.items()}
     speeds["runs"]["by_cpu"] = {
-        cpu: {k: list(v) for k, v in table.items()}
-        for cpu, table in measure_runs(results_root, by_cpu=True).items()
+        cpu: {k: list(v) for k, v in table.items()} for cpu, table in _medians(rows, by_cpu=True).items()
     }
     atomic_write_json(path or PATH, speeds)
     load.cache_clear()
