@@ -16,10 +16,6 @@ import pytest
 from spinup_poison.paper import rules as V
 from spinup_poison.paper.changes import read_claims
 
-# One test process regenerates the committed report for both files (conftest.committed_report),
-# under the README's `--dist loadgroup`.
-pytestmark = pytest.mark.xdist_group("committed_report")
-
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 REPORT = os.path.join(REPO, "docs", "REPRODUCTION.md")
 RESULTS = os.path.join(REPO, "results", "paper")

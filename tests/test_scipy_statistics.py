@@ -27,10 +27,6 @@ from spinup_poison.paper.figures import interval_text, markdown_table
 from spinup_poison.paper.plan import ITEMS
 from spinup_poison.utils.stats import N_BOOTSTRAP, bootstrap_ci, seed_stats
 
-# One test process regenerates the committed report for both files (conftest.committed_report),
-# under the README's `--dist loadgroup`.
-pytestmark = pytest.mark.xdist_group("committed_report")
-
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
