@@ -118,7 +118,11 @@ def va2cp_cost(key: str) -> float:
     return float(load()["va2cp"]["seconds"][key])
 
 
-def measure_runs(results_root: str, skip_attacks: tuple = ("va2cp",), by_cpu: bool = False) -> dict:
+# VA2C-P's runs cost what its attack costs (it has a cost model of its own), not the learner.
+SKIPPED_ATTACKS = ("va2cp",)
+
+
+def measure_runs(results_root: str, skip_attacks: tuple = SKIPPED_ATTACKS, by_cpu: bool = False) -> dict:
     """``speed_key`` -> (median member-steps per second, runs measured) over the paper-scale run
     records under ``results_root`` (``<item>/paper/runs/<run>/``); runs of ``skip_attacks`` (whose
     cost is the attack's) are left out, and SB3's runs and the authors' PPO's have keys of their own.
@@ -181,7 +185,7 @@ def update_runs(results_root: str, path: Optional[str] = None) -> dict:
         results_root: the results folder (``results/paper``).
         path: the file to write (default: the package's ``speeds.json``).
     """
-    rows = _record_speeds(results_root, ("va2cp",))  # the records read once for both tables
+    rows = _record_speeds(results_root, SKIPPED_ATTACKS)  # the records read once for both tables
     measured = _medians(rows, by_cpu=False)
     speeds = json.loads(json.dumps(load()))
     speeds["runs"]["member_steps_per_s"] = {k: v for k, (v, _) in measured.items()}
