@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 from spinup_poison.algos import make_config
 from spinup_poison.algos.dqn import DQNAgent
 from spinup_poison.algos.td3 import TD3Agent
-from spinup_poison.defences.trimmed_td import ROBUST_MIN_KIND, kept
+from spinup_poison.defences.trimmed_td import ROBUST_MIN_KIND, TRIM_BY, kept
 from spinup_poison.run import main
 
 B = 64
@@ -145,14 +145,16 @@ def test_a_bad_trim_by_is_one_line(capsys, tmp_path):
     assert err.count("\n") == 1 and "--trim_by 'half': must be one of robust, kind, batch" in err, err
 
 
-def test_the_committed_trimmed_td_records_say_they_trimmed_by_batch():
-    # Made before --trim_by: a record without it would read as the default (robust) and be reused
-    # for runs it never was.
+def test_the_committed_trimmed_td_records_say_how_they_trimmed():
+    # Records made before --trim_by (they predate the config's spinup_poison_version too) trimmed by
+    # batch; without the key they would read as today's default (robust) and be reused for runs they
+    # never were. Records made since say which rule they ran.
     root = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results")
     configs = glob.glob(os.path.join(root, "paper", "*", "*", "runs", "*", "config.json"))
-    trimmed = [c for c in configs if json.load(open(c)).get("defence") == "trimmed_td"]
+    trimmed = [json.load(open(c)) for c in configs]
+    trimmed = [c for c in trimmed if c.get("defence") == "trimmed_td"]
     if not trimmed:
         pytest.skip("no committed trimmed_td records in this checkout")
-    assert all("trim_by" in json.load(open(c)) for c in trimmed)
-    old = [c for c in trimmed if "defences/small" in c]
-    assert len(old) == 20 and {json.load(open(c))["trim_by"] for c in old} == {"batch"}
+    assert all(c.get("trim_by") in TRIM_BY for c in trimmed)
+    old = [c for c in trimmed if "spinup_poison_version" not in c]
+    assert old and {c["trim_by"] for c in old} == {"batch"}
