@@ -151,8 +151,8 @@ def test_the_committed_trimmed_td_records_say_how_they_trimmed():
     # never were. Records made since say which rule they ran.
     root = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results")
     configs = glob.glob(os.path.join(root, "paper", "*", "*", "runs", "*", "config.json"))
-    trimmed = [json.load(open(c)) for c in configs]
-    trimmed = [c for c in trimmed if c.get("defence") == "trimmed_td"]
+    records = (json.load(open(c)) for c in configs)
+    trimmed = [c for c in records if c.get("defence") == "trimmed_td"]
     if not trimmed:
         pytest.skip("no committed trimmed_td records in this checkout")
     assert all(c.get("trim_by") in TRIM_BY for c in trimmed)
