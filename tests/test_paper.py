@@ -138,6 +138,16 @@ def test_list_prints_the_estimate_at_the_speeds_of_this_machines_cpu(tmp_path, c
             assert int(here.group(2)) == int(here.group(3)) == runs > 0
         else:
             assert "This machine's CPU (Unseen CPU) made none of them" in out and "new runs take" not in out
+    # a pair this CPU made no runs of: the figure above times this CPU's ratio to it on the pairs it has
+    monkeypatch.setattr(runner, "cpu_model", lambda: "Slow CPU")
+    argv[argv.index("duel")] = "double"
+    cells, out = list_cells(argv, tmp_path, capsys, with_output=True)
+    runs, hours, _ = cells["all"][0]
+    here = re.search(r"new runs take ([\d.]+) CPU-hours at the paper scale \((\d+) of (\d+) runs", out)
+    assert here and float(here.group(1)) == pytest.approx(4 * hours, abs=0.02), out
+    assert (int(here.group(2)), int(here.group(3))) == (0, runs)
+    said = f"the other {runs} at the figures above times 0.25, this CPU's median ratio to them"
+    assert f"{said} over the 1 pair it has runs of)" in out, out
 
 
 def test_list_takes_a_C_of_some_items_and_refuses_one_of_none(tmp_path, capsys):

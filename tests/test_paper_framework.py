@@ -6,6 +6,7 @@ import json
 import os
 import shutil
 
+import pytest
 from md_tables import table_rows  # tests/md_tables.py: a table's cells, whatever its padding
 
 from spinup_poison.run import main
@@ -93,6 +94,12 @@ def test_speeds_are_measured_from_the_records_and_kept_in_one_file(tmp_path, mon
         written["runs"]["by_cpu"]["Slow CPU"]["duel|CartPole-v1"] = [1000, 1]
         assert speeds.run_speed("duel", "CartPole-v1", cpu="Slow CPU") == 1000
         assert speeds.run_speed("duel", "CartPole-v1", cpu="Another CPU") == 3200  # the median over all
+        # a pair the CPU made no runs of: the figure above times its ratio on the pairs it has
+        assert speeds.cpu_ratio("Slow CPU") == (1000 / 3200, 1)
+        assert speeds.cpu_ratio("Another CPU") == (None, 0)
+        acrobot = speeds.run_speed("duel", "Acrobot-v1")
+        assert speeds.run_speed("duel", "Acrobot-v1", cpu="Slow CPU") == pytest.approx(acrobot * 1000 / 3200)
+        assert speeds.run_speed("duel", "Acrobot-v1", cpu="Another CPU") == acrobot
         assert speeds.run_speed("duel", "CartPole-v1") == 3200
         assert speeds.by_cpu_counts() == {"Slow CPU": 1, speeds.UNRECORDED: 3}
     # a record with its CPU seconds is measured by them, not by the wall clock a busy core slowed

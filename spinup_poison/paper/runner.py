@@ -38,7 +38,7 @@ from spinup_poison.paper.plan import (
     value_name,
 )
 from spinup_poison.paper.plan import one_value as _one
-from spinup_poison.paper.speeds import by_cpu_counts, cpu_speeds, run_speed, va2cp_cost
+from spinup_poison.paper.speeds import by_cpu_counts, cpu_ratio, cpu_speeds, run_speed, speed_key, va2cp_cost
 from spinup_poison.utils.config import ConfigError, to_jsonable
 from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json
 from spinup_poison.utils.logger import read_progress
@@ -940,7 +940,8 @@ class Standing(NamedTuple):
     identity: str  # ``run_identity``
     seconds: float  # estimated CPU-seconds at the committed speeds (``run_seconds``)
     done: bool
-    seconds_here: float  # the same at the speeds of runs made on this machine's CPU, where any
+    seconds_here: float  # the same at this machine's CPU's speeds (``run_seconds``'s ``cpu``)
+    own_figure: bool  # whether this machine's CPU made committed runs of the run's learner-env pair
 
 
 def run_standing(
@@ -960,13 +961,16 @@ def run_standing(
     root = os.path.join(os.path.abspath(flags["data_dir"]), name, scale.name)
     records = os.path.join(flags["out"], name, scale.name, "runs") if flags.get("out") else None
     planned, _, _ = plan_runs(grids, scale, root, records)
+    measured = cpu_speeds(cpu) if cpu is not None else {}
     rows = []
     for g, runs in planned:
         for run, found in zip(grid_runs(g, scale, root), runs):
             done = not trains_here(found, root) or finished_summary(found.output_dir) is not None
             seconds = run_seconds(g.algo, g.env, run)
             here = seconds if cpu is None else run_seconds(g.algo, g.env, run, cpu)
-            rows.append(Standing(run_identity(g.algo, run), seconds, done, here))
+            impl = _one(run.options.get("impl", "ours"))
+            own = cpu is not None and speed_key(learner_entry(g.algo).speed_name, g.env, impl) in measured
+            rows.append(Standing(run_identity(g.algo, run), seconds, done, here, own))
     return rows
 
 
@@ -1047,15 +1051,23 @@ def machine_lines(cpu: str, measured_here: dict, distinct: dict) -> str:
             text + f"\nThis machine's CPU ({cpu}) made none of them: its own speed may differ several-fold."
         )
     new = {s: [r for r in d.values() if not r.done] for s, d in distinct.items()}
-    own = sum(r.seconds_here != r.seconds for rows in new.values() for r in rows)
+    own = sum(r.own_figure for rows in new.values() for r in rows)
+    total = sum(map(len, new.values()))
     hours = "; ".join(
         f"{sum(r.seconds_here for r in rows) / 3600:.2f} CPU-hours at the {s} scale"
         for s, rows in new.items()
     )
+    ratio, pairs = cpu_ratio(cpu)
+    rest = (
+        f"; the other {total - own} at the figures above times {ratio:.2f}, this CPU's median ratio to "
+        f"them over the {pairs} pair{'s' if pairs != 1 else ''} it has runs of"
+        if own < total and ratio is not None
+        else ""
+    )
     return text + (
         f"\nAt the speeds of the {sum(n for _, n in measured_here.values())} committed runs made on this "
         f"machine's CPU ({cpu}; {len(measured_here)} learner-env pairs), the 'all' line's new runs take "
-        f"{hours} ({own} of {sum(map(len, new.values()))} runs at this CPU's own figures)."
+        f"{hours} ({own} of {total} runs at this CPU's own figures{rest})."
     )
 
 

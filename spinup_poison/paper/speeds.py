@@ -90,7 +90,8 @@ def run_speed(algo: str, env: str, impl: str = "ours", cpu: Optional[str] = None
         env: the environment id.
         impl: ``ours`` or ``sb3`` (measured apart: SB3 trains alone, at its own speed).
         cpu: a CPU model: the median of the runs made on it where it has some of this pair
-            (``cpu_speeds``), else the figure above; None (the report's): the figure above.
+            (``cpu_speeds``), else the figure above times that CPU's ``cpu_ratio`` where it made
+            runs of other pairs, else the figure above; None (the report's): the figure above.
     """
     speeds = load()
     name = learner_entry(algo).speed_name
@@ -98,6 +99,9 @@ def run_speed(algo: str, env: str, impl: str = "ours", cpu: Optional[str] = None
         here = cpu_speeds(cpu).get(speed_key(name, env, impl))
         if here:
             return float(here[0])
+        ratio, _ = cpu_ratio(cpu)
+        if ratio is not None:
+            return ratio * run_speed(algo, env, impl)
     measured = speeds["runs"]["member_steps_per_s"].get(speed_key(name, env, impl))
     if measured:
         return float(measured)
@@ -111,6 +115,29 @@ def run_speed(algo: str, env: str, impl: str = "ours", cpu: Optional[str] = None
             f"speed=<a measured learner's name>"
         )
     return float(bench["member_steps_per_s_pack8"][name]) / float(bench["test_overhead"])
+
+
+def cpu_ratio(cpu: str) -> tuple[Optional[float], int]:
+    """(ratio, pairs): the median, over the learner-env pairs CPU model ``cpu`` made committed runs
+    of, of its speed there against the figure ``run_speed`` gives without a CPU; None and 0 where it
+    made none. ``run_speed`` scales the pairs that CPU has no runs of by it: a slower machine is
+    slower at most learners by a similar factor (the AMD EPYC's nine pairs: 0.42 to 0.56, PPO's
+    0.23; median 0.45).
+
+    Args:
+        cpu: a CPU model as run summaries record it (``algos.common.cpu_model``).
+    """
+    ratios = []
+    for key, (speed, _) in cpu_speeds(cpu).items():
+        algo, env, *extra = key.split("|")
+        impl = "sb3" if "sb3" in extra else "ours"
+        if "poison_rl" in extra:  # the authors' PPO has no figure apart from its own runs
+            continue
+        try:
+            ratios.append(speed / run_speed(algo, env, impl))
+        except (ConfigError, KeyError):  # a learner no longer registered, or one without figures
+            continue
+    return (statistics.median(ratios), len(ratios)) if ratios else (None, 0)
 
 
 def va2cp_cost(key: str) -> float:
