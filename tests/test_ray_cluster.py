@@ -133,15 +133,9 @@ def test_a_grid_survives_a_lost_worker_node(tmp_path):
         if driver is not None and driver.poll() is None:
             driver.kill()
         cluster.shutdown()
-    # the same packs on the local backend (after the cluster: not to slow its start down)
-    local = subprocess.run(
-        cmd + ["--data_dir", str(tmp_path / "local"), "--workers", "2"],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=REPO,
-    )
-    assert local.returncode == 0, local.stderr[-2000:]
+    # the same packs on the local backend, in this process (after the cluster: not to slow its
+    # start down; a pack's numbers do not depend on the process that trains it, test_plugins.py)
+    assert main(GRID + ["--data_dir", str(tmp_path / "local"), "--verbose", "false"]) == 0
     survivor = next(node for node in workers if node is not victim)
     for run in lost:  # retried on the other node, from its last checkpoint
         assert f"{run.name}: resuming from its checkpoint of epoch" in out, out[-3000:]

@@ -373,10 +373,7 @@ def test_ray_grid_survives_a_killed_worker(tmp_path):
         "g",
     ]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "RAY_USAGE_STATS_ENABLED": "0"}
-    local = subprocess.run(
-        base + ["--data_dir", str(tmp_path / "local")], capture_output=True, text=True, env=env, cwd=REPO
-    )
-    assert local.returncode == 0, local.stderr[-2000:]
+    assert main(base[3:] + ["--data_dir", str(tmp_path / "local"), "--verbose", "false"]) == 0  # here
     proc = subprocess.Popen(
         base + ["--data_dir", str(tmp_path / "ray"), "--backend", "ray"],
         stdout=subprocess.PIPE,
