@@ -115,8 +115,7 @@ def assert_same_progress(a, b):
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_kill_9_then_rerun_equals_an_uninterrupted_run(case, tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    ref = subprocess.run(command(case, tmp_path / "ref"), capture_output=True, text=True, env=env, cwd=REPO)
-    assert ref.returncode == 0, ref.stderr[-2000:]
+    assert main(command(case, tmp_path / "ref")[3:]) == 0  # the reference, uninterrupted, in this process
     run = tmp_path / "run"
     proc = subprocess.Popen(
         command(case, run), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=REPO
