@@ -38,7 +38,7 @@ from spinup_poison.paper.plan import (
     value_name,
 )
 from spinup_poison.paper.plan import one_value as _one
-from spinup_poison.paper.speeds import by_cpu_counts, cpu_ratio, cpu_speeds, run_speed, speed_key, va2cp_cost
+from spinup_poison.paper.speeds import by_cpu_counts, cpu_figure, cpu_ratio, cpu_speeds, run_speed, va2cp_cost
 from spinup_poison.utils.config import ConfigError, to_jsonable
 from spinup_poison.utils.files import atomic_write_json, atomic_write_text, read_json
 from spinup_poison.utils.logger import read_progress
@@ -961,7 +961,6 @@ def run_standing(
     root = os.path.join(os.path.abspath(flags["data_dir"]), name, scale.name)
     records = os.path.join(flags["out"], name, scale.name, "runs") if flags.get("out") else None
     planned, _, _ = plan_runs(grids, scale, root, records)
-    measured = cpu_speeds(cpu) if cpu is not None else {}
     rows = []
     for g, runs in planned:
         for run, found in zip(grid_runs(g, scale, root), runs):
@@ -969,7 +968,7 @@ def run_standing(
             seconds = run_seconds(g.algo, g.env, run)
             here = seconds if cpu is None else run_seconds(g.algo, g.env, run, cpu)
             impl = _one(run.options.get("impl", "ours"))
-            own = cpu is not None and speed_key(learner_entry(g.algo).speed_name, g.env, impl) in measured
+            own = cpu is not None and cpu_figure(g.algo, g.env, impl, cpu) is not None
             rows.append(Standing(run_identity(g.algo, run), seconds, done, here, own))
     return rows
 

@@ -96,9 +96,9 @@ def run_speed(algo: str, env: str, impl: str = "ours", cpu: Optional[str] = None
     speeds = load()
     name = learner_entry(algo).speed_name
     if cpu is not None:
-        here = cpu_speeds(cpu).get(speed_key(name, env, impl))
-        if here:
-            return float(here[0])
+        here = cpu_figure(algo, env, impl, cpu)
+        if here is not None:
+            return here
         ratio, _ = cpu_ratio(cpu)
         if ratio is not None:
             return ratio * run_speed(algo, env, impl)
@@ -115,6 +115,21 @@ def run_speed(algo: str, env: str, impl: str = "ours", cpu: Optional[str] = None
             f"speed=<a measured learner's name>"
         )
     return float(bench["member_steps_per_s_pack8"][name]) / float(bench["test_overhead"])
+
+
+def cpu_figure(algo: str, env: str, impl: str, cpu: str) -> Optional[float]:
+    """The median member-steps per second of the committed runs of ``algo`` on ``env`` made on CPU
+    model ``cpu`` (``cpu_speeds``, the learner looked up by its entry's ``speed_name``); None where
+    that CPU made none.
+
+    Args:
+        algo: the learner.
+        env: the environment id.
+        impl: ``ours`` or ``sb3``.
+        cpu: a CPU model as run summaries record it.
+    """
+    here = cpu_speeds(cpu).get(speed_key(learner_entry(algo).speed_name, env, impl))
+    return float(here[0]) if here else None
 
 
 def cpu_ratio(cpu: str) -> tuple[Optional[float], int]:
