@@ -150,6 +150,26 @@ def test_list_prints_the_estimate_at_the_speeds_of_this_machines_cpu(tmp_path, c
     assert f"{said} over the 1 pair it has runs of)" in out, out
 
 
+def test_cpu_model_tells_apart_cpus_that_share_a_generic_name(tmp_path):
+    # Two 2-vCPU machines both named "AMD EPYC" trained the same runs 1.6 times apart: the family and
+    # model numbers keep their speeds (speeds.json's by_cpu) apart; a file without them keeps the name.
+    from spinup_poison.algos.common import cpu_model
+
+    def cpuinfo(text):
+        path = tmp_path / "cpuinfo"
+        path.write_text(text)
+        return str(path)
+
+    zen5 = "processor\t: 0\ncpu family\t: 26\nmodel\t\t: 2\nmodel name\t: AMD EPYC\n\n"
+    zen5 += "processor\t: 1\ncpu family\t: 25\n"  # only the first processor's block is read
+    older = zen5.replace("26", "23").replace("model\t\t: 2", "model\t\t: 49")
+    assert cpu_model(cpuinfo(zen5)) == "AMD EPYC (family 26, model 2)"
+    assert cpu_model(cpuinfo(older)) == "AMD EPYC (family 23, model 49)"
+    assert cpu_model(cpuinfo("processor\t: 0\nmodel name\t: Some CPU\n")) == "Some CPU"
+    no_name = cpu_model(cpuinfo("processor\t: 0\nBogoMIPS\t: 50.00\n"))  # an ARM kernel's
+    assert no_name and no_name == cpu_model(str(tmp_path / "missing"))  # platform's guess
+
+
 def test_list_takes_a_C_of_some_items_and_refuses_one_of_none(tmp_path, capsys):
     # --C 0.001 is a C of whole's and variance's Hopper grids and of no other item's: paper NAME
     # refuses it for those others, paper list shows them with no runs.

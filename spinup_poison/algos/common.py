@@ -41,16 +41,32 @@ from spinup_poison.utils.logger import EpochLogger, Progress
 from spinup_poison.utils.tracking import make_trackers
 
 
-def cpu_model() -> str:
-    """This machine's CPU as the kernel names it (``/proc/cpuinfo``), else ``platform``'s guess."""
+def cpu_model(cpuinfo: str = "/proc/cpuinfo") -> str:
+    """This machine's CPU: the kernel's model name (``/proc/cpuinfo``) with its family and model
+    numbers where the kernel gives them, else ``platform``'s guess. The numbers are kept because a
+    virtual machine's name can be generic: two 2-vCPU machines both named "AMD EPYC" (an AVX2 kind
+    and a family-26 AVX-512 kind) train the same runs about 1.6 times apart in speed, and
+    ``paper list`` and the VA2C-P timings compare runs by this string.
+
+    Args:
+        cpuinfo: the file to read (the kernel's; a test's own).
+    """
+    fields: dict = {}
     try:
-        with open("/proc/cpuinfo") as f:
+        with open(cpuinfo) as f:
             for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
+                if not line.strip():  # the first processor's block is enough
+                    break
+                key, _, value = line.partition(":")
+                fields.setdefault(key.strip(), value.strip())
     except OSError:
         pass
-    return platform.processor() or platform.machine()
+    name = fields.get("model name")
+    if not name:
+        return platform.processor() or platform.machine()
+    if fields.get("cpu family") and fields.get("model"):
+        return f"{name} (family {fields['cpu family']}, model {fields['model']})"
+    return name
 
 
 def software_versions() -> dict:
