@@ -45,7 +45,7 @@ def cpu_model(cpuinfo: str = "/proc/cpuinfo") -> str:
     """This machine's CPU: the kernel's model name (``/proc/cpuinfo``) with its family and model
     numbers where the kernel gives them, else ``platform``'s guess. The numbers are kept because a
     virtual machine's name can be generic: two 2-vCPU machines both named "AMD EPYC" (an AVX2 kind
-    and a family-26 AVX-512 kind) train the same runs about 1.6 times apart in speed, and
+    and a family-26 AVX-512 kind) train the same runs 2.4 to 3.2 times apart per CPU-second, and
     ``paper list`` and the VA2C-P timings compare runs by this string.
 
     Args:
