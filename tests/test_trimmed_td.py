@@ -157,4 +157,6 @@ def test_the_committed_trimmed_td_records_say_how_they_trimmed():
         pytest.skip("no committed trimmed_td records in this checkout")
     assert all(c.get("trim_by") in TRIM_BY for c in trimmed)
     old = [c for c in trimmed if "spinup_poison_version" not in c]
-    assert old and {c["trim_by"] for c in old} == {"batch"}
+    # (the study's last such records, Hopper's, were replaced by runs at --trim_by robust on
+    # 2026-12-25; any left must still say batch)
+    assert {c["trim_by"] for c in old} <= {"batch"}
