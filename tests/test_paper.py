@@ -151,7 +151,7 @@ def test_list_prints_the_estimate_at_the_speeds_of_this_machines_cpu(tmp_path, c
 
 
 def test_cpu_model_tells_apart_cpus_that_share_a_generic_name(tmp_path):
-    # Two 2-vCPU machines both named "AMD EPYC" trained the same runs 1.6 times apart: the family and
+    # Two 2-vCPU machines both named "AMD EPYC" trained the same cells 2.4-3.2 times apart: the family and
     # model numbers keep their speeds (speeds.json's by_cpu) apart; a file without them keeps the name.
     from spinup_poison.algos.common import cpu_model
 
