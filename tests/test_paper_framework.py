@@ -87,6 +87,15 @@ def test_speeds_are_measured_from_the_records_and_kept_in_one_file(tmp_path, mon
     by_cpu = json.loads(out.read_text())["runs"]["by_cpu"]
     assert by_cpu["Slow CPU"] == {"duel|CartPole-v1": [3200, 1]}
     assert by_cpu[speeds.UNRECORDED]["duel|CartPole-v1"] == [3500, 2]
+    # by_cpu_only refreshes the per-CPU medians and keeps the reference table as it was
+    kept = tmp_path / "kept.json"
+    shutil.copy(speeds.PATH, kept)
+    speeds.update_runs(str(tmp_path / "results"), path=str(kept), by_cpu_only=True)
+    refreshed, shipped = json.loads(kept.read_text())["runs"], json.loads(open(speeds.PATH).read())["runs"]
+    assert refreshed["by_cpu"] == by_cpu
+    assert refreshed["member_steps_per_s"] == shipped["member_steps_per_s"]
+    assert refreshed["member_steps_per_s"]["duel|CartPole-v1"] != measured["duel|CartPole-v1"][0]  # not 3200
+    assert refreshed["runs_measured"] == shipped["runs_measured"]
     written = json.loads(out.read_text())
     with monkeypatch.context() as patch:
         patch.setattr(speeds, "load", lambda: written)

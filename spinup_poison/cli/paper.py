@@ -128,6 +128,12 @@ FLAGS = {
         choices=("ours", "sb3"),
     ),
     "measure": Flag(bool, False, "paper speeds: also measure the VA2C-P comparison's cost model here"),
+    "by_cpu_only": Flag(
+        bool,
+        False,
+        "paper speeds: rewrite only the per-CPU medians (runs.by_cpu, paper list's machine line), keeping "
+        "the reference table that paper list and the report price runs at",
+    ),
 }
 
 
@@ -152,8 +158,10 @@ def main(argv: list[str]) -> int:
         if flags["measure"]:  # and the VA2C-P comparison's cost model, by two short runs here
             for key, seconds in update_va2cp_costs().items():
                 print(f"va2cp {key:26} {seconds:.4g} s")
-        for key, (speed, n) in update_runs(flags["out"]).items():
-            print(f"{key:28} {speed:>7} member-steps/s  ({n} runs)")
+        measured = update_runs(flags["out"], by_cpu_only=flags["by_cpu_only"])
+        if not flags["by_cpu_only"]:  # else the reference table stays as it was
+            for key, (speed, n) in measured.items():
+                print(f"{key:28} {speed:>7} member-steps/s  ({n} runs)")
         for cpu, rows in load_speeds()["runs"]["by_cpu"].items():  # what paper list's machine line reads
             print(f"made on {cpu}:")
             for key, (speed, n) in rows.items():

@@ -219,19 +219,24 @@ def _medians(rows: list[tuple[str, str, float]], by_cpu: bool) -> dict:
     return tables if by_cpu else tables.get("", {})
 
 
-def update_runs(results_root: str, path: Optional[str] = None) -> dict:
+def update_runs(results_root: str, path: Optional[str] = None, by_cpu_only: bool = False) -> dict:
     """Measure the runs' speeds again (``measure_runs``) and rewrite ``speeds.json``'s ``runs``, its
-    per-CPU medians (``by_cpu``) included; returns the new table over every CPU.
+    per-CPU medians (``by_cpu``) included; returns the new table over every CPU (measured, whether
+    written or not).
 
     Args:
         results_root: the results folder (``results/paper``).
         path: the file to write (default: the package's ``speeds.json``).
+        by_cpu_only: rewrite only ``by_cpu``, keeping the reference table (``member_steps_per_s``
+            and ``runs_measured``) that ``paper list`` and the report price runs at, so that a
+            machine's new runs give it figures of its own without moving every estimate.
     """
     rows = _record_speeds(results_root, SKIPPED_ATTACKS)  # the records read once for both tables
     measured = _medians(rows, by_cpu=False)
     speeds = json.loads(json.dumps(load()))
-    speeds["runs"]["member_steps_per_s"] = {k: v for k, (v, _) in measured.items()}
-    speeds["runs"]["runs_measured"] = {k: n for k, (_, n) in measured.items()}
+    if not by_cpu_only:
+        speeds["runs"]["member_steps_per_s"] = {k: v for k, (v, _) in measured.items()}
+        speeds["runs"]["runs_measured"] = {k: n for k, (_, n) in measured.items()}
     speeds["runs"]["by_cpu"] = {
         cpu: {k: list(v) for k, v in table.items()} for cpu, table in _medians(rows, by_cpu=True).items()
     }
