@@ -76,6 +76,22 @@ def test_an_unperturbed_stream_passes_unchanged_after_the_classifier_learned_it(
     assert f.summary()["defence_drc_low"] == -1.0 and f.summary()["defence_drc_high"] == 1.0
 
 
+def test_a_tolerance_keeps_a_reward_one_bin_off_and_still_replaces_a_far_one():
+    # The stream of the first test, then a reward moved by one bin's width into the next bin (the
+    # bins span the warm-up's far rewards too). At tolerance 0 it is replaced, at 1 kept.
+    def near_and_far(f: DRCFilter):
+        run(f, 2000, 0.1)  # the classifier learns the four pairs
+        obs, act, r = PAIRS[0]
+        return f.filter(obs, act, r + f.width, obs, False)[0], f.filter(obs, act, r + FAR, obs, False)[0]
+
+    exact, loose = make(), make(tolerance=1)
+    (near0, far0), (near1, far1) = near_and_far(exact), near_and_far(loose)
+    r = PAIRS[0][2]
+    assert near0 == pytest.approx(r, abs=1e-9) and far0 == pytest.approx(r, abs=1e-9)  # both replaced
+    assert near1 == r + loose.width and far1 == pytest.approx(r, abs=1e-9)  # kept; still replaced
+    assert loose.summary()["defence_drc_tolerance"] == 1 and exact.summary()["defence_drc_tolerance"] == 0
+
+
 def test_a_one_value_range_is_widened_so_a_far_reward_has_its_own_bin():
     # CartPole's declared range is [1, 1]: with a clean warm-up the bins span [1 - pad, 1 + pad].
     f = make(declared=(1.0, 1.0), warmup=50)
@@ -99,9 +115,10 @@ def test_its_state_round_trips():
 
 
 def test_it_is_registered_with_its_options():
-    cfg = make_config("duel", env="CartPole-v1", defence="drc", drc_bins=8, drc_warmup=10)
+    cfg = make_config("duel", env="CartPole-v1", defence="drc", drc_bins=8, drc_warmup=10, drc_tolerance=2)
     f = build_defence(cfg, spaces.Box(-1, 1, (4,)), spaces.Discrete(2), DefenceContext(env="CartPole-v1"))
     assert isinstance(f, DRCFilter) and f.K == 8 and f.warmup == 10 and f.declared[:2] == (1.0, 1.0)
+    assert f.tolerance == 2
 
 
 @pytest.mark.parametrize(
@@ -109,6 +126,7 @@ def test_it_is_registered_with_its_options():
     [
         ("--drc_bins 1", "--drc_bins 1: must be >= 2"),
         ("--drc_lr 0", "--drc_lr 0: must be > 0"),
+        ("--drc_tolerance -1", "--drc_tolerance -1: must be >= 0"),
         ("--reward_low 2 --reward_high 1", "--reward_low 2 must be below --reward_high 1"),
     ],
 )

@@ -37,7 +37,8 @@ class DefenceConfig:
         5.0,
         "reward_model: a reward farther than k robust deviations (1.4826 x the MAD of recent "
         "residuals) from the model's prediction is an outlier. Calibrated so that at most 1% of clean "
-        "rewards are replaced: CartPole-v1 10 (defences/calibration.py; the defence study uses it).",
+        "rewards are replaced: CartPole-v1 10, Hopper-v5 20 (defences/calibration.py; the defence "
+        "study uses them).",
         "dk",
         above=0.0,
     )
@@ -115,4 +116,12 @@ class DefenceConfig:
         "drc: the classifier's Adam learning rate.",
         "drcl",
         above=0.0,
+    )
+    drc_tolerance: int = opt(
+        0,
+        "drc: a reward is kept when its bin is at most this many bins from the classifier's most "
+        "likely one, else replaced; 0 = only that bin (1 keeps a continuous reward predicted just "
+        "across a bin edge: docs/defences.md, 'drc').",
+        "drct",
+        at_least=0,
     )

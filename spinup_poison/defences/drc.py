@@ -28,12 +28,15 @@ The rule:
   next to the observed bin (it is minimised by the median bin, which a minority of far
   corruptions does not move), so the most likely bin is stable where a reward straddles an edge.
 - **stored reward**: before the warm-up ends (and before the first fit) r_seen, as observed. After
-  it, with j the classifier's most likely bin at (s, a): r_seen when r_seen falls into bin j
-  (unchanged: no quantisation), otherwise the mean of every reward observed in bin j so far (its
-  centre while none was). On an unperturbed stream it changes exactly the rewards whose bin is not
-  the classifier's most likely bin at their (s, a): none where r is one value per (s, a) the
-  classifier has learned; for a continuous reward, those near a bin edge predicted on the other
-  side and those the classifier has not learned yet (each moved to its predicted bin's mean).
+  it, with j the classifier's most likely bin at (s, a): r_seen when r_seen's bin is within
+  ``--drc_tolerance`` bins of j (default 0: bin j itself; unchanged: no quantisation), otherwise the
+  mean of every reward observed in bin j so far (its centre while none was). A tolerance of one
+  bin keeps a continuous reward predicted just across a bin edge, at the price of letting through
+  a corruption that moves a reward by less than two bins' width. On an unperturbed stream it
+  changes exactly the rewards whose bin is farther than the tolerance from the classifier's most
+  likely bin at their (s, a): none where r is one value per (s, a) the classifier has learned; for
+  a continuous reward, those near a bin edge predicted on the other side and those the classifier
+  has not learned yet (each moved to its predicted bin's mean).
 
 The classifier has its own torch and numpy generators, seeded from the run's seed, and lives on
 the host; its whole state goes into the run's checkpoints, so a resumed run continues it exactly.
@@ -75,6 +78,7 @@ class DRCFilter(RewardFilter):
         fit_every: steps between two fits after the warm-up.
         lr: the classifier's Adam learning rate.
         seed: the seed of the classifier's own generators.
+        tolerance: a reward is kept when its bin is at most this many bins from the most likely one.
     """
 
     name = "drc"
@@ -91,10 +95,14 @@ class DRCFilter(RewardFilter):
         fit_every: int = 50,
         lr: float = 1e-3,
         seed: int = 0,
+        tolerance: int = 0,
     ):
         if int(bins) < 2:
             raise ValueError(f"bins {bins}: must be >= 2")
+        if int(tolerance) < 0:
+            raise ValueError(f"tolerance {tolerance}: must be >= 0")
         self.K, self.warmup, self.fit_every = int(bins), int(warmup), int(fit_every)
+        self.tolerance = int(tolerance)
         self.given = (low, high)
         self.declared = declared
         self.model = OnlineModel(
@@ -190,7 +198,7 @@ class DRCFilter(RewardFilter):
         else:
             if self.fitted:
                 j = int(np.argmax(self.logits(x)))
-                if self.bin_of(r_seen) != j:
+                if abs(self.bin_of(r_seen) - j) > self.tolerance:
                     r_store = self.bin_value(j)
                     self.replaced += 1
             self._count(r_seen)
@@ -203,7 +211,7 @@ class DRCFilter(RewardFilter):
         return r_store, True
 
     def summary(self) -> dict:
-        out = {"defence_drc_bins": self.K}
+        out = {"defence_drc_bins": self.K, "defence_drc_tolerance": self.tolerance}
         if self.low is not None:
             out.update(defence_drc_low=self.low, defence_drc_high=self.low + self.K * self.width)
         return out
@@ -257,6 +265,7 @@ def build(cfg, parts) -> DRCFilter:
         fit_every=cfg.drc_fit_every,
         lr=cfg.drc_lr,
         seed=parts.context.seed,
+        tolerance=cfg.drc_tolerance,
     )
 
 
@@ -266,6 +275,14 @@ register_defence(
         summary="store the most likely of K reward bins of an online classifier of (s, a) (a reward critic)",
         build=build,
         check=check,
-        options=("reward_low", "reward_high", "drc_bins", "drc_warmup", "drc_fit_every", "drc_lr"),
+        options=(
+            "reward_low",
+            "reward_high",
+            "drc_bins",
+            "drc_warmup",
+            "drc_fit_every",
+            "drc_lr",
+            "drc_tolerance",
+        ),
     )
 )
