@@ -601,6 +601,8 @@ def test_a_check_of_a_cell_is_reported_beside_the_cells_own_seeds(tmp_path, chec
     for s, v in enumerate(check_V):  # the same cell with its first update at step 10,000
         _record_run(checks, f"late_s{s}", v, attack="ae", seed=s, update_after=10000)
     _record_run(checks, "other_s0", 3000.0, attack="ae", seed=0, env="Walker2d-v5")  # no cell recorded
+    defended = str(tmp_path / "results" / "checks" / "defended" / "runs")  # a defence study's check
+    _record_run(defended, "drc_s0", 3000.0, attack="ae", seed=0, defence="drc", update_after=1000)
     lines = check_lines(str(out))
     row = next(r for r in table_rows("\n".join(lines)) if r[0] == "late")
     # The change is named, each side has the 3 seeds, the recovery line is half the clean V (500).
@@ -608,6 +610,7 @@ def test_a_check_of_a_cell_is_reported_beside_the_cells_own_seeds(tmp_path, chec
     assert row[4] == "20 ± 10, 0 of 3 recovered" and row[5].endswith(f", {recovered} recovered")
     assert row[-1] == reading
     assert not any("Walker2d" in line for line in lines)
+    assert not any(r[0] == "defended" for r in table_rows("\n".join(lines)))
 
 
 def test_a_priority_command_splits_its_runs_evenly_over_the_two_workers():

@@ -160,6 +160,13 @@ def verdict_whole(rec, ctx: Optional[Context] = None):
 CELL_KEYS = ("algo", "env", "attack", "C", "ur_sign", "impl")
 
 
+def cell_key(config: dict) -> tuple:
+    """A run's ``CELL_KEYS`` and its defence (none where its config predates the option): a defended
+    run (a defence study's check, under ``results/checks`` too) is no variant of whole's undefended
+    cells."""
+    return (*(config.get(k) for k in CELL_KEYS), config.get("defence") or "none")
+
+
 def _runs_in(folder: str) -> list[tuple[dict, float]]:
     """(config, V) of every finished run recorded in ``folder`` (``<run>/config.json`` and
     ``summary.json``)."""
@@ -207,8 +214,7 @@ def check_lines(out_root: str) -> list[str]:
         check = _runs_in(folder)
         mine, theirs, changed = [], [], {}
         for config, v in check:
-            key = tuple(config.get(k) for k in CELL_KEYS)
-            same = [(c, cv) for c, cv in cells if tuple(c.get(k) for k in CELL_KEYS) == key]
+            same = [(c, cv) for c, cv in cells if cell_key(c) == cell_key(config)]
             cell = next(((c, cv) for c, cv in same if c.get("seed") == config.get("seed")), None)
             if cell is None:
                 continue  # not a variant of a recorded cell
