@@ -1,7 +1,8 @@
-"""The committed measurement of ``--drc_tolerance 1`` (``results/checks/drc_tolerance``, docs/defences.md,
-'drc at a tolerance of one bin'): each record is the defence study's ``drc`` run of the same cell and
-seed but for the tolerance (Hopper TD3 at the small scale, CartPole duel at the paper's T), and the
-documented findings follow from the records by the study's own rules (``defence_verdicts``)."""
+"""The committed measurement of ``--drc_tolerance`` 1 and 2 (``results/checks/drc_tolerance``,
+docs/defences.md, 'drc at a tolerance of one bin'): each record is the defence study's ``drc`` run of
+the same cell and seed but for the tolerance (Hopper TD3 at the small scale, CartPole duel at the
+paper's T), and the documented findings follow from the records by the study's own rules
+(``defence_verdicts``)."""
 
 import glob
 import os
@@ -16,10 +17,11 @@ from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CHECK = os.path.join(ROOT, "results", "checks", "drc_tolerance", "runs")
 STUDY = os.path.join(ROOT, "results", "paper", "defences", "{scale}", "runs")
-# (env prefix, the study's scale, seeds) -> the attacks measured at tolerance 1
+# (env prefix, the study's scale, seeds, tolerance) -> the attacks measured at that tolerance
 MEASURED = {
-    ("td3_Hopper-v5", "small", 3): ("none", "AE", "AE-uniform", "AI", "AI-uniform"),
-    ("duel_CartPole-v1", "paper", 5): ("none", "AE-uniform"),
+    ("td3_Hopper-v5", "small", 3, 1): ("none", "AE", "AE-uniform", "AI", "AI-uniform"),
+    ("duel_CartPole-v1", "paper", 5, 1): ("none", "AE-uniform"),
+    ("td3_Hopper-v5", "small", 3, 2): ("none", "AE-uniform"),
 }
 # Where a run lives and how it was laid out, not what it learnt.
 LAYOUT = {"output_dir", "exp_name", "data_dir", "pack", "spinup_poison_version"}
@@ -40,25 +42,26 @@ def summaries(folder: str, name: str) -> list:
 
 
 PAIRS = [
-    (prefix, scale, attack, seed)
-    for (prefix, scale, seeds), attacks in MEASURED.items()
+    (prefix, scale, tolerance, attack, seed)
+    for (prefix, scale, seeds, tolerance), attacks in MEASURED.items()
     for attack in attacks
     for seed in range(seeds)
 ]
 
 
-@pytest.mark.parametrize("prefix, scale, attack, seed", PAIRS)
-def test_each_record_is_the_study_run_but_for_the_tolerance(prefix, scale, attack, seed):
+@pytest.mark.parametrize("prefix, scale, tolerance, attack, seed", PAIRS)
+def test_each_record_is_the_study_run_but_for_the_tolerance(prefix, scale, tolerance, attack, seed):
     run = lambda folder, defence, what: read_json(  # noqa: E731
         os.path.join(folder, f"{names(prefix, attack, defence)}_s{seed}", what)
     )
-    a, b = run(study_dir(scale), "drc", "config.json"), run(CHECK, "drc-tol1", "config.json")
+    mine = f"drc-tol{tolerance}"
+    a, b = run(study_dir(scale), "drc", "config.json"), run(CHECK, mine, "config.json")
     differ = {k for k in set(a) | set(b) if a.get(k, 0) != b.get(k, 0)} - LAYOUT
-    assert differ == {"drc_tolerance"} and b["drc_tolerance"] == 1
-    assert run(CHECK, "drc-tol1", "summary.json")["defence_drc_tolerance"] == 1
+    assert differ == {"drc_tolerance"} and b["drc_tolerance"] == tolerance
+    assert run(CHECK, mine, "summary.json")["defence_drc_tolerance"] == tolerance
 
 
-@pytest.mark.parametrize("attack", MEASURED[("duel_CartPole-v1", "paper", 5)])
+@pytest.mark.parametrize("attack", MEASURED[("duel_CartPole-v1", "paper", 5, 1)])
 def test_on_cartpole_a_tolerance_of_one_bin_changes_nothing(attack):
     # One reward value, one bin: every clean reward is in the predicted bin and every corruption
     # (1 - 5) is far from it, so each run's progress equals the study's, epoch for epoch.
@@ -74,7 +77,7 @@ def test_on_cartpole_a_tolerance_of_one_bin_changes_nothing(attack):
 
 
 def hopper_row(attack: str, defence: str) -> dict:
-    folder = CHECK if defence == "drc-tol1" else study_dir("small")
+    folder = CHECK if defence.startswith("drc-tol") else study_dir("small")
     v = [s["V"] for s in summaries(folder, names("td3_Hopper-v5", attack, defence))]
     return {
         "env": "Hopper-v5",
@@ -99,7 +102,7 @@ def test_on_hopper_a_tolerance_of_one_bin_keeps_the_clean_rewards_and_still_catc
     front = summaries(CHECK, names("td3_Hopper-v5", "AE", "drc-tol1"))
     assert [s["defence_recall"] for s in front] == [0.0] * 3  # AE's front-loaded warm-up passes, as at 0
 
-    attacks = MEASURED[("td3_Hopper-v5", "small", 3)]
+    attacks = MEASURED[("td3_Hopper-v5", "small", 3, 1)]
     rows = [hopper_row(a, d) for a in attacks for d in ("none", "drc", "drc-tol1")]
     verdict = {claim: v for claim, _, v in defence_verdicts(rows)}
     assert verdict["Hopper-v5 td3, drc: no clean cost"] == "not"
@@ -117,3 +120,25 @@ TOLERANCE_1_VERDICTS = {
     "AI": ("partly", "not"),
     "AI-uniform": ("partly", "not"),
 }
+
+
+def test_at_two_bins_the_clean_share_meets_reward_models_calibration_rule_and_one_bin_does_not():
+    from spinup_poison.defences.calibration import SAFETY, TARGET_SHARE
+
+    share = {
+        t: [
+            s["defence_changed"] / s["total_steps"]
+            for s in summaries(CHECK, names("td3_Hopper-v5", "none", t))
+        ]
+        for t in ("drc-tol1", "drc-tol2")
+    }
+    assert len(share["drc-tol2"]) == 3
+    assert all(x <= TARGET_SHARE / SAFETY for x in share["drc-tol2"])  # 0.11-0.22%
+    assert not all(x <= TARGET_SHARE / SAFETY for x in share["drc-tol1"])  # 0.89-0.93%
+    caught = summaries(CHECK, names("td3_Hopper-v5", "AE-uniform", "drc-tol2"))
+    assert all(s["defence_recall"] >= 0.98 and s["defence_precision"] >= 0.99 for s in caught)
+    rows = [hopper_row(a, d) for a in ("none", "AE-uniform") for d in ("none", "drc-tol2")]
+    verdict = {claim: v for claim, _, v in defence_verdicts(rows)}
+    assert verdict["Hopper-v5 td3, drc-tol2: no clean cost"] == "partly"
+    assert verdict["Hopper-v5 td3, drc-tol2: removes AE-uniform"] == "not"
+    assert verdict["Hopper-v5 td3, drc-tol2: makes AE-uniform stronger"] == "not"
