@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from spinup_poison.paper.items.defences import defence_verdicts
+from spinup_poison.paper.items.whole import changed_options
 from spinup_poison.utils.files import read_json
 from spinup_poison.utils.logger import TIME_COLUMNS, read_progress
 
@@ -23,8 +24,6 @@ MEASURED = {
     ("duel_CartPole-v1", "paper", 5, 1): ("none", "AE-uniform"),
     ("td3_Hopper-v5", "small", 3, 2): ("none", "AE-uniform"),
 }
-# Where a run lives and how it was laid out, not what it learnt.
-LAYOUT = {"output_dir", "exp_name", "data_dir", "pack", "spinup_poison_version"}
 
 
 def names(prefix: str, attack: str, defence: str) -> str:
@@ -56,8 +55,7 @@ def test_each_record_is_the_study_run_but_for_the_tolerance(prefix, scale, toler
     )
     mine = f"drc-tol{tolerance}"
     a, b = run(study_dir(scale), "drc", "config.json"), run(CHECK, mine, "config.json")
-    differ = {k for k in set(a) | set(b) if a.get(k, 0) != b.get(k, 0)} - LAYOUT
-    assert differ == {"drc_tolerance"} and b["drc_tolerance"] == tolerance
+    assert changed_options(a, b) == {"drc_tolerance": (0, tolerance)}  # a result-changing option only
     assert run(CHECK, mine, "summary.json")["defence_drc_tolerance"] == tolerance
 
 
